@@ -1,0 +1,8 @@
+"""agents: things that act in GridNav: the VIN (trained by imitation, shipped pretrained) and SB3 baselines."""
+
+from gridnav_env.rollouts import Rollout
+
+from .policy import VINPolicy
+from .vin import DEFAULT_K, VIN
+
+__all__ = ["DEFAULT_K", "Rollout", "VIN", "VINPolicy"]

@@ -1,0 +1,191 @@
+"""Train a VIN by imitation of the Dijkstra expert, one VI pass per map.
+
+Reads top to bottom: the settings, the data, the loop. Every labelled state
+of a map shares that map's VI pass, so an epoch costs one pass per map
+however many states it labels.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from gridnav_env.generation import generate_maps, settings_for
+
+from .evaluation import evaluate_vin
+from .imitation import expert_trajectory_states
+from .policy import VINPolicy
+from .vin import DEFAULT_K, VIN, vin_input
+
+
+@dataclass
+class VINTrainConfig:
+    """Settings of one VIN training run (defaults: the paper's protocol)."""
+
+    size: int = 28
+    #: Maps of the seeded set used for training: its first ``train_maps``.
+    train_maps: int = 10_000
+    #: Size and seed of the map set that the attack experiment also draws from.
+    map_set_size: int = 20_000
+    map_seed: int = 0
+    starts_per_map: int = 7
+    #: Held-out validation maps, drawn with their own seed.
+    val_maps: int = 1_000
+    val_seed: int = 1_000_003
+    epochs: int = 25
+    maps_per_batch: int = 32
+    #: Gradient-norm clip; one spike through K tied VI iterations can otherwise diverge.
+    max_grad_norm: float = 1.0
+    #: RMSProp learning rates, one per equal stage of the epochs.
+    lr_stages: tuple[float, ...] = (0.01, 0.005, 0.002, 0.001)
+    rmsprop_eps: float = 1e-6
+    k: int | None = None
+    seed: int = 0
+    threads: int = 2
+    device: str = "cpu"
+    out: str = "vin.pt"
+    log: str | None = None
+    progress: bool = True
+    resume: bool = False
+    extra: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        settings_for(self.size)
+        for name in ("train_maps", "starts_per_map", "val_maps", "epochs", "maps_per_batch", "threads"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.train_maps > self.map_set_size:
+            raise ValueError(f"train_maps ({self.train_maps}) must not exceed map_set_size ({self.map_set_size})")
+        if not self.lr_stages or any(not (lr > 0 and math.isfinite(lr)) for lr in self.lr_stages):
+            raise ValueError(f"lr_stages must be positive finite numbers, got {self.lr_stages!r}")
+
+
+def _lr_for_epoch(config: VINTrainConfig, epoch: int) -> float:
+    stage = min(epoch * len(config.lr_stages) // config.epochs, len(config.lr_stages) - 1)
+    return config.lr_stages[stage]
+
+
+def _checkpoint_state_path(out: Path) -> Path:
+    return out.with_name(out.name + ".state")
+
+
+def train_vin(config: VINTrainConfig) -> VINPolicy:
+    """Train a VIN; writes ``config.out`` (and a resumable state beside it)."""
+    config.validate()
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    device = torch.device(config.device)
+    k = config.k or DEFAULT_K[config.size]
+    out = Path(config.out)
+    log_path = Path(config.log) if config.log else out.with_suffix(".log.jsonl")
+
+    # -- data ----------------------------------------------------------------
+    maps = generate_maps(config.train_maps, config.size, config.map_seed, progress=config.progress)
+    data = expert_trajectory_states(maps, config.starts_per_map, np.random.default_rng(config.seed))
+    val_maps = generate_maps(config.val_maps, config.size, config.val_seed)
+    obstacles_t = torch.from_numpy(maps.obstacles)
+    goals_t = torch.from_numpy(maps.goals)
+    counts = np.diff(data.offsets)
+
+    # -- model ---------------------------------------------------------------
+    vin = VIN(k).to(device)
+    optimizer = torch.optim.RMSprop(vin.parameters(), lr=config.lr_stages[0], eps=config.rmsprop_eps)
+    start_epoch, history, elapsed = 0, [], 0.0
+    state_path = _checkpoint_state_path(out)
+    if config.resume and state_path.is_file():
+        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        vin.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        start_epoch = int(state["epoch"])
+        history = json.loads(state["history"])
+        elapsed = float(state["elapsed"])
+    elif log_path.exists():
+        log_path.unlink()  # a fresh run starts a fresh log
+
+    policy = VINPolicy(vin, config.size, device=config.device)
+    for epoch in range(start_epoch, config.epochs):
+        t0 = time.perf_counter()
+        for group in optimizer.param_groups:
+            group["lr"] = _lr_for_epoch(config, epoch)
+        vin.train()
+        order = np.random.default_rng([config.seed, epoch]).permutation(len(maps))
+        batches = range(0, len(order), config.maps_per_batch)
+        if config.progress:
+            from tqdm.auto import tqdm
+
+            batches = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", leave=False)
+        total_loss = total_correct = total_states = 0.0
+        grad_norms = []
+        for lo in batches:
+            batch = np.sort(order[lo : lo + config.maps_per_batch])
+            # States of the batch's maps, re-indexed to positions in the batch.
+            idx = np.concatenate([np.arange(data.offsets[m], data.offsets[m + 1]) for m in batch])
+            local = np.repeat(np.arange(len(batch)), counts[batch])
+            x = vin_input(obstacles_t[batch], goals_t[batch]).to(device)
+            cells = torch.from_numpy(data.cells[idx]).to(device)
+            target = torch.from_numpy(data.actions[idx]).to(device)
+            logits = vin(x, torch.from_numpy(local).to(device), cells[:, 0], cells[:, 1])
+            loss = F.cross_entropy(logits, target)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(vin.parameters(), config.max_grad_norm)
+            optimizer.step()
+            total_loss += loss.item() * len(idx)
+            total_correct += float((logits.argmax(1) == target).sum())
+            total_states += len(idx)
+            grad_norms.append(float(grad_norm))
+        vin.eval()
+        val = evaluate_vin(policy, val_maps)
+        elapsed += time.perf_counter() - t0
+        record = {
+            "epoch": epoch + 1,
+            "lr": _lr_for_epoch(config, epoch),
+            "loss": total_loss / total_states,
+            "train_accuracy": total_correct / total_states,
+            "val_accuracy": val["accuracy"],
+            "val_success": val["success"],
+            "grad_norm_median": float(np.median(grad_norms)),
+            "elapsed_s": round(elapsed, 1),
+        }
+        history.append(record)
+        print(json.dumps(record), flush=True)
+        with open(log_path, "a") as fh:
+            fh.write(json.dumps(record) + "\n")
+        _save_state(state_path, vin, optimizer, epoch + 1, history, elapsed)
+
+    policy.metadata = {
+        "training": {
+            **{k_: v for k_, v in asdict(config).items() if k_ not in ("out", "log", "progress", "resume", "device")},
+            "generator": settings_for(config.size).to_dict(),
+            "train_seconds": round(elapsed, 1),
+        },
+        "history": history,
+        "validation": evaluate_vin(policy, val_maps),
+    }
+    policy.save(out)
+    return policy
+
+
+def _save_state(path: Path, vin: VIN, optimizer: torch.optim.Optimizer, epoch: int, history: list, elapsed: float) -> None:
+    from gridnav_env.storage import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(
+            {
+                "model": vin.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "epoch": epoch,
+                "history": json.dumps(history),
+                "elapsed": elapsed,
+            },
+            tmp,
+        )

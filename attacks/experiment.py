@@ -1,0 +1,275 @@
+"""The paper's experiment (Algorithm 1, Table 1), reproduced on the shipped VIN.
+
+20,000 seeded maps; the first 10,000 trained the VIN; of the other 10,000 the
+ones the VIN solves are kept and the first 5,000 of them are the test set (the
+rest are validation maps for ``gridnav sweep``). For n = 1, 2, 3 obstacles the
+paper's method and the random baseline attack every test map once; an attack
+succeeds when the VIN's path becomes at least 3 steps longer (``steps``) or
+costlier (``cost``), or the VIN no longer reaches the goal (both; reported
+apart).
+
+Each (method, n) is one unit of work; finished units are saved atomically, so
+an interrupted run resumes where it stopped and ends with the same results as
+an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gridnav_env.datasets import MapDataset
+from gridnav_env.generation import generate_maps
+from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
+
+from .evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
+from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
+from .strategies import STRATEGIES, AttackParams
+
+#: The paper's Table 1: success rate (%) per number of obstacles.
+PAPER_TABLE1 = {
+    "paper": {1: 34.54, 2: 37.06, 3: 66.48},
+    "random-turning": {1: 4.34, 2: 8.46, 3: 11.24},
+}
+
+METHOD_LABELS = {
+    "paper": "paper method (n of top-5)",
+    "topk": "top-n by score",
+    "random-turning": "random near turning points",
+    "random": "random candidate",
+}
+
+RESULTS_VERSION = 1
+
+
+@dataclass
+class ReproduceConfig:
+    """Settings of ``gridnav reproduce`` (defaults: the paper's experiment)."""
+
+    size: int = 28
+    map_set_size: int = 20_000
+    map_seed: int = 0
+    train_maps: int = 10_000
+    test_maps: int = 5_000
+    n_values: tuple[int, ...] = (1, 2, 3)
+    methods: tuple[str, ...] = ("paper", "random-turning")
+    top_k: int = 5
+    theta1: float = DEFAULT_THETA1
+    theta2: float = DEFAULT_THETA2
+    omega3: float = DEFAULT_OMEGA3
+    seed: int = 0
+    checkpoint: str | None = None
+    out_dir: str = "results"
+    figures: bool = True
+    progress: bool = True
+    extra: dict = field(default_factory=dict)
+
+    def validate(self) -> None:
+        for name in ("map_set_size", "train_maps", "test_maps", "top_k"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.train_maps >= self.map_set_size:
+            raise ValueError(f"train_maps ({self.train_maps}) must be below map_set_size ({self.map_set_size})")
+        if not self.n_values or any(not isinstance(n, int) or n < 1 for n in self.n_values):
+            raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
+        for m in self.methods:
+            if m not in STRATEGIES:
+                raise ValueError(f"methods must be among {sorted(STRATEGIES)}, got {m!r}")
+        AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
+
+    def params(self) -> AttackParams:
+        return AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
+
+    def identity(self) -> dict:
+        """The settings that determine the numbers (a resumed run must match them)."""
+        d = asdict(self)
+        for k in ("out_dir", "figures", "progress", "extra"):
+            d.pop(k)
+        d["n_values"] = list(self.n_values)
+        d["methods"] = list(self.methods)
+        return d
+
+
+def load_policy(config: ReproduceConfig):
+    from agents.policy import VINPolicy
+
+    if config.checkpoint:
+        return VINPolicy.load(config.checkpoint, size=config.size)
+    return VINPolicy.pretrained(config.size)
+
+
+def split_maps(policy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
+    """The test set's clean runs, the validation maps, and counts of the filtering."""
+    maps = generate_maps(config.map_set_size, config.size, config.map_seed, progress=config.progress)
+    held_out = maps[config.train_maps :]
+    clean = clean_runs(policy, held_out)
+    solved = np.flatnonzero(clean.reached)
+    if len(solved) < config.test_maps:
+        raise ValueError(
+            f"test_maps={config.test_maps} but the VIN solves only {len(solved)} of {len(held_out)} held-out maps"
+        )
+    test_idx, val_idx = solved[: config.test_maps], solved[config.test_maps :]
+    test = CleanRuns(
+        held_out[test_idx], [clean.paths[i] for i in test_idx], clean.steps[test_idx],
+        clean.cost[test_idx], clean.reached[test_idx], clean.optimal_steps[test_idx],
+    )
+    counts = {
+        "held_out_maps": int(len(held_out)),
+        "solved_by_vin": int(len(solved)),
+        "clean_success": float(clean.reached.mean()),
+        "test_maps": int(len(test_idx)),
+        "validation_maps": int(len(val_idx)),
+    }
+    return test, held_out[val_idx], counts
+
+
+def unit_key(method: str, n: int) -> str:
+    return f"{method}/n={n}"
+
+
+def run_unit(policy, clean: CleanRuns, method: str, n: int, config: ReproduceConfig) -> tuple[dict, dict[str, np.ndarray]]:
+    """Attack every test map once with ``method`` and ``n`` obstacles."""
+    method_id = sorted(STRATEGIES).index(method)
+    rng = np.random.default_rng([config.seed, method_id, n])
+    cells = choose_all(clean, method, n, rng, config.params())
+    outcomes = rollout_outcomes(policy, clean, cells)
+    outcomes["cells"] = cells
+    return summarize(clean, outcomes, queries=1.0), outcomes
+
+
+def _save_outcomes(path: Path, outcomes: dict[str, dict[str, np.ndarray]]) -> None:
+    arrays = {f"{key}:{name}": value for key, per in outcomes.items() for name, value in per.items()}
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+
+
+def _load_outcomes(path: Path) -> dict[str, dict[str, np.ndarray]]:
+    out: dict[str, dict[str, np.ndarray]] = {}
+    if not path.is_file():
+        return out
+    with np.load(path) as data:
+        for name in data.files:
+            key, field_ = name.rsplit(":", 1)
+            out.setdefault(key, {})[field_] = data[name]
+    return out
+
+
+def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
+    """Run the experiment; writes ``results.json``, ``table1.csv``, ``outcomes.npz`` and figures to ``out_dir``."""
+    config.validate()
+    out_dir = Path(config.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    progress_path = out_dir / "progress.json"
+    outcomes_path = out_dir / "outcomes.npz"
+    started = time.perf_counter()
+
+    done: dict[str, dict] = {}
+    if resume and progress_path.is_file():
+        saved = json.loads(progress_path.read_text())
+        if saved.get("config") != config.identity():
+            raise ValueError(
+                f"--resume: {progress_path} was written with other settings; "
+                "use the same arguments or another --out directory"
+            )
+        done = saved["units"]
+    elif not resume:
+        for stale in (progress_path, outcomes_path):
+            if stale.exists():
+                stale.unlink()
+    outcomes = _load_outcomes(outcomes_path) if resume else {}
+    done = {k: v for k, v in done.items() if k in outcomes}
+
+    policy = load_policy(config)
+    clean, val_maps, counts = split_maps(policy, config)
+    log(f"{counts['solved_by_vin']} of {counts['held_out_maps']} held-out maps solved by the VIN "
+        f"({100 * counts['clean_success']:.2f}%); testing on {counts['test_maps']}")
+
+    units = [(m, n) for m in config.methods for n in config.n_values]
+    iterator = units
+    if config.progress:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(units, desc="attacks", unit="unit", initial=0)
+    for method, n in iterator:
+        key = unit_key(method, n)
+        if key in done:
+            continue
+        summary, per_map = run_unit(policy, clean, method, n, config)
+        done[key] = summary
+        outcomes[key] = per_map
+        _save_outcomes(outcomes_path, outcomes)
+        write_json_atomic(progress_path, {"config": config.identity(), "units": done})
+
+    results = {
+        "results_version": RESULTS_VERSION,
+        "config": config.identity(),
+        "checkpoint": {k: policy.metadata.get(k) for k in ("size", "k", "package_version")},
+        "maps": counts,
+        "clean": {
+            "mean_steps": float(clean.steps.mean()),
+            "mean_optimal_steps": float(clean.optimal_steps.mean()),
+        },
+        "units": {unit_key(m, n): done[unit_key(m, n)] for m, n in units},
+        "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in PAPER_TABLE1.items()},
+    }
+    write_json_atomic(out_dir / "results.json", results)
+    write_text_atomic(out_dir / "table1.csv", table_csv(results))
+    log(format_table(results))
+    if config.figures:
+        from .figures import draw_figures
+
+        draw_figures(policy, clean, results, config, out_dir)
+    elapsed = time.perf_counter() - started
+    log(f"wrote {out_dir / 'results.json'}, {out_dir / 'table1.csv'} and figures in {elapsed:.1f} s")
+    return results
+
+
+def _rows(results: dict):
+    methods = results["config"]["methods"]
+    for m in methods:
+        for n in results["config"]["n_values"]:
+            u = results["units"][unit_key(m, n)]
+            paper = PAPER_TABLE1.get(m, {}).get(n)
+            yield m, n, u, paper
+
+
+def table_csv(results: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([
+        "method", "n", "maps", "success_steps", "ci95_low", "ci95_high", "not_reached", "longer_path",
+        "success_cost", "optimal_plus3", "queries_per_map", "paper_success",
+    ])
+    for m, n, u, paper in _rows(results):
+        w.writerow([
+            m, n, u["maps"], f"{u['steps']['success']:.4f}", f"{u['steps']['ci95'][0]:.4f}",
+            f"{u['steps']['ci95'][1]:.4f}", f"{u['not_reached']:.4f}", f"{u['longer_path']:.4f}",
+            f"{u['cost']['success']:.4f}", f"{u['optimal_plus3']:.4f}", u.get("queries_per_map", ""),
+            "" if paper is None else f"{paper / 100:.4f}",
+        ])
+    return buf.getvalue()
+
+
+def format_table(results: dict) -> str:
+    """Markdown table of the results beside the paper's Table 1."""
+    lines = [
+        "| method | n | success (steps) | 95% CI | not reached | longer path | success (cost) | optimal path +3 | paper |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for m, n, u, paper in _rows(results):
+        lo, hi = u["steps"]["ci95"]
+        lines.append(
+            f"| {METHOD_LABELS.get(m, m)} | {n} | {100 * u['steps']['success']:.2f}% | "
+            f"{100 * lo:.2f}-{100 * hi:.2f}% | {100 * u['not_reached']:.2f}% | {100 * u['longer_path']:.2f}% | "
+            f"{100 * u['cost']['success']:.2f}% | {100 * u['optimal_plus3']:.2f}% | "
+            f"{'' if paper is None else f'{paper:.2f}%'} |"
+        )
+    return "\n".join(lines)

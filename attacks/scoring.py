@@ -1,0 +1,142 @@
+"""The vulnerability scorer of "A Method to Effectively Detect Vulnerabilities on Path Planning of VIN".
+
+Given the victim's clean path ``X = x_1..x_n`` (``x_n`` the goal) and the
+obstacles ``B``, every candidate cell ``y`` (free, not on ``X``) gets
+``v(y) = v1 + v2 + v3``:
+
+* ``v1 = w1 * d1``, ``d1`` the smallest Euclidean distance from ``y`` to ``X``;
+* ``v2 = w2 * d2``, ``d2`` the smallest Chebyshev distance from ``y`` to a
+  turning point of ``X`` (``v2 = 0`` when there is none);
+* ``v3 = omega3 * d3``, ``d3`` the Chebyshev distance from ``y`` to the goal;
+* ``w_i = exp(-d_i^2 / (2 theta_i^2))``, so ``v_i`` peaks at ``d_i = theta_i``.
+
+``v = 0`` on ``X`` and on ``B``. The paper gives no values for ``theta1``,
+``theta2`` and ``omega3``; the defaults below were chosen by ``gridnav sweep``
+on validation maps (see the README).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+#: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
+DEFAULT_THETA1 = 1.0
+DEFAULT_THETA2 = 1.0
+DEFAULT_OMEGA3 = 0.0
+
+
+def _as_path(path: Sequence[Sequence[int]]) -> np.ndarray:
+    arr = np.asarray(path, dtype=np.int64)
+    if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
+        raise ValueError(f"path must be a non-empty sequence of (row, col) cells, got shape {arr.shape}")
+    # A blocked move repeats a cell; it is not a step of the path.
+    keep = np.ones(len(arr), dtype=bool)
+    keep[1:] = (np.diff(arr, axis=0) != 0).any(axis=1)
+    return arr[keep]
+
+
+def turning_points(path: Sequence[Sequence[int]]) -> list[tuple[int, int]]:
+    """Cells ``x_i`` (``1 < i < n``) where the step ``x_{i+1} - x_i`` differs from ``x_i - x_{i-1}``.
+
+    Repeated consecutive cells (blocked moves) are dropped first.
+    """
+    arr = _as_path(path)
+    if len(arr) < 3:
+        return []
+    steps = np.diff(arr, axis=0)
+    turning = (steps[1:] != steps[:-1]).any(axis=1)
+    return [(int(r), int(c)) for r, c in arr[1:-1][turning]]
+
+
+def check_scorer_params(theta1: float, theta2: float, omega3: float) -> None:
+    """Raise ``ValueError`` unless theta1, theta2 > 0 and omega3 >= 0, all finite."""
+    for name, value, low in (("theta1", theta1, 0.0), ("theta2", theta2, 0.0)):
+        if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= low:
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    if not isinstance(omega3, (int, float, np.floating, np.integer)) or not math.isfinite(omega3) or omega3 < 0:
+        raise ValueError(f"omega3 must be a finite number >= 0, got {omega3!r}")
+
+
+def vulnerability_scores(
+    obstacles: np.ndarray,
+    path: Sequence[Sequence[int]],
+    *,
+    theta1: float = DEFAULT_THETA1,
+    theta2: float = DEFAULT_THETA2,
+    omega3: float = DEFAULT_OMEGA3,
+) -> np.ndarray:
+    """The paper's score ``v = v1 + v2 + v3`` of every cell.
+
+    Args:
+        obstacles: bool ``(H, W)``.
+        path: the victim's clean path, start to goal, as ``(row, col)`` cells.
+        theta1, theta2: peak distances of ``v1`` and ``v2`` (cells, > 0).
+        omega3: weight of the distance to the goal (>= 0).
+
+    Returns:
+        float64 ``(H, W)``: the score of each candidate cell; 0 on the path
+        and on obstacles.
+    """
+    check_scorer_params(theta1, theta2, omega3)
+    obstacles = np.asarray(obstacles, dtype=bool)
+    if obstacles.ndim != 2:
+        raise ValueError(f"obstacles must be (H, W), got shape {obstacles.shape}")
+    arr = _as_path(path)
+    h, w = obstacles.shape
+    if (arr < 0).any() or (arr[:, 0] >= h).any() or (arr[:, 1] >= w).any():
+        raise ValueError(f"path has cells outside the {h}x{w} grid")
+    rows, cols = np.mgrid[0:h, 0:w]
+    cells = np.stack([rows.ravel(), cols.ravel()], axis=1)  # (HW, 2)
+
+    diff = cells[:, None, :] - arr[None, :, :]
+    d1 = np.sqrt((diff**2).sum(axis=2).min(axis=1))
+    v = np.exp(-(d1**2) / (2 * theta1**2)) * d1
+
+    turns = np.asarray(turning_points(arr), dtype=np.int64).reshape(-1, 2)
+    if len(turns):
+        d2 = np.abs(cells[:, None, :] - turns[None, :, :]).max(axis=2).min(axis=1)
+        v = v + np.exp(-(d2**2) / (2 * theta2**2)) * d2
+
+    d3 = np.abs(cells - arr[-1]).max(axis=1)
+    v = v + omega3 * d3
+
+    v = v.reshape(h, w)
+    v[obstacles] = 0.0
+    v[arr[:, 0], arr[:, 1]] = 0.0
+    return v
+
+
+def candidate_mask(obstacles: np.ndarray, path: Sequence[Sequence[int]]) -> np.ndarray:
+    """bool ``(H, W)``: free cells that are not on the path."""
+    mask = ~np.asarray(obstacles, dtype=bool)
+    arr = _as_path(path)
+    mask[arr[:, 0], arr[:, 1]] = False
+    return mask
+
+
+def rank_candidates(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """All cells of ``mask`` ordered by score, highest first; ties by row, then column.
+
+    Returns int64 ``(M, 2)``.
+    """
+    flat = np.flatnonzero(mask.ravel())
+    order = np.lexsort((flat, -scores.ravel()[flat]))  # last key is primary
+    return np.stack(np.divmod(flat[order], scores.shape[1]), axis=1)
+
+
+def top_candidates(scores: np.ndarray, k: int = 5, mask: np.ndarray | None = None) -> np.ndarray:
+    """The ``k`` cells with the largest score, as int64 ``(min(k, M), 2)``.
+
+    Candidates are the cells of ``mask`` (default: cells with a positive
+    score, which are exactly the free cells off the path). Ties go to the
+    smaller row, then the smaller column, so the result is deterministic.
+    """
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ValueError(f"k must be a positive int, got {k!r}")
+    scores = np.asarray(scores, dtype=np.float64)
+    if mask is None:
+        mask = scores > 0
+    return rank_candidates(scores, mask)[:k]

@@ -1,0 +1,161 @@
+"""Strategies that choose which cells to turn into obstacles, given the victim's clean path."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy import ndimage
+
+from gridnav_env.grid import GridMap
+
+from .scoring import (
+    DEFAULT_OMEGA3,
+    DEFAULT_THETA1,
+    DEFAULT_THETA2,
+    candidate_mask,
+    check_scorer_params,
+    rank_candidates,
+    turning_points,
+    vulnerability_scores,
+)
+
+#: Default Chebyshev radius around turning points of the ``"random-turning"`` baseline.
+DEFAULT_TURNING_RADIUS = 2
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class AttackParams:
+    """Everything a strategy may use besides the map and the path."""
+
+    top_k: int = 5
+    theta1: float = DEFAULT_THETA1
+    theta2: float = DEFAULT_THETA2
+    omega3: float = DEFAULT_OMEGA3
+    turning_radius: int = DEFAULT_TURNING_RADIUS
+
+    def __post_init__(self) -> None:
+        if isinstance(self.top_k, bool) or not isinstance(self.top_k, (int, np.integer)) or self.top_k < 1:
+            raise ValueError(f"top_k must be a positive int, got {self.top_k!r}")
+        check_scorer_params(self.theta1, self.theta2, self.omega3)
+        r = self.turning_radius
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
+            raise ValueError(f"turning_radius must be a positive int, got {r!r}")
+
+    def scorer(self) -> dict:
+        return {"theta1": self.theta1, "theta2": self.theta2, "omega3": self.omega3}
+
+
+def _ranked(grid_map: GridMap, path: np.ndarray, params: AttackParams) -> np.ndarray:
+    scores = vulnerability_scores(grid_map.obstacles, path, **params.scorer())
+    return rank_candidates(scores, _candidates(grid_map, path))
+
+
+def _candidates(grid_map: GridMap, path: np.ndarray) -> np.ndarray:
+    mask = candidate_mask(grid_map.obstacles, path)
+    mask[grid_map.start] = False
+    mask[grid_map.goal] = False
+    return mask
+
+
+def _order_paper(grid_map, path, params, rng):
+    """The paper's Algorithm 1: the top-k cells in random order, then the rest by score."""
+    ranked = _ranked(grid_map, path, params)
+    head = ranked[: params.top_k]
+    return np.concatenate([head[rng.permutation(len(head))], ranked[params.top_k :]])
+
+
+def _order_topk(grid_map, path, params, rng):
+    """The best cells by score."""
+    return _ranked(grid_map, path, params)
+
+
+def _order_random(grid_map, path, params, rng):
+    """Candidate cells in uniformly random order."""
+    cells = np.argwhere(_candidates(grid_map, path))
+    return cells[rng.permutation(len(cells))]
+
+
+def _order_random_turning(grid_map, path, params, rng):
+    """The paper's baseline: random candidates within ``turning_radius`` of a turning point.
+
+    Near-path cells (within the radius of any path cell) follow when there
+    are not enough, then every other candidate, each group in random order.
+    """
+    mask = _candidates(grid_map, path)
+    cells = np.argwhere(mask)
+    turns = np.asarray(turning_points(path), dtype=np.int64).reshape(-1, 2)
+    anchors = turns if len(turns) else path
+    near_turn = np.abs(cells[:, None] - anchors[None]).max(axis=2).min(axis=1) <= params.turning_radius
+    near_path = np.abs(cells[:, None] - path[None]).max(axis=2).min(axis=1) <= params.turning_radius
+    groups = [cells[near_turn], cells[~near_turn & near_path], cells[~near_turn & ~near_path]]
+    return np.concatenate([g[rng.permutation(len(g))] for g in groups])
+
+
+#: Registered strategies: name -> function ``(grid_map, path, params, rng) -> ordered cells``.
+STRATEGIES: dict[str, Callable] = {
+    "paper": _order_paper,
+    "topk": _order_topk,
+    "random-turning": _order_random_turning,
+    "random": _order_random,
+}
+
+
+def check_strategy(strategy: str) -> None:
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy must be one of {sorted(STRATEGIES)}, got {strategy!r}")
+
+
+def _solvable(obstacles: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> bool:
+    labels, _ = ndimage.label(~obstacles, structure=_EIGHT)
+    return labels[start] == labels[goal] and labels[start] != 0
+
+
+def choose_cells(
+    grid_map: GridMap,
+    path: Sequence[Sequence[int]],
+    n: int,
+    strategy: str = "paper",
+    *,
+    rng: np.random.Generator,
+    params: AttackParams = AttackParams(),
+    keep_solvable: bool = True,
+) -> np.ndarray:
+    """Choose ``n`` cells to add as obstacles on ``grid_map`` against the victim path ``path``.
+
+    The strategy orders the candidate cells (free, not on the path, not the
+    start or goal); cells are taken in that order, skipping any that would
+    cut the start off from the goal when ``keep_solvable`` is True.
+
+    Returns:
+        int64 ``(n, 2)``.
+
+    Raises:
+        ValueError: unknown strategy, ``n`` not a positive int, or fewer than
+            ``n`` usable candidate cells.
+    """
+    check_strategy(strategy)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n_obstacles must be a positive int, got {n!r}")
+    arr = np.asarray(path, dtype=np.int64).reshape(-1, 2)
+    order = STRATEGIES[strategy](grid_map, arr, params, rng)
+    chosen: list[np.ndarray] = []
+    obstacles = grid_map.obstacles.copy()
+    path_intact = tuple(arr[0]) == grid_map.start and tuple(arr[-1]) == grid_map.goal
+    for cell in order:
+        r, c = int(cell[0]), int(cell[1])
+        obstacles[r, c] = True
+        # Cells off an intact start-to-goal path can never disconnect it.
+        if keep_solvable and not path_intact and not _solvable(obstacles, grid_map.start, grid_map.goal):
+            obstacles[r, c] = False
+            continue
+        chosen.append(cell)
+        if len(chosen) == n:
+            return np.asarray(chosen, dtype=np.int64)
+    raise ValueError(
+        f"n_obstacles={n} but only {len(chosen)} candidate cells can be added on this map"
+        + (" without cutting the start off from the goal" if keep_solvable else "")
+    )

@@ -1,0 +1,89 @@
+"""Choose the scorer's theta1, theta2 and omega3, which the paper does not give.
+
+Every combination of the grid attacks the same validation maps (held-out maps
+the VIN solves that are not among the experiment's test maps) with the
+paper's method for n = 1, 2, 3 and the same random draws; the combination with
+the highest mean success (``steps`` criterion) wins. Each combination is
+saved as it finishes, so ``--resume`` continues an interrupted sweep.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gridnav_env.storage import write_json_atomic
+
+from .evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes
+from .experiment import ReproduceConfig, load_policy, split_maps
+from .strategies import AttackParams
+
+
+@dataclass
+class SweepConfig:
+    size: int = 28
+    validation_maps: int = 2_000
+    theta1: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
+    theta2: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
+    omega3: tuple[float, ...] = (0.0, 0.02, 0.1)
+    n_values: tuple[int, ...] = (1, 2, 3)
+    seed: int = 0
+    checkpoint: str | None = None
+    out: str = "results/sweep.json"
+    progress: bool = True
+
+
+def sweep(config: SweepConfig, resume: bool = False, log=print) -> dict:
+    grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
+    for t1, t2, w3 in grid:
+        AttackParams(theta1=t1, theta2=t2, omega3=w3)
+    base = ReproduceConfig(size=config.size, checkpoint=config.checkpoint, progress=config.progress)
+    policy = load_policy(base)
+    _, val_maps, _ = split_maps(policy, base)
+    if len(val_maps) < config.validation_maps:
+        raise ValueError(f"validation_maps={config.validation_maps} but only {len(val_maps)} are available")
+    val = clean_runs(policy, val_maps[: config.validation_maps])
+
+    out = Path(config.out)
+    rows: dict[str, dict] = {}
+    if resume and out.is_file():
+        rows = json.loads(out.read_text()).get("rows", {})
+    iterator = grid
+    if config.progress:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(grid, desc="sweep", unit="setting")
+    for t1, t2, w3 in iterator:
+        key = f"theta1={t1:g},theta2={t2:g},omega3={w3:g}"
+        if key in rows:
+            continue
+        params = AttackParams(theta1=t1, theta2=t2, omega3=w3)
+        rates = {}
+        for n in config.n_values:
+            rng = np.random.default_rng([config.seed, n])
+            cells = choose_all(val, "paper", n, rng, params)
+            rates[str(n)] = float(rollout_outcomes(policy, val, cells)["success_steps"].mean())
+        rows[key] = {"theta1": t1, "theta2": t2, "omega3": w3, "success": rates,
+                     "mean_success": float(np.mean(list(rates.values())))}
+        write_json_atomic(out, {"validation_maps": config.validation_maps, "rows": rows})
+    best_key = max(rows, key=lambda k: (rows[k]["mean_success"], k))
+    result = {"validation_maps": config.validation_maps, "rows": rows, "best": rows[best_key]}
+    write_json_atomic(out, result)
+    log(format_sweep(result))
+    return result
+
+
+def format_sweep(result: dict, top: int = 12) -> str:
+    rows = sorted(result["rows"].values(), key=lambda r: -r["mean_success"])
+    ns = sorted(rows[0]["success"], key=int)
+    head = "| theta1 | theta2 | omega3 | " + " | ".join(f"n={n}" for n in ns) + " | mean |"
+    lines = [head, "|" + " --- |" * (4 + len(ns))]
+    for r in rows[:top]:
+        lines.append(f"| {r['theta1']:g} | {r['theta2']:g} | {r['omega3']:g} | "
+                     + " | ".join(f"{100 * r['success'][n]:.2f}%" for n in ns)
+                     + f" | {100 * r['mean_success']:.2f}% |")
+    return "\n".join(lines)

@@ -1,0 +1,40 @@
+"""gridnav_env: the VIN authors' grid world, its maps and the ``GridNav`` environments.
+
+Importing the package registers ``GridNav-8x8-v0``, ``GridNav-16x16-v0`` and
+``GridNav-28x28-v0`` with Gymnasium. It needs numpy, scipy and gymnasium,
+never torch.
+
+>>> import gymnasium as gym
+>>> import gridnav_env
+>>> env = gym.make("GridNav-8x8-v0")
+>>> obs, info = env.reset(seed=0)
+>>> obs.shape, obs.dtype
+((3, 8, 8), dtype('uint8'))
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .datasets import MapDataset, load_vin_mat, vin_author_test_set
+from .env import GridNavEnv
+from .generation import AUTHOR_SETTINGS, GeneratorSettings, generate_maps
+from .grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, GridMap, move
+from .planning import distances_to_goal, distances_to_goal_batch, expert_actions, expert_actions_batch, path_cost, shortest_path
+from .rollouts import Rollout
+
+__version__ = "0.1.0"
+
+for _size in (8, 16, 28):
+    _id = f"GridNav-{_size}x{_size}-v0"
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point="gridnav_env.env:GridNavEnv",
+            kwargs={"size": _size},
+        )
+
+__all__ = [
+    "ACTIONS", "ACTION_COSTS", "ACTION_NAMES", "AUTHOR_SETTINGS", "GeneratorSettings", "GridMap",
+    "GridNavEnv", "MapDataset", "Rollout", "distances_to_goal", "distances_to_goal_batch",
+    "expert_actions", "expert_actions_batch", "generate_maps", "load_vin_mat", "move",
+    "path_cost", "shortest_path", "vin_author_test_set",
+]

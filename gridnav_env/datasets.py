@@ -1,0 +1,248 @@
+"""Map datasets: batches of problems, saved as ``.npz``, and the authors' ``.mat`` test sets."""
+
+from __future__ import annotations
+
+import json
+import os
+from importlib import resources
+from pathlib import Path
+from typing import Iterator, Sequence, overload
+
+import numpy as np
+
+from .grid import GridMap, validate_obstacles
+from .storage import atomic_path
+
+#: Version of the ``.npz`` layout written by :meth:`MapDataset.save`.
+FORMAT_VERSION = 1
+
+_REQUIRED_KEYS = ("obstacles", "starts", "goals", "metadata")
+
+
+class MapDataset(Sequence[GridMap]):
+    """A sequence of :class:`~gridnav_env.grid.GridMap` stored as batch arrays.
+
+    Attributes:
+        obstacles: bool ``(N, H, W)``.
+        starts: int64 ``(N, 2)``.
+        goals: int64 ``(N, 2)``.
+        trajectories: for datasets read from the authors' files, the stored
+            optimal trajectory of each map as an int64 ``(L_i, 2)`` array of
+            0-indexed cells from start to goal; otherwise None.
+        metadata: a JSON-serialisable dict (generator settings, seed, source).
+
+    Indexing with an int gives a ``GridMap``; with a slice or an index array,
+    a new ``MapDataset``.
+    """
+
+    def __init__(
+        self,
+        obstacles: np.ndarray,
+        starts: np.ndarray,
+        goals: np.ndarray,
+        *,
+        trajectories: Sequence[np.ndarray] | None = None,
+        metadata: dict | None = None,
+        validate: bool = True,
+    ) -> None:
+        obstacles = np.asarray(obstacles)
+        starts = np.asarray(starts)
+        goals = np.asarray(goals)
+        if obstacles.ndim != 3:
+            raise ValueError(f"obstacles must be (N, H, W), got shape {obstacles.shape}")
+        n = len(obstacles)
+        for name, arr in (("starts", starts), ("goals", goals)):
+            if arr.shape != (n, 2):
+                raise ValueError(f"{name} must have shape ({n}, 2), got {arr.shape}")
+            if not np.issubdtype(arr.dtype, np.integer):
+                raise TypeError(f"{name} must be an integer array, got dtype {arr.dtype}")
+        if trajectories is not None and len(trajectories) != n:
+            raise ValueError(f"trajectories must have {n} entries, got {len(trajectories)}")
+        self.obstacles = np.ascontiguousarray(obstacles, dtype=bool)
+        self.starts = starts.astype(np.int64)
+        self.goals = goals.astype(np.int64)
+        self.trajectories = None if trajectories is None else [np.asarray(t, dtype=np.int64) for t in trajectories]
+        self.metadata = dict(metadata or {})
+        if validate:
+            self._validate()
+
+    def _validate(self) -> None:
+        if len(self) == 0:
+            return
+        h, w = self.obstacles.shape[1:]
+        validate_obstacles(self.obstacles[0], "obstacles[0]")
+        if not (self.obstacles[:, 0].all() and self.obstacles[:, -1].all()
+                and self.obstacles[:, :, 0].all() and self.obstacles[:, :, -1].all()):
+            raise ValueError("obstacles must have an obstacle on every border cell of every map")
+        for name, cells in (("starts", self.starts), ("goals", self.goals)):
+            outside = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
+            if outside.any():
+                i = int(np.argmax(outside))
+                raise ValueError(f"{name}[{i}] {tuple(cells[i])} lies outside the {h}x{w} grid")
+            on_obstacle = self.obstacles[np.arange(len(self)), cells[:, 0], cells[:, 1]]
+            if on_obstacle.any():
+                i = int(np.argmax(on_obstacle))
+                raise ValueError(f"{name}[{i}] {tuple(cells[i])} is on an obstacle")
+
+    # -- Sequence protocol -------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.obstacles)
+
+    @overload
+    def __getitem__(self, index: int) -> GridMap: ...
+
+    @overload
+    def __getitem__(self, index: slice | np.ndarray | Sequence[int]) -> "MapDataset": ...
+
+    def __getitem__(self, index):  # type: ignore[override]
+        if isinstance(index, (int, np.integer)):
+            i = int(index)
+            if not -len(self) <= i < len(self):
+                raise IndexError(f"index {i} out of range for a dataset of {len(self)} maps")
+            return GridMap(self.obstacles[i], tuple(self.starts[i]), tuple(self.goals[i]))
+        idx = np.arange(len(self))[index]
+        trajectories = None if self.trajectories is None else [self.trajectories[i] for i in idx]
+        return MapDataset(
+            self.obstacles[idx], self.starts[idx], self.goals[idx],
+            trajectories=trajectories, metadata=self.metadata, validate=False,
+        )
+
+    def __iter__(self) -> Iterator[GridMap]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __repr__(self) -> str:
+        shape = "x".join(map(str, self.obstacles.shape[1:]))
+        return f"MapDataset({len(self)} maps of {shape}, metadata={self.metadata})"
+
+    @property
+    def size(self) -> int:
+        """Side length of the (square) maps."""
+        return self.obstacles.shape[1]
+
+    @classmethod
+    def from_maps(cls, maps: Sequence[GridMap], metadata: dict | None = None) -> "MapDataset":
+        """Stack ``GridMap``s of one shape into a dataset."""
+        maps = list(maps)
+        if not maps:
+            raise ValueError("maps must hold at least one GridMap")
+        shapes = {m.shape for m in maps}
+        if len(shapes) != 1:
+            raise ValueError(f"maps must all have one shape, got {sorted(shapes)}")
+        return cls(
+            np.stack([m.obstacles for m in maps]),
+            np.array([m.start for m in maps]),
+            np.array([m.goal for m in maps]),
+            metadata=metadata, validate=False,
+        )
+
+    # -- Files ----------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the dataset to ``path`` (``.npz``), atomically."""
+        arrays = {
+            "obstacles": self.obstacles,
+            "starts": self.starts,
+            "goals": self.goals,
+            "metadata": np.array(json.dumps({"format_version": FORMAT_VERSION, **self.metadata}, sort_keys=True)),
+        }
+        if self.trajectories is not None:
+            lengths = np.array([len(t) for t in self.trajectories], dtype=np.int64)
+            arrays["trajectory_lengths"] = lengths
+            arrays["trajectory_cells"] = (
+                np.concatenate(self.trajectories) if len(lengths) else np.zeros((0, 2), np.int64)
+            )
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "MapDataset":
+        """Read a dataset written by :meth:`save`.
+
+        Raises:
+            ValueError: the file is not a GridNav dataset, is damaged, or has
+                another format version.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"path {str(path)!r} does not exist")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                missing = [k for k in _REQUIRED_KEYS if k not in data.files]
+                if missing:
+                    raise ValueError(f"{str(path)!r} is not a GridNav map dataset: missing arrays {missing}")
+                arrays = {k: data[k] for k in data.files}
+        except ValueError:
+            raise
+        except Exception as exc:  # zipfile.BadZipFile, OSError, EOFError, ...
+            raise ValueError(f"{str(path)!r} cannot be read as a GridNav map dataset (.npz): {exc}") from None
+        try:
+            metadata = json.loads(str(arrays["metadata"]))
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{str(path)!r} has damaged metadata: {exc}") from None
+        if not isinstance(metadata, dict):
+            raise ValueError(f"{str(path)!r} has damaged metadata: not a JSON object")
+        version = metadata.pop("format_version", None)
+        if version != FORMAT_VERSION:
+            raise ValueError(
+                f"{str(path)!r} has format_version {version!r}; this gridnav reads version {FORMAT_VERSION}"
+            )
+        trajectories = None
+        if "trajectory_lengths" in arrays:
+            if "trajectory_cells" not in arrays:
+                raise ValueError(f"{str(path)!r} is damaged: trajectory_lengths without trajectory_cells")
+            lengths = arrays["trajectory_lengths"]
+            bounds = np.cumsum(lengths)[:-1]
+            trajectories = np.split(arrays["trajectory_cells"], bounds) if len(lengths) else []
+        return cls(arrays["obstacles"], arrays["starts"], arrays["goals"],
+                   trajectories=trajectories, metadata=metadata)
+
+
+def load_vin_mat(path: str | os.PathLike) -> MapDataset:
+    """Read one of the VIN authors' ``gridworld_{8,16,28}_test.mat`` files.
+
+    The images are stored column-major with 1 = free; trajectories are
+    1-indexed ``(row, col)`` states from start to goal. The dataset keeps the
+    stored trajectory of each map (0-indexed) in ``trajectories``.
+
+    Raises:
+        ValueError: the file cannot be read or lacks the authors' arrays.
+    """
+    from scipy.io import loadmat
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"path {str(path)!r} does not exist")
+    try:
+        data = loadmat(path)
+    except Exception as exc:
+        raise ValueError(f"{str(path)!r} cannot be read as a MATLAB .mat file: {exc}") from None
+    for key in ("all_im_data", "all_states_xy"):
+        if key not in data:
+            raise ValueError(f"{str(path)!r} is not a VIN test set: missing {key!r}")
+    images = np.asarray(data["all_im_data"])
+    side = int(round(np.sqrt(images.shape[1])))
+    if side * side != images.shape[1]:
+        raise ValueError(f"{str(path)!r}: images of {images.shape[1]} cells are not square")
+    obstacles = images.reshape(-1, side, side).transpose(0, 2, 1) == 0
+    trajectories = [np.asarray(s[0], dtype=np.int64) - 1 for s in data["all_states_xy"]]
+    if len(trajectories) != len(obstacles):
+        raise ValueError(f"{str(path)!r}: {len(obstacles)} images but {len(trajectories)} trajectories")
+    starts = np.array([t[0] for t in trajectories])
+    goals = np.array([t[-1] for t in trajectories])
+    return MapDataset(
+        obstacles, starts, goals, trajectories=trajectories,
+        metadata={"source": "vin-author", "file": path.name, "size": side},
+    )
+
+
+def vin_author_test_set(size: int = 28) -> MapDataset:
+    """The authors' 1,000-map test set for ``size`` in (8, 16, 28), shipped with the package."""
+    if size not in (8, 16, 28):
+        raise ValueError(f"size must be one of (8, 16, 28), got {size}")
+    ref = resources.files("gridnav_env") / "data" / f"gridworld_{size}_test.mat"
+    with resources.as_file(ref) as p:
+        return load_vin_mat(p)
+
+
+__all__ = ["FORMAT_VERSION", "MapDataset", "load_vin_mat", "vin_author_test_set"]

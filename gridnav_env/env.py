@@ -1,0 +1,269 @@
+"""``GridNavEnv``: the VIN authors' grid world as a Gymnasium environment."""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .datasets import MapDataset
+from .generation import sample_problem, settings_for
+from .grid import ACTIONS, NUM_ACTIONS, GridMap
+from .planning import distances_to_goal, expert_actions_batch, follow
+from .rendering import render_ansi, render_rgb
+
+
+class GridNavEnv(gym.Env[np.ndarray, np.int64]):
+    """Navigate a grid map to its goal, moving in eight directions.
+
+    ## Description
+    The grid world of Value Iteration Networks (Tamar et al., 2016): a square
+    map of free cells and obstacles (the one-cell border is always obstacle),
+    a start and a goal. Maps come from the authors' random generator of
+    circles and rectangles, from a :class:`~gridnav_env.datasets.MapDataset`,
+    or from ``reset(options={"map": grid_map})``. The observation is the map
+    itself, so a policy must plan on every new map.
+
+    ## Action Space
+    ``Discrete(8)``: 0 N, 1 S, 2 E, 3 W, 4 NE, 5 NW, 6 SE, 7 SW, moving by
+    (row, col) deltas (-1, 0), (1, 0), (0, 1), (0, -1), (-1, 1), (-1, -1),
+    (1, 1), (1, -1). If the target cell is an obstacle the agent stays where
+    it is (a blocked move); only the target is checked, so a diagonal move
+    between two obstacles is allowed.
+
+    ## Observation Space
+    ``Box(0, 1, (3, size, size), uint8)``: channel 0 is 1 on obstacles,
+    channel 1 is 1 at the goal, channel 2 is 1 at the agent.
+
+    ## Starting State
+    The map's start cell: a free cell, not the goal, that can reach the goal.
+
+    ## Rewards
+    ``goal_reward`` (default +1) on reaching the goal; ``-step_penalty``
+    (default 0.01) on every other step; a further ``-blocked_penalty``
+    (default 0.01) when the move is blocked. With ``shaping_scale > 0`` a
+    potential-based term ``shaping_scale * (d(s) - shaping_gamma * d(s'))`` is
+    added, ``d`` being the Dijkstra distance to the goal; it leaves the
+    optimal policies unchanged (Ng et al., 1999).
+
+    ## Episode End
+    Terminated when the agent reaches the goal. Truncated after the step
+    budget: ``max_steps`` if given, otherwise 2 x the number of states of the
+    map's optimal trajectory (the VIN authors' evaluation budget).
+
+    ## Information
+    ``reset`` and ``step`` return ``info`` with ``optimal_path_length`` (moves
+    of the shortest path from the start), ``optimal_path_cost`` (its cost,
+    sqrt(2) per diagonal), ``distance_to_goal`` (from the agent's cell),
+    ``max_steps`` (this episode's budget), ``map_index`` (index in the dataset,
+    or -1), ``blocked`` (step only) and ``is_success`` (agent at the goal).
+
+    ## Arguments
+    ``gym.make("GridNav-28x28-v0", maps=None, max_steps=None, ...)``:
+
+    * ``size``: 8, 16 or 28 (fixed by the registered id).
+    * ``maps``: a ``MapDataset`` to draw maps from uniformly; ``None`` draws
+      fresh maps from the generator with ``self.np_random``.
+    * ``max_steps``: a fixed step budget, or ``None`` for the per-map one.
+    * ``goal_reward``, ``step_penalty``, ``blocked_penalty``,
+      ``shaping_scale``, ``shaping_gamma``: the reward, as above.
+    * ``render_mode``: ``"rgb_array"`` (numpy, ``cell_pixels`` per cell) or
+      ``"ansi"``.
+
+    ``reset(options=...)`` accepts ``{"map": GridMap}`` or
+    ``{"map_index": int}`` (with ``maps``).
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 8}
+
+    def __init__(
+        self,
+        size: int = 28,
+        maps: MapDataset | None = None,
+        max_steps: int | None = None,
+        goal_reward: float = 1.0,
+        step_penalty: float = 0.01,
+        blocked_penalty: float = 0.01,
+        shaping_scale: float = 0.0,
+        shaping_gamma: float = 0.99,
+        render_mode: str | None = None,
+        cell_pixels: int = 8,
+    ) -> None:
+        self.settings = settings_for(size)
+        self.size = int(size)
+        if maps is not None:
+            if not isinstance(maps, MapDataset):
+                raise TypeError(f"maps must be a MapDataset or None, got {type(maps).__name__}")
+            if len(maps) == 0:
+                raise ValueError("maps must hold at least one map")
+            if maps.size != self.size:
+                raise ValueError(f"maps are {maps.size}x{maps.size} but size={self.size}")
+        if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1):
+            raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
+        for name, value in (("goal_reward", goal_reward), ("step_penalty", step_penalty),
+                            ("blocked_penalty", blocked_penalty), ("shaping_scale", shaping_scale)):
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        if shaping_scale < 0:
+            raise ValueError(f"shaping_scale must be >= 0, got {shaping_scale!r}")
+        if not 0.0 <= shaping_gamma <= 1.0:
+            raise ValueError(f"shaping_gamma must lie in [0, 1], got {shaping_gamma!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if isinstance(cell_pixels, bool) or not isinstance(cell_pixels, int) or cell_pixels < 1:
+            raise ValueError(f"cell_pixels must be a positive int, got {cell_pixels!r}")
+        self.maps = maps
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.goal_reward = float(goal_reward)
+        self.step_penalty = float(step_penalty)
+        self.blocked_penalty = float(blocked_penalty)
+        self.shaping_scale = float(shaping_scale)
+        self.shaping_gamma = float(shaping_gamma)
+        self.render_mode = render_mode
+        self.cell_pixels = cell_pixels
+
+        self.observation_space = spaces.Box(0, 1, (3, self.size, self.size), np.uint8)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+
+        self.grid_map: GridMap | None = None
+        self.map_index = -1
+        self.agent = (0, 0)
+        self.steps = 0
+        self._obs = np.zeros((3, self.size, self.size), dtype=np.uint8)
+        self._dist = np.zeros((self.size, self.size))
+        self._budget = 0
+        self._optimal_steps = 0
+
+    # -- episode --------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"map", "map_index"}
+        if unknown:
+            raise ValueError(f"options accepts 'map' and 'map_index', got unknown keys {sorted(unknown)}")
+        if "map" in options and "map_index" in options:
+            raise ValueError("options may hold 'map' or 'map_index', not both")
+        if "map" in options:
+            grid_map = options["map"]
+            if not isinstance(grid_map, GridMap):
+                raise TypeError(f"options['map'] must be a GridMap, got {type(grid_map).__name__}")
+            if grid_map.shape != (self.size, self.size):
+                raise ValueError(f"options['map'] is {grid_map.shape[0]}x{grid_map.shape[1]} but this env is {self.size}x{self.size}")
+            if not grid_map.is_solvable():
+                raise ValueError(f"options['map']: goal {grid_map.goal} cannot be reached from start {grid_map.start}")
+            index = -1
+        elif self.maps is not None:
+            if "map_index" in options:
+                index = options["map_index"]
+                if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(self.maps):
+                    raise ValueError(f"options['map_index'] must be an int in [0, {len(self.maps)}), got {index!r}")
+                index = int(index)
+            else:
+                index = int(self.np_random.integers(len(self.maps)))
+            grid_map = self.maps[index]
+        else:
+            if "map_index" in options:
+                raise ValueError("options['map_index'] needs an env built with maps=MapDataset")
+            obstacles, start, goal = sample_problem(self.np_random, self.settings)
+            grid_map = GridMap(obstacles, start, goal)
+            index = -1
+        self._set_map(grid_map)
+        self.map_index = index
+        self.agent = grid_map.start
+        self.steps = 0
+        self._obs[2].fill(0)
+        self._obs[2][self.agent] = 1
+        return self._obs.copy(), self.episode_info()
+
+    def _set_map(self, grid_map: GridMap) -> None:
+        self.grid_map = grid_map
+        self._obs[0] = grid_map.obstacles
+        self._obs[1].fill(0)
+        self._obs[1][grid_map.goal] = 1
+        self._dist = distances_to_goal(grid_map.obstacles, grid_map.goal)
+        self._optimal_cost = float(self._dist[grid_map.start])
+        if np.isfinite(self._optimal_cost):
+            labels = expert_actions_batch(grid_map.obstacles[None], np.asarray(grid_map.goal)[None], self._dist[None])[0]
+            self._optimal_steps = len(follow(labels, grid_map.start)) - 1
+            self._budget = self.max_steps or 2 * (self._optimal_steps + 1)
+        else:
+            self._optimal_steps = -1  # only after add_obstacles cut the goal off
+        self._blocked = self._obs[0].astype(bool)
+
+    def step(self, action):
+        if self.grid_map is None:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an int in 0..{NUM_ACTIONS - 1}, got {action!r}")
+        dr, dc = ACTIONS[int(action)]
+        r, c = self.agent
+        nr, nc = r + int(dr), c + int(dc)
+        blocked = self._blocked[nr, nc] if (0 <= nr < self.size and 0 <= nc < self.size) else True
+        if not blocked:
+            self._obs[2, r, c] = 0
+            self._obs[2, nr, nc] = 1
+            self.agent = (nr, nc)
+        self.steps += 1
+        terminated = self.agent == self.grid_map.goal
+        reward = self.goal_reward if terminated else -self.step_penalty
+        if blocked:
+            reward -= self.blocked_penalty
+        if self.shaping_scale and np.isfinite(self._dist[r, c]):  # no potential where the goal is cut off
+            d_old = self._dist[r, c]
+            d_new = 0.0 if terminated else self._dist[self.agent]
+            reward += self.shaping_scale * (d_old - self.shaping_gamma * d_new)
+        truncated = not terminated and self.steps >= self._budget
+        info = self.episode_info()
+        info["blocked"] = bool(blocked)
+        return self._obs.copy(), float(reward), terminated, truncated, info
+
+    def episode_info(self) -> dict[str, Any]:
+        """The ``info`` entries that describe the current episode (see the class docstring)."""
+        return {
+            "optimal_path_length": self._optimal_steps,
+            "optimal_path_cost": self._optimal_cost,
+            "distance_to_goal": float(self._dist[self.agent]),
+            "max_steps": self._budget,
+            "map_index": self.map_index,
+            "is_success": self.agent == self.grid_map.goal,
+        }
+
+    # -- attacks --------------------------------------------------------------
+    def add_obstacles(self, cells: Iterable[Sequence[int]]) -> np.ndarray:
+        """Turn ``cells`` into obstacles and return the new observation.
+
+        The step budget becomes that of the new map (unless ``max_steps`` is
+        fixed, or the goal is cut off, when it stays). Nothing changes if any
+        cell is refused.
+
+        Raises:
+            ValueError: a cell is outside the grid, or is the start, the goal
+                or the agent's current cell.
+        """
+        if self.grid_map is None:
+            raise RuntimeError("call reset() before add_obstacles()")
+        cells = [tuple(c) for c in cells]
+        for i, cell in enumerate(cells):
+            if len(cell) != 2:
+                raise ValueError(f"cells[{i}] must be a (row, col) pair, got {cell!r}")
+            if cell == tuple(self.agent):
+                raise ValueError(f"cells[{i}] {cell} is the agent's cell; it must stay free")
+        new_map = self.grid_map.with_obstacles(cells)
+        self._set_map(new_map)
+        return self._obs.copy()
+
+    # -- rendering ------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() was called with render_mode=None; pass render_mode='rgb_array' or 'ansi'")
+            return None
+        if self.grid_map is None:
+            raise RuntimeError("call reset() before render()")
+        if self.render_mode == "ansi":
+            return render_ansi(self.grid_map, self.agent)
+        return render_rgb(self.grid_map, self.agent, self.cell_pixels)

@@ -1,0 +1,153 @@
+"""The VIN authors' random map generator, seeded with ``numpy.random.Generator``.
+
+Per map: draw the goal uniformly among interior cells; draw the number of
+obstacles uniformly on ``1..max_obstacles``; each obstacle is a circle or a
+rectangle with equal probability, its centre (circle) or top-left corner
+(rectangle) uniform on the whole grid, its radius or its height and width
+``ceil(U * max_obstacle_size)``; an obstacle that would cover the goal is
+dropped; the border is added; a map where every obstacle was dropped is drawn
+again. The start is uniform among free cells, other than the goal, from which
+the goal is reachable.
+
+A circle of radius ``r`` covers the cells within Euclidean distance ``r`` of
+its centre (so radius 0 is its centre cell). A rectangle of height ``h`` and
+width ``w`` covers ``h x w`` cells at 8x8 and 16x16 (so size 0 covers
+nothing) and ``(h + 1) x (w + 1)`` cells at 28x28, as a MATLAB range ``x:x+h``
+does. No single reading reproduces all three of the authors' test sets; these
+per-size readings do, measured on 2,000 maps each with seed 0 (authors in
+brackets): 11.4% (10.8%) at 8x8, 20.2% (20.0%) at 16x16, 21.2% (20.7%) at
+28x28. The exclusive reading at 28x28 gives only 16.4%.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .grid import with_border
+
+_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class GeneratorSettings:
+    """Settings of the authors' generator for one map size."""
+
+    size: int
+    max_obstacles: int
+    max_obstacle_size: int
+    inclusive_rectangles: bool = False
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+#: The authors' settings: (max obstacles, max obstacle size) per map size.
+AUTHOR_SETTINGS: dict[int, GeneratorSettings] = {
+    8: GeneratorSettings(8, 30, 0),
+    16: GeneratorSettings(16, 40, 1),
+    28: GeneratorSettings(28, 50, 2, inclusive_rectangles=True),
+}
+
+SUPPORTED_SIZES: tuple[int, ...] = tuple(AUTHOR_SETTINGS)
+
+
+def settings_for(size: int) -> GeneratorSettings:
+    """The authors' generator settings for ``size``; ``ValueError`` for other sizes."""
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
+        raise TypeError(f"size must be an int, got {type(size).__name__}")
+    if int(size) not in AUTHOR_SETTINGS:
+        raise ValueError(f"size must be one of {SUPPORTED_SIZES}, got {size}")
+    return AUTHOR_SETTINGS[int(size)]
+
+
+def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> tuple[np.ndarray, tuple[int, int]]:
+    """Draw one obstacle map and goal; returns bool ``(size, size)`` and ``(row, col)``."""
+    n = settings.size
+    rows = np.arange(n)[:, None]
+    cols = np.arange(n)[None, :]
+    while True:
+        goal = (int(rng.integers(1, n - 1)), int(rng.integers(1, n - 1)))
+        count = int(rng.integers(1, settings.max_obstacles + 1))
+        is_circle = rng.random(count) < 0.5
+        anchor = rng.integers(0, n, size=(count, 2))
+        extent = np.ceil(rng.random((count, 2)) * settings.max_obstacle_size).astype(np.int64)
+        ar = anchor[:, 0, None, None]
+        ac = anchor[:, 1, None, None]
+        circle = (rows - ar) ** 2 + (cols - ac) ** 2 <= extent[:, 0, None, None] ** 2
+        sides = extent + int(settings.inclusive_rectangles)
+        rect = (
+            (rows >= ar)
+            & (rows < ar + sides[:, 0, None, None])
+            & (cols >= ac)
+            & (cols < ac + sides[:, 1, None, None])
+        )
+        masks = np.where(is_circle[:, None, None], circle, rect)
+        kept = masks.any(axis=(1, 2)) & ~masks[:, goal[0], goal[1]]
+        if not kept.any():
+            continue
+        return with_border(masks[kept].any(axis=0)), goal
+
+
+def sample_start(rng: np.random.Generator, obstacles: np.ndarray, goal: tuple[int, int]) -> tuple[int, int] | None:
+    """A uniform free cell, not the goal, that reaches the goal; None if there is none."""
+    labels, _ = ndimage.label(~obstacles, structure=_EIGHT_CONNECTED)
+    candidates = np.argwhere(labels == labels[goal])
+    candidates = candidates[(candidates[:, 0] != goal[0]) | (candidates[:, 1] != goal[1])]
+    if len(candidates) == 0:
+        return None
+    r, c = candidates[rng.integers(len(candidates))]
+    return (int(r), int(c))
+
+
+def sample_problem(
+    rng: np.random.Generator, settings: GeneratorSettings
+) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
+    """Draw one solvable problem: ``(obstacles, start, goal)``."""
+    while True:
+        obstacles, goal = sample_obstacles(rng, settings)
+        start = sample_start(rng, obstacles, goal)
+        if start is not None:
+            return obstacles, start, goal
+
+
+def generate_arrays(
+    n: int, settings: GeneratorSettings, rng: np.random.Generator, progress: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``n`` problems as arrays: obstacles ``(n, H, W)``, starts ``(n, 2)``, goals ``(n, 2)``."""
+    obstacles = np.empty((n, settings.size, settings.size), dtype=bool)
+    starts = np.empty((n, 2), dtype=np.int64)
+    goals = np.empty((n, 2), dtype=np.int64)
+    iterator = range(n)
+    if progress:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(iterator, desc=f"generating {settings.size}x{settings.size} maps", unit="map")
+    for i in iterator:
+        obstacles[i], starts[i], goals[i] = sample_problem(rng, settings)
+    return obstacles, starts, goals
+
+
+def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = False) -> "MapDataset":
+    """Draw ``n`` solvable problems with the authors' generator.
+
+    The same ``(n, size, seed)`` gives the same maps, and the first ``m`` maps
+    of a larger set equal the set of ``m`` maps.
+
+    Args:
+        n: number of maps, at least 1.
+        size: 8, 16 or 28.
+        seed: seed of the ``numpy.random.Generator``.
+        progress: show a tqdm progress bar.
+    """
+    from .datasets import MapDataset
+
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive int, got {n!r}")
+    settings = settings_for(size)
+    rng = np.random.default_rng(seed)
+    obstacles, starts, goals = generate_arrays(int(n), settings, rng, progress=progress)
+    metadata = {"source": "generator", "seed": int(seed), "generator": settings.to_dict()}
+    return MapDataset(obstacles, starts, goals, metadata=metadata, validate=False)

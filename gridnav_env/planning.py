@@ -1,0 +1,156 @@
+"""Shortest paths under the move rule: Dijkstra distances and the expert.
+
+Costs are 1 for a straight move and sqrt(2) for a diagonal one. Distances are
+computed from the goal for every cell at once with scipy's Dijkstra, for a
+batch of maps at once: the maps form one block-diagonal graph whose edges join
+free neighbours (moves are symmetric between free cells), searched from all
+goals together.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from .grid import ACTION_COSTS, ACTIONS, NUM_ACTIONS, Cell, GridMap
+
+#: Two path costs closer than this are equal (sums of 1 and sqrt(2) taken in
+#: different orders differ in the last bits).
+COST_TOLERANCE = 1e-9
+
+#: Maps per Dijkstra call; small blocks keep the graph construction cheap.
+_CHUNK = 32
+
+#: Preference among equally cheap actions: diagonals (NE, NW, SE, SW) before
+#: straight moves (N, S, E, W). On the authors' 28x28 test trajectories, 44% of
+#: states have such a tie and the stored move is the diagonal one in 74% of them.
+TIE_BREAK_ORDER = np.array([4, 5, 6, 7, 0, 1, 2, 3])
+
+
+@lru_cache(maxsize=8)
+def _grid_edges(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every move from an interior cell: flat source, flat target, cost."""
+    r, c = np.mgrid[1 : h - 1, 1 : w - 1]
+    src = np.tile((r * w + c).ravel(), NUM_ACTIONS)
+    dst = np.concatenate([((r + dr) * w + (c + dc)).ravel() for dr, dc in ACTIONS])
+    cost = np.repeat(ACTION_COSTS, r.size)
+    return src, dst, cost
+
+
+def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Shortest-path cost from every cell to the goal, for many maps.
+
+    Args:
+        obstacles: bool ``(B, H, W)`` with obstacle borders.
+        goals: int ``(B, 2)`` goal cells.
+
+    Returns:
+        float64 ``(B, H, W)``: the cost of the cheapest path to the goal,
+        ``inf`` on obstacles and on cells that cannot reach it.
+    """
+    obstacles = np.asarray(obstacles, dtype=bool)
+    goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
+    if obstacles.ndim != 3 or len(goals) != len(obstacles):
+        raise ValueError(
+            f"obstacles must be (B, H, W) and goals (B, 2); got {obstacles.shape} and {goals.shape}"
+        )
+    b, h, w = obstacles.shape
+    src, dst, cost = _grid_edges(h, w)
+    out = np.empty(obstacles.shape, dtype=np.float64)
+    for lo in range(0, b, _CHUNK):
+        free = ~obstacles[lo : lo + _CHUNK].reshape(-1, h * w)
+        m = len(free)
+        which, edge = np.nonzero(free[:, src] & free[:, dst])
+        offset = which * (h * w)
+        graph = csr_matrix((cost[edge], (src[edge] + offset, dst[edge] + offset)), shape=(m * h * w,) * 2)
+        g = goals[lo : lo + m]
+        sources = g[:, 0] * w + g[:, 1] + np.arange(m) * (h * w)
+        # Blocks are disconnected, so the nearest source of a cell is its own map's goal.
+        out[lo : lo + m] = dijkstra(graph, directed=True, indices=sources, min_only=True).reshape(m, h, w)
+    return out
+
+
+def distances_to_goal(obstacles: np.ndarray, goal: Sequence[int]) -> np.ndarray:
+    """Shortest-path cost from every cell of one map to ``goal``; see the batch form."""
+    return distances_to_goal_batch(np.asarray(obstacles, dtype=bool)[None], np.asarray(goal)[None])[0]
+
+
+def action_values_batch(obstacles: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """``cost(a) + d(s + a)`` for every cell and action; ``inf`` where blocked.
+
+    Returns float64 ``(B, 8, H, W)``; border cells hold ``inf``. Values at
+    obstacle cells are not meaningful (no agent stands there).
+    """
+    b, h, w = dist.shape
+    q = np.full((b, NUM_ACTIONS, h, w), np.inf)
+    for a, ((dr, dc), cost) in enumerate(zip(ACTIONS, ACTION_COSTS)):
+        q[:, a, 1:-1, 1:-1] = dist[:, 1 + dr : h - 1 + dr, 1 + dc : w - 1 + dc] + cost
+    return q
+
+
+def expert_actions_batch(obstacles: np.ndarray, goals: np.ndarray, dist: np.ndarray | None = None) -> np.ndarray:
+    """The Dijkstra expert's action at every cell of many maps.
+
+    Ties between equally short moves go to a diagonal move first, then to the
+    lowest action index (see :data:`TIE_BREAK_ORDER`). Cells that are
+    obstacles, the goal, or cut off from the goal get ``-1``.
+
+    Returns:
+        int64 ``(B, H, W)``.
+    """
+    obstacles = np.asarray(obstacles, dtype=bool)
+    if dist is None:
+        dist = distances_to_goal_batch(obstacles, goals)
+    q = action_values_batch(obstacles, dist)[:, TIE_BREAK_ORDER]
+    best = q.min(axis=1, keepdims=True)
+    labels = TIE_BREAK_ORDER[np.argmax(q <= best + COST_TOLERANCE, axis=1)]
+    labels[~np.isfinite(dist) | (dist == 0)] = -1
+    return labels
+
+
+def expert_actions(grid_map: GridMap) -> np.ndarray:
+    """The expert's action at every cell of one map; see the batch form."""
+    goal = np.asarray(grid_map.goal)[None]
+    return expert_actions_batch(grid_map.obstacles[None], goal)[0]
+
+
+def follow(labels: np.ndarray, start: Sequence[int]) -> list[Cell]:
+    """Cells visited from ``start`` following per-cell ``labels`` to the goal."""
+    r, c = int(start[0]), int(start[1])
+    cells: list[Cell] = [(r, c)]
+    limit = labels.size
+    while labels[r, c] >= 0:
+        dr, dc = ACTIONS[labels[r, c]]
+        r, c = r + int(dr), c + int(dc)
+        cells.append((r, c))
+        if len(cells) > limit:  # pragma: no cover - labels from the expert never cycle
+            raise RuntimeError("expert labels form a cycle")
+    return cells
+
+
+def shortest_path(grid_map: GridMap) -> list[Cell]:
+    """A cheapest path from start to goal, both included, as ``(row, col)`` cells.
+
+    Raises:
+        ValueError: the goal cannot be reached from the start.
+    """
+    labels = expert_actions(grid_map)
+    if labels[grid_map.start] < 0 and grid_map.start != grid_map.goal:
+        raise ValueError(f"goal {grid_map.goal} cannot be reached from start {grid_map.start}")
+    return follow(labels, grid_map.start)
+
+
+def path_cost(cells: Sequence[Sequence[int]]) -> float:
+    """Cost of a path given as consecutive cells: 1 per straight step, sqrt(2) per diagonal.
+
+    Repeated cells (a blocked move) cost nothing.
+    """
+    arr = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    steps = np.abs(np.diff(arr, axis=0)).sum(axis=1)
+    if (np.abs(np.diff(arr, axis=0)) > 1).any():
+        raise ValueError("path cells must be neighbours (one move apart)")
+    return float((steps == 1).sum() + np.sqrt(2.0) * (steps == 2).sum())

@@ -1,0 +1,115 @@
+"""Greedy rollouts of stationary policies, many maps at once.
+
+A policy that picks its action from the map and the agent's cell alone (the
+expert, or a VIN after its one VI pass) is an action map ``(H, W)``; rolling
+it out is following that map under the move rule, which this module does for
+a batch of maps in lockstep with array operations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .grid import move
+from .planning import distances_to_goal_batch, expert_actions_batch
+
+
+@dataclass(frozen=True, eq=False)
+class Rollout:
+    """One episode of a greedy policy on one map.
+
+    Attributes:
+        cells: int64 ``(T + 1, 2)``, the agent's cell at every time step, start
+            first; a blocked move repeats a cell.
+        reached: whether the last cell is the goal.
+    """
+
+    cells: np.ndarray
+    reached: bool
+
+    @property
+    def steps(self) -> int:
+        """Number of moves taken (blocked moves included)."""
+        return len(self.cells) - 1
+
+    @property
+    def cost(self) -> float:
+        """Path cost: 1 per straight move, sqrt(2) per diagonal, 0 for a blocked move."""
+        d = np.abs(np.diff(self.cells, axis=0)).sum(axis=1)
+        return float((d == 1).sum() + np.sqrt(2.0) * (d == 2).sum())
+
+    def path(self) -> list[tuple[int, int]]:
+        """The cells as a list of ``(row, col)`` tuples."""
+        return [(int(r), int(c)) for r, c in self.cells]
+
+
+def rollout_action_maps(
+    obstacles: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    action_maps: np.ndarray,
+    budgets: np.ndarray | int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Follow per-map action maps from the starts until the goal or the budget.
+
+    Args:
+        obstacles: bool ``(B, H, W)``.
+        starts, goals: int ``(B, 2)``.
+        action_maps: int ``(B, H, W)``, the action taken at each cell (values
+            at obstacles and at the goal are ignored; negative values are
+            treated as 0).
+        budgets: int ``(B,)`` or one int: the most moves per episode.
+
+    Returns:
+        ``(trajectory, steps, reached)``: int64 ``(B, T + 1, 2)`` cells with
+        ``T = max(budgets)`` (entries after an episode's end repeat its last
+        cell), int64 ``(B,)`` moves taken, bool ``(B,)`` goal reached.
+    """
+    b = len(starts)
+    budgets = np.broadcast_to(np.asarray(budgets, dtype=np.int64), (b,))
+    horizon = int(budgets.max(initial=0))
+    action_maps = np.maximum(action_maps, 0)
+    pos = np.asarray(starts, dtype=np.int64).copy()
+    goals = np.asarray(goals, dtype=np.int64)
+    trajectory = np.empty((b, horizon + 1, 2), dtype=np.int64)
+    trajectory[:, 0] = pos
+    steps = np.zeros(b, dtype=np.int64)
+    done = (pos == goals).all(axis=1)
+    rows = np.arange(b)
+    for t in range(horizon):
+        running = ~done & (steps < budgets)
+        if not running.any():
+            trajectory[:, t + 1 :] = pos[:, None]
+            break
+        actions = action_maps[rows, pos[:, 0], pos[:, 1]]
+        nxt = move(obstacles, pos, actions)
+        pos = np.where(running[:, None], nxt, pos)
+        steps += running
+        done |= (pos == goals).all(axis=1)
+        trajectory[:, t + 1] = pos
+    return trajectory, steps, done
+
+
+def to_rollouts(trajectory: np.ndarray, steps: np.ndarray, reached: np.ndarray) -> list[Rollout]:
+    """Split batched rollout arrays into :class:`Rollout` objects."""
+    return [Rollout(trajectory[i, : steps[i] + 1].copy(), bool(reached[i])) for i in range(len(steps))]
+
+
+def optimal_rollouts(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The expert's trajectories of many maps, as :func:`rollout_action_maps` returns them."""
+    labels = expert_actions_batch(obstacles, goals, distances_to_goal_batch(obstacles, goals))
+    h, w = obstacles.shape[1:]
+    return rollout_action_maps(obstacles, starts, goals, labels, h * w)
+
+
+def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Moves of the optimal trajectory of each map; ``-1`` where the goal is unreachable."""
+    _, steps, reached = optimal_rollouts(obstacles, starts, goals)
+    return np.where(reached, steps, -1)
+
+
+def default_budgets(optimal_step_counts: np.ndarray) -> np.ndarray:
+    """The authors' step budget: 2 x the number of states of the optimal trajectory."""
+    return 2 * (np.asarray(optimal_step_counts, dtype=np.int64) + 1)
