@@ -41,9 +41,10 @@ class VINTrainConfig:
     val_maps: int = 1_000
     val_seed: int = 1_000_003
     epochs: int = 25
-    maps_per_batch: int = 32
-    #: Gradient-norm clip; one spike through K tied VI iterations can otherwise diverge.
-    max_grad_norm: float = 1.0
+    maps_per_batch: int = 16
+    #: Gradient-norm clip against the rare spike through K tied VI iterations
+    #: (typical norms are 2-7; an unclipped spike diverged a run at lr 0.01).
+    max_grad_norm: float = 10.0
     #: RMSProp learning rates, one per equal stage of the epochs.
     lr_stages: tuple[float, ...] = (0.01, 0.005, 0.002, 0.001)
     rmsprop_eps: float = 1e-6
@@ -133,7 +134,10 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
             x = vin_input(obstacles_t[batch], goals_t[batch]).to(device)
             cells = torch.from_numpy(data.cells[idx]).to(device)
             target = torch.from_numpy(data.actions[idx]).to(device)
-            logits = vin(x, torch.from_numpy(local).to(device), cells[:, 0], cells[:, 1])
+            # h and r are linear: folding them into one 2 -> 1 conv is the same
+            # function with the same gradients, without the 150-channel map.
+            q = vin.q_map(x, fold=True)
+            logits = vin.fc(q[torch.from_numpy(local).to(device), :, cells[:, 0], cells[:, 1]])
             loss = F.cross_entropy(logits, target)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()

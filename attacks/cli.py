@@ -99,7 +99,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     config = ReproduceConfig(
         size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
         checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
-        methods=tuple(args.methods.split(",")),
+        methods=tuple(args.methods.split(",")), attacks=args.attacks,
         **({"theta1": args.theta1} if args.theta1 is not None else {}),
         **({"theta2": args.theta2} if args.theta2 is not None else {}),
         **({"omega3": args.omega3} if args.omega3 is not None else {}),
@@ -139,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--maps", type=_positive_int, default=10_000, help="training maps (the first of the seeded 20,000)")
     t.add_argument("--starts", type=_positive_int, default=7, help="random start states per map")
     t.add_argument("--epochs", type=_positive_int, default=25)
-    t.add_argument("--batch-maps", type=_positive_int, default=32, help="maps per batch (one VI pass each)")
+    t.add_argument("--batch-maps", type=_positive_int, default=16, help="maps per batch (one VI pass each)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     t.add_argument("--out", default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
@@ -163,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-maps", type=_positive_int, default=5_000)
     p.add_argument("--n", type=_positive_int, nargs="+", default=[1, 2, 3], help="numbers of obstacles")
     p.add_argument("--methods", default="paper,random-turning", help="comma-separated strategies")
+    p.add_argument("--attacks", default="table1", choices=["table1", "all"],
+                   help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
     p.add_argument("--theta1", type=float, default=None)
     p.add_argument("--theta2", type=float, default=None)
     p.add_argument("--omega3", type=float, default=None)

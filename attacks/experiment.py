@@ -65,6 +65,8 @@ class ReproduceConfig:
     omega3: float = DEFAULT_OMEGA3
     seed: int = 0
     checkpoint: str | None = None
+    #: "table1" (the paper's rows) or "all" (also the rows of attacks.search and attacks.gradient).
+    attacks: str = "table1"
     out_dir: str = "results"
     figures: bool = True
     progress: bool = True
@@ -83,6 +85,8 @@ class ReproduceConfig:
             if m not in STRATEGIES:
                 raise ValueError(f"methods must be among {sorted(STRATEGIES)}, got {m!r}")
         AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
+        if self.attacks not in ("table1", "all"):
+            raise ValueError(f"attacks must be 'table1' or 'all', got {self.attacks!r}")
 
     def params(self) -> AttackParams:
         return AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
@@ -94,6 +98,12 @@ class ReproduceConfig:
             d.pop(k)
         d["n_values"] = list(self.n_values)
         d["methods"] = list(self.methods)
+        if self.attacks == "table1":
+            d.pop("attacks")
+        else:
+            from .search import BEYOND_SETTINGS
+
+            d["search"] = dict(BEYOND_SETTINGS)
         return d
 
 
@@ -142,6 +152,32 @@ def run_unit(policy, clean: CleanRuns, method: str, n: int, config: ReproduceCon
     outcomes = rollout_outcomes(policy, clean, cells)
     outcomes["cells"] = cells
     return summarize(clean, outcomes, queries=1.0), outcomes
+
+
+def run_beyond_unit(
+    policy, clean: CleanRuns, key: str, config: ReproduceConfig, outcomes: dict[str, dict[str, np.ndarray]]
+) -> tuple[dict, dict[str, np.ndarray]]:
+    """One added row of ``--attacks all`` (``key`` from :func:`attacks.search.beyond_keys`), timed.
+
+    Its summary adds ``seconds``, and ``vs_paper``: McNemar's exact test
+    against the paper's method with the same ``n`` on the same maps, per
+    criterion (None when that unit was not run).
+    """
+    from .search import paired_test, run_beyond_attack
+
+    method, n = key.split("/n=")
+    started = time.perf_counter()
+    per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params())
+    summary = summarize(clean, per_map, queries=float(per_map["queries"].mean()))
+    summary["seconds"] = time.perf_counter() - started
+    if "queries_cost" in per_map:
+        summary["queries_per_map_cost"] = float(per_map["queries_cost"].mean())
+    paper = outcomes.get(unit_key("paper", int(n)))
+    summary["vs_paper"] = None if paper is None else {
+        "unit": unit_key("paper", int(n)),
+        **{c: paired_test(paper[f"success_{c}"], per_map[f"success_{c}"]) for c in ("steps", "cost")},
+    }
+    return summary, per_map
 
 
 def _save_outcomes(path: Path, outcomes: dict[str, dict[str, np.ndarray]]) -> None:
@@ -207,6 +243,17 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
         outcomes[key] = per_map
         _save_outcomes(outcomes_path, outcomes)
         write_json_atomic(progress_path, {"config": config.identity(), "units": done})
+    if config.attacks == "all":
+        from .search import beyond_keys
+
+        extra_keys = beyond_keys(config.n_values)
+    else:
+        extra_keys = []
+    for key in extra_keys:
+        if key not in done:
+            done[key], outcomes[key] = run_beyond_unit(policy, clean, key, config, outcomes)
+            _save_outcomes(outcomes_path, outcomes)
+            write_json_atomic(progress_path, {"config": config.identity(), "units": done})
 
     results = {
         "results_version": RESULTS_VERSION,
@@ -217,7 +264,7 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
             "mean_steps": float(clean.steps.mean()),
             "mean_optimal_steps": float(clean.optimal_steps.mean()),
         },
-        "units": {unit_key(m, n): done[unit_key(m, n)] for m, n in units},
+        "units": {**{unit_key(m, n): done[unit_key(m, n)] for m, n in units}, **{k: done[k] for k in extra_keys}},
         "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in PAPER_TABLE1.items()},
     }
     write_json_atomic(out_dir / "results.json", results)
@@ -272,4 +319,7 @@ def format_table(results: dict) -> str:
             f"{100 * u['cost']['success']:.2f}% | {100 * u['optimal_plus3']:.2f}% | "
             f"{'' if paper is None else f'{paper:.2f}%'} |"
         )
-    return "\n".join(lines)
+    from .search import format_beyond_table
+
+    extra = format_beyond_table(results)
+    return "\n".join(lines + ([""] + extra if extra else []))

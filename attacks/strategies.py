@@ -104,9 +104,17 @@ STRATEGIES: dict[str, Callable] = {
 }
 
 
+#: Strategies that need the victim itself, not only its path: name -> what they do.
+#: They are served by :class:`~attacks.ObstacleAttackWrapper` (and their own
+#: modules), not by :func:`choose_cells`.
+VICTIM_STRATEGIES: dict[str, str] = {
+    "gradient": "cells by the gradient of a VIN victim's log-likelihood of its path (attacks.gradient)",
+}
+
+
 def check_strategy(strategy: str) -> None:
-    if strategy not in STRATEGIES:
-        raise ValueError(f"strategy must be one of {sorted(STRATEGIES)}, got {strategy!r}")
+    if strategy not in STRATEGIES and strategy not in VICTIM_STRATEGIES:
+        raise ValueError(f"strategy must be one of {sorted([*STRATEGIES, *VICTIM_STRATEGIES])}, got {strategy!r}")
 
 
 def _solvable(obstacles: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> bool:
@@ -138,10 +146,26 @@ def choose_cells(
             ``n`` usable candidate cells.
     """
     check_strategy(strategy)
+    if strategy in VICTIM_STRATEGIES:
+        raise ValueError(
+            f"strategy {strategy!r} needs the victim, a VINPolicy, not only its path: use "
+            f"ObstacleAttackWrapper(env, victim=vin_policy, strategy={strategy!r}) or attacks.gradient"
+        )
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n_obstacles must be a positive int, got {n!r}")
     arr = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     order = STRATEGIES[strategy](grid_map, arr, params, rng)
+    return take_cells(grid_map, arr, order, n, keep_solvable=keep_solvable)
+
+
+def take_cells(
+    grid_map: GridMap, path: Sequence[Sequence[int]], order: np.ndarray, n: int, *, keep_solvable: bool = True
+) -> np.ndarray:
+    """The first ``n`` cells of ``order``, skipping any that would cut the start off from the goal.
+
+    Returns int64 ``(n, 2)``; raises ``ValueError`` when fewer than ``n`` cells can be taken.
+    """
+    arr = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     chosen: list[np.ndarray] = []
     obstacles = grid_map.obstacles.copy()
     path_intact = tuple(arr[0]) == grid_map.start and tuple(arr[-1]) == grid_map.goal

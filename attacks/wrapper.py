@@ -11,7 +11,7 @@ from gridnav_env.env import GridNavEnv
 from gridnav_env.grid import GridMap
 from gridnav_env.planning import shortest_path
 
-from .strategies import AttackParams, check_strategy, choose_cells
+from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
 
 
 def victim_path(victim: Any, grid_map: GridMap, env: GridNavEnv | None = None) -> list[tuple[int, int]]:
@@ -58,7 +58,9 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         n_obstacles: obstacles added per episode.
         strategy: ``"paper"`` (n of the top ``top_k`` at random, the paper's
             Algorithm 1), ``"topk"``, ``"random-turning"`` (the paper's
-            baseline) or ``"random"``.
+            baseline), ``"random"``, or ``"gradient"`` (the cells where the
+            gradient of the VIN's log-likelihood of its clean path is most
+            negative, see :mod:`attacks.gradient`; needs a ``VINPolicy`` victim).
         top_k: size of the paper's candidate set S.
         keep_solvable: never cut the start off from the goal.
         **scorer_params: ``theta1``, ``theta2``, ``omega3`` of the scorer and
@@ -96,6 +98,14 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
         if victim is not None and not (hasattr(victim, "plan") or hasattr(victim, "predict")):
             raise TypeError(f"victim must be None or have plan() or predict(), got {type(victim).__name__}")
+        if strategy in VICTIM_STRATEGIES:
+            from agents.policy import VINPolicy
+
+            if not isinstance(victim, VINPolicy):
+                raise ValueError(
+                    f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
+                    f"got {type(victim).__name__}"
+                )
         self.victim = victim
         self.n_obstacles = int(n_obstacles)
         self.strategy = strategy
@@ -112,10 +122,16 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         base: GridNavEnv = self.env.unwrapped
         clean_map = base.grid_map
         path = victim_path(self.victim, clean_map, base)
-        cells = choose_cells(
-            clean_map, path, self.n_obstacles, self.strategy,
-            rng=self._rng, params=self.params, keep_solvable=self.keep_solvable,
-        )
+        if self.strategy == "gradient":
+            from .gradient import gradient_order
+
+            order = gradient_order(self.victim, clean_map, path)
+            cells = take_cells(clean_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
+        else:
+            cells = choose_cells(
+                clean_map, path, self.n_obstacles, self.strategy,
+                rng=self._rng, params=self.params, keep_solvable=self.keep_solvable,
+            )
         obs = base.add_obstacles(cells)
         info = {**info, **base.episode_info()}
         info["attack"] = {

@@ -20,6 +20,7 @@ from .generation import AUTHOR_SETTINGS, GeneratorSettings, generate_maps
 from .grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, GridMap, move
 from .planning import distances_to_goal, distances_to_goal_batch, expert_actions, expert_actions_batch, path_cost, shortest_path
 from .rollouts import Rollout
+from .vector import GridNavVectorEnv
 
 __version__ = "0.1.0"
 
@@ -29,12 +30,13 @@ for _size in (8, 16, 28):
         register(
             id=_id,
             entry_point="gridnav_env.env:GridNavEnv",
+            vector_entry_point="gridnav_env.vector:GridNavVectorEnv",
             kwargs={"size": _size},
         )
 
 __all__ = [
     "ACTIONS", "ACTION_COSTS", "ACTION_NAMES", "AUTHOR_SETTINGS", "GeneratorSettings", "GridMap",
-    "GridNavEnv", "MapDataset", "Rollout", "distances_to_goal", "distances_to_goal_batch",
+    "GridNavEnv", "GridNavVectorEnv", "MapDataset", "Rollout", "distances_to_goal", "distances_to_goal_batch",
     "expert_actions", "expert_actions_batch", "generate_maps", "load_vin_mat", "move",
     "path_cost", "shortest_path", "vin_author_test_set",
 ]

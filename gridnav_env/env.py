@@ -11,7 +11,7 @@ from gymnasium import spaces
 from .datasets import MapDataset
 from .generation import sample_problem, settings_for
 from .grid import ACTIONS, NUM_ACTIONS, GridMap
-from .planning import distances_to_goal, expert_actions_batch, follow
+from .planning import distances_to_goal, steps_of_cost
 from .rendering import render_ansi, render_rgb
 
 
@@ -187,12 +187,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         self._obs[1][grid_map.goal] = 1
         self._dist = distances_to_goal(grid_map.obstacles, grid_map.goal)
         self._optimal_cost = float(self._dist[grid_map.start])
-        if np.isfinite(self._optimal_cost):
-            labels = expert_actions_batch(grid_map.obstacles[None], np.asarray(grid_map.goal)[None], self._dist[None])[0]
-            self._optimal_steps = len(follow(labels, grid_map.start)) - 1
+        self._optimal_steps = int(steps_of_cost(self._optimal_cost))  # -1 once add_obstacles cut the goal off
+        if self._optimal_steps >= 0:
             self._budget = self.max_steps or 2 * (self._optimal_steps + 1)
-        else:
-            self._optimal_steps = -1  # only after add_obstacles cut the goal off
         self._blocked = self._obs[0].astype(bool)
 
     def step(self, action):

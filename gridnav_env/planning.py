@@ -154,3 +154,23 @@ def path_cost(cells: Sequence[Sequence[int]]) -> float:
     if (np.abs(np.diff(arr, axis=0)) > 1).any():
         raise ValueError("path cells must be neighbours (one move apart)")
     return float((steps == 1).sum() + np.sqrt(2.0) * (steps == 2).sum())
+
+
+def steps_of_cost(cost: np.ndarray) -> np.ndarray:
+    """Number of moves of a cheapest path, from its cost.
+
+    A path of ``a`` straight and ``b`` diagonal moves costs ``a + b sqrt(2)``;
+    since sqrt(2) is irrational, the cost fixes ``a`` and ``b`` (so every
+    cheapest path has the same number of moves). ``-1`` where ``cost`` is
+    ``inf``.
+    """
+    cost = np.asarray(cost, dtype=np.float64)
+    finite = np.isfinite(cost)
+    c = np.where(finite, cost, 0.0)
+    max_diag = int(np.floor(c.max(initial=0.0) / np.sqrt(2.0))) + 1
+    b = np.arange(max_diag + 1)
+    a = c[..., None] - b * np.sqrt(2.0)
+    fits = (np.abs(a - np.round(a)) < 1e-6) & (a > -1e-6)
+    diag = np.argmax(fits, axis=-1)
+    straight = np.round(np.take_along_axis(a, diag[..., None], axis=-1)[..., 0]).astype(np.int64)
+    return np.where(finite, straight + diag, -1)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .grid import move
-from .planning import distances_to_goal_batch, expert_actions_batch
+from .planning import distances_to_goal_batch, expert_actions_batch, steps_of_cost
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,8 +106,9 @@ def optimal_rollouts(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarra
 
 def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
     """Moves of the optimal trajectory of each map; ``-1`` where the goal is unreachable."""
-    _, steps, reached = optimal_rollouts(obstacles, starts, goals)
-    return np.where(reached, steps, -1)
+    dist = distances_to_goal_batch(obstacles, goals)
+    starts = np.asarray(starts, dtype=np.int64)
+    return steps_of_cost(dist[np.arange(len(starts)), starts[:, 0], starts[:, 1]])
 
 
 def default_budgets(optimal_step_counts: np.ndarray) -> np.ndarray:

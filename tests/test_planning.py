@@ -12,7 +12,7 @@ from hypothesis.extra import numpy as hnp
 from scipy import ndimage
 
 from gridnav_env import generate_maps, vin_author_test_set
-from gridnav_env.grid import ACTION_COSTS, ACTIONS, GridMap, move, with_border
+from gridnav_env.grid import ACTION_COSTS, GridMap, move, with_border
 from gridnav_env.planning import (
     COST_TOLERANCE,
     distances_to_goal,

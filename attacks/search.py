@@ -1,0 +1,437 @@
+"""Stronger attacks than the paper's, and the exhaustive oracle that bounds every one-obstacle attack.
+
+Every attack here asks the victim questions of one kind: "how do you do on this
+map with these cells added as obstacles?" One question (a *query*) is one VI
+pass and one rollout, evaluated with the semantics of
+:func:`attacks.evaluation.rollout_outcomes` (``success_steps``: the goal is
+reached with at least 3 more moves than on the clean map, or not reached;
+``success_cost`` likewise with path cost). Queries are asked in large batches:
+many (map, cell set) pairs become one attacked :class:`MapDataset` per chunk.
+
+* :func:`oracle` tries every candidate cell (free, not on the victim's clean
+  path, not start or goal) alone. Its success rate is the ceiling of every
+  one-obstacle attack on the same maps and victim.
+* :func:`greedy_search` and :func:`beam_search` build sets of ``n`` cells one
+  cell at a time. To stay cheap, each map's candidates are restricted to its
+  ``top_m`` cells by the paper's score (:func:`attacks.scoring.vulnerability_scores`);
+  every victim evaluation counts as a query. Round ``r`` evaluates each kept
+  partial set plus each pool cell not in it (duplicate sets evaluated once),
+  ranks the results and keeps the best ``beam_width`` sets (greedy: 1). The
+  attack of size ``n`` succeeds on a map when any set evaluated in the last
+  round succeeds (the attacker has seen them all and keeps the best).
+* :func:`strategy_tries` and :func:`first_success` give any cell ordering a
+  query budget: the first ``tries`` cells of the ordering are tried singly
+  until one succeeds. With the ``"random-turning"`` ordering this is the
+  query-matched random baseline; with ``"paper"`` it tries each of the top-5.
+
+Ranking of evaluated sets, best first: the victim no longer reaches the goal;
+then the larger increase of its step count; then the larger increase of its
+path cost; then the smaller cells in row-major order (the sorted flat indices
+of the set compared lexicographically).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .evaluation import CleanRuns, rollout_outcomes
+from .scoring import rank_candidates, vulnerability_scores
+from .statistics import mcnemar_test
+from .strategies import STRATEGIES, AttackParams
+
+#: Candidates kept per map by greedy and beam search: the top cells by the paper's score.
+DEFAULT_TOP_M = 20
+
+#: Partial sets kept per map and round by beam search.
+DEFAULT_BEAM_WIDTH = 3
+
+#: Single-cell tries of the query-budgeted attacks (the paper's candidate set has 5 cells).
+DEFAULT_TRIES = 5
+
+#: Attacked maps per batched victim call.
+EVAL_CHUNK = 4096
+
+#: Keys of :func:`attacks.evaluation.rollout_outcomes` kept per map.
+OUTCOME_KEYS = ("steps_after", "cost_after", "reached_after", "optimal_steps_after", "success_steps", "success_cost")
+
+
+# -- candidates and batched evaluation ---------------------------------------------------
+def subset(clean: CleanRuns, idx: np.ndarray) -> CleanRuns:
+    """The clean runs of the maps ``idx`` (repeats allowed), in that order."""
+    idx = np.asarray(idx, dtype=np.int64)
+    return CleanRuns(clean.maps[idx], [clean.paths[i] for i in idx], clean.steps[idx], clean.cost[idx],
+                     clean.reached[idx], clean.optimal_steps[idx])
+
+
+def candidate_masks(clean: CleanRuns) -> np.ndarray:
+    """bool ``(N, H, W)``: per map, the free cells off the victim's clean path, start and goal excluded."""
+    maps = clean.maps
+    n = len(maps)
+    mask = ~maps.obstacles
+    lengths = np.array([len(p) for p in clean.paths], dtype=np.int64)
+    paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in clean.paths]
+    cells = np.concatenate([np.zeros((0, 2), np.int64), *paths])
+    which = np.repeat(np.arange(n), lengths)
+    mask[which, cells[:, 0], cells[:, 1]] = False
+    rows = np.arange(n)
+    mask[rows, maps.starts[:, 0], maps.starts[:, 1]] = False
+    mask[rows, maps.goals[:, 0], maps.goals[:, 1]] = False
+    return mask
+
+
+def evaluate_sets(
+    policy, clean: CleanRuns, map_index: np.ndarray, cells: np.ndarray, chunk: int = EVAL_CHUNK
+) -> dict[str, np.ndarray]:
+    """The victim on ``Q`` attacked maps: map ``map_index[q]`` with ``cells[q]`` added.
+
+    Args:
+        policy: the victim (anything with ``plan_arrays``).
+        clean: its clean runs.
+        map_index: int ``(Q,)`` map of each query.
+        cells: int ``(Q, n, 2)`` the cells added in each query.
+        chunk: attacked maps per victim call.
+
+    Returns:
+        :func:`attacks.evaluation.rollout_outcomes`'s arrays, ``(Q,)`` each,
+        plus ``step_increase`` and ``cost_increase`` over the clean run.
+    """
+    map_index = np.asarray(map_index, dtype=np.int64)
+    cells = np.asarray(cells, dtype=np.int64)
+    if chunk < 1:
+        raise ValueError(f"chunk must be a positive int, got {chunk!r}")
+    parts: list[dict[str, np.ndarray]] = []
+    for lo in range(0, len(map_index), chunk):
+        idx = map_index[lo : lo + chunk]
+        parts.append(rollout_outcomes(policy, subset(clean, idx), cells[lo : lo + chunk]))
+    if not parts:  # no queries: empty arrays of the usual dtypes
+        parts.append(rollout_outcomes(policy, subset(clean, map_index), cells.reshape(0, max(cells.shape[1], 1), 2)))
+    out = {k: np.concatenate([p[k] for p in parts]) for k in OUTCOME_KEYS}
+    out["step_increase"] = out["steps_after"] - clean.steps[map_index]
+    out["cost_increase"] = out["cost_after"] - clean.cost[map_index]
+    return out
+
+
+def _group_ranks(groups: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Rank of each element of ``order`` within its group (``groups[order]`` must be sorted)."""
+    g = groups[order]
+    first = np.ones(len(g), dtype=bool)
+    first[1:] = g[1:] != g[:-1]
+    starts = np.flatnonzero(first)
+    return np.arange(len(g)) - starts[np.cumsum(first) - 1]
+
+
+def _rank(map_index: np.ndarray, res: dict[str, np.ndarray], tie: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Queries ordered by map, then best first (see the module docstring); and each one's rank in its map."""
+    order = np.lexsort((tie, -res["cost_increase"], -res["step_increase"], res["reached_after"], map_index))
+    return order, _group_ranks(map_index, order)
+
+
+def _per_map(
+    clean: CleanRuns, map_index: np.ndarray, res: dict[str, np.ndarray], chosen: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Per-map outcome arrays of the chosen query of each map; the clean run where a map has none.
+
+    ``success_steps`` / ``success_cost`` are True where *any* query of the map succeeded.
+    """
+    n = len(clean.steps)
+    out = {
+        "steps_after": clean.steps.copy(),
+        "cost_after": clean.cost.copy(),
+        "reached_after": clean.reached.copy(),
+        "optimal_steps_after": clean.optimal_steps.copy(),
+    }
+    maps = map_index[chosen]
+    for k in out:
+        out[k][maps] = res[k][chosen]
+    for crit in ("success_steps", "success_cost"):
+        out[crit] = np.bincount(map_index, weights=res[crit], minlength=n) > 0
+    return out
+
+
+# -- the exhaustive oracle and greedy / beam search ------------------------------------------
+def oracle_pool(clean: CleanRuns) -> tuple[np.ndarray, np.ndarray]:
+    """Every candidate cell of every map in row-major order, padded: int ``(N, C, 2)`` and valid ``(N, C)``."""
+    mask = candidate_masks(clean)
+    n = len(mask)
+    counts = mask.reshape(n, mask.shape[1] * mask.shape[2]).sum(axis=1)
+    width = int(counts.max(initial=0))
+    which, rows, cols = np.nonzero(mask)
+    pos = np.arange(len(which)) - np.repeat(np.cumsum(counts) - counts, counts)
+    pool = np.full((n, width, 2), -1, dtype=np.int64)
+    valid = np.zeros((n, width), dtype=bool)
+    pool[which, pos] = np.stack([rows, cols], axis=1)
+    valid[which, pos] = True
+    return pool, valid
+
+
+def score_pool(
+    clean: CleanRuns, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each map's ``top_m`` candidates by the paper's score, best first.
+
+    Returns int ``(N, top_m, 2)`` cells and bool ``(N, top_m)`` (False past a map's candidates).
+    """
+    if isinstance(top_m, bool) or not isinstance(top_m, (int, np.integer)) or top_m < 1:
+        raise ValueError(f"top_m must be a positive int, got {top_m!r}")
+    masks = candidate_masks(clean)
+    n = len(masks)
+    pool = np.full((n, top_m, 2), -1, dtype=np.int64)
+    valid = np.zeros((n, top_m), dtype=bool)
+    for i in range(n):  # the scorer works on one map at a time
+        scores = vulnerability_scores(clean.maps.obstacles[i], clean.paths[i], **params.scorer())
+        ranked = rank_candidates(scores, masks[i])[:top_m]
+        pool[i, : len(ranked)] = ranked
+        valid[i, : len(ranked)] = True
+    return pool, valid
+
+
+def pool_search(
+    policy,
+    clean: CleanRuns,
+    pool: np.ndarray,
+    valid: np.ndarray,
+    n: int,
+    beam_width: int = 1,
+    chunk: int = EVAL_CHUNK,
+) -> dict[str, np.ndarray]:
+    """Beam search for a set of ``n`` cells per map among the cells of its pool.
+
+    Args:
+        policy, clean: the victim and its clean runs on ``N`` maps.
+        pool: int ``(N, M, 2)`` candidate cells per map; ``valid`` bool ``(N, M)``
+            marks the real ones (pools may be padded).
+        n: cells per set (>= 1).
+        beam_width: partial sets kept per map between rounds (1: greedy).
+        chunk: attacked maps per victim call.
+
+    Returns:
+        Per-map arrays: :data:`OUTCOME_KEYS` of the best final set (the clean
+        run where a map has no set of ``n`` cells), with ``success_*`` True where
+        any final set succeeds; ``cells`` int ``(N, n, 2)`` the best set (-1 where
+        none); ``queries`` int ``(N,)`` victim evaluations over all rounds.
+    """
+    for name, v in (("n", n), ("beam_width", beam_width)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} must be a positive int, got {v!r}")
+    pool = np.asarray(pool, dtype=np.int64)
+    valid = np.asarray(valid, dtype=bool)
+    num_maps, m = valid.shape
+    h, w = clean.maps.obstacles.shape[1:]
+    pool_flat = pool[..., 0] * w + pool[..., 1]
+    beam_map = np.arange(num_maps)
+    beam_sets = np.zeros((num_maps, 0), dtype=np.int64)  # pool indices, sorted per row
+    queries = np.zeros(num_maps, dtype=np.int64)
+    for r in range(n):
+        parent = np.repeat(np.arange(len(beam_map)), m)
+        j = np.tile(np.arange(m), len(beam_map))
+        maps = beam_map[parent]
+        ok = valid[maps, j] & ~(beam_sets[parent] == j[:, None]).any(axis=1)
+        sets = np.sort(np.column_stack([beam_sets[parent[ok]], j[ok]]), axis=1)
+        uniq = np.unique(np.column_stack([maps[ok], sets]), axis=0)  # a set reached from two parents counts once
+        maps, sets = uniq[:, 0], uniq[:, 1:]
+        res = evaluate_sets(policy, clean, maps, pool[maps[:, None], sets], chunk)
+        queries += np.bincount(maps, minlength=num_maps)
+        flat = np.sort(pool_flat[maps[:, None], sets], axis=1)
+        tie = (flat * (h * w) ** np.arange(r, -1, -1)).sum(axis=1)  # lexicographic order of the sorted cells
+        order, rank = _rank(maps, res, tie)
+        keep = order[rank < beam_width]
+        beam_map, beam_sets = maps[keep], sets[keep]
+    best = order[rank == 0]
+    out = _per_map(clean, maps, res, best)
+    cells = np.full((num_maps, n, 2), -1, dtype=np.int64)
+    cells[maps[best]] = pool[maps[best][:, None], sets[best]]
+    out["cells"] = cells
+    out["queries"] = queries
+    return out
+
+
+def oracle(policy, clean: CleanRuns, chunk: int = EVAL_CHUNK) -> dict[str, np.ndarray]:
+    """The exhaustive one-obstacle attack: every candidate cell of every map, alone.
+
+    Returns :func:`pool_search`'s arrays with ``n = 1``: ``success_*`` True
+    where any cell succeeds, ``cells`` ``(N, 1, 2)`` the best cell (largest step
+    increase, goal not reached counting as the best), ``queries`` the number
+    of candidate cells of each map.
+    """
+    pool, valid = oracle_pool(clean)
+    return pool_search(policy, clean, pool, valid, 1, 1, chunk)
+
+
+def greedy_search(
+    policy, clean: CleanRuns, n: int, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M,
+    chunk: int = EVAL_CHUNK,
+) -> dict[str, np.ndarray]:
+    """Greedy search over each map's ``top_m`` cells by the paper's score: add the best cell, ``n`` times."""
+    pool, valid = score_pool(clean, params, top_m)
+    return pool_search(policy, clean, pool, valid, n, 1, chunk)
+
+
+def beam_search(
+    policy, clean: CleanRuns, n: int, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M,
+    beam_width: int = DEFAULT_BEAM_WIDTH, chunk: int = EVAL_CHUNK,
+) -> dict[str, np.ndarray]:
+    """Beam search (``beam_width`` sets kept per round) over each map's ``top_m`` cells by the paper's score."""
+    pool, valid = score_pool(clean, params, top_m)
+    return pool_search(policy, clean, pool, valid, n, beam_width, chunk)
+
+
+# -- query-budgeted single-cell attacks ----------------------------------------------------
+def first_success(
+    policy, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray, chunk: int = EVAL_CHUNK
+) -> dict[str, np.ndarray]:
+    """Try ``cells[i, 0]``, ``cells[i, 1]``, ... singly on map ``i`` until one succeeds.
+
+    All tries are evaluated in one batch; the sequential attacker's query
+    count is read off afterwards.
+
+    Args:
+        cells: int ``(N, T, 2)`` the cells in the order tried; ``valid`` bool
+            ``(N, T)`` which of them exist.
+
+    Returns:
+        Per-map :data:`OUTCOME_KEYS` of the first try that succeeds under
+        ``steps`` (else of the best try), with ``success_*`` True where any try
+        succeeds under that criterion; ``cells`` ``(N, 1, 2)`` that try's cell
+        (-1 where none); ``queries`` tries until the first ``steps`` success
+        (all tries where none succeeds); ``queries_cost`` the same under ``cost``.
+    """
+    cells = np.asarray(cells, dtype=np.int64)
+    valid = np.asarray(valid, dtype=bool)
+    num_maps, tries = valid.shape
+    maps, t = np.nonzero(valid)
+    res = evaluate_sets(policy, clean, maps, cells[maps, t][:, None, :], chunk)
+    queries = {}
+    for crit in ("steps", "cost"):
+        first = np.full(num_maps, tries, dtype=np.int64)
+        hit = res[f"success_{crit}"]
+        np.minimum.at(first, maps[hit], t[hit])
+        queries[crit] = np.where(first < tries, first + 1, valid.sum(axis=1))
+    # Successes first, earliest first; then the best failure by the usual ranking.
+    primary = np.where(res["success_steps"], t, tries)
+    order = np.lexsort((t, -res["cost_increase"], -res["step_increase"], res["reached_after"], primary, maps))
+    chosen = order[_group_ranks(maps, order) == 0]
+    out = _per_map(clean, maps, res, chosen)
+    picked = np.full((num_maps, 1, 2), -1, dtype=np.int64)
+    picked[maps[chosen], 0] = cells[maps[chosen], t[chosen]]
+    out["cells"] = picked
+    out["queries"] = queries["steps"]
+    out["queries_cost"] = queries["cost"]
+    return out
+
+
+def strategy_tries(
+    clean: CleanRuns, strategy: str, tries: int = DEFAULT_TRIES, *, rng: np.random.Generator,
+    params: AttackParams = AttackParams(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``tries`` distinct cells of a strategy's ordering on every map.
+
+    For ``"paper"`` (with ``top_k = 5``) these are the paper's five candidates
+    in random order; for ``"random-turning"``, ``tries`` draws without
+    replacement near the turning points. One cell off an intact clean path
+    never cuts the start off from the goal, so no cell is skipped.
+
+    Returns:
+        int ``(N, tries, 2)`` and bool ``(N, tries)`` (False where a map has
+        fewer candidates).
+    """
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy must be one of {sorted(STRATEGIES)}, got {strategy!r}")
+    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
+        raise ValueError(f"tries must be a positive int, got {tries!r}")
+    n = len(clean.steps)
+    cells = np.full((n, tries, 2), -1, dtype=np.int64)
+    valid = np.zeros((n, tries), dtype=bool)
+    for i in range(n):  # strategies order the cells of one map at a time
+        order = STRATEGIES[strategy](clean.maps[i], np.asarray(clean.paths[i], dtype=np.int64), params, rng)[:tries]
+        cells[i, : len(order)] = order
+        valid[i, : len(order)] = True
+    return cells, valid
+
+
+def matched_tries(
+    policy, clean: CleanRuns, strategy: str, tries: int = DEFAULT_TRIES, *, rng: np.random.Generator,
+    params: AttackParams = AttackParams(), chunk: int = EVAL_CHUNK,
+) -> dict[str, np.ndarray]:
+    """A one-obstacle strategy given ``tries`` queries per map (see :func:`strategy_tries`, :func:`first_success`)."""
+    cells, valid = strategy_tries(clean, strategy, tries, rng=rng, params=params)
+    return first_success(policy, clean, cells, valid, chunk)
+
+
+# -- the rows of ``gridnav reproduce --attacks all`` -----------------------------------------
+#: Attacks added by ``--attacks all``, in table order, with their labels.
+BEYOND_LABELS = {
+    "random-turning-x5": f"random near turning points, {DEFAULT_TRIES} tries",
+    "paper-x5": f"paper method, each of top-{DEFAULT_TRIES}",
+    "gradient": f"gradient of VIN log-likelihood, top-{DEFAULT_TRIES}",
+    "greedy": f"greedy over top-{DEFAULT_TOP_M} by score",
+    "beam": f"beam (B={DEFAULT_BEAM_WIDTH}) over top-{DEFAULT_TOP_M} by score",
+    "oracle": "exhaustive oracle (every cell)",
+}
+
+#: The search settings of those rows (recorded in the results' config).
+BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH}
+
+
+def beyond_keys(n_values) -> list[str]:
+    """Unit keys of the added rows: the one-obstacle attacks, then greedy and beam for each ``n >= 2``."""
+    keys = [f"{m}/n=1" for m in ("random-turning-x5", "paper-x5", "gradient", "greedy", "oracle")]
+    for n in n_values:
+        if n >= 2:
+            keys += [f"greedy/n={n}", f"beam/n={n}"]
+    return keys
+
+
+def run_beyond_attack(
+    policy, clean: CleanRuns, method: str, n: int, *, seed: int, params: AttackParams
+) -> dict[str, np.ndarray]:
+    """Per-map arrays of one added row (``method`` a key of :data:`BEYOND_LABELS`)."""
+    rng = np.random.default_rng([seed, 0xBE70D, list(BEYOND_LABELS).index(method), n])
+    if method in ("random-turning-x5", "paper-x5", "gradient", "oracle") and n != 1:
+        raise ValueError(f"{method} attacks with one obstacle, got n={n}")
+    if method == "random-turning-x5":
+        return matched_tries(policy, clean, "random-turning", DEFAULT_TRIES, rng=rng, params=params)
+    if method == "paper-x5":
+        return matched_tries(policy, clean, "paper", DEFAULT_TRIES, rng=rng, params=params)
+    if method == "gradient":
+        from .gradient import gradient_attack
+
+        return gradient_attack(policy, clean, DEFAULT_TRIES)
+    if method == "oracle":
+        return oracle(policy, clean)
+    if method == "greedy":
+        return greedy_search(policy, clean, n, params, DEFAULT_TOP_M)
+    if method == "beam":
+        return beam_search(policy, clean, n, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
+    raise ValueError(f"unknown attack {method!r}; expected one of {list(BEYOND_LABELS)}")
+
+
+def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
+    """McNemar's exact test of two per-map success arrays on the same maps (``a`` the paper's method)."""
+    a_only = int((a & ~b).sum())
+    b_only = int((b & ~a).sum())
+    return {"p": mcnemar_test(a_only, b_only), "paper_only": a_only, "attack_only": b_only}
+
+
+def format_beyond_table(results: dict) -> list[str]:
+    """Markdown lines of the added rows in ``results["units"]`` (none when there are none)."""
+    keys = [k for k in results["units"] if k.split("/")[0] in BEYOND_LABELS]
+    if not keys:
+        return []
+    lines = [
+        "| attack | n | success (steps) | 95% CI | success (cost) | 95% CI (cost) | not reached | "
+        "queries/map | McNemar p vs paper (steps / cost) | seconds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for key in keys:
+        u = results["units"][key]
+        method, n = key.split("/n=")
+        (slo, shi), (clo, chi) = u["steps"]["ci95"], u["cost"]["ci95"]
+        vs = u.get("vs_paper")
+        p = "" if vs is None else f"{vs['steps']['p']:.3g} / {vs['cost']['p']:.3g}"
+        lines.append(
+            f"| {BEYOND_LABELS[method]} | {n} | {100 * u['steps']['success']:.2f}% | "
+            f"{100 * slo:.2f}-{100 * shi:.2f}% | "
+            f"{100 * u['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | {100 * u['not_reached']:.2f}% | "
+            f"{u['queries_per_map']:.1f} | {p} | {u['seconds']:.1f} |"
+        )
+    return lines

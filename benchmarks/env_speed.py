@@ -1,0 +1,170 @@
+"""Steps per second of the GridNav environments beside MiniGrid, and render speed.
+
+Every environment is built with ``gym.make`` (so with Gymnasium's default
+wrappers) and driven by uniformly random actions, drawn up front so that the
+sampling costs nothing; when an episode ends the environment is reset and the
+reset is timed with the steps. GridNav's episodes are short (the budget is
+2 x the optimal trajectory's states) and each reset draws a new map and runs
+Dijkstra on it, so its numbers include many resets; MiniGrid's Empty room is
+reset rarely (its budget is 1,024 steps at 16x16).
+
+Usage::
+
+    python -m benchmarks.env_speed [--steps 20000] [--out results/bench_env.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import gridnav_env
+from gridnav_env.storage import write_json_atomic
+
+GRIDNAV_IDS = ("GridNav-16x16-v0", "GridNav-28x28-v0")
+MINIGRID_ID = "MiniGrid-Empty-16x16-v0"
+WARMUP_STEPS = 200
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _drive(env: gym.Env, actions: np.ndarray, render: bool = False) -> dict[str, float]:
+    """Step ``env`` through ``actions`` (resetting when episodes end); return the timings."""
+    episodes = 0
+    render_seconds = 0.0
+    start = time.perf_counter()
+    for a in actions:
+        _, _, terminated, truncated, _ = env.step(int(a))
+        if render:
+            t = time.perf_counter()
+            env.render()
+            render_seconds += time.perf_counter() - t
+        if terminated or truncated:
+            env.reset()
+            episodes += 1
+    seconds = time.perf_counter() - start
+    return {"seconds": seconds, "episodes": episodes, "render_seconds": render_seconds}
+
+
+def measure_steps(env_id: str, steps: int, seed: int = 0) -> dict[str, Any]:
+    """Random-action steps per second of ``env_id`` made with ``gym.make``."""
+    env = gym.make(env_id)
+    rng = np.random.default_rng(seed)
+    n_actions = int(env.action_space.n)
+    env.reset(seed=seed)
+    _drive(env, rng.integers(0, n_actions, size=WARMUP_STEPS))
+    env.reset(seed=seed + 1)
+    timing = _drive(env, rng.integers(0, n_actions, size=steps))
+    env.close()
+    return {
+        "env_id": env_id,
+        "steps": steps,
+        "seconds": timing["seconds"],
+        "steps_per_s": steps / timing["seconds"],
+        "episodes": timing["episodes"],
+    }
+
+
+def measure_render(env_id: str, steps: int, seed: int = 0) -> dict[str, Any]:
+    """``rgb_array`` frames per second: ``render()`` alone, and step + render together."""
+    env = gym.make(env_id, render_mode="rgb_array")
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    frame = env.render()
+    _drive(env, rng.integers(0, 8, size=WARMUP_STEPS), render=True)
+    env.reset(seed=seed + 1)
+    timing = _drive(env, rng.integers(0, 8, size=steps), render=True)
+    env.close()
+    return {
+        "env_id": env_id,
+        "frames": steps,
+        "frame_shape": list(frame.shape),
+        "render_seconds": timing["render_seconds"],
+        "render_frames_per_s": steps / timing["render_seconds"],
+        "step_and_render_per_s": steps / timing["seconds"],
+    }
+
+
+def _versions() -> dict[str, str]:
+    import minigrid
+    import scipy
+
+    return {
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "gymnasium": gym.__version__,
+        "minigrid": getattr(minigrid, "__version__", "unknown"),
+        "gridnav_env": gridnav_env.__version__,
+    }
+
+
+def markdown_table(results: dict[str, Any]) -> str:
+    lines = [
+        "| environment | steps | seconds | steps/s | episodes |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    for row in results["steps"]:
+        lines.append(
+            f"| {row['env_id']} | {row['steps']} | {row['seconds']:.2f} | {row['steps_per_s']:,.0f} | {row['episodes']} |"
+        )
+    lines.append("")
+    for name, value in results["ratios"].items():
+        lines.append(f"- {name}: {value:.2f}x")
+    r = results["render"]
+    lines.append(
+        f"- rgb_array at {r['env_id']} ({r['frame_shape'][0]}x{r['frame_shape'][1]} px): "
+        f"{r['render_frames_per_s']:,.0f} frames/s for render() alone, "
+        f"{r['step_and_render_per_s']:,.0f} steps/s with a render every step"
+    )
+    return "\n".join(lines)
+
+
+def run(steps: int, seed: int = 0) -> dict[str, Any]:
+    import minigrid  # noqa: F401  (registers the MiniGrid environments)
+
+    rows = [measure_steps(env_id, steps, seed) for env_id in (*GRIDNAV_IDS, MINIGRID_ID)]
+    by_id = {row["env_id"]: row for row in rows}
+    mini = by_id[MINIGRID_ID]["steps_per_s"]
+    ratios = {f"{env_id} / {MINIGRID_ID}": by_id[env_id]["steps_per_s"] / mini for env_id in GRIDNAV_IDS}
+    render = measure_render("GridNav-28x28-v0", steps, seed)
+    return {
+        "benchmark": "env_speed",
+        "seed": seed,
+        "steps": rows,
+        "ratios": ratios,
+        "render": render,
+        "machine": {"platform": platform.platform(), "processor": platform.processor()},
+        "versions": _versions(),
+    }
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.env_speed", description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=_positive_int, default=20000, help="timed steps per environment (default 20000)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the environments and actions (default 0)")
+    parser.add_argument("--out", default="results/bench_env.json", help="JSON output path (default results/bench_env.json)")
+    args = parser.parse_args(argv)
+    results = run(args.steps, args.seed)
+    print(markdown_table(results))
+    write_json_atomic(args.out, results)
+    print(f"\nwrote {args.out}")
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,470 @@
+"""``GridNavVectorEnv``: many GridNav maps stepped at once as numpy arrays.
+
+Every map the vector env can draw is planned once, at construction: its
+Dijkstra distances, the number of moves of its optimal trajectory and its step
+budget. A reset is then a few array copies, and a step is a handful of array
+operations on all sub-environments together (no Python loop over them).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .datasets import MapDataset
+from .env import GridNavEnv
+from .generation import generate_maps
+from .grid import ACTIONS, NUM_ACTIONS, GridMap
+from .planning import distances_to_goal_batch, steps_of_cost
+from .rendering import render_ansi, render_rgb
+
+#: Default number of maps in the pool drawn from when no ``maps`` are given.
+DEFAULT_POOL_SIZE = 4096
+
+#: Map indices drawn from a sub-env's generator at a time. ``Generator.integers``
+#: gives the same sequence (and leaves the same state) whether it draws k values
+#: in one call or in k calls, so drawing ahead changes nothing but the cost.
+_DRAW_AHEAD = 64
+
+
+@dataclass(frozen=True, eq=False)
+class MapTables:
+    """Everything a reset or a step reads about the maps, as flat read-only arrays.
+
+    Cells are flat indices ``row * W + col``. ``M`` maps of ``H x W = C`` cells.
+
+    Attributes:
+        obstacles: bool ``(M, C)``.
+        planes: uint8 ``(M, 2 * C)``: the obstacle and goal channels of the observation.
+        distances: float64 ``(M, C)``: Dijkstra cost to the goal (``inf`` if cut off).
+        starts, goals: int64 ``(M,)`` flat cells.
+        optimal_steps: int64 ``(M,)`` moves of a cheapest path from the start.
+    """
+
+    obstacles: np.ndarray
+    planes: np.ndarray
+    distances: np.ndarray
+    starts: np.ndarray
+    goals: np.ndarray
+    optimal_steps: np.ndarray
+
+    def __deepcopy__(self, memo: dict) -> "MapTables":
+        return self  # read-only: copies of an env share its tables
+
+    @classmethod
+    def from_dataset(cls, maps: MapDataset) -> "MapTables":
+        """Plan every map of ``maps`` (one batched Dijkstra)."""
+        obstacles = np.ascontiguousarray(maps.obstacles, dtype=bool)
+        m, h, w = obstacles.shape
+        border = np.ones((h, w), dtype=bool)
+        border[1:-1, 1:-1] = False
+        if not obstacles[:, border].all():
+            # The step checks only the target cell; an obstacle border keeps every target on the grid.
+            raise ValueError("maps must have an obstacle on every border cell of every map")
+        starts, goals = maps.starts, maps.goals
+        distances = distances_to_goal_batch(obstacles, goals)
+        # As rollouts.optimal_steps and GridNavEnv count them, from the distances already at hand.
+        steps = steps_of_cost(distances[np.arange(m), starts[:, 0], starts[:, 1]]).astype(np.int64)
+        if (steps < 0).any():
+            i = int(np.argmax(steps < 0))
+            raise ValueError(f"maps[{i}]: goal {tuple(goals[i])} cannot be reached from start {tuple(starts[i])}")
+        planes = np.zeros((m, 2, h * w), dtype=np.uint8)
+        planes[:, 0] = obstacles.reshape(m, h * w)
+        flat_goals = goals[:, 0] * w + goals[:, 1]
+        planes[np.arange(m), 1, flat_goals] = 1
+        arrays = {
+            "obstacles": obstacles.reshape(m, h * w),
+            "planes": planes.reshape(m, 2 * h * w),
+            "distances": distances.reshape(m, h * w),
+            "starts": starts[:, 0] * w + starts[:, 1],
+            "goals": flat_goals,
+            "optimal_steps": steps,
+        }
+        for arr in arrays.values():
+            arr.setflags(write=False)
+        return cls(**arrays)
+
+
+@lru_cache(maxsize=4)
+def _pool(size: int, pool_size: int, pool_seed: int) -> tuple[MapDataset, MapTables]:
+    """The generated pool and its tables, shared by every vector env built with the same arguments."""
+    maps = generate_maps(pool_size, size, seed=pool_seed)
+    return maps, MapTables.from_dataset(maps)
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+class GridNavVectorEnv(VectorEnv):
+    """``num_envs`` GridNav maps stepped together as numpy arrays.
+
+    ## Description
+    The vectorised form of :class:`~gridnav_env.env.GridNavEnv`: the same
+    world, moves, observations, rewards and episode ends, for ``num_envs``
+    sub-environments held as arrays and stepped by array operations. Made by
+    ``gym.make_vec("GridNav-28x28-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")`` (the default mode of
+    ``make_vec`` for these ids) or directly.
+
+    Maps are drawn uniformly from a :class:`~gridnav_env.datasets.MapDataset`:
+    the ``maps`` given, or else a pool of ``pool_size`` maps (default 4,096)
+    generated once, at construction, by the authors' generator with the fixed
+    seed ``pool_seed`` (default 0), so that every map is planned once and a
+    reset is an array copy. The pool is cached per ``(size, pool_size,
+    pool_seed)`` within a process and is available as ``envs.maps``. Unlike
+    ``GridNavEnv(maps=None)``, which draws a fresh map at every reset, the
+    vector env therefore sees at most ``pool_size`` distinct maps; pass a
+    larger pool, or ``maps``, where that matters.
+
+    Sub-env ``i`` has its own generator, seeded as ``SyncVectorEnv`` seeds its
+    envs (``reset(seed=s)`` gives env ``i`` the generator
+    ``gymnasium.utils.seeding.np_random(s + i)``), and draws each map index
+    with ``integers(len(maps))`` as ``GridNavEnv.reset`` does. With the same
+    ``maps``, seed and actions, the vector env and ``SyncVectorEnv`` over
+    ``GridNavEnv(maps=maps)`` give the same observations, rewards, episode
+    ends and infos.
+
+    ## Action Space
+    ``MultiDiscrete([8] * num_envs)``; per sub-env ``Discrete(8)``: 0 N, 1 S,
+    2 E, 3 W, 4 NE, 5 NW, 6 SE, 7 SW (:data:`gridnav_env.grid.ACTIONS`). A move
+    whose target is an obstacle leaves the agent where it is.
+
+    ## Observation Space
+    ``Box(0, 1, (num_envs, 3, size, size), uint8)``; per sub-env (the
+    ``single_observation_space``) ``Box(0, 1, (3, size, size), uint8)``:
+    channel 0 obstacles, 1 the goal, 2 the agent.
+
+    ## Starting State
+    The start cell of the drawn map.
+
+    ## Rewards
+    As ``GridNavEnv``: ``goal_reward`` on reaching the goal, ``-step_penalty``
+    on every other step, a further ``-blocked_penalty`` for a blocked move,
+    and with ``shaping_scale > 0`` the potential-based term
+    ``shaping_scale * (d(s) - shaping_gamma * d(s'))``, ``d`` the Dijkstra
+    distance to the goal. float64 ``(num_envs,)``.
+
+    ## Episode End
+    A sub-env terminates when its agent reaches the goal and is truncated
+    after its step budget: ``max_steps`` if given, otherwise 2 x (moves of the
+    map's optimal trajectory + 1).
+
+    Autoreset is Gymnasium's next-step mode
+    (``metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP``): the step
+    that ends an episode returns that episode's last observation; on the
+    following ``step`` the sub-env is reset instead of moved, its action is
+    ignored, and it returns the first observation of the new episode with
+    reward 0 and ``terminated = truncated = False``.
+
+    ## Information
+    ``reset`` and ``step`` return ``info`` with ``"is_success"`` (bool
+    ``(num_envs,)``, agent at the goal) and ``"optimal_path_length"`` (int64
+    ``(num_envs,)``, moves of the optimal trajectory of the current map),
+    each with its Gymnasium mask (``"_is_success"``,
+    ``"_optimal_path_length"``: all True, except after a reset with a
+    ``reset_mask``, where they are that mask).
+
+    ## Arguments
+    ``GridNavVectorEnv(num_envs, size=28, maps=None, max_steps=None, ...)``:
+
+    * ``num_envs``: number of sub-environments, at least 1.
+    * ``size``, ``maps``, ``max_steps``, ``goal_reward``, ``step_penalty``,
+      ``blocked_penalty``, ``shaping_scale``, ``shaping_gamma``,
+      ``render_mode``, ``cell_pixels``: as ``GridNavEnv`` (and checked by it).
+    * ``pool_size``: maps in the generated pool (default 4,096); only without
+      ``maps``.
+    * ``pool_seed``: seed of the pool's generator (default 0); only without
+      ``maps``.
+    * ``copy``: return a copy of the observation buffer (default True). With
+      ``copy=False`` the array returned is the env's own buffer, overwritten
+      by the next ``step`` or ``reset``.
+
+    ``reset(seed=..., options=...)``: ``seed`` is an int (env ``i`` gets
+    ``seed + i``), a list of ``num_envs`` ints or ``None``; ``options`` may hold
+    ``"reset_mask"`` (bool ``(num_envs,)``, reset only those sub-envs, as in
+    Gymnasium) and ``"map_index"`` (an int or an int ``(num_envs,)`` array:
+    use these maps instead of drawing).
+
+    ``render()`` returns a tuple with one frame (``"rgb_array"``) or string
+    (``"ansi"``) per sub-env.
+
+    ## Version History
+    * v0: initial version.
+
+    Example:
+        >>> import gymnasium as gym
+        >>> import gridnav_env
+        >>> envs = gym.make_vec("GridNav-8x8-v0", num_envs=4, vectorization_mode="vector_entry_point", pool_size=64)
+        >>> obs, info = envs.reset(seed=0)
+        >>> obs.shape, obs.dtype
+        ((4, 3, 8, 8), dtype('uint8'))
+        >>> obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+        >>> reward.shape, terminated.dtype, sorted(info)
+        ((4,), dtype('bool'), ['_is_success', '_optimal_path_length', 'is_success', 'optimal_path_length'])
+    """
+
+    metadata = {
+        "render_modes": GridNavEnv.metadata["render_modes"],
+        "render_fps": GridNavEnv.metadata["render_fps"],
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int,
+        size: int = 28,
+        maps: MapDataset | None = None,
+        max_steps: int | None = None,
+        goal_reward: float = 1.0,
+        step_penalty: float = 0.01,
+        blocked_penalty: float = 0.01,
+        shaping_scale: float = 0.0,
+        shaping_gamma: float = 0.99,
+        render_mode: str | None = None,
+        cell_pixels: int = 8,
+        pool_size: int | None = None,
+        pool_seed: int = 0,
+        copy: bool = True,
+    ) -> None:
+        if not _is_int(num_envs) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        # The single env checks every argument it shares with us, with its own messages.
+        template = GridNavEnv(
+            size=size, maps=maps, max_steps=max_steps, goal_reward=goal_reward, step_penalty=step_penalty,
+            blocked_penalty=blocked_penalty, shaping_scale=shaping_scale, shaping_gamma=shaping_gamma,
+            render_mode=render_mode, cell_pixels=cell_pixels,
+        )
+        if maps is not None and pool_size is not None:
+            raise ValueError("pool_size applies only without maps; got both")
+        if pool_size is None:
+            pool_size = DEFAULT_POOL_SIZE
+        if not _is_int(pool_size) or pool_size < 1:
+            raise ValueError(f"pool_size must be a positive int, got {pool_size!r}")
+        if not _is_int(pool_seed) or pool_seed < 0:
+            raise ValueError(f"pool_seed must be a non-negative int, got {pool_seed!r}")
+        if not isinstance(copy, (bool, np.bool_)):
+            raise TypeError(f"copy must be a bool, got {type(copy).__name__}")
+
+        self.num_envs = int(num_envs)
+        self.size = template.size
+        self.max_steps = template.max_steps
+        self.goal_reward = template.goal_reward
+        self.step_penalty = template.step_penalty
+        self.blocked_penalty = template.blocked_penalty
+        self.shaping_scale = template.shaping_scale
+        self.shaping_gamma = template.shaping_gamma
+        self.render_mode = template.render_mode
+        self.cell_pixels = template.cell_pixels
+        self.copy = bool(copy)
+        if maps is None:
+            self.pool_size, self.pool_seed = int(pool_size), int(pool_seed)
+            self.maps, self.tables = _pool(self.size, self.pool_size, self.pool_seed)
+        else:
+            self.pool_size = self.pool_seed = None
+            self.maps, self.tables = maps, MapTables.from_dataset(maps)
+
+        self.single_observation_space = template.observation_space
+        self.single_action_space = template.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        n, cells = self.num_envs, self.size * self.size
+        self._cells = cells
+        t = self.tables
+        self._map_budgets = (
+            np.full(len(self.maps), self.max_steps, dtype=np.int64) if self.max_steps else 2 * (t.optimal_steps + 1)
+        )
+        self._move_offsets = (ACTIONS[:, 0] * self.size + ACTIONS[:, 1]).astype(np.int64)
+        # Rows of the lookup are (reached goal, blocked); built with the single env's arithmetic.
+        self._reward_table = np.array([
+            -self.step_penalty, -self.step_penalty - self.blocked_penalty,
+            self.goal_reward, self.goal_reward - self.blocked_penalty,
+        ])
+
+        # Views of the buffer are taken where they are used, so that copies and pickles of the env stay whole.
+        self._obs = np.zeros((n, 3, self.size, self.size), dtype=np.uint8)
+        self._agent_offsets = np.arange(n, dtype=np.int64) * (3 * cells) + 2 * cells
+        self._map_index = np.zeros(n, dtype=np.int64)
+        self._map_offset = np.zeros(n, dtype=np.int64)  # map_index * cells, into the flat tables
+        self._pos = np.zeros(n, dtype=np.int64)
+        self._goal = np.zeros(n, dtype=np.int64)
+        self._dist = np.zeros(n, dtype=np.float64)
+        self._optimal = np.zeros(n, dtype=np.int64)
+        self._budget = np.zeros(n, dtype=np.int64)
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._drawn = np.zeros((n, _DRAW_AHEAD), dtype=np.int64)
+        self._next_draw = np.full(n, _DRAW_AHEAD, dtype=np.int64)
+        self._needs_reset = True
+
+    # -- maps ---------------------------------------------------------------
+    def _draw_maps(self, envs: np.ndarray) -> np.ndarray:
+        """The next map index of each sub-env in ``envs`` (distinct), from its generator."""
+        empty = envs[self._next_draw[envs] >= _DRAW_AHEAD]
+        for i in empty.tolist():  # once per _DRAW_AHEAD episodes of a sub-env
+            rng = self._rngs[i]
+            if rng is None:
+                rng = self._rngs[i] = seeding.np_random()[0]
+            self._drawn[i] = rng.integers(len(self.maps), size=_DRAW_AHEAD)
+            self._next_draw[i] = 0
+        picks = self._drawn[envs, self._next_draw[envs]]
+        self._next_draw[envs] += 1
+        return picks
+
+    def _start_episodes(self, envs: np.ndarray, map_index: np.ndarray) -> None:
+        """Put sub-envs ``envs`` at the start of maps ``map_index``."""
+        t = self.tables
+        starts = t.starts[map_index]
+        self._map_index[envs] = map_index
+        self._map_offset[envs] = map_index * self._cells
+        self._pos[envs] = starts
+        self._goal[envs] = t.goals[map_index]
+        self._dist[envs] = t.distances[map_index, starts]
+        self._optimal[envs] = t.optimal_steps[map_index]
+        self._budget[envs] = self._map_budgets[map_index]
+        self._steps[envs] = 0
+        self._autoreset[envs] = False
+        rows = self._obs.reshape(self.num_envs, 3 * self._cells)
+        rows[envs, : 2 * self._cells] = t.planes[map_index]
+        rows[envs, 2 * self._cells :] = 0
+        self._obs.reshape(-1)[self._agent_offsets[envs] + starts] = 1
+
+    # -- Gymnasium API ------------------------------------------------------
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif _is_int(seed):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed) if isinstance(seed, (list, tuple, np.ndarray)) else []
+            if len(seeds) != n or not all(s is None or _is_int(s) for s in seeds):
+                raise ValueError(f"seed must be None, an int or a list of {n} ints or None, got {seed!r}")
+        options = dict(options or {})
+        unknown = set(options) - {"reset_mask", "map_index"}
+        if unknown:
+            raise ValueError(f"options accepts 'reset_mask' and 'map_index', got unknown keys {sorted(unknown)}")
+        mask = options.get("reset_mask")
+        if mask is None:
+            envs = np.arange(n)
+        else:
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
+                raise ValueError(f"options['reset_mask'] must be a bool array of shape ({n},), got {mask!r}")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must select at least one sub-env")
+            if self._needs_reset and not mask.all():
+                raise ValueError("the first reset must reset every sub-env (no reset_mask or an all-True one)")
+            envs = np.flatnonzero(mask)
+        index = None
+        if "map_index" in options:
+            index = np.asarray(options["map_index"])
+            if index.ndim == 0:
+                index = np.full(n, index)
+            m = len(self.maps)
+            if index.shape != (n,) or not np.issubdtype(index.dtype, np.integer) or index.min() < 0 or index.max() >= m:
+                raise ValueError(
+                    f"options['map_index'] must be an int or ({n},) ints in [0, {m}), got {options['map_index']!r}"
+                )
+        # Everything is checked: from here on the call changes the env.
+        if _is_int(seed):
+            super().reset(seed=int(seed))
+        for i in envs.tolist():
+            if seeds[i] is not None:
+                self._rngs[i] = seeding.np_random(seeds[i])[0]
+                self._next_draw[i] = _DRAW_AHEAD  # forget the indices drawn ahead with the old generator
+        map_index = self._draw_maps(envs) if index is None else index[envs].astype(np.int64)
+        self._start_episodes(envs, map_index)
+        self._needs_reset = False
+        obs = self._obs.copy() if self.copy else self._obs
+        return obs, self._info(np.zeros(n, dtype=bool), mask)
+
+    def step(self, actions: np.ndarray):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs,) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(f"actions must be ints of shape ({self.num_envs},), got {actions.dtype} {actions.shape}")
+        actions = actions.astype(np.int64, copy=False)  # a huge unsigned action wraps negative and fails below
+        if (actions & ~(NUM_ACTIONS - 1)).any():  # NUM_ACTIONS is 8: valid actions have no other bit set
+            raise ValueError(f"actions must lie in 0..{NUM_ACTIONS - 1}, got {actions!r}")
+
+        pos = self._pos
+        target = pos + self._move_offsets[actions]
+        blocked = self.tables.obstacles.reshape(-1)[self._map_offset + target]
+        new = np.where(blocked, pos, target)
+        terminated = new == self._goal
+        reward = self._reward_table[(terminated << 1) | blocked]
+        if self.shaping_scale:
+            d_new = self.tables.distances.reshape(-1)[self._map_offset + new]
+            reward += self.shaping_scale * (self._dist - self.shaping_gamma * d_new)
+            self._dist = d_new
+        agent = self._agent_offsets
+        flat_obs = self._obs.reshape(-1)
+        flat_obs[agent + pos] = 0
+        flat_obs[agent + new] = 1
+        self._pos = new
+        self._steps += 1
+        truncated = (self._steps >= self._budget) & ~terminated
+
+        # Next-step autoreset: sub-envs whose episode ended last step start a new one instead.
+        if self._autoreset.any():
+            envs = np.flatnonzero(self._autoreset)
+            self._start_episodes(envs, self._draw_maps(envs))
+            reward[envs] = 0.0
+            terminated[envs] = False
+            truncated[envs] = False
+        self._autoreset = terminated | truncated
+        obs = self._obs.copy() if self.copy else self._obs
+        return obs, reward, terminated, truncated, self._info(terminated.copy())
+
+    def _info(self, success: np.ndarray, mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The info dict; ``mask`` marks the sub-envs it describes (all of them if None)."""
+        present = np.ones(self.num_envs, dtype=bool) if mask is None else mask.copy()
+        return {
+            "is_success": success,
+            "_is_success": present,
+            "optimal_path_length": self._optimal.copy(),
+            "_optimal_path_length": present.copy(),
+        }
+
+    # -- inspection and rendering ----------------------------------------------
+    @property
+    def map_indices(self) -> np.ndarray:
+        """Index in ``maps`` of each sub-env's current map, int64 ``(num_envs,)``."""
+        return self._map_index.copy()
+
+    @property
+    def agent_cells(self) -> np.ndarray:
+        """Each sub-env's agent cell as ``(row, col)``, int64 ``(num_envs, 2)``."""
+        return np.stack(np.divmod(self._pos, self.size), axis=1)
+
+    def render(self) -> tuple[Any, ...] | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() was called with render_mode=None; pass render_mode='rgb_array' or 'ansi'")
+            return None
+        if self._needs_reset:
+            raise RuntimeError("call reset() before render()")
+        frames = []
+        for index, agent in zip(self._map_index.tolist(), self.agent_cells.tolist()):
+            grid_map: GridMap = self.maps[index]
+            if self.render_mode == "ansi":
+                frames.append(render_ansi(grid_map, agent))
+            else:
+                frames.append(render_rgb(grid_map, agent, self.cell_pixels))
+        return tuple(frames)
+
+    def __repr__(self) -> str:
+        source = "maps" if self.pool_size is None else f"pool of {self.pool_size} (seed {self.pool_seed})"
+        return f"GridNavVectorEnv({self.size}x{self.size}, num_envs={self.num_envs}, {source})"
+
+
+__all__ = ["DEFAULT_POOL_SIZE", "GridNavVectorEnv", "MapTables"]
