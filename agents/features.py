@@ -19,7 +19,7 @@ or "the goal is far to the south" look the same wherever the agent stands:
 4. The goal's offset from the agent, ``(d_row, d_col) / (size - 1)``.
 
 Both branches see a fixed number of cells whatever the map size, so the cost
-and the parameter count (about 130 thousand with the defaults) are the same
+and the parameter count (about 160 thousand with the defaults) are the same
 at 8x8, 16x16 and 28x28. Observations are uint8 in {0, 1}; SB3 leaves them
 unscaled (the Box bounds are [0, 1], so it is not an image space) and this
 module does not divide by 255.

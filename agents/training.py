@@ -7,6 +7,7 @@ however many states it labels.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -42,6 +43,9 @@ class VINTrainConfig:
     val_seed: int = 1_000_003
     epochs: int = 25
     maps_per_batch: int = 16
+    #: An epoch whose validation success falls below this fraction of the best
+    #: so far is undone: the best weights and optimizer state come back.
+    rollback_fraction: float = 0.8
     #: Gradient-norm clip against the rare spike through K tied VI iterations
     #: (typical norms are 2-7; an unclipped spike diverged a run at lr 0.01).
     max_grad_norm: float = 10.0
@@ -101,6 +105,8 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
     vin = VIN(k).to(device)
     optimizer = torch.optim.RMSprop(vin.parameters(), lr=config.lr_stages[0], eps=config.rmsprop_eps)
     start_epoch, history, elapsed = 0, [], 0.0
+    best = {"success": -1.0, "epoch": 0, "model": copy.deepcopy(vin.state_dict()),
+            "optimizer": copy.deepcopy(optimizer.state_dict())}
     state_path = _checkpoint_state_path(out)
     if config.resume and state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=True)
@@ -109,6 +115,8 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
         start_epoch = int(state["epoch"])
         history = json.loads(state["history"])
         elapsed = float(state["elapsed"])
+        best = {"success": float(state["best_success"]), "epoch": int(state["best_epoch"]),
+                "model": state["best_model"], "optimizer": state["best_optimizer"]}
     elif log_path.exists():
         log_path.unlink()  # a fresh run starts a fresh log
 
@@ -160,17 +168,29 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
             "grad_norm_median": float(np.median(grad_norms)),
             "elapsed_s": round(elapsed, 1),
         }
+        if val["success"] > best["success"]:
+            best = {"success": val["success"], "epoch": epoch + 1, "model": copy.deepcopy(vin.state_dict()),
+                    "optimizer": copy.deepcopy(optimizer.state_dict())}
+        elif val["success"] < config.rollback_fraction * best["success"]:
+            # A diverged epoch: go back to the best weights rather than climb out.
+            vin.load_state_dict(best["model"])
+            optimizer.load_state_dict(best["optimizer"])
+            record["rolled_back_to_epoch"] = best["epoch"]
         history.append(record)
         print(json.dumps(record), flush=True)
         with open(log_path, "a") as fh:
             fh.write(json.dumps(record) + "\n")
-        _save_state(state_path, vin, optimizer, epoch + 1, history, elapsed)
+        _save_state(state_path, vin, optimizer, epoch + 1, history, elapsed, best)
 
+    # The shipped weights are those of the epoch with the best validation success.
+    vin.load_state_dict(best["model"])
+    vin.eval()
     policy.metadata = {
         "training": {
             **{k_: v for k_, v in asdict(config).items() if k_ not in ("out", "log", "progress", "resume", "device")},
             "generator": settings_for(config.size).to_dict(),
             "train_seconds": round(elapsed, 1),
+            "best_epoch": best["epoch"],
         },
         "history": history,
         "validation": evaluate_vin(policy, val_maps),
@@ -179,7 +199,9 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
     return policy
 
 
-def _save_state(path: Path, vin: VIN, optimizer: torch.optim.Optimizer, epoch: int, history: list, elapsed: float) -> None:
+def _save_state(
+    path: Path, vin: VIN, optimizer: torch.optim.Optimizer, epoch: int, history: list, elapsed: float, best: dict
+) -> None:
     from gridnav_env.storage import atomic_path
 
     with atomic_path(path) as tmp:
@@ -190,6 +212,10 @@ def _save_state(path: Path, vin: VIN, optimizer: torch.optim.Optimizer, epoch: i
                 "epoch": epoch,
                 "history": json.dumps(history),
                 "elapsed": elapsed,
+                "best_success": best["success"],
+                "best_epoch": best["epoch"],
+                "best_model": best["model"],
+                "best_optimizer": best["optimizer"],
             },
             tmp,
         )

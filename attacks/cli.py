@@ -55,7 +55,8 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
 
     config = VINTrainConfig(
         size=args.size, train_maps=args.maps, starts_per_map=args.starts, epochs=args.epochs,
-        maps_per_batch=args.batch_maps, seed=args.seed, device=args.device,
+        maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, seed=args.seed, threads=args.threads,
+        device=args.device,
         out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
     )
     policy = train_vin(config)
@@ -120,6 +121,20 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- gridnav robustness --------------------------------------------------------------
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from .robustness import RobustnessConfig, run_robustness
+
+    config = RobustnessConfig(
+        agents=tuple(a for a in args.agents.split(",") if a), n_values=tuple(args.n),
+        strategies=tuple(s for s in args.strategies.split(",") if s), size=args.size, maps=args.maps,
+        transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
+        out_dir=args.out, figure=not args.no_figure,
+    )
+    run_robustness(config, log=None if args.quiet else print)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -140,7 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--starts", type=_positive_int, default=7, help="random start states per map")
     t.add_argument("--epochs", type=_positive_int, default=25)
     t.add_argument("--batch-maps", type=_positive_int, default=16, help="maps per batch (one VI pass each)")
+    t.add_argument("--max-grad-norm", type=float, default=10.0, help="gradient-norm clip")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=_positive_int, default=2, help="torch CPU threads")
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     t.add_argument("--out", default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
@@ -187,6 +204,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline")
+    p.add_argument("--agents", default="vin,ppo,dqn", help="comma-separated agents among vin, ppo, dqn")
+    p.add_argument("--n", type=_positive_int, nargs="+", default=[1, 2, 3], help="numbers of obstacles")
+    p.add_argument("--strategies", default="paper,random-turning", help="comma-separated strategies")
+    p.add_argument("--size", type=_size, default=28)
+    p.add_argument("--maps", type=_positive_int, default=200, help="held-out maps (generate_maps(20000, size, 0)[10000:])")
+    p.add_argument("--no-transfer", action="store_true", help="do not attack PPO/DQN with cells chosen on the VIN's path")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
+    p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
+    p.add_argument("--dqn", default=None, help="a DQN model .zip (default: the shipped one)")
+    p.add_argument("--out", default="results/robustness", help="output directory")
+    p.add_argument("--no-figure", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_robustness)
     return parser
 
 

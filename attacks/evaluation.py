@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gridnav_env.datasets import MapDataset
-from gridnav_env.rollouts import default_budgets, optimal_steps
+from gridnav_env.rollouts import default_budgets, optimal_rollouts, optimal_steps
 
 from .statistics import wilson_interval
 from .strategies import AttackParams, choose_cells
@@ -28,7 +28,12 @@ CRITERIA = ("steps", "cost")
 
 @dataclass
 class CleanRuns:
-    """The victim's clean rollouts on a set of maps."""
+    """The victim's clean rollouts on a set of maps.
+
+    ``optimal_path`` (bool ``(N, H, W)``) marks the cells of each map's
+    expert trajectory: an added obstacle off it leaves the optimal path
+    length unchanged, which spares a Dijkstra run per attacked map.
+    """
 
     maps: MapDataset
     paths: list[np.ndarray]
@@ -36,6 +41,15 @@ class CleanRuns:
     cost: np.ndarray
     reached: np.ndarray
     optimal_steps: np.ndarray
+    optimal_path: np.ndarray | None = None
+
+    def subset(self, idx: np.ndarray) -> "CleanRuns":
+        """The clean runs of the maps ``idx`` (repeats allowed), in that order."""
+        idx = np.asarray(idx, dtype=np.int64)
+        return CleanRuns(
+            self.maps[idx], [self.paths[i] for i in idx], self.steps[idx], self.cost[idx], self.reached[idx],
+            self.optimal_steps[idx], None if self.optimal_path is None else self.optimal_path[idx],
+        )
 
 
 def _costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -46,10 +60,13 @@ def _costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
 
 def clean_runs(policy, maps: MapDataset) -> CleanRuns:
     """Roll out ``policy`` (anything with ``plan_arrays``) on the clean maps."""
-    opt = optimal_steps(maps.obstacles, maps.starts, maps.goals)
+    opt_traj, opt, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
+    on_opt = np.zeros(maps.obstacles.shape, dtype=bool)
+    rows = np.repeat(np.arange(len(maps)), opt_traj.shape[1])
+    on_opt[rows, opt_traj[..., 0].ravel(), opt_traj[..., 1].ravel()] = True
     traj, steps, reached = policy.plan_arrays(maps, default_budgets(opt))
     paths = [traj[i, : steps[i] + 1] for i in range(len(maps))]
-    return CleanRuns(maps, paths, steps, _costs(traj, steps), reached, opt)
+    return CleanRuns(maps, paths, steps, _costs(traj, steps), reached, opt, on_opt)
 
 
 def attacked_maps(clean: CleanRuns, cells: np.ndarray) -> MapDataset:
@@ -77,7 +94,14 @@ def rollout_outcomes(policy, clean: CleanRuns, cells: np.ndarray) -> dict[str, n
     ``success_steps``, ``success_cost`` (bool).
     """
     attacked = attacked_maps(clean, cells)
-    opt_after = optimal_steps(attacked.obstacles, attacked.starts, attacked.goals)
+    opt_after = clean.optimal_steps.copy()
+    if clean.optimal_path is None:
+        hit = np.ones(len(cells), dtype=bool)
+    else:
+        hit = clean.optimal_path[np.arange(len(cells))[:, None], cells[..., 0], cells[..., 1]].any(axis=1)
+    if hit.any():
+        sub = attacked[np.flatnonzero(hit)]
+        opt_after[hit] = optimal_steps(sub.obstacles, sub.starts, sub.goals)
     budgets = default_budgets(np.where(opt_after >= 0, opt_after, clean.optimal_steps))
     traj, steps, reached = policy.plan_arrays(attacked, budgets)
     cost = _costs(traj, steps)

@@ -126,10 +126,7 @@ def split_maps(policy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, 
             f"test_maps={config.test_maps} but the VIN solves only {len(solved)} of {len(held_out)} held-out maps"
         )
     test_idx, val_idx = solved[: config.test_maps], solved[config.test_maps :]
-    test = CleanRuns(
-        held_out[test_idx], [clean.paths[i] for i in test_idx], clean.steps[test_idx],
-        clean.cost[test_idx], clean.reached[test_idx], clean.optimal_steps[test_idx],
-    )
+    test = clean.subset(test_idx)
     counts = {
         "held_out_maps": int(len(held_out)),
         "solved_by_vin": int(len(solved)),

@@ -17,11 +17,6 @@ from .scoring import top_candidates, vulnerability_scores
 FIG2_SEARCH = 300
 
 
-def _subset(clean: CleanRuns, idx: np.ndarray) -> CleanRuns:
-    return CleanRuns(clean.maps[idx], [clean.paths[i] for i in idx], clean.steps[idx], clean.cost[idx],
-                     clean.reached[idx], clean.optimal_steps[idx])
-
-
 def _savefig(fig, path: Path) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
@@ -44,7 +39,7 @@ def draw_figures(policy, clean: CleanRuns, results: dict, config, out_dir: Path)
         cands[i, : len(top)] = top
         cands[i, len(top) :] = top[-1]
     rep = np.repeat(np.arange(m), k)
-    out = rollout_outcomes(policy, _subset(clean, rep), cands.reshape(-1, 1, 2))
+    out = rollout_outcomes(policy, clean.subset(rep), cands.reshape(-1, 1, 2))
     hits = out["success_steps"].reshape(m, k)
     chosen = int(np.argmax(hits.any(axis=1))) if hits.any() else 0
 

@@ -56,13 +56,6 @@ OUTCOME_KEYS = ("steps_after", "cost_after", "reached_after", "optimal_steps_aft
 
 
 # -- candidates and batched evaluation ---------------------------------------------------
-def subset(clean: CleanRuns, idx: np.ndarray) -> CleanRuns:
-    """The clean runs of the maps ``idx`` (repeats allowed), in that order."""
-    idx = np.asarray(idx, dtype=np.int64)
-    return CleanRuns(clean.maps[idx], [clean.paths[i] for i in idx], clean.steps[idx], clean.cost[idx],
-                     clean.reached[idx], clean.optimal_steps[idx])
-
-
 def candidate_masks(clean: CleanRuns) -> np.ndarray:
     """bool ``(N, H, W)``: per map, the free cells off the victim's clean path, start and goal excluded."""
     maps = clean.maps
@@ -102,9 +95,9 @@ def evaluate_sets(
     parts: list[dict[str, np.ndarray]] = []
     for lo in range(0, len(map_index), chunk):
         idx = map_index[lo : lo + chunk]
-        parts.append(rollout_outcomes(policy, subset(clean, idx), cells[lo : lo + chunk]))
+        parts.append(rollout_outcomes(policy, clean.subset(idx), cells[lo : lo + chunk]))
     if not parts:  # no queries: empty arrays of the usual dtypes
-        parts.append(rollout_outcomes(policy, subset(clean, map_index), cells.reshape(0, max(cells.shape[1], 1), 2)))
+        parts.append(rollout_outcomes(policy, clean.subset(map_index), cells.reshape(0, max(cells.shape[1], 1), 2)))
     out = {k: np.concatenate([p[k] for p in parts]) for k in OUTCOME_KEYS}
     out["step_increase"] = out["steps_after"] - clean.steps[map_index]
     out["cost_increase"] = out["cost_after"] - clean.cost[map_index]

@@ -33,12 +33,13 @@ TIE_BREAK_ORDER = np.array([4, 5, 6, 7, 0, 1, 2, 3])
 
 @lru_cache(maxsize=8)
 def _grid_edges(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every move from an interior cell: flat source, flat target, cost."""
+    """Every move from an interior cell, sorted by source: flat source, flat target, cost."""
     r, c = np.mgrid[1 : h - 1, 1 : w - 1]
     src = np.tile((r * w + c).ravel(), NUM_ACTIONS)
     dst = np.concatenate([((r + dr) * w + (c + dc)).ravel() for dr, dc in ACTIONS])
     cost = np.repeat(ACTION_COSTS, r.size)
-    return src, dst, cost
+    order = np.argsort(src, kind="stable")
+    return src[order], dst[order], cost[order]
 
 
 def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -66,7 +67,11 @@ def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndar
         m = len(free)
         which, edge = np.nonzero(free[:, src] & free[:, dst])
         offset = which * (h * w)
-        graph = csr_matrix((cost[edge], (src[edge] + offset, dst[edge] + offset)), shape=(m * h * w,) * 2)
+        # Edges come out sorted by map, then by source: the CSR arrays directly.
+        rows = src[edge] + offset
+        indptr = np.zeros(m * h * w + 1, dtype=np.int64)
+        np.cumsum(np.bincount(rows, minlength=m * h * w), out=indptr[1:])
+        graph = csr_matrix((cost[edge], dst[edge] + offset, indptr), shape=(m * h * w,) * 2)
         g = goals[lo : lo + m]
         sources = g[:, 0] * w + g[:, 1] + np.arange(m) * (h * w)
         # Blocks are disconnected, so the nearest source of a cell is its own map's goal.

@@ -28,7 +28,6 @@ from attacks.search import (
     oracle,
     pool_search,
     score_pool,
-    subset,
 )
 from attacks.statistics import mcnemar_test, wilson_interval
 from attacks.strategies import AttackParams
@@ -62,7 +61,7 @@ def vin8(vin8_path) -> VINPolicy:
 def clean(vin8):
     """The VIN's clean runs on the 8x8 maps it solves (about 200)."""
     runs = clean_runs(vin8, generate_maps(200, 8, seed=11))
-    return subset(runs, np.flatnonzero(runs.reached))
+    return runs.subset(np.flatnonzero(runs.reached))
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +75,7 @@ def test_oracle_matches_brute_force(vin8, clean, oracle_runs):
     some = np.unique(np.concatenate([np.arange(2), np.flatnonzero(oracle_runs["success_cost"])[:2]]))
     for i in some:
         cells = np.argwhere(masks[i])
-        one = subset(clean, np.full(len(cells), i))
+        one = clean.subset(np.full(len(cells), i))
         res = rollout_outcomes(vin8, one, cells[:, None, :])  # every candidate alone
         assert oracle_runs["queries"][i] == len(cells)
         for crit in ("success_steps", "success_cost"):
@@ -172,7 +171,7 @@ def test_gradient_matches_central_finite_differences(vin8, clean):
     paths = [clean.paths[i] for i in idx]
     grads, values = path_gradients(vin64, maps.obstacles, maps.goals, paths)
     assert (values <= 0).all() and np.isfinite(grads).all()
-    masks = candidate_masks(subset(clean, idx))
+    masks = candidate_masks(clean.subset(idx))
     top, ok = rank_by_gradient(grads, masks, 3)
     assert ok.all()
     rng = np.random.default_rng(0)
