@@ -31,12 +31,12 @@ logs in ``<stem>_tb/`` when tensorboard is installed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import importlib.util
 import io
 import json
-import contextlib
 import time
 from dataclasses import asdict, dataclass
 from functools import lru_cache
@@ -50,6 +50,7 @@ from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 
+from gridnav_env.arguments import positive_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.env import GridNavEnv
 from gridnav_env.generation import generate_maps
@@ -650,16 +651,6 @@ def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorit
 
 
 # -- command line --------------------------------------------------------------
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def _parse_override(config_cls: type, text: str) -> tuple[str, Any]:
     """``KEY=VALUE`` for a field of ``config_cls``, VALUE parsed by the field's default's type."""
     if "=" not in text:
@@ -719,19 +710,19 @@ def add_cli(tsub) -> None:
                         f"NAME.curve.csv and NAME_best.zip.",
         )
         t.add_argument("--size", type=int, choices=[8, 16, 28], default=None, help=f"map size (default {d.size})")
-        t.add_argument("--timesteps", type=_positive_int, default=None,
+        t.add_argument("--timesteps", type=positive_int, default=None,
                        help=f"environment steps (default {d.total_timesteps})")
-        t.add_argument("--envs", type=_positive_int, default=None, help=f"sub-environments (default {d.n_envs})")
+        t.add_argument("--envs", type=positive_int, default=None, help=f"sub-environments (default {d.n_envs})")
         t.add_argument("--shaping", type=float, default=None,
                        help=f"potential-based shaping scale, 0 for none (default {d.shaping_scale})")
-        t.add_argument("--eval-maps", type=_positive_int, default=None, help=f"held-out maps (default {d.eval_maps})")
-        t.add_argument("--eval-freq", type=_positive_int, default=None,
+        t.add_argument("--eval-maps", type=positive_int, default=None, help=f"held-out maps (default {d.eval_maps})")
+        t.add_argument("--eval-freq", type=positive_int, default=None,
                        help=f"env steps between evaluations (default {d.eval_freq})")
         t.add_argument("--vec-env", choices=["dummy", "native"], default=None,
                        help="dummy: fresh maps through make_vec_env (default); native: GridNavSB3VecEnv on a pool")
         t.add_argument("--seed", type=int, default=None)
         t.add_argument("--device", choices=["cpu", "cuda"], default=None)
-        t.add_argument("--threads", type=_positive_int, default=None, help="torch threads")
+        t.add_argument("--threads", type=positive_int, default=None, help="torch threads")
         t.add_argument("--out", default=None, help=f"model path, .zip (default {kind}_SIZExSIZE.zip)")
         t.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help=f"override any {config_cls.__name__} field, e.g. --set learning_rate=1e-4 (repeatable)")

@@ -13,19 +13,11 @@ import json
 import sys
 from pathlib import Path
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+from gridnav_env.arguments import positive_int
 
 
 def _size(text: str) -> int:
-    value = _positive_int(text)
+    value = positive_int(text)
     if value not in (8, 16, 28):
         raise argparse.ArgumentTypeError(f"size must be one of 8, 16, 28, got {value}")
     return value
@@ -141,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("generate", help="draw maps with the VIN authors' generator and save them as .npz")
     p.add_argument("--size", type=_size, default=28)
-    p.add_argument("--n", type=_positive_int, default=20_000)
+    p.add_argument("--n", type=positive_int, default=20_000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output .npz path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -151,13 +143,13 @@ def build_parser() -> argparse.ArgumentParser:
     tsub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
     t = tsub.add_parser("vin", help="train a VIN by imitation of the Dijkstra expert")
     t.add_argument("--size", type=_size, default=28)
-    t.add_argument("--maps", type=_positive_int, default=10_000, help="training maps (the first of the seeded 20,000)")
-    t.add_argument("--starts", type=_positive_int, default=7, help="random start states per map")
-    t.add_argument("--epochs", type=_positive_int, default=25)
-    t.add_argument("--batch-maps", type=_positive_int, default=16, help="maps per batch (one VI pass each)")
+    t.add_argument("--maps", type=positive_int, default=10_000, help="training maps (the first of the seeded 20,000)")
+    t.add_argument("--starts", type=positive_int, default=7, help="random start states per map")
+    t.add_argument("--epochs", type=positive_int, default=25)
+    t.add_argument("--batch-maps", type=positive_int, default=16, help="maps per batch (one VI pass each)")
     t.add_argument("--max-grad-norm", type=float, default=10.0, help="gradient-norm clip")
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--threads", type=_positive_int, default=2, help="torch CPU threads")
+    t.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
     t.add_argument("--out", default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
@@ -171,14 +163,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--size", type=_size, default=28)
     e.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     e.add_argument("--maps", default=None, help="a .npz dataset or an authors' .mat test set")
-    e.add_argument("--held-out", type=_positive_int, default=2_000, help="generated held-out maps to evaluate")
+    e.add_argument("--held-out", type=positive_int, default=2_000, help="generated held-out maps to evaluate")
     e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     e.set_defaults(func=cmd_evaluate_vin)
 
     p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)")
     p.add_argument("--size", type=_size, default=28)
-    p.add_argument("--test-maps", type=_positive_int, default=5_000)
-    p.add_argument("--n", type=_positive_int, nargs="+", default=[1, 2, 3], help="numbers of obstacles")
+    p.add_argument("--test-maps", type=positive_int, default=5_000)
+    p.add_argument("--n", type=positive_int, nargs="+", default=[1, 2, 3], help="numbers of obstacles")
     p.add_argument("--methods", default="paper,random-turning", help="comma-separated strategies")
     p.add_argument("--attacks", default="table1", choices=["table1", "all"],
                    help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
@@ -195,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps")
     p.add_argument("--size", type=_size, default=28)
-    p.add_argument("--maps", type=_positive_int, default=2_000, help="validation maps")
+    p.add_argument("--maps", type=positive_int, default=2_000, help="validation maps")
     p.add_argument("--theta1", type=_float_list, default=[0.5, 1.0, 2.0, 3.0])
     p.add_argument("--theta2", type=_float_list, default=[0.5, 1.0, 2.0, 3.0])
     p.add_argument("--omega3", type=_float_list, default=[0.0, 0.02, 0.1])
@@ -207,10 +199,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline")
     p.add_argument("--agents", default="vin,ppo,dqn", help="comma-separated agents among vin, ppo, dqn")
-    p.add_argument("--n", type=_positive_int, nargs="+", default=[1, 2, 3], help="numbers of obstacles")
+    p.add_argument("--n", type=positive_int, nargs="+", default=[1, 2, 3], help="numbers of obstacles")
     p.add_argument("--strategies", default="paper,random-turning", help="comma-separated strategies")
     p.add_argument("--size", type=_size, default=28)
-    p.add_argument("--maps", type=_positive_int, default=200, help="held-out maps (generate_maps(20000, size, 0)[10000:])")
+    p.add_argument("--maps", type=positive_int, default=200, help="held-out maps (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--no-transfer", action="store_true", help="do not attack PPO/DQN with cells chosen on the VIN's path")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")

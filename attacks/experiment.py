@@ -30,7 +30,7 @@ from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomi
 
 from .evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
 from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
-from .strategies import STRATEGIES, AttackParams
+from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams
 
 #: The paper's Table 1: success rate (%) per number of obstacles.
 PAPER_TABLE1 = {
@@ -38,12 +38,7 @@ PAPER_TABLE1 = {
     "random-turning": {1: 4.34, 2: 8.46, 3: 11.24},
 }
 
-METHOD_LABELS = {
-    "paper": "paper method (n of top-5)",
-    "topk": "top-n by score",
-    "random-turning": "random near turning points",
-    "random": "random candidate",
-}
+METHOD_LABELS = STRATEGY_LABELS
 
 RESULTS_VERSION = 1
 

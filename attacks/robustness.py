@@ -44,18 +44,12 @@ from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomi
 from .evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from .statistics import wilson_interval
-from .strategies import STRATEGIES, AttackParams, choose_cells
+from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
 
 AGENTS = ("vin", "ppo", "dqn")
 
 ATTACKER_LABELS = {"own": "own path (white-box)", "vin": "VIN's path (transfer)"}
 
-STRATEGY_LABELS = {
-    "paper": "paper method (n of top-5)",
-    "topk": "top-n by score",
-    "random-turning": "random near turning points",
-    "random": "random candidate",
-}
 
 RESULTS_VERSION = 1
 

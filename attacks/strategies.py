@@ -112,6 +112,15 @@ VICTIM_STRATEGIES: dict[str, str] = {
 }
 
 
+#: Names of the strategies in tables and figures.
+STRATEGY_LABELS: dict[str, str] = {
+    "paper": "paper method (n of top-5)",
+    "topk": "top-n by score",
+    "random-turning": "random near turning points",
+    "random": "random candidate",
+}
+
+
 def check_strategy(strategy: str) -> None:
     if strategy not in STRATEGIES and strategy not in VICTIM_STRATEGIES:
         raise ValueError(f"strategy must be one of {sorted([*STRATEGIES, *VICTIM_STRATEGIES])}, got {strategy!r}")

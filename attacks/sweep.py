@@ -18,7 +18,7 @@ import numpy as np
 
 from gridnav_env.storage import write_json_atomic
 
-from .evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes
+from .evaluation import choose_all, clean_runs, rollout_outcomes
 from .experiment import ReproduceConfig, load_policy, split_maps
 from .strategies import AttackParams
 

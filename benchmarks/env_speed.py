@@ -25,21 +25,12 @@ import gymnasium as gym
 import numpy as np
 
 import gridnav_env
+from gridnav_env.arguments import positive_int
 from gridnav_env.storage import write_json_atomic
 
 GRIDNAV_IDS = ("GridNav-16x16-v0", "GridNav-28x28-v0")
 MINIGRID_ID = "MiniGrid-Empty-16x16-v0"
 WARMUP_STEPS = 200
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def _drive(env: gym.Env, actions: np.ndarray, render: bool = False) -> dict[str, float]:
@@ -155,7 +146,7 @@ def run(steps: int, seed: int = 0) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.env_speed", description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=_positive_int, default=20000, help="timed steps per environment (default 20000)")
+    parser.add_argument("--steps", type=positive_int, default=20000, help="timed steps per environment (default 20000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the environments and actions (default 0)")
     parser.add_argument("--out", default="results/bench_env.json", help="JSON output path (default results/bench_env.json)")
     args = parser.parse_args(argv)

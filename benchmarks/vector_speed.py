@@ -35,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 import gridnav_env
+from gridnav_env.arguments import positive_int
 from gridnav_env.storage import write_json_atomic
 
 ENV_ID = "GridNav-28x28-v0"
@@ -44,18 +45,8 @@ TARGET_NUM_ENVS = 1024
 WARMUP_STEPS = 5
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def _counts(text: str) -> list[int]:
-    return [_positive_int(part) for part in text.split(",") if part.strip()]
+    return [positive_int(part) for part in text.split(",") if part.strip()]
 
 
 def _steps_for(total_env_steps: int, num_envs: int, low: int, high: int) -> int:
@@ -167,11 +158,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print its markdown table, write its JSON; return the results."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.vector_speed", description=__doc__.split("\n")[0])
     parser.add_argument("--counts", type=_counts, default=[1, 64, 1024], help="numbers of envs (default 1,64,1024)")
-    parser.add_argument("--native-env-steps", type=_positive_int, default=500_000,
+    parser.add_argument("--native-env-steps", type=positive_int, default=500_000,
                         help="env-steps per native timed run (default 500000; 50..20000 steps)")
-    parser.add_argument("--sync-env-steps", type=_positive_int, default=10_000,
+    parser.add_argument("--sync-env-steps", type=positive_int, default=10_000,
                         help="env-steps per SyncVectorEnv timed run (default 10000; 10..20000 steps)")
-    parser.add_argument("--repeats", type=_positive_int, default=3, help="timed runs, best kept (default 3)")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs, best kept (default 3)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the envs and actions (default 0)")
     parser.add_argument("--out", default="results/bench_vector.json",
                         help="JSON output (default results/bench_vector.json)")

@@ -18,7 +18,6 @@ Run: ``python -m benchmarks.vin_speed [--size 28] [--maps 2000] [--out FILE]``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time

@@ -18,7 +18,14 @@ from .datasets import MapDataset, load_vin_mat, vin_author_test_set
 from .env import GridNavEnv
 from .generation import AUTHOR_SETTINGS, GeneratorSettings, generate_maps
 from .grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, GridMap, move
-from .planning import distances_to_goal, distances_to_goal_batch, expert_actions, expert_actions_batch, path_cost, shortest_path
+from .planning import (
+    distances_to_goal,
+    distances_to_goal_batch,
+    expert_actions,
+    expert_actions_batch,
+    path_cost,
+    shortest_path,
+)
 from .rollouts import Rollout
 from .vector import GridNavVectorEnv
 

@@ -22,11 +22,15 @@ brackets): 11.4% (10.8%) at 8x8, 20.2% (20.0%) at 16x16, 21.2% (20.7%) at
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
 from .grid import with_border
+
+if TYPE_CHECKING:
+    from .datasets import MapDataset
 
 _EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import gridnav_env  # noqa: F401
-from agents import VIN, VINPolicy
+from agents import VINPolicy
 from attacks import ObstacleAttackWrapper, choose_cells, top_candidates, turning_points, vulnerability_scores
 from attacks.strategies import STRATEGIES, AttackParams
 from gridnav_env.generation import generate_maps

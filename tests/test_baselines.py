@@ -13,8 +13,7 @@ import torch
 from gymnasium import spaces
 
 import gridnav_env  # noqa: F401  (registers the ids)
-from agents import VINPolicy
-from agents import baselines
+from agents import VINPolicy, baselines
 from agents.baselines import (
     BaselinePolicy,
     DQNConfig,
@@ -31,8 +30,8 @@ from agents.baselines import (
 from agents.features import GridNavCNN, egocentric_window
 from attacks import ObstacleAttackWrapper, victim_path
 from attacks.cli import main
-from attacks.robustness import attack_row, choose_on_paths
 from attacks.evaluation import clean_runs
+from attacks.robustness import attack_row, choose_on_paths
 from attacks.strategies import AttackParams
 from gridnav_env.env import GridNavEnv
 from gridnav_env.generation import generate_maps

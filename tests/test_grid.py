@@ -7,7 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from gridnav_env.grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, NUM_ACTIONS, GridMap, move, validate_obstacles, with_border
+from gridnav_env.grid import (
+    ACTION_COSTS,
+    ACTION_NAMES,
+    ACTIONS,
+    NUM_ACTIONS,
+    GridMap,
+    move,
+    validate_obstacles,
+    with_border,
+)
 
 
 def open_map(size: int = 6) -> np.ndarray:
