@@ -42,6 +42,10 @@ class VINTrainConfig:
     val_seed: int = 1_000_003
     epochs: int = 25
     maps_per_batch: int = 16
+    #: Decay of an exponential moving average of the weights, updated after
+    #: every step; validation and the saved model use the average. 0 turns it
+    #: off. It smooths the epoch-to-epoch swings of a VIN's K tied iterations.
+    ema_decay: float = 0.0
     #: An epoch whose validation success falls below this fraction of the best
     #: so far is undone: the best weights and optimizer state come back.
     rollback_fraction: float = 0.8
@@ -103,23 +107,31 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
     # -- model ---------------------------------------------------------------
     vin = VIN(k).to(device)
     optimizer = torch.optim.RMSprop(vin.parameters(), lr=config.lr_stages[0], eps=config.rmsprop_eps)
+    # The network that is validated and saved: vin itself, or its moving average.
+    eval_vin = copy.deepcopy(vin) if config.ema_decay > 0 else vin
     start_epoch, history, elapsed = 0, [], 0.0
-    best = {"success": -1.0, "epoch": 0, "model": copy.deepcopy(vin.state_dict()),
-            "optimizer": copy.deepcopy(optimizer.state_dict())}
+
+    def snapshot(success: float, epoch: int) -> dict:
+        return {"success": success, "epoch": epoch, "model": copy.deepcopy(vin.state_dict()),
+                "optimizer": copy.deepcopy(optimizer.state_dict()), "eval_model": copy.deepcopy(eval_vin.state_dict())}
+
+    best = snapshot(-1.0, 0)
     state_path = _checkpoint_state_path(out)
     if config.resume and state_path.is_file():
         state = torch.load(state_path, map_location="cpu", weights_only=True)
         vin.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
+        eval_vin.load_state_dict(state["eval_model"])
         start_epoch = int(state["epoch"])
         history = json.loads(state["history"])
         elapsed = float(state["elapsed"])
         best = {"success": float(state["best_success"]), "epoch": int(state["best_epoch"]),
-                "model": state["best_model"], "optimizer": state["best_optimizer"]}
+                "model": state["best_model"], "optimizer": state["best_optimizer"],
+                "eval_model": state["best_eval_model"]}
     elif log_path.exists():
         log_path.unlink()  # a fresh run starts a fresh log
 
-    policy = VINPolicy(vin, config.size, device=config.device)
+    policy = VINPolicy(eval_vin, config.size, device=config.device)
     for epoch in range(start_epoch, config.epochs):
         t0 = time.perf_counter()
         for group in optimizer.param_groups:
@@ -150,11 +162,15 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
             loss.backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(vin.parameters(), config.max_grad_norm)
             optimizer.step()
+            if eval_vin is not vin:
+                with torch.no_grad():
+                    for p_avg, p in zip(eval_vin.parameters(), vin.parameters()):
+                        p_avg.lerp_(p, 1.0 - config.ema_decay)
             total_loss += loss.item() * len(idx)
             total_correct += float((logits.argmax(1) == target).sum())
             total_states += len(idx)
             grad_norms.append(float(grad_norm))
-        vin.eval()
+        eval_vin.eval()
         val = evaluate_vin(policy, val_maps)
         elapsed += time.perf_counter() - t0
         record = {
@@ -168,22 +184,22 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
             "elapsed_s": round(elapsed, 1),
         }
         if val["success"] > best["success"]:
-            best = {"success": val["success"], "epoch": epoch + 1, "model": copy.deepcopy(vin.state_dict()),
-                    "optimizer": copy.deepcopy(optimizer.state_dict())}
+            best = snapshot(val["success"], epoch + 1)
         elif val["success"] < config.rollback_fraction * best["success"]:
             # A diverged epoch: go back to the best weights rather than climb out.
             vin.load_state_dict(best["model"])
             optimizer.load_state_dict(best["optimizer"])
+            eval_vin.load_state_dict(best["eval_model"])
             record["rolled_back_to_epoch"] = best["epoch"]
         history.append(record)
         print(json.dumps(record), flush=True)
         with open(log_path, "a") as fh:
             fh.write(json.dumps(record) + "\n")
-        _save_state(state_path, vin, optimizer, epoch + 1, history, elapsed, best)
+        _save_state(state_path, vin, optimizer, eval_vin, epoch + 1, history, elapsed, best)
 
     # The shipped weights are those of the epoch with the best validation success.
-    vin.load_state_dict(best["model"])
-    vin.eval()
+    eval_vin.load_state_dict(best["eval_model"])
+    eval_vin.eval()
     policy.metadata = {
         "training": {
             **{k_: v for k_, v in asdict(config).items() if k_ not in ("out", "log", "progress", "resume", "device")},
@@ -199,7 +215,8 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
 
 
 def _save_state(
-    path: Path, vin: VIN, optimizer: torch.optim.Optimizer, epoch: int, history: list, elapsed: float, best: dict
+    path: Path, vin: VIN, optimizer: torch.optim.Optimizer, eval_vin: VIN, epoch: int, history: list,
+    elapsed: float, best: dict,
 ) -> None:
     from gridnav_env.storage import atomic_path
 
@@ -208,6 +225,7 @@ def _save_state(
             {
                 "model": vin.state_dict(),
                 "optimizer": optimizer.state_dict(),
+                "eval_model": eval_vin.state_dict(),
                 "epoch": epoch,
                 "history": json.dumps(history),
                 "elapsed": elapsed,
@@ -215,6 +233,7 @@ def _save_state(
                 "best_epoch": best["epoch"],
                 "best_model": best["model"],
                 "best_optimizer": best["optimizer"],
+                "best_eval_model": best["eval_model"],
             },
             tmp,
         )

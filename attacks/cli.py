@@ -47,7 +47,8 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
 
     config = VINTrainConfig(
         size=args.size, train_maps=args.maps, starts_per_map=args.starts, epochs=args.epochs,
-        maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, seed=args.seed, threads=args.threads,
+        maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
+        seed=args.seed, threads=args.threads,
         device=args.device,
         out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
     )
@@ -148,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=positive_int, default=25)
     t.add_argument("--batch-maps", type=positive_int, default=16, help="maps per batch (one VI pass each)")
     t.add_argument("--max-grad-norm", type=float, default=10.0, help="gradient-norm clip")
+    t.add_argument("--ema-decay", type=float, default=0.0, help="moving average of the weights (0: off)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=positive_int, default=2, help="torch CPU threads")
     t.add_argument("--device", default="cpu", choices=["cpu", "cuda"])
