@@ -192,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--maps", type=positive_int, default=2_000, help="validation maps")
     p.add_argument("--theta1", type=_float_list, default=[0.5, 1.0, 2.0, 3.0])
     p.add_argument("--theta2", type=_float_list, default=[0.5, 1.0, 2.0, 3.0])
-    p.add_argument("--omega3", type=_float_list, default=[0.0, 0.02, 0.1])
+    p.add_argument("--omega3", type=_float_list, default=[0.0, 0.05])
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--out", default="results/sweep.json")
     p.add_argument("--resume", action="store_true")

@@ -24,8 +24,8 @@ import numpy as np
 
 #: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
 DEFAULT_THETA1 = 1.0
-DEFAULT_THETA2 = 1.0
-DEFAULT_OMEGA3 = 0.0
+DEFAULT_THETA2 = 0.5
+DEFAULT_OMEGA3 = 0.05
 
 
 def _as_path(path: Sequence[Sequence[int]]) -> np.ndarray:

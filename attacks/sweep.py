@@ -29,7 +29,7 @@ class SweepConfig:
     validation_maps: int = 2_000
     theta1: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
     theta2: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
-    omega3: tuple[float, ...] = (0.0, 0.02, 0.1)
+    omega3: tuple[float, ...] = (0.0, 0.05)
     n_values: tuple[int, ...] = (1, 2, 3)
     seed: int = 0
     checkpoint: str | None = None
@@ -62,15 +62,18 @@ def sweep(config: SweepConfig, resume: bool = False, log=print) -> dict:
         if key in rows:
             continue
         params = AttackParams(theta1=t1, theta2=t2, omega3=w3)
-        rates = {}
+        rates, cost_rates = {}, {}
         for n in config.n_values:
             rng = np.random.default_rng([config.seed, n])
             cells = choose_all(val, "paper", n, rng, params)
-            rates[str(n)] = float(rollout_outcomes(policy, val, cells)["success_steps"].mean())
-        rows[key] = {"theta1": t1, "theta2": t2, "omega3": w3, "success": rates,
-                     "mean_success": float(np.mean(list(rates.values())))}
+            outcome = rollout_outcomes(policy, val, cells)
+            rates[str(n)] = float(outcome["success_steps"].mean())
+            cost_rates[str(n)] = float(outcome["success_cost"].mean())
+        rows[key] = {"theta1": t1, "theta2": t2, "omega3": w3, "success": rates, "success_cost": cost_rates,
+                     "mean_success": float(np.mean(list(rates.values()))),
+                     "mean_success_cost": float(np.mean(list(cost_rates.values())))}
         write_json_atomic(out, {"validation_maps": config.validation_maps, "rows": rows})
-    best_key = max(rows, key=lambda k: (rows[k]["mean_success"], k))
+    best_key = max(rows, key=lambda k: (rows[k]["mean_success"], rows[k]["mean_success_cost"], k))
     result = {"validation_maps": config.validation_maps, "rows": rows, "best": rows[best_key]}
     write_json_atomic(out, result)
     log(format_sweep(result))
@@ -78,12 +81,13 @@ def sweep(config: SweepConfig, resume: bool = False, log=print) -> dict:
 
 
 def format_sweep(result: dict, top: int = 12) -> str:
-    rows = sorted(result["rows"].values(), key=lambda r: -r["mean_success"])
+    rows = sorted(result["rows"].values(), key=lambda r: (-r["mean_success"], -r["mean_success_cost"]))
     ns = sorted(rows[0]["success"], key=int)
-    head = "| theta1 | theta2 | omega3 | " + " | ".join(f"n={n}" for n in ns) + " | mean |"
-    lines = [head, "|" + " --- |" * (4 + len(ns))]
+    head = ("| theta1 | theta2 | omega3 | " + " | ".join(f"steps n={n}" for n in ns)
+            + " | mean (steps) | mean (cost) |")
+    lines = [head, "|" + " --- |" * (5 + len(ns))]
     for r in rows[:top]:
         lines.append(f"| {r['theta1']:g} | {r['theta2']:g} | {r['omega3']:g} | "
                      + " | ".join(f"{100 * r['success'][n]:.2f}%" for n in ns)
-                     + f" | {100 * r['mean_success']:.2f}% |")
+                     + f" | {100 * r['mean_success']:.2f}% | {100 * r['mean_success_cost']:.2f}% |")
     return "\n".join(lines)
