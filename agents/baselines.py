@@ -317,13 +317,16 @@ class BaselinePolicy:
         self,
         maps: MapDataset | GridMap | Sequence[GridMap],
         max_steps: int | np.ndarray | None = None,
+        deterministic: bool = True,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Greedy rollouts as arrays ``(trajectory (B, T+1, 2), steps (B,), reached (B,))``.
+        """Rollouts as arrays ``(trajectory (B, T+1, 2), steps (B,), reached (B,))``.
 
         Args:
             maps: solvable maps of this model's size.
             max_steps: step budget per map; by default the environment's,
                 2 x the number of states of the optimal trajectory.
+            deterministic: greedy actions (default), or sampled from the
+                policy (seed torch for a repeatable sample).
 
         Entries of ``trajectory`` after an episode's end repeat its last cell,
         as :func:`gridnav_env.rollouts.rollout_action_maps` does.
@@ -352,7 +355,7 @@ class BaselinePolicy:
             if not len(running):
                 trajectory[:, t + 1 :] = pos[:, None]
                 break
-            actions, _ = self.model.predict(obs[running], deterministic=True)
+            actions, _ = self.model.predict(obs[running], deterministic=deterministic)
             for i, action in zip(running.tolist(), np.asarray(actions).reshape(-1).tolist()):
                 obs[i], _, terminated, truncated, _ = envs[i].step(int(action))
                 pos[i] = envs[i].agent
@@ -366,8 +369,10 @@ class BaselinePolicy:
         return f"BaselinePolicy(kind={self.kind!r}, size={self.size})"
 
 
-def evaluate_baseline(model: BaseAlgorithm | BaselinePolicy, maps: MapDataset) -> dict[str, float]:
-    """Deterministic success on ``maps`` with the environment's budgets.
+def evaluate_baseline(
+    model: BaseAlgorithm | BaselinePolicy, maps: MapDataset, deterministic: bool = True
+) -> dict[str, float]:
+    """Success on ``maps`` with the environment's budgets (greedy, or sampled actions).
 
     Returns:
         ``success`` (fraction of maps whose goal is reached), ``extra_steps``
@@ -376,7 +381,7 @@ def evaluate_baseline(model: BaseAlgorithm | BaselinePolicy, maps: MapDataset) -
     """
     policy = model if isinstance(model, BaselinePolicy) else BaselinePolicy(model)
     opt = optimal_steps(maps.obstacles, maps.starts, maps.goals)
-    _, steps, reached = policy.plan_arrays(maps, default_budgets(opt))
+    _, steps, reached = policy.plan_arrays(maps, default_budgets(opt), deterministic=deterministic)
     extra = float((steps - opt)[reached].mean()) if reached.any() else float("nan")
     return {"success": float(reached.mean()), "extra_steps": extra, "maps": int(len(maps))}
 
