@@ -508,3 +508,12 @@ def test_package_docstring_example():
     assert gridnav_env.__version__
     labels = expert_actions(env.unwrapped.grid_map)
     assert labels[env.unwrapped.grid_map.start] in range(8)
+
+
+def test_gridnav_env_imports_without_torch():
+    # The world and the environments must serve users who never install torch.
+    import subprocess
+    import sys
+
+    code = "import sys, gridnav_env, gridnav_env.vector, gridnav_env.rendering; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
