@@ -6,16 +6,16 @@ import numpy as np
 
 from gridnav_env.datasets import MapDataset
 from gridnav_env.grid import ACTIONS
-from gridnav_env.planning import COST_TOLERANCE, action_values_batch, distances_to_goal_batch, expert_actions_batch
-from gridnav_env.rollouts import default_budgets, optimal_rollouts, rollout_action_maps
+from gridnav_env.planning import (
+    COST_TOLERANCE,
+    action_values_batch,
+    distances_to_goal_batch,
+    expert_actions_batch,
+    path_cost,
+)
+from gridnav_env.rollouts import default_budgets, optimal_rollouts, rollout_action_maps, trajectory_costs
 
 from .policy import VINPolicy
-
-
-def _step_costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
-    d = np.abs(np.diff(trajectory, axis=1)).sum(axis=2)
-    valid = np.arange(d.shape[1])[None, :] < steps[:, None]
-    return ((d == 1) * 1.0 + (d == 2) * np.sqrt(2.0)) * valid
 
 
 def evaluate_vin(policy: VINPolicy, maps: MapDataset) -> dict[str, float]:
@@ -45,7 +45,7 @@ def evaluate_vin(policy: VINPolicy, maps: MapDataset) -> dict[str, float]:
         map_of = np.concatenate([np.full(len(s), i) for i, s in enumerate(states)])
         cells = np.concatenate(states)
         opt_steps = np.array([len(t) - 1 for t in maps.trajectories])
-        opt_cost = np.array([float(_step_costs(t[None], np.array([len(t) - 1]))[0].sum()) for t in maps.trajectories])
+        opt_cost = np.array([path_cost(t) for t in maps.trajectories])
     else:
         traj, steps, _ = optimal_rollouts(obstacles, starts, goals)
         valid = np.arange(traj.shape[1] - 1)[None, :] < steps[:, None]
@@ -54,7 +54,7 @@ def evaluate_vin(policy: VINPolicy, maps: MapDataset) -> dict[str, float]:
         expert = expert_actions_batch(obstacles, goals)
         labels = expert[map_of, cells[:, 0], cells[:, 1]]
         opt_steps = steps
-        opt_cost = _step_costs(traj, steps).sum(axis=1)
+        opt_cost = trajectory_costs(traj, steps)
     action_maps = policy.action_maps(obstacles, goals)
     predicted = action_maps[map_of, cells[:, 0], cells[:, 1]]
     dist = distances_to_goal_batch(obstacles, goals)
@@ -62,7 +62,7 @@ def evaluate_vin(policy: VINPolicy, maps: MapDataset) -> dict[str, float]:
     q_pred = q[map_of, predicted, cells[:, 0], cells[:, 1]]
     optimal = q_pred <= dist[map_of, cells[:, 0], cells[:, 1]] + COST_TOLERANCE
     traj, steps, reached = rollout_action_maps(obstacles, starts, goals, action_maps, default_budgets(opt_steps))
-    cost = _step_costs(traj, steps).sum(axis=1)
+    cost = trajectory_costs(traj, steps)
     diff = (cost - opt_cost)[reached]
     return {
         "maps": int(n),

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gridnav_env.datasets import MapDataset
-from gridnav_env.rollouts import default_budgets, optimal_rollouts, optimal_steps
+from gridnav_env.rollouts import default_budgets, optimal_rollouts, optimal_steps, trajectory_costs
 
 from .statistics import wilson_interval
 from .strategies import AttackParams, choose_cells
@@ -52,12 +52,6 @@ class CleanRuns:
         )
 
 
-def _costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
-    d = np.abs(np.diff(trajectory, axis=1)).sum(axis=2)
-    valid = np.arange(d.shape[1])[None, :] < steps[:, None]
-    return (((d == 1) * 1.0 + (d == 2) * np.sqrt(2.0)) * valid).sum(axis=1)
-
-
 def clean_runs(policy, maps: MapDataset) -> CleanRuns:
     """Roll out ``policy`` (anything with ``plan_arrays``) on the clean maps."""
     opt_traj, opt, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
@@ -66,7 +60,7 @@ def clean_runs(policy, maps: MapDataset) -> CleanRuns:
     on_opt[rows, opt_traj[..., 0].ravel(), opt_traj[..., 1].ravel()] = True
     traj, steps, reached = policy.plan_arrays(maps, default_budgets(opt))
     paths = [traj[i, : steps[i] + 1] for i in range(len(maps))]
-    return CleanRuns(maps, paths, steps, _costs(traj, steps), reached, opt, on_opt)
+    return CleanRuns(maps, paths, steps, trajectory_costs(traj, steps), reached, opt, on_opt)
 
 
 def attacked_maps(clean: CleanRuns, cells: np.ndarray) -> MapDataset:
@@ -104,7 +98,7 @@ def rollout_outcomes(policy, clean: CleanRuns, cells: np.ndarray) -> dict[str, n
         opt_after[hit] = optimal_steps(sub.obstacles, sub.starts, sub.goals)
     budgets = default_budgets(np.where(opt_after >= 0, opt_after, clean.optimal_steps))
     traj, steps, reached = policy.plan_arrays(attacked, budgets)
-    cost = _costs(traj, steps)
+    cost = trajectory_costs(traj, steps)
     longer = reached & (steps >= clean.steps + MIN_EXTRA_STEPS)
     costlier = reached & (cost > clean.cost + COST_EPS)
     return {

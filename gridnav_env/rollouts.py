@@ -37,12 +37,26 @@ class Rollout:
     @property
     def cost(self) -> float:
         """Path cost: 1 per straight move, sqrt(2) per diagonal, 0 for a blocked move."""
-        d = np.abs(np.diff(self.cells, axis=0)).sum(axis=1)
-        return float((d == 1).sum() + np.sqrt(2.0) * (d == 2).sum())
+        return float(trajectory_costs(self.cells[None], np.array([self.steps]))[0])
 
     def path(self) -> list[tuple[int, int]]:
         """The cells as a list of ``(row, col)`` tuples."""
         return [(int(r), int(c)) for r, c in self.cells]
+
+
+def trajectory_costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Path cost of each of a batch of trajectories.
+
+    Args:
+        trajectory: int ``(B, T + 1, 2)`` cells, as :func:`rollout_action_maps` returns.
+        steps: int ``(B,)`` moves of each; later entries are ignored.
+
+    Returns:
+        float64 ``(B,)``: 1 per straight move, sqrt(2) per diagonal, 0 per blocked move.
+    """
+    d = np.abs(np.diff(trajectory, axis=1)).sum(axis=2)
+    valid = np.arange(d.shape[1])[None, :] < np.asarray(steps)[:, None]
+    return (((d == 1) * 1.0 + (d == 2) * np.sqrt(2.0)) * valid).sum(axis=1)
 
 
 def rollout_action_maps(
