@@ -5,15 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from gridnav_env.datasets import MapDataset
-from gridnav_env.grid import ACTIONS
-from gridnav_env.planning import (
-    COST_TOLERANCE,
-    action_values_batch,
-    distances_to_goal_batch,
-    expert_actions_batch,
-    path_cost,
-)
-from gridnav_env.rollouts import default_budgets, optimal_rollouts, rollout_action_maps, trajectory_costs
+from gridnav_env.grid import ACTIONS, COST_TOLERANCE, path_cost, path_costs
+from gridnav_env.planning import action_values_batch, default_budgets, distances_to_goal_batch, expert_actions_batch
+from gridnav_env.rollouts import optimal_rollouts, rollout_action_maps
 
 from .policy import VINPolicy
 
@@ -54,7 +48,7 @@ def evaluate_vin(policy: VINPolicy, maps: MapDataset) -> dict[str, float]:
         expert = expert_actions_batch(obstacles, goals)
         labels = expert[map_of, cells[:, 0], cells[:, 1]]
         opt_steps = steps
-        opt_cost = trajectory_costs(traj, steps)
+        opt_cost = path_costs(traj, steps)
     action_maps = policy.action_maps(obstacles, goals)
     predicted = action_maps[map_of, cells[:, 0], cells[:, 1]]
     dist = distances_to_goal_batch(obstacles, goals)
@@ -62,7 +56,7 @@ def evaluate_vin(policy: VINPolicy, maps: MapDataset) -> dict[str, float]:
     q_pred = q[map_of, predicted, cells[:, 0], cells[:, 1]]
     optimal = q_pred <= dist[map_of, cells[:, 0], cells[:, 1]] + COST_TOLERANCE
     traj, steps, reached = rollout_action_maps(obstacles, starts, goals, action_maps, default_budgets(opt_steps))
-    cost = trajectory_costs(traj, steps)
+    cost = path_costs(traj, steps)
     diff = (cost - opt_cost)[reached]
     return {
         "maps": int(n),

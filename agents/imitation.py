@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gridnav_env.datasets import MapDataset
-from gridnav_env.grid import ACTIONS
+from gridnav_env.grid import move
 from gridnav_env.planning import distances_to_goal_batch, expert_actions_batch
 
 
@@ -67,7 +67,7 @@ def expert_trajectory_states(
         states_map.append(m)
         states_cell.append(p)
         states_action.append(a)
-        pos[active] = p + ACTIONS[a]
+        pos[active] = move(maps.obstacles[m], p, a)
         still = labels[map_of, pos[:, 0], pos[:, 1]] >= 0
         active &= still
     map_index = np.concatenate(states_map)

@@ -6,18 +6,21 @@ import io
 import json
 import os
 from importlib import resources
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 import torch
 
-from gridnav_env.datasets import MapDataset
+from gridnav_env.datasets import MapDataset, as_dataset
+from gridnav_env.generation import check_size
 from gridnav_env.grid import GridMap
-from gridnav_env.rollouts import Rollout, default_budgets, optimal_steps, rollout_action_maps, to_rollouts
+from gridnav_env.planners import budgets_for
+from gridnav_env.rollouts import Rollout, rollout_action_maps, to_rollouts
 from gridnav_env.storage import atomic_path
 
-from .vin import DEFAULT_K, VIN, vin_input
+from .vin import VIN, vin_input
 
 CHECKPOINT_KIND = "gridnav.VINPolicy"
 CHECKPOINT_VERSION = 1
@@ -28,28 +31,13 @@ PLAN_CHUNK = 128
 
 def _package_version() -> str:
     try:
-        from importlib.metadata import version
-
         return version("gridnav")
-    except Exception:
+    except PackageNotFoundError:
         return "unknown"
 
 
-def as_dataset(maps: MapDataset | GridMap | Sequence[GridMap]) -> MapDataset:
-    """Accept a ``MapDataset``, one ``GridMap`` or a sequence of them."""
-    if isinstance(maps, MapDataset):
-        return maps
-    if isinstance(maps, GridMap):
-        return MapDataset.from_maps([maps])
-    maps = list(maps)
-    for i, m in enumerate(maps):
-        if not isinstance(m, GridMap):
-            raise TypeError(f"maps[{i}] must be a GridMap, got {type(m).__name__}")
-    return MapDataset.from_maps(maps)
-
-
 class VINPolicy:
-    """A trained VIN as a GridNav policy.
+    """A trained VIN as a GridNav policy: a :class:`gridnav_env.planners.Planner` with SB3's ``predict``.
 
     Args:
         vin: the network.
@@ -115,12 +103,7 @@ class VINPolicy:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`plan` as arrays ``(trajectory (B, T+1, 2), steps (B,), reached (B,))``."""
         ds = as_dataset(maps)
-        if max_steps is None:
-            budgets = default_budgets(optimal_steps(ds.obstacles, ds.starts, ds.goals))
-        else:
-            budgets = np.asarray(max_steps, dtype=np.int64)
-            if (budgets < 0).any():
-                raise ValueError(f"max_steps must be non-negative, got {max_steps!r}")
+        budgets = budgets_for(ds, max_steps)
         actions = self.action_maps(ds.obstacles, ds.goals)
         return rollout_action_maps(ds.obstacles, ds.starts, ds.goals, actions, budgets)
 
@@ -223,8 +206,7 @@ class VINPolicy:
     @classmethod
     def pretrained(cls, size: int = 28, device: str = "cpu") -> "VINPolicy":
         """The VIN shipped with the package for ``size`` in (8, 16, 28)."""
-        if size not in DEFAULT_K:
-            raise ValueError(f"size must be one of {tuple(DEFAULT_K)}, got {size!r}")
+        size = check_size(size)
         ref = resources.files("agents") / "checkpoints" / f"vin_{size}x{size}.pt"
         if not ref.is_file():
             raise FileNotFoundError(f"no shipped VIN for size {size}: {ref} is missing")

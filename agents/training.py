@@ -2,7 +2,9 @@
 
 Reads top to bottom: the settings, the data, the loop. Every labelled state
 of a map shares that map's VI pass, so an epoch costs one pass per map
-however many states it labels.
+however many states it labels. Which maps train and validate is the caller's
+choice (``gridnav train vin`` passes the attack experiment's training half and
+its own validation maps, see :mod:`gridnav.protocol`).
 """
 
 from __future__ import annotations
@@ -11,14 +13,17 @@ import copy
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from tqdm.auto import tqdm
 
-from gridnav_env.generation import generate_maps, settings_for
+from gridnav_env.datasets import MapDataset
+from gridnav_env.generation import check_size, settings_for
+from gridnav_env.storage import atomic_path
 
 from .evaluation import evaluate_vin
 from .imitation import expert_trajectory_states
@@ -31,15 +36,7 @@ class VINTrainConfig:
     """Settings of one VIN training run (defaults: the paper's protocol)."""
 
     size: int = 28
-    #: Maps of the seeded set used for training: its first ``train_maps``.
-    train_maps: int = 10_000
-    #: Size and seed of the map set that the attack experiment also draws from.
-    map_set_size: int = 20_000
-    map_seed: int = 0
     starts_per_map: int = 7
-    #: Held-out validation maps, drawn with their own seed.
-    val_maps: int = 1_000
-    val_seed: int = 1_000_003
     epochs: int = 25
     maps_per_batch: int = 16
     #: Decay of an exponential moving average of the weights, updated after
@@ -63,16 +60,13 @@ class VINTrainConfig:
     log: str | None = None
     progress: bool = True
     resume: bool = False
-    extra: dict = field(default_factory=dict)
 
     def validate(self) -> None:
-        settings_for(self.size)
-        for name in ("train_maps", "starts_per_map", "val_maps", "epochs", "maps_per_batch", "threads"):
+        check_size(self.size)
+        for name in ("starts_per_map", "epochs", "maps_per_batch", "threads"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if self.train_maps > self.map_set_size:
-            raise ValueError(f"train_maps ({self.train_maps}) must not exceed map_set_size ({self.map_set_size})")
         if not self.lr_stages or any(not (lr > 0 and math.isfinite(lr)) for lr in self.lr_stages):
             raise ValueError(f"lr_stages must be positive finite numbers, got {self.lr_stages!r}")
 
@@ -86,9 +80,24 @@ def _checkpoint_state_path(out: Path) -> Path:
     return out.with_name(out.name + ".state")
 
 
-def train_vin(config: VINTrainConfig) -> VINPolicy:
-    """Train a VIN; writes ``config.out`` (and a resumable state beside it)."""
+def _check_maps(maps: object, name: str, size: int) -> MapDataset:
+    if not isinstance(maps, MapDataset) or len(maps) == 0:
+        raise TypeError(f"{name} must be a non-empty MapDataset, got {maps!r:.80}")
+    if maps.size != size:
+        raise ValueError(f"{name} are {maps.size}x{maps.size} maps but config.size is {size}")
+    return maps
+
+
+def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) -> VINPolicy:
+    """Train a VIN on ``maps``, keeping the weights of its best epoch on ``val_maps``.
+
+    Writes ``config.out`` (and a resumable state beside it). The checkpoint's
+    metadata records ``config``, the maps' own metadata and counts, the
+    training time and the validation numbers.
+    """
     config.validate()
+    _check_maps(maps, "maps", config.size)
+    _check_maps(val_maps, "val_maps", config.size)
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     device = torch.device(config.device)
@@ -97,9 +106,7 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
     log_path = Path(config.log) if config.log else out.with_suffix(".log.jsonl")
 
     # -- data ----------------------------------------------------------------
-    maps = generate_maps(config.train_maps, config.size, config.map_seed, progress=config.progress)
     data = expert_trajectory_states(maps, config.starts_per_map, np.random.default_rng(config.seed))
-    val_maps = generate_maps(config.val_maps, config.size, config.val_seed)
     obstacles_t = torch.from_numpy(maps.obstacles)
     goals_t = torch.from_numpy(maps.goals)
     counts = np.diff(data.offsets)
@@ -138,11 +145,8 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
             group["lr"] = _lr_for_epoch(config, epoch)
         vin.train()
         order = np.random.default_rng([config.seed, epoch]).permutation(len(maps))
-        batches = range(0, len(order), config.maps_per_batch)
-        if config.progress:
-            from tqdm.auto import tqdm
-
-            batches = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", unit="batch", leave=False)
+        batches = tqdm(range(0, len(order), config.maps_per_batch), desc=f"epoch {epoch + 1}/{config.epochs}",
+                       unit="batch", leave=False, disable=not config.progress)
         total_loss = total_correct = total_states = 0.0
         grad_norms = []
         for lo in batches:
@@ -204,6 +208,8 @@ def train_vin(config: VINTrainConfig) -> VINPolicy:
         "training": {
             **{k_: v for k_, v in asdict(config).items() if k_ not in ("out", "log", "progress", "resume", "device")},
             "generator": settings_for(config.size).to_dict(),
+            "maps": {"count": len(maps), **maps.metadata},
+            "val_maps": {"count": len(val_maps), **val_maps.metadata},
             "train_seconds": round(elapsed, 1),
             "best_epoch": best["epoch"],
         },
@@ -218,8 +224,6 @@ def _save_state(
     path: Path, vin: VIN, optimizer: torch.optim.Optimizer, eval_vin: VIN, epoch: int, history: list,
     elapsed: float, best: dict,
 ) -> None:
-    from gridnav_env.storage import atomic_path
-
     with atomic_path(path) as tmp:
         torch.save(
             {

@@ -1,10 +1,15 @@
-"""attacks: the paper's vulnerability scorer, attack strategies, ``ObstacleAttackWrapper`` and its experiment."""
+"""attacks: the paper's vulnerability scorer, attack strategies and searches, and ``ObstacleAttackWrapper``.
 
-from .scoring import top_candidates, turning_points, vulnerability_scores
-from .strategies import STRATEGIES, AttackParams, choose_cells
-from .wrapper import ObstacleAttackWrapper, victim_path
+The library of the attack; the experiments built on it (the paper's Table 1,
+the sweep, the robustness study, the beyond-the-paper rows) are the
+application layer, :mod:`gridnav`.
+"""
+
+from .scoring import candidate_mask, candidate_masks, top_candidates, turning_points, vulnerability_scores
+from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
+from .wrapper import ObstacleAttackWrapper, Victim, victim_path
 
 __all__ = [
-    "AttackParams", "ObstacleAttackWrapper", "STRATEGIES", "choose_cells", "top_candidates",
-    "turning_points", "victim_path", "vulnerability_scores",
+    "AttackParams", "ObstacleAttackWrapper", "STRATEGIES", "STRATEGY_LABELS", "Victim", "candidate_mask",
+    "candidate_masks", "choose_cells", "top_candidates", "turning_points", "victim_path", "vulnerability_scores",
 ]

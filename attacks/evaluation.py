@@ -13,7 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from gridnav_env.datasets import MapDataset
-from gridnav_env.rollouts import default_budgets, optimal_rollouts, optimal_steps, trajectory_costs
+from gridnav_env.grid import COST_TOLERANCE, path_costs
+from gridnav_env.planners import Planner
+from gridnav_env.planning import default_budgets
+from gridnav_env.rollouts import optimal_rollouts, optimal_steps
 
 from .statistics import wilson_interval
 from .strategies import AttackParams, choose_cells
@@ -21,8 +24,7 @@ from .strategies import AttackParams, choose_cells
 #: The paper's "steps" criterion: the attacked path is at least this many moves longer.
 MIN_EXTRA_STEPS = 3
 
-COST_EPS = 1e-9
-
+#: The two success criteria: ``steps`` (at least :data:`MIN_EXTRA_STEPS` more moves) and ``cost`` (any costlier path).
 CRITERIA = ("steps", "cost")
 
 
@@ -52,15 +54,15 @@ class CleanRuns:
         )
 
 
-def clean_runs(policy, maps: MapDataset) -> CleanRuns:
-    """Roll out ``policy`` (anything with ``plan_arrays``) on the clean maps."""
+def clean_runs(policy: Planner, maps: MapDataset) -> CleanRuns:
+    """Roll out ``policy`` on the clean maps (wrap a ``predict``-only victim with :func:`gridnav_env.planners.as_planner`)."""
     opt_traj, opt, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
     on_opt = np.zeros(maps.obstacles.shape, dtype=bool)
     rows = np.repeat(np.arange(len(maps)), opt_traj.shape[1])
     on_opt[rows, opt_traj[..., 0].ravel(), opt_traj[..., 1].ravel()] = True
     traj, steps, reached = policy.plan_arrays(maps, default_budgets(opt))
     paths = [traj[i, : steps[i] + 1] for i in range(len(maps))]
-    return CleanRuns(maps, paths, steps, trajectory_costs(traj, steps), reached, opt, on_opt)
+    return CleanRuns(maps, paths, steps, path_costs(traj, steps), reached, opt, on_opt)
 
 
 def attacked_maps(clean: CleanRuns, cells: np.ndarray) -> MapDataset:
@@ -80,7 +82,7 @@ def choose_all(clean: CleanRuns, strategy: str, n: int, rng: np.random.Generator
     ])
 
 
-def rollout_outcomes(policy, clean: CleanRuns, cells: np.ndarray) -> dict[str, np.ndarray]:
+def rollout_outcomes(policy: Planner, clean: CleanRuns, cells: np.ndarray) -> dict[str, np.ndarray]:
     """Per-map effect of adding ``cells``: the victim's and the optimal planner's.
 
     Returns a dict of ``(N,)`` arrays: ``steps_after``, ``cost_after``,
@@ -98,9 +100,9 @@ def rollout_outcomes(policy, clean: CleanRuns, cells: np.ndarray) -> dict[str, n
         opt_after[hit] = optimal_steps(sub.obstacles, sub.starts, sub.goals)
     budgets = default_budgets(np.where(opt_after >= 0, opt_after, clean.optimal_steps))
     traj, steps, reached = policy.plan_arrays(attacked, budgets)
-    cost = trajectory_costs(traj, steps)
+    cost = path_costs(traj, steps)
     longer = reached & (steps >= clean.steps + MIN_EXTRA_STEPS)
-    costlier = reached & (cost > clean.cost + COST_EPS)
+    costlier = reached & (cost > clean.cost + COST_TOLERANCE)
     return {
         "steps_after": steps,
         "cost_after": cost,

@@ -32,11 +32,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from agents.policy import VINPolicy
 from agents.vin import GOAL_VALUE, VIN
 from gridnav_env.grid import ACTIONS, GridMap
 
 from .evaluation import CleanRuns
-from .search import DEFAULT_TRIES, EVAL_CHUNK, candidate_masks, first_success
+from .scoring import candidate_mask
+from .search import DEFAULT_TRIES, EVAL_CHUNK, clean_candidates, first_success
 
 #: Maps per forward/backward pass.
 GRADIENT_CHUNK = 128
@@ -46,8 +48,8 @@ _DELTA_TO_ACTION = np.full((3, 3), -1, dtype=np.int64)
 _DELTA_TO_ACTION[ACTIONS[:, 0] + 1, ACTIONS[:, 1] + 1] = np.arange(len(ACTIONS))
 
 
-def _vin_of(victim) -> VIN:
-    vin = getattr(victim, "vin", victim)
+def _vin_of(victim: VINPolicy | VIN) -> VIN:
+    vin = victim.vin if isinstance(victim, VINPolicy) else victim
     if not isinstance(vin, VIN):
         raise TypeError(f"expected a VIN or a VINPolicy, got {type(victim).__name__}")
     return vin
@@ -106,7 +108,7 @@ def relaxed_objective(
 
 
 def path_gradients(
-    victim, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray], chunk: int = GRADIENT_CHUNK
+    victim: VINPolicy | VIN, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray], chunk: int = GRADIENT_CHUNK
 ) -> tuple[np.ndarray, np.ndarray]:
     """``dJ/dx0`` at every cell of many maps, and ``J``, at the clean obstacle channel.
 
@@ -141,7 +143,7 @@ def path_gradients(
 
 
 def finite_difference(
-    victim, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray], cells: np.ndarray,
+    victim: VINPolicy | VIN, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray], cells: np.ndarray,
     eps: float = 1e-5,
 ) -> np.ndarray:
     """Central differences ``(J(x0 + eps e_c) - J(x0 - eps e_c)) / (2 eps)`` at ``cells``.
@@ -199,23 +201,19 @@ def rank_by_gradient(grads: np.ndarray, mask: np.ndarray, k: int | None = None) 
     return np.where(valid[..., None], cells, -1), valid
 
 
-def gradient_order(victim, grid_map: GridMap, path: Sequence[Sequence[int]]) -> np.ndarray:
+def gradient_order(victim: VINPolicy | VIN, grid_map: GridMap, path: Sequence[Sequence[int]]) -> np.ndarray:
     """Every candidate cell of one map (free, off ``path``, not start or goal), most negative ``dJ/dx0`` first.
 
     Used by :class:`attacks.ObstacleAttackWrapper` with ``strategy="gradient"``.
     """
     arr = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     grads, _ = path_gradients(victim, grid_map.obstacles[None], np.asarray(grid_map.goal)[None], [arr])
-    mask = ~grid_map.obstacles.copy()
-    mask[arr[:, 0], arr[:, 1]] = False
-    mask[grid_map.start] = False
-    mask[grid_map.goal] = False
-    cells, valid = rank_by_gradient(grads, mask[None])
+    cells, valid = rank_by_gradient(grads, candidate_mask(grid_map, arr)[None])
     return cells[0][valid[0]]
 
 
 def gradient_attack(
-    policy, clean: CleanRuns, tries: int = DEFAULT_TRIES, chunk: int = EVAL_CHUNK
+    policy: VINPolicy, clean: CleanRuns, tries: int = DEFAULT_TRIES, chunk: int = EVAL_CHUNK
 ) -> dict[str, np.ndarray]:
     """The gradient attack with one obstacle, confirmed by rollouts.
 
@@ -228,5 +226,5 @@ def gradient_attack(
     if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
         raise ValueError(f"tries must be a positive int, got {tries!r}")
     grads, _ = path_gradients(policy, clean.maps.obstacles, clean.maps.goals, clean.paths)
-    cells, valid = rank_by_gradient(grads, candidate_masks(clean), tries)
+    cells, valid = rank_by_gradient(grads, clean_candidates(clean), tries)
     return first_success(policy, clean, cells, valid, chunk)

@@ -22,6 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
+from gridnav_env.grid import GridMap
+
 #: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
 DEFAULT_THETA1 = 1.0
 DEFAULT_THETA2 = 0.5
@@ -109,12 +111,41 @@ def vulnerability_scores(
     return v
 
 
-def candidate_mask(obstacles: np.ndarray, path: Sequence[Sequence[int]]) -> np.ndarray:
-    """bool ``(H, W)``: free cells that are not on the path."""
+def candidate_masks(
+    obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray, paths: Sequence[Sequence[Sequence[int]]]
+) -> np.ndarray:
+    """The attack's candidate cells Y of many maps: free, not on the victim's clean path, not the start or goal.
+
+    This is the one definition of the candidate set; every strategy and search
+    draws from it. (The start is the path's first cell; the goal is excluded
+    also where the victim's path does not reach it.)
+
+    Args:
+        obstacles: bool ``(N, H, W)``; starts, goals: int ``(N, 2)``.
+        paths: the victim's clean path on each map, ``(L_i, 2)`` cells.
+
+    Returns:
+        bool ``(N, H, W)``.
+    """
     mask = ~np.asarray(obstacles, dtype=bool)
-    arr = _as_path(path)
-    mask[arr[:, 0], arr[:, 1]] = False
+    n = len(mask)
+    arrs = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
+    if len(arrs) != n:
+        raise ValueError(f"paths must hold one path per map ({n}), got {len(arrs)}")
+    cells = np.concatenate([np.zeros((0, 2), np.int64), *arrs])
+    which = np.repeat(np.arange(n), [len(a) for a in arrs])
+    mask[which, cells[:, 0], cells[:, 1]] = False
+    rows = np.arange(n)
+    starts = np.asarray(starts, dtype=np.int64)
+    goals = np.asarray(goals, dtype=np.int64)
+    mask[rows, starts[:, 0], starts[:, 1]] = False
+    mask[rows, goals[:, 0], goals[:, 1]] = False
     return mask
+
+
+def candidate_mask(grid_map: GridMap, path: Sequence[Sequence[int]]) -> np.ndarray:
+    """bool ``(H, W)``: the candidate cells of one map (see :func:`candidate_masks`)."""
+    return candidate_masks(grid_map.obstacles[None], np.array([grid_map.start]), np.array([grid_map.goal]), [path])[0]
 
 
 def rank_candidates(scores: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -34,9 +34,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from gridnav_env.planners import Planner
+
 from .evaluation import CleanRuns, rollout_outcomes
-from .scoring import rank_candidates, vulnerability_scores
-from .statistics import mcnemar_test
+from .scoring import candidate_masks, rank_candidates, vulnerability_scores
 from .strategies import STRATEGIES, AttackParams
 
 #: Candidates kept per map by greedy and beam search: the top cells by the paper's score.
@@ -55,30 +56,20 @@ EVAL_CHUNK = 4096
 OUTCOME_KEYS = ("steps_after", "cost_after", "reached_after", "optimal_steps_after", "success_steps", "success_cost")
 
 
-# -- candidates and batched evaluation ---------------------------------------------------
-def candidate_masks(clean: CleanRuns) -> np.ndarray:
-    """bool ``(N, H, W)``: per map, the free cells off the victim's clean path, start and goal excluded."""
+# -- batched evaluation ----------------------------------------------------------------
+def clean_candidates(clean: CleanRuns) -> np.ndarray:
+    """bool ``(N, H, W)``: the candidate cells of every map of ``clean`` (:func:`attacks.scoring.candidate_masks`)."""
     maps = clean.maps
-    n = len(maps)
-    mask = ~maps.obstacles
-    lengths = np.array([len(p) for p in clean.paths], dtype=np.int64)
-    paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in clean.paths]
-    cells = np.concatenate([np.zeros((0, 2), np.int64), *paths])
-    which = np.repeat(np.arange(n), lengths)
-    mask[which, cells[:, 0], cells[:, 1]] = False
-    rows = np.arange(n)
-    mask[rows, maps.starts[:, 0], maps.starts[:, 1]] = False
-    mask[rows, maps.goals[:, 0], maps.goals[:, 1]] = False
-    return mask
+    return candidate_masks(maps.obstacles, maps.starts, maps.goals, clean.paths)
 
 
 def evaluate_sets(
-    policy, clean: CleanRuns, map_index: np.ndarray, cells: np.ndarray, chunk: int = EVAL_CHUNK
+    policy: Planner, clean: CleanRuns, map_index: np.ndarray, cells: np.ndarray, chunk: int = EVAL_CHUNK
 ) -> dict[str, np.ndarray]:
     """The victim on ``Q`` attacked maps: map ``map_index[q]`` with ``cells[q]`` added.
 
     Args:
-        policy: the victim (anything with ``plan_arrays``).
+        policy: the victim.
         clean: its clean runs.
         map_index: int ``(Q,)`` map of each query.
         cells: int ``(Q, n, 2)`` the cells added in each query.
@@ -144,7 +135,7 @@ def _per_map(
 # -- the exhaustive oracle and greedy / beam search ------------------------------------------
 def oracle_pool(clean: CleanRuns) -> tuple[np.ndarray, np.ndarray]:
     """Every candidate cell of every map in row-major order, padded: int ``(N, C, 2)`` and valid ``(N, C)``."""
-    mask = candidate_masks(clean)
+    mask = clean_candidates(clean)
     n = len(mask)
     counts = mask.reshape(n, mask.shape[1] * mask.shape[2]).sum(axis=1)
     width = int(counts.max(initial=0))
@@ -166,7 +157,7 @@ def score_pool(
     """
     if isinstance(top_m, bool) or not isinstance(top_m, (int, np.integer)) or top_m < 1:
         raise ValueError(f"top_m must be a positive int, got {top_m!r}")
-    masks = candidate_masks(clean)
+    masks = clean_candidates(clean)
     n = len(masks)
     pool = np.full((n, top_m, 2), -1, dtype=np.int64)
     valid = np.zeros((n, top_m), dtype=bool)
@@ -179,7 +170,7 @@ def score_pool(
 
 
 def pool_search(
-    policy,
+    policy: Planner,
     clean: CleanRuns,
     pool: np.ndarray,
     valid: np.ndarray,
@@ -238,7 +229,7 @@ def pool_search(
     return out
 
 
-def oracle(policy, clean: CleanRuns, chunk: int = EVAL_CHUNK) -> dict[str, np.ndarray]:
+def oracle(policy: Planner, clean: CleanRuns, chunk: int = EVAL_CHUNK) -> dict[str, np.ndarray]:
     """The exhaustive one-obstacle attack: every candidate cell of every map, alone.
 
     Returns :func:`pool_search`'s arrays with ``n = 1``: ``success_*`` True
@@ -251,7 +242,7 @@ def oracle(policy, clean: CleanRuns, chunk: int = EVAL_CHUNK) -> dict[str, np.nd
 
 
 def greedy_search(
-    policy, clean: CleanRuns, n: int, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M,
+    policy: Planner, clean: CleanRuns, n: int, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M,
     chunk: int = EVAL_CHUNK,
 ) -> dict[str, np.ndarray]:
     """Greedy search over each map's ``top_m`` cells by the paper's score: add the best cell, ``n`` times."""
@@ -260,7 +251,7 @@ def greedy_search(
 
 
 def beam_search(
-    policy, clean: CleanRuns, n: int, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M,
+    policy: Planner, clean: CleanRuns, n: int, params: AttackParams = AttackParams(), top_m: int = DEFAULT_TOP_M,
     beam_width: int = DEFAULT_BEAM_WIDTH, chunk: int = EVAL_CHUNK,
 ) -> dict[str, np.ndarray]:
     """Beam search (``beam_width`` sets kept per round) over each map's ``top_m`` cells by the paper's score."""
@@ -270,7 +261,7 @@ def beam_search(
 
 # -- query-budgeted single-cell attacks ----------------------------------------------------
 def first_success(
-    policy, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray, chunk: int = EVAL_CHUNK
+    policy: Planner, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray, chunk: int = EVAL_CHUNK
 ) -> dict[str, np.ndarray]:
     """Try ``cells[i, 0]``, ``cells[i, 1]``, ... singly on map ``i`` until one succeeds.
 
@@ -342,89 +333,9 @@ def strategy_tries(
 
 
 def matched_tries(
-    policy, clean: CleanRuns, strategy: str, tries: int = DEFAULT_TRIES, *, rng: np.random.Generator,
+    policy: Planner, clean: CleanRuns, strategy: str, tries: int = DEFAULT_TRIES, *, rng: np.random.Generator,
     params: AttackParams = AttackParams(), chunk: int = EVAL_CHUNK,
 ) -> dict[str, np.ndarray]:
     """A one-obstacle strategy given ``tries`` queries per map (see :func:`strategy_tries`, :func:`first_success`)."""
     cells, valid = strategy_tries(clean, strategy, tries, rng=rng, params=params)
     return first_success(policy, clean, cells, valid, chunk)
-
-
-# -- the rows of ``gridnav reproduce --attacks all`` -----------------------------------------
-#: Attacks added by ``--attacks all``, in table order, with their labels.
-BEYOND_LABELS = {
-    "random-turning-x5": f"random near turning points, {DEFAULT_TRIES} tries",
-    "paper-x5": f"paper method, each of top-{DEFAULT_TRIES}",
-    "gradient": f"gradient of VIN log-likelihood, top-{DEFAULT_TRIES}",
-    "greedy": f"greedy over top-{DEFAULT_TOP_M} by score",
-    "beam": f"beam (B={DEFAULT_BEAM_WIDTH}) over top-{DEFAULT_TOP_M} by score",
-    "oracle": "exhaustive oracle (every cell)",
-}
-
-#: The search settings of those rows (recorded in the results' config).
-BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH}
-
-
-def beyond_keys(n_values) -> list[str]:
-    """Unit keys of the added rows: the one-obstacle attacks, then greedy and beam for each ``n >= 2``."""
-    keys = [f"{m}/n=1" for m in ("random-turning-x5", "paper-x5", "gradient", "greedy", "oracle")]
-    for n in n_values:
-        if n >= 2:
-            keys += [f"greedy/n={n}", f"beam/n={n}"]
-    return keys
-
-
-def run_beyond_attack(
-    policy, clean: CleanRuns, method: str, n: int, *, seed: int, params: AttackParams
-) -> dict[str, np.ndarray]:
-    """Per-map arrays of one added row (``method`` a key of :data:`BEYOND_LABELS`)."""
-    rng = np.random.default_rng([seed, 0xBE70D, list(BEYOND_LABELS).index(method), n])
-    if method in ("random-turning-x5", "paper-x5", "gradient", "oracle") and n != 1:
-        raise ValueError(f"{method} attacks with one obstacle, got n={n}")
-    if method == "random-turning-x5":
-        return matched_tries(policy, clean, "random-turning", DEFAULT_TRIES, rng=rng, params=params)
-    if method == "paper-x5":
-        return matched_tries(policy, clean, "paper", DEFAULT_TRIES, rng=rng, params=params)
-    if method == "gradient":
-        from .gradient import gradient_attack
-
-        return gradient_attack(policy, clean, DEFAULT_TRIES)
-    if method == "oracle":
-        return oracle(policy, clean)
-    if method == "greedy":
-        return greedy_search(policy, clean, n, params, DEFAULT_TOP_M)
-    if method == "beam":
-        return beam_search(policy, clean, n, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
-    raise ValueError(f"unknown attack {method!r}; expected one of {list(BEYOND_LABELS)}")
-
-
-def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
-    """McNemar's exact test of two per-map success arrays on the same maps (``a`` the paper's method)."""
-    a_only = int((a & ~b).sum())
-    b_only = int((b & ~a).sum())
-    return {"p": mcnemar_test(a_only, b_only), "paper_only": a_only, "attack_only": b_only}
-
-
-def format_beyond_table(results: dict) -> list[str]:
-    """Markdown lines of the added rows in ``results["units"]`` (none when there are none)."""
-    keys = [k for k in results["units"] if k.split("/")[0] in BEYOND_LABELS]
-    if not keys:
-        return []
-    lines = [
-        "| attack | n | success (steps) | 95% CI | success (cost) | 95% CI (cost) | not reached | "
-        "queries/map | McNemar p vs paper (steps / cost) | seconds |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for key in keys:
-        u = results["units"][key]
-        method, n = key.split("/n=")
-        (slo, shi), (clo, chi) = u["steps"]["ci95"], u["cost"]["ci95"]
-        vs = u.get("vs_paper")
-        p = "" if vs is None else f"{vs['steps']['p']:.3g} / {vs['cost']['p']:.3g}"
-        lines.append(
-            f"| {BEYOND_LABELS[method]} | {n} | {100 * u['steps']['success']:.2f}% | "
-            f"{100 * slo:.2f}-{100 * shi:.2f}% | "
-            f"{100 * u['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | {100 * u['not_reached']:.2f}% | "
-            f"{u['queries_per_map']:.1f} | {p} | {u['seconds']:.1f} |"
-        )
-    return lines

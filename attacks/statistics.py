@@ -1,9 +1,8 @@
-"""Honest success rates: Wilson intervals and McNemar's paired test."""
+"""Honest success rates: Wilson intervals and McNemar's exact paired test, each one call of ``scipy.stats.binomtest``."""
 
 from __future__ import annotations
 
-import math
-
+import numpy as np
 from scipy import stats
 
 
@@ -18,15 +17,8 @@ def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tu
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
     if trials == 0:
         return (0.0, 1.0)
-    z = stats.norm.ppf(0.5 + confidence / 2)
-    p = successes / trials
-    denom = 1 + z**2 / trials
-    centre = (p + z**2 / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z**2 / (4 * trials**2)) / denom
-    # At 0 or n successes the exact bound is 0 or 1; rounding would leave ~1e-18.
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == trials else min(1.0, centre + half)
-    return (low, high)
+    ci = stats.binomtest(int(successes), int(trials)).proportion_ci(confidence_level=confidence, method="wilson")
+    return (float(ci.low), float(ci.high))
 
 
 def mcnemar_test(a_only: int, b_only: int) -> float:
@@ -44,4 +36,18 @@ def mcnemar_test(a_only: int, b_only: int) -> float:
     n = a_only + b_only
     if n == 0:
         return 1.0
-    return float(min(1.0, 2 * stats.binom.cdf(min(a_only, b_only), n, 0.5)))
+    return float(stats.binomtest(int(a_only), int(n), 0.5).pvalue)
+
+
+def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
+    """McNemar's exact test of two per-map success arrays on the same maps (``a`` the reference method).
+
+    Returns ``p``, and the discordant counts ``reference_only`` and ``attack_only``.
+    """
+    a = np.asarray(a, dtype=bool)
+    b = np.asarray(b, dtype=bool)
+    if a.shape != b.shape:
+        raise ValueError(f"a and b must be paired outcomes of one shape, got {a.shape} and {b.shape}")
+    a_only = int((a & ~b).sum())
+    b_only = int((b & ~a).sum())
+    return {"p": mcnemar_test(a_only, b_only), "reference_only": a_only, "attack_only": b_only}

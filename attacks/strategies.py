@@ -6,9 +6,8 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy import ndimage
 
-from gridnav_env.grid import GridMap
+from gridnav_env.grid import GridMap, connected
 
 from .scoring import (
     DEFAULT_OMEGA3,
@@ -23,8 +22,6 @@ from .scoring import (
 
 #: Default Chebyshev radius around turning points of the ``"random-turning"`` baseline.
 DEFAULT_TURNING_RADIUS = 2
-
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
@@ -51,14 +48,7 @@ class AttackParams:
 
 def _ranked(grid_map: GridMap, path: np.ndarray, params: AttackParams) -> np.ndarray:
     scores = vulnerability_scores(grid_map.obstacles, path, **params.scorer())
-    return rank_candidates(scores, _candidates(grid_map, path))
-
-
-def _candidates(grid_map: GridMap, path: np.ndarray) -> np.ndarray:
-    mask = candidate_mask(grid_map.obstacles, path)
-    mask[grid_map.start] = False
-    mask[grid_map.goal] = False
-    return mask
+    return rank_candidates(scores, candidate_mask(grid_map, path))
 
 
 def _order_paper(grid_map, path, params, rng):
@@ -75,7 +65,7 @@ def _order_topk(grid_map, path, params, rng):
 
 def _order_random(grid_map, path, params, rng):
     """Candidate cells in uniformly random order."""
-    cells = np.argwhere(_candidates(grid_map, path))
+    cells = np.argwhere(candidate_mask(grid_map, path))
     return cells[rng.permutation(len(cells))]
 
 
@@ -85,7 +75,7 @@ def _order_random_turning(grid_map, path, params, rng):
     Near-path cells (within the radius of any path cell) follow when there
     are not enough, then every other candidate, each group in random order.
     """
-    mask = _candidates(grid_map, path)
+    mask = candidate_mask(grid_map, path)
     cells = np.argwhere(mask)
     turns = np.asarray(turning_points(path), dtype=np.int64).reshape(-1, 2)
     anchors = turns if len(turns) else path
@@ -124,11 +114,6 @@ STRATEGY_LABELS: dict[str, str] = {
 def check_strategy(strategy: str) -> None:
     if strategy not in STRATEGIES and strategy not in VICTIM_STRATEGIES:
         raise ValueError(f"strategy must be one of {sorted([*STRATEGIES, *VICTIM_STRATEGIES])}, got {strategy!r}")
-
-
-def _solvable(obstacles: np.ndarray, start: tuple[int, int], goal: tuple[int, int]) -> bool:
-    labels, _ = ndimage.label(~obstacles, structure=_EIGHT)
-    return labels[start] == labels[goal] and labels[start] != 0
 
 
 def choose_cells(
@@ -182,7 +167,7 @@ def take_cells(
         r, c = int(cell[0]), int(cell[1])
         obstacles[r, c] = True
         # Cells off an intact start-to-goal path can never disconnect it.
-        if keep_solvable and not path_intact and not _solvable(obstacles, grid_map.start, grid_map.goal):
+        if keep_solvable and not path_intact and not connected(obstacles, grid_map.start, grid_map.goal):
             obstacles[r, c] = False
             continue
         chosen.append(cell)

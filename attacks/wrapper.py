@@ -7,40 +7,32 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from agents.policy import VINPolicy
 from gridnav_env.env import GridNavEnv
 from gridnav_env.grid import GridMap
-from gridnav_env.planning import shortest_path
+from gridnav_env.planners import Planner, SupportsPredict, as_planner
+from gridnav_env.rollouts import shortest_path
 
+from .gradient import gradient_order
 from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
 
+#: What the wrapper attacks: a planner, any object with SB3's ``predict``, or None (the shortest path).
+Victim = Planner | SupportsPredict | None
 
-def victim_path(victim: Any, grid_map: GridMap, env: GridNavEnv | None = None) -> list[tuple[int, int]]:
+
+def victim_path(victim: Victim, grid_map: GridMap, max_steps: int | None = None) -> list[tuple[int, int]]:
     """The victim's clean greedy path on ``grid_map``, start first.
 
     * ``None``: the shortest path (the optimal planner).
-    * an object with ``plan(maps)`` (a :class:`~agents.VINPolicy`): its rollout.
-    * an object with ``predict(obs, deterministic=True)`` (any SB3 model): a
-      greedy rollout step by step in a fresh ``GridNavEnv`` with the same
-      settings as ``env``.
+    * anything else: its greedy rollout as a :class:`~gridnav_env.planners.Planner`
+      (:func:`~gridnav_env.planners.as_planner`: a ``VINPolicy`` plans with
+      one VI pass, an SB3 model is stepped through ``predict``), with the
+      step budget ``max_steps`` (default: the environment's).
     """
     if victim is None:
         return shortest_path(grid_map)
-    if hasattr(victim, "plan"):
-        return victim.plan([grid_map])[0].path()
-    if hasattr(victim, "predict"):
-        kwargs = {"size": grid_map.size}
-        if env is not None:
-            kwargs["max_steps"] = env.max_steps
-        probe = GridNavEnv(**kwargs)
-        obs, _ = probe.reset(options={"map": grid_map})
-        cells = [probe.agent]
-        while True:
-            action, _ = victim.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, _ = probe.step(int(np.asarray(action).reshape(-1)[0]))
-            cells.append(probe.agent)
-            if terminated or truncated:
-                return cells
-    raise TypeError(f"victim must be None or have plan() or predict(), got {type(victim).__name__}")
+    trajectory, steps, _ = as_planner(victim, size=grid_map.size).plan_arrays([grid_map], max_steps)
+    return [(int(r), int(c)) for r, c in trajectory[0, : steps[0] + 1]]
 
 
 class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -53,8 +45,9 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     Args:
         env: a GridNav environment (possibly wrapped).
-        victim: ``None`` (attack the shortest path), a ``VINPolicy``, or any
-            object with SB3's ``predict``.
+        victim: ``None`` (attack the shortest path), a
+            :class:`~gridnav_env.planners.Planner` such as a ``VINPolicy``, or
+            any object with SB3's ``predict`` (see :func:`victim_path`).
         n_obstacles: obstacles added per episode.
         strategy: ``"paper"`` (n of the top ``top_k`` at random, the paper's
             Algorithm 1), ``"topk"``, ``"random-turning"`` (the paper's
@@ -76,7 +69,7 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __init__(
         self,
         env: gym.Env,
-        victim: Any = None,
+        victim: Victim = None,
         n_obstacles: int = 1,
         strategy: str = "paper",
         top_k: int = 5,
@@ -96,11 +89,9 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
         if unknown:
             raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
-        if victim is not None and not (hasattr(victim, "plan") or hasattr(victim, "predict")):
-            raise TypeError(f"victim must be None or have plan() or predict(), got {type(victim).__name__}")
+        if victim is not None:
+            as_planner(victim, size=env.unwrapped.size)  # a TypeError or ValueError now rather than at reset
         if strategy in VICTIM_STRATEGIES:
-            from agents.policy import VINPolicy
-
             if not isinstance(victim, VINPolicy):
                 raise ValueError(
                     f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
@@ -121,10 +112,8 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._rng = np.random.default_rng(self.env.unwrapped.np_random.integers(2**63))
         base: GridNavEnv = self.env.unwrapped
         clean_map = base.grid_map
-        path = victim_path(self.victim, clean_map, base)
+        path = victim_path(self.victim, clean_map, base.max_steps)
         if self.strategy == "gradient":
-            from .gradient import gradient_order
-
             order = gradient_order(self.victim, clean_map, path)
             cells = take_cells(clean_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
         else:

@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 import gridnav_env
-from gridnav_env.arguments import positive_int
+from gridnav.arguments import positive_int
 from gridnav_env.storage import write_json_atomic
 
 GRIDNAV_IDS = ("GridNav-16x16-v0", "GridNav-28x28-v0")

@@ -35,7 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 import gridnav_env
-from gridnav_env.arguments import positive_int
+from gridnav.arguments import positive_int
 from gridnav_env.storage import write_json_atomic
 
 ENV_ID = "GridNav-28x28-v0"

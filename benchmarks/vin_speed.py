@@ -28,7 +28,7 @@ import torch.nn.functional as F
 
 from agents.policy import VINPolicy
 from agents.vin import DEFAULT_K, VIN, vin_input
-from gridnav_env.generation import generate_maps
+from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import move
 from gridnav_env.rollouts import default_budgets, optimal_steps
 from gridnav_env.storage import write_json_atomic

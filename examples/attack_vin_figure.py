@@ -30,12 +30,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from agents.baselines import held_out_maps  # noqa: E402
 from agents.policy import VINPolicy  # noqa: E402
 from attacks import ObstacleAttackWrapper, choose_cells  # noqa: E402
 from attacks.evaluation import MIN_EXTRA_STEPS  # noqa: E402
+from gridnav.protocol import MapProtocol  # noqa: E402
 from gridnav_env.env import GridNavEnv  # noqa: E402
-from gridnav_env.rendering import plot_map  # noqa: E402
+from gridnav_env.plotting import plot_map  # noqa: E402
 from gridnav_env.storage import atomic_path  # noqa: E402
 
 
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"attack_vin_figure: {exc}; pass --checkpoint PATH or --size 8", file=sys.stderr)
         return 2
     env = ObstacleAttackWrapper(GridNavEnv(size=args.size), victim=vin, n_obstacles=args.n, strategy="paper")
-    maps = held_out_maps(args.size, args.tries)
+    maps = MapProtocol(size=args.size).held_out_maps(args.tries)
     best = None  # (score, index, attack, attacked map, path after, reached): the first success, else the longest detour
     for index, grid_map in enumerate(maps):
         obs, info = env.reset(seed=args.seed + index, options={"map": grid_map})

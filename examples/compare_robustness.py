@@ -4,7 +4,7 @@ By default the VIN shipped for 8x8 against a PPO agent: ``--ppo PATH`` (or the
 shipped ``agents/checkpoints/ppo_8x8.zip``) if there is one, otherwise a small
 PPO trained here first (``--train-steps``, 30,000 by default: about half a
 minute on one core; ``--quick`` trains 1,024 steps and attacks 8 maps, a
-smoke test). It runs :func:`attacks.robustness.run_robustness` with small
+smoke test). It runs :func:`gridnav.robustness.run_robustness` with small
 settings and prints its table; the files go to ``--out``. Works from a
 checkout without installing the package:
 
@@ -24,8 +24,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.baselines import DQNConfig, PPOConfig, shipped_path, train_dqn, train_ppo  # noqa: E402
-from attacks.robustness import RobustnessConfig, run_robustness  # noqa: E402
+from agents.baselines import DQNConfig, PPOConfig, shipped_path  # noqa: E402
+from gridnav.robustness import RobustnessConfig, run_robustness  # noqa: E402
+from gridnav.training import train_baseline  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,13 +47,13 @@ def main(argv: list[str] | None = None) -> int:
     steps = 1_024 if args.quick else args.train_steps
     paths = {"vin": args.vin, "ppo": args.ppo, "dqn": args.dqn}
     scratch = Path(tempfile.mkdtemp(prefix="compare_robustness_"))
-    for kind, config_cls, train in (("ppo", PPOConfig, train_ppo), ("dqn", DQNConfig, train_dqn)):
+    for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):
         if kind in agents and paths[kind] is None and not shipped_path(kind, args.size).is_file():
             out = scratch / f"{kind}_{args.size}x{args.size}.zip"
             extra = {"learning_starts": min(1_000, steps // 2)} if kind == "dqn" else {}
             print(f"no {kind.upper()} model given or shipped: training one for {steps} steps ({out})")
-            train(config_cls(size=args.size, total_timesteps=steps, eval_maps=20, eval_freq=steps, out=str(out),
-                             **extra), log=None)
+            config = config_cls(size=args.size, total_timesteps=steps, eval_freq=steps, out=str(out), **extra)
+            train_baseline(config, eval_maps=20, log=None)
             paths[kind] = str(out)
 
     config = RobustnessConfig(

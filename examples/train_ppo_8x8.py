@@ -21,7 +21,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from agents.baselines import PPOConfig, evaluate_baseline, held_out_maps, train_ppo  # noqa: E402
+from agents.baselines import PPOConfig, evaluate_baseline, train_ppo  # noqa: E402
+from gridnav.protocol import MapProtocol  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,13 +36,14 @@ def main(argv: list[str] | None = None) -> int:
     config = PPOConfig(
         size=8,
         total_timesteps=2_048 if args.quick else args.timesteps,
-        eval_maps=20 if args.quick else 200,
         eval_freq=1_024 if args.quick else 25_000,
         seed=args.seed,
         out=args.out,
     )
-    model = train_ppo(config)
-    result = evaluate_baseline(model, held_out_maps(8, config.eval_maps))
+    # Held-out maps of the attack experiment: never seen in training, the maps `gridnav robustness` attacks.
+    eval_maps = MapProtocol(size=8).held_out_maps(20 if args.quick else 200)
+    model = train_ppo(config, eval_maps)
+    result = evaluate_baseline(model, eval_maps)
     print(f"PPO after {model.num_timesteps} steps: {100 * result['success']:.1f}% success on "
           f"{result['maps']} held-out 8x8 maps, {result['extra_steps']:.2f} extra steps on the solved ones")
     return 0

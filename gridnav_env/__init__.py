@@ -14,24 +14,24 @@ never torch.
 
 from gymnasium.envs.registration import register, registry
 
-from .datasets import MapDataset, load_vin_mat, vin_author_test_set
+from .datasets import MapDataset, as_dataset, generate_maps, load_vin_mat, vin_author_test_set
 from .env import GridNavEnv
-from .generation import AUTHOR_SETTINGS, GeneratorSettings, generate_maps
-from .grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, GridMap, move
+from .generation import AUTHOR_SETTINGS, SUPPORTED_SIZES, GeneratorSettings
+from .grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, GridMap, move, path_cost
+from .planners import Planner, PredictPlanner, SupportsPredict, as_planner
 from .planning import (
+    default_budgets,
     distances_to_goal,
     distances_to_goal_batch,
     expert_actions,
     expert_actions_batch,
-    path_cost,
-    shortest_path,
 )
-from .rollouts import Rollout
+from .rollouts import Rollout, shortest_path
 from .vector import GridNavVectorEnv
 
 __version__ = "0.1.0"
 
-for _size in (8, 16, 28):
+for _size in SUPPORTED_SIZES:
     _id = f"GridNav-{_size}x{_size}-v0"
     if _id not in registry:
         register(
@@ -43,7 +43,8 @@ for _size in (8, 16, 28):
 
 __all__ = [
     "ACTIONS", "ACTION_COSTS", "ACTION_NAMES", "AUTHOR_SETTINGS", "GeneratorSettings", "GridMap",
-    "GridNavEnv", "GridNavVectorEnv", "MapDataset", "Rollout", "distances_to_goal", "distances_to_goal_batch",
+    "GridNavEnv", "GridNavVectorEnv", "MapDataset", "Planner", "PredictPlanner", "Rollout", "SUPPORTED_SIZES",
+    "SupportsPredict", "as_dataset", "as_planner", "default_budgets", "distances_to_goal", "distances_to_goal_batch",
     "expert_actions", "expert_actions_batch", "generate_maps", "load_vin_mat", "move",
     "path_cost", "shortest_path", "vin_author_test_set",
 ]

@@ -1,4 +1,4 @@
-"""Map datasets: batches of problems, saved as ``.npz``, and the authors' ``.mat`` test sets."""
+"""Map datasets: batches of problems, drawn from the generator, saved as ``.npz``, and the authors' ``.mat`` test sets."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ from pathlib import Path
 from typing import Iterator, Sequence, overload
 
 import numpy as np
+from scipy.io import loadmat
 
+from .generation import check_size, generate_arrays, settings_for
 from .grid import GridMap, validate_obstacles
 from .storage import atomic_path
 
@@ -208,8 +210,6 @@ def load_vin_mat(path: str | os.PathLike) -> MapDataset:
     Raises:
         ValueError: the file cannot be read or lacks the authors' arrays.
     """
-    from scipy.io import loadmat
-
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"path {str(path)!r} does not exist")
@@ -238,11 +238,46 @@ def load_vin_mat(path: str | os.PathLike) -> MapDataset:
 
 def vin_author_test_set(size: int = 28) -> MapDataset:
     """The authors' 1,000-map test set for ``size`` in (8, 16, 28), shipped with the package."""
-    if size not in (8, 16, 28):
-        raise ValueError(f"size must be one of (8, 16, 28), got {size}")
+    size = check_size(size)
     ref = resources.files("gridnav_env") / "data" / f"gridworld_{size}_test.mat"
     with resources.as_file(ref) as p:
         return load_vin_mat(p)
 
 
-__all__ = ["FORMAT_VERSION", "MapDataset", "load_vin_mat", "vin_author_test_set"]
+def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = False) -> MapDataset:
+    """Draw ``n`` solvable problems with the authors' generator (:mod:`gridnav_env.generation`).
+
+    The same ``(n, size, seed)`` gives the same maps, and the first ``m`` maps
+    of a larger set equal the set of ``m`` maps.
+
+    Args:
+        n: number of maps, at least 1.
+        size: 8, 16 or 28.
+        seed: seed of the ``numpy.random.Generator``.
+        progress: show a tqdm progress bar.
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive int, got {n!r}")
+    settings = settings_for(size)
+    rng = np.random.default_rng(seed)
+    obstacles, starts, goals = generate_arrays(int(n), settings, rng, progress=progress)
+    metadata = {"source": "generator", "seed": int(seed), "generator": settings.to_dict()}
+    return MapDataset(obstacles, starts, goals, metadata=metadata, validate=False)
+
+
+def as_dataset(maps: MapDataset | GridMap | Sequence[GridMap]) -> MapDataset:
+    """Accept a ``MapDataset``, one ``GridMap`` or a sequence of them; ``TypeError`` for anything else."""
+    if isinstance(maps, MapDataset):
+        return maps
+    if isinstance(maps, GridMap):
+        return MapDataset.from_maps([maps])
+    if isinstance(maps, (str, bytes)) or not isinstance(maps, Sequence):
+        raise TypeError(f"maps must be a MapDataset, a GridMap or a sequence of GridMaps, got {type(maps).__name__}")
+    maps = list(maps)
+    for i, m in enumerate(maps):
+        if not isinstance(m, GridMap):
+            raise TypeError(f"maps[{i}] must be a GridMap, got {type(m).__name__}")
+    return MapDataset.from_maps(maps)
+
+
+__all__ = ["FORMAT_VERSION", "MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "vin_author_test_set"]

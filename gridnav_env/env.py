@@ -10,8 +10,8 @@ from gymnasium import spaces
 
 from .datasets import MapDataset
 from .generation import sample_problem, settings_for
-from .grid import ACTIONS, NUM_ACTIONS, GridMap
-from .planning import distances_to_goal, steps_of_cost
+from .grid import NUM_ACTIONS, GridMap, move_one
+from .planning import default_budgets, distances_to_goal, steps_of_cost
 from .rendering import render_ansi, render_rgb
 
 
@@ -189,7 +189,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         self._optimal_cost = float(self._dist[grid_map.start])
         self._optimal_steps = int(steps_of_cost(self._optimal_cost))  # -1 once add_obstacles cut the goal off
         if self._optimal_steps >= 0:
-            self._budget = self.max_steps or 2 * (self._optimal_steps + 1)
+            self._budget = self.max_steps or int(default_budgets(self._optimal_steps))
         self._blocked = self._obs[0].astype(bool)
 
     def step(self, action):
@@ -197,14 +197,11 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             raise RuntimeError("call reset() before step()")
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an int in 0..{NUM_ACTIONS - 1}, got {action!r}")
-        dr, dc = ACTIONS[int(action)]
         r, c = self.agent
-        nr, nc = r + int(dr), c + int(dc)
-        blocked = self._blocked[nr, nc] if (0 <= nr < self.size and 0 <= nc < self.size) else True
+        self.agent, blocked = move_one(self._blocked, self.agent, int(action))
         if not blocked:
             self._obs[2, r, c] = 0
-            self._obs[2, nr, nc] = 1
-            self.agent = (nr, nc)
+            self._obs[2][self.agent] = 1
         self.steps += 1
         terminated = self.agent == self.grid_map.goal
         reward = self.goal_reward if terminated else -self.step_penalty

@@ -22,17 +22,12 @@ brackets): 11.4% (10.8%) at 8x8, 20.2% (20.0%) at 16x16, 21.2% (20.7%) at
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
+from tqdm.auto import tqdm
 
-from .grid import with_border
-
-if TYPE_CHECKING:
-    from .datasets import MapDataset
-
-_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
+from .grid import EIGHT_CONNECTED, with_border
 
 
 @dataclass(frozen=True)
@@ -55,16 +50,22 @@ AUTHOR_SETTINGS: dict[int, GeneratorSettings] = {
     28: GeneratorSettings(28, 50, 2, inclusive_rectangles=True),
 }
 
+#: The map sizes of the authors' grid worlds, and so of every environment, dataset and model here.
 SUPPORTED_SIZES: tuple[int, ...] = tuple(AUTHOR_SETTINGS)
+
+
+def check_size(size: object, name: str = "size") -> int:
+    """``size`` as an int if it is one of :data:`SUPPORTED_SIZES`; otherwise ``TypeError``/``ValueError`` naming ``name``."""
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, one of {SUPPORTED_SIZES}, got {type(size).__name__}")
+    if int(size) not in AUTHOR_SETTINGS:
+        raise ValueError(f"{name} must be one of {SUPPORTED_SIZES}, got {size}")
+    return int(size)
 
 
 def settings_for(size: int) -> GeneratorSettings:
     """The authors' generator settings for ``size``; ``ValueError`` for other sizes."""
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
-        raise TypeError(f"size must be an int, got {type(size).__name__}")
-    if int(size) not in AUTHOR_SETTINGS:
-        raise ValueError(f"size must be one of {SUPPORTED_SIZES}, got {size}")
-    return AUTHOR_SETTINGS[int(size)]
+    return AUTHOR_SETTINGS[check_size(size)]
 
 
 def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> tuple[np.ndarray, tuple[int, int]]:
@@ -97,7 +98,7 @@ def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> t
 
 def sample_start(rng: np.random.Generator, obstacles: np.ndarray, goal: tuple[int, int]) -> tuple[int, int] | None:
     """A uniform free cell, not the goal, that reaches the goal; None if there is none."""
-    labels, _ = ndimage.label(~obstacles, structure=_EIGHT_CONNECTED)
+    labels, _ = ndimage.label(~obstacles, structure=EIGHT_CONNECTED)
     candidates = np.argwhere(labels == labels[goal])
     candidates = candidates[(candidates[:, 0] != goal[0]) | (candidates[:, 1] != goal[1])]
     if len(candidates) == 0:
@@ -124,34 +125,6 @@ def generate_arrays(
     obstacles = np.empty((n, settings.size, settings.size), dtype=bool)
     starts = np.empty((n, 2), dtype=np.int64)
     goals = np.empty((n, 2), dtype=np.int64)
-    iterator = range(n)
-    if progress:
-        from tqdm.auto import tqdm
-
-        iterator = tqdm(iterator, desc=f"generating {settings.size}x{settings.size} maps", unit="map")
-    for i in iterator:
+    for i in tqdm(range(n), desc=f"generating {settings.size}x{settings.size} maps", unit="map", disable=not progress):
         obstacles[i], starts[i], goals[i] = sample_problem(rng, settings)
     return obstacles, starts, goals
-
-
-def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = False) -> "MapDataset":
-    """Draw ``n`` solvable problems with the authors' generator.
-
-    The same ``(n, size, seed)`` gives the same maps, and the first ``m`` maps
-    of a larger set equal the set of ``m`` maps.
-
-    Args:
-        n: number of maps, at least 1.
-        size: 8, 16 or 28.
-        seed: seed of the ``numpy.random.Generator``.
-        progress: show a tqdm progress bar.
-    """
-    from .datasets import MapDataset
-
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be a positive int, got {n!r}")
-    settings = settings_for(size)
-    rng = np.random.default_rng(seed)
-    obstacles, starts, goals = generate_arrays(int(n), settings, rng, progress=progress)
-    metadata = {"source": "generator", "seed": int(seed), "generator": settings.to_dict()}
-    return MapDataset(obstacles, starts, goals, metadata=metadata, validate=False)

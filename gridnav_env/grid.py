@@ -2,8 +2,10 @@
 
 Cells are ``(row, col)`` with numpy ``[row, col]`` indexing, row 0 at the top.
 Obstacles are a boolean ``(H, W)`` array whose one-cell border is always
-obstacle. Everything else in the project imports the action table and the move
-rule from here.
+obstacle. This module is the one definition of the world's rules: the action
+table, the move rule (:func:`move`; :func:`move_one` is its scalar form for the
+single environment's step), path cost and its tolerance, and reachability.
+Everything else in the project imports them from here.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np
+from scipy import ndimage
 
 #: Row/column deltas of the eight actions, in the authors' order.
 ACTIONS: np.ndarray = np.array(
@@ -24,9 +27,16 @@ ACTIONS.setflags(write=False)
 #: Names of the actions, index-aligned with :data:`ACTIONS`.
 ACTION_NAMES: tuple[str, ...] = ("N", "S", "E", "W", "NE", "NW", "SE", "SW")
 
+#: Cost of a diagonal move; a straight move costs 1.
+DIAGONAL_COST: float = math.sqrt(2.0)
+
 #: Cost of each action: 1 for a straight move, sqrt(2) for a diagonal one.
-ACTION_COSTS: np.ndarray = np.where(np.abs(ACTIONS).sum(axis=1) == 2, math.sqrt(2.0), 1.0)
+ACTION_COSTS: np.ndarray = np.where(np.abs(ACTIONS).sum(axis=1) == 2, DIAGONAL_COST, 1.0)
 ACTION_COSTS.setflags(write=False)
+
+#: Two path costs closer than this are equal (sums of 1 and sqrt(2) taken in
+#: different orders differ in the last bits).
+COST_TOLERANCE: float = 1e-9
 
 NUM_ACTIONS: int = len(ACTIONS)
 
@@ -64,6 +74,63 @@ def move(obstacles: np.ndarray, cells: np.ndarray, actions: np.ndarray) -> np.nd
         blocked = obstacles[np.arange(len(cells)), r, c]
     ok = inside & ~blocked
     return np.where(ok[:, None], target, cells)
+
+
+def move_one(obstacles: np.ndarray, cell: Cell, action: int) -> tuple[Cell, bool]:
+    """:func:`move` for one agent in plain Python: ``(next cell, whether the move was blocked)``.
+
+    The single environment's step calls this; a test checks it against
+    :func:`move` on every cell and action of random maps.
+    """
+    dr, dc = _ACTION_TUPLES[action]
+    r, c = cell[0] + dr, cell[1] + dc
+    h, w = obstacles.shape
+    if 0 <= r < h and 0 <= c < w and not obstacles[r, c]:
+        return (r, c), False
+    return (cell[0], cell[1]), True
+
+
+_ACTION_TUPLES: tuple[Cell, ...] = tuple((int(dr), int(dc)) for dr, dc in ACTIONS)
+
+
+def path_costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Path cost of each of a batch of trajectories.
+
+    Args:
+        trajectory: int ``(B, T + 1, 2)`` cells, consecutive cells one move
+            apart or equal (a blocked move).
+        steps: int ``(B,)`` moves of each; later entries are ignored.
+
+    Returns:
+        float64 ``(B,)``: 1 per straight move, sqrt(2) per diagonal, 0 per blocked move.
+    """
+    d = np.abs(np.diff(np.asarray(trajectory), axis=1)).sum(axis=2)
+    valid = np.arange(d.shape[1])[None, :] < np.asarray(steps)[:, None]
+    return (((d == 1) * 1.0 + (d == 2) * DIAGONAL_COST) * valid).sum(axis=1)
+
+
+def path_cost(cells: Sequence[Sequence[int]]) -> float:
+    """Cost of one path given as consecutive cells (see :func:`path_costs`).
+
+    Raises:
+        ValueError: two consecutive cells are not neighbours.
+    """
+    arr = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    if (np.abs(np.diff(arr, axis=0)) > 1).any():
+        raise ValueError("path cells must be neighbours (one move apart)")
+    return float(path_costs(arr[None], np.array([len(arr) - 1]))[0])
+
+
+#: Free cells are joined to their eight neighbours: the move rule checks only
+#: the target, so every free neighbour, diagonal ones included, is reachable.
+EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
+
+
+def connected(obstacles: np.ndarray, a: Sequence[int], b: Sequence[int]) -> bool:
+    """Whether an agent at free cell ``a`` can reach free cell ``b`` under the move rule."""
+    labels, _ = ndimage.label(~np.asarray(obstacles, dtype=bool), structure=EIGHT_CONNECTED)
+    la, lb = labels[int(a[0]), int(a[1])], labels[int(b[0]), int(b[1])]
+    return bool(la != 0 and la == lb)
 
 
 def validate_obstacles(obstacles: object, name: str = "obstacles") -> np.ndarray:
@@ -171,9 +238,7 @@ class GridMap:
 
     def is_solvable(self) -> bool:
         """Whether the goal can be reached from the start."""
-        from .planning import distances_to_goal
-
-        return bool(np.isfinite(distances_to_goal(self.obstacles, self.goal)[self.start]))
+        return connected(self.obstacles, self.start, self.goal)
 
     def with_obstacles(self, cells: Iterable[Sequence[int]]) -> "GridMap":
         """Return a new map with obstacles added at ``cells``.

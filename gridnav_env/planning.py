@@ -1,4 +1,4 @@
-"""Shortest paths under the move rule: Dijkstra distances and the expert.
+"""Shortest paths under the move rule: Dijkstra distances, the expert and the step budget.
 
 Costs are 1 for a straight move and sqrt(2) for a diagonal one. Distances are
 computed from the goal for every cell at once with scipy's Dijkstra, for a
@@ -16,11 +16,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .grid import ACTION_COSTS, ACTIONS, NUM_ACTIONS, Cell, GridMap
-
-#: Two path costs closer than this are equal (sums of 1 and sqrt(2) taken in
-#: different orders differ in the last bits).
-COST_TOLERANCE = 1e-9
+from .grid import ACTION_COSTS, ACTIONS, COST_TOLERANCE, DIAGONAL_COST, NUM_ACTIONS, GridMap
 
 #: Maps per Dijkstra call; small blocks keep the graph construction cheap.
 _CHUNK = 32
@@ -123,44 +119,6 @@ def expert_actions(grid_map: GridMap) -> np.ndarray:
     return expert_actions_batch(grid_map.obstacles[None], goal)[0]
 
 
-def follow(labels: np.ndarray, start: Sequence[int]) -> list[Cell]:
-    """Cells visited from ``start`` following per-cell ``labels`` to the goal."""
-    r, c = int(start[0]), int(start[1])
-    cells: list[Cell] = [(r, c)]
-    limit = labels.size
-    while labels[r, c] >= 0:
-        dr, dc = ACTIONS[labels[r, c]]
-        r, c = r + int(dr), c + int(dc)
-        cells.append((r, c))
-        if len(cells) > limit:  # pragma: no cover - labels from the expert never cycle
-            raise RuntimeError("expert labels form a cycle")
-    return cells
-
-
-def shortest_path(grid_map: GridMap) -> list[Cell]:
-    """A cheapest path from start to goal, both included, as ``(row, col)`` cells.
-
-    Raises:
-        ValueError: the goal cannot be reached from the start.
-    """
-    labels = expert_actions(grid_map)
-    if labels[grid_map.start] < 0 and grid_map.start != grid_map.goal:
-        raise ValueError(f"goal {grid_map.goal} cannot be reached from start {grid_map.start}")
-    return follow(labels, grid_map.start)
-
-
-def path_cost(cells: Sequence[Sequence[int]]) -> float:
-    """Cost of a path given as consecutive cells: 1 per straight step, sqrt(2) per diagonal.
-
-    Repeated cells (a blocked move) cost nothing.
-    """
-    arr = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
-    steps = np.abs(np.diff(arr, axis=0)).sum(axis=1)
-    if (np.abs(np.diff(arr, axis=0)) > 1).any():
-        raise ValueError("path cells must be neighbours (one move apart)")
-    return float((steps == 1).sum() + np.sqrt(2.0) * (steps == 2).sum())
-
-
 def steps_of_cost(cost: np.ndarray) -> np.ndarray:
     """Number of moves of a cheapest path, from its cost.
 
@@ -172,10 +130,20 @@ def steps_of_cost(cost: np.ndarray) -> np.ndarray:
     cost = np.asarray(cost, dtype=np.float64)
     finite = np.isfinite(cost)
     c = np.where(finite, cost, 0.0)
-    max_diag = int(np.floor(c.max(initial=0.0) / np.sqrt(2.0))) + 1
+    max_diag = int(np.floor(c.max(initial=0.0) / DIAGONAL_COST)) + 1
     b = np.arange(max_diag + 1)
-    a = c[..., None] - b * np.sqrt(2.0)
+    a = c[..., None] - b * DIAGONAL_COST
     fits = (np.abs(a - np.round(a)) < 1e-6) & (a > -1e-6)
     diag = np.argmax(fits, axis=-1)
     straight = np.round(np.take_along_axis(a, diag[..., None], axis=-1)[..., 0]).astype(np.int64)
     return np.where(finite, straight + diag, -1)
+
+
+def default_budgets(optimal_step_counts: np.ndarray | int) -> np.ndarray:
+    """The authors' step budget: 2 x the number of states of the optimal trajectory.
+
+    ``optimal_step_counts`` are moves of the optimal trajectory (so it has one
+    more state). The environments, the rollouts and the attacks all take their
+    budgets from here.
+    """
+    return 2 * (np.asarray(optimal_step_counts, dtype=np.int64) + 1)

@@ -1,4 +1,8 @@
-"""Pictures of maps: ``rgb_array`` frames in plain numpy, ``ansi`` text, and matplotlib figures."""
+"""Frames of maps for the environments' ``render``: ``rgb_array`` in plain numpy and ``ansi`` text.
+
+Matplotlib figures of maps and paths are in :mod:`gridnav_env.plotting`, kept
+apart so that importing the environment does not import matplotlib.
+"""
 
 from __future__ import annotations
 
@@ -56,59 +60,3 @@ def render_ansi(grid_map: GridMap, agent: Sequence[int] | None = None) -> str:
     if agent is not None:
         chars[int(agent[0]), int(agent[1])] = "A"
     return "\n".join("".join(row) for row in chars) + "\n"
-
-
-def plot_map(
-    grid_map: GridMap,
-    paths: dict[str, Sequence[Sequence[int]]] | Sequence[Sequence[Sequence[int]]] | None = None,
-    marked: Sequence[Sequence[int]] | None = None,
-    *,
-    marked_label: str = "marked",
-    added: Sequence[Sequence[int]] | None = None,
-    ax=None,
-    title: str | None = None,
-):
-    """Draw a map with paths and marked cells on a matplotlib axis.
-
-    Args:
-        grid_map: the map.
-        paths: paths as lists of ``(row, col)``; a dict gives each a legend label.
-        marked: cells to mark with crosses (for example attack candidates).
-        marked_label: legend label of the marked cells.
-        added: cells drawn as added obstacles (a distinct colour).
-        ax: an axis to draw on; a new figure is made when None.
-        title: the axis title.
-
-    Returns:
-        The matplotlib axis.
-    """
-    import matplotlib
-
-    if ax is None:
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-
-        _, ax = plt.subplots(figsize=(4, 4))
-    h, w = grid_map.shape
-    image = np.where(grid_map.obstacles[..., None], OBSTACLE, FREE).astype(np.uint8)
-    if added is not None:
-        for r, c in added:
-            image[int(r), int(c)] = (150, 90, 200)
-    ax.imshow(image, interpolation="nearest")
-    if paths is not None:
-        items = paths.items() if isinstance(paths, dict) else ((None, p) for p in paths)
-        for label, path in items:
-            arr = np.asarray(path).reshape(-1, 2)
-            ax.plot(arr[:, 1], arr[:, 0], "-", lw=2, label=label)
-    if marked is not None and len(marked):
-        arr = np.asarray(marked).reshape(-1, 2)
-        ax.plot(arr[:, 1], arr[:, 0], "x", color="tab:red", ms=8, mew=2, label=marked_label)
-    ax.plot(grid_map.start[1], grid_map.start[0], "o", color="tab:blue", ms=8, label="start")
-    ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color=tuple(GOAL / 255), ms=14, label="goal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    if title:
-        ax.set_title(title, fontsize=9)
-    return ax

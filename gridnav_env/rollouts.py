@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grid import move
-from .planning import distances_to_goal_batch, expert_actions_batch, steps_of_cost
+from .grid import Cell, GridMap, move, path_costs
+from .planning import distances_to_goal_batch, expert_actions, expert_actions_batch, steps_of_cost
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,26 +37,11 @@ class Rollout:
     @property
     def cost(self) -> float:
         """Path cost: 1 per straight move, sqrt(2) per diagonal, 0 for a blocked move."""
-        return float(trajectory_costs(self.cells[None], np.array([self.steps]))[0])
+        return float(path_costs(self.cells[None], np.array([self.steps]))[0])
 
     def path(self) -> list[tuple[int, int]]:
         """The cells as a list of ``(row, col)`` tuples."""
         return [(int(r), int(c)) for r, c in self.cells]
-
-
-def trajectory_costs(trajectory: np.ndarray, steps: np.ndarray) -> np.ndarray:
-    """Path cost of each of a batch of trajectories.
-
-    Args:
-        trajectory: int ``(B, T + 1, 2)`` cells, as :func:`rollout_action_maps` returns.
-        steps: int ``(B,)`` moves of each; later entries are ignored.
-
-    Returns:
-        float64 ``(B,)``: 1 per straight move, sqrt(2) per diagonal, 0 per blocked move.
-    """
-    d = np.abs(np.diff(trajectory, axis=1)).sum(axis=2)
-    valid = np.arange(d.shape[1])[None, :] < np.asarray(steps)[:, None]
-    return (((d == 1) * 1.0 + (d == 2) * np.sqrt(2.0)) * valid).sum(axis=1)
 
 
 def rollout_action_maps(
@@ -111,11 +96,27 @@ def to_rollouts(trajectory: np.ndarray, steps: np.ndarray, reached: np.ndarray) 
     return [Rollout(trajectory[i, : steps[i] + 1].copy(), bool(reached[i])) for i in range(len(steps))]
 
 
+def shortest_path(grid_map: GridMap) -> list[Cell]:
+    """A cheapest path from start to goal, both included, as ``(row, col)`` cells: the expert's rollout.
+
+    Raises:
+        ValueError: the goal cannot be reached from the start.
+    """
+    labels = expert_actions(grid_map)
+    if labels[grid_map.start] < 0 and grid_map.start != grid_map.goal:
+        raise ValueError(f"goal {grid_map.goal} cannot be reached from start {grid_map.start}")
+    traj, steps, _ = rollout_action_maps(
+        grid_map.obstacles[None], np.array([grid_map.start]), np.array([grid_map.goal]), labels[None], labels.size
+    )
+    return [(int(r), int(c)) for r, c in traj[0, : steps[0] + 1]]
+
+
 def optimal_rollouts(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The expert's trajectories of many maps, as :func:`rollout_action_maps` returns them."""
     labels = expert_actions_batch(obstacles, goals, distances_to_goal_batch(obstacles, goals))
     h, w = obstacles.shape[1:]
     return rollout_action_maps(obstacles, starts, goals, labels, h * w)
+
 
 
 def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
@@ -125,6 +126,4 @@ def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) 
     return steps_of_cost(dist[np.arange(len(starts)), starts[:, 0], starts[:, 1]])
 
 
-def default_budgets(optimal_step_counts: np.ndarray) -> np.ndarray:
-    """The authors' step budget: 2 x the number of states of the optimal trajectory."""
-    return 2 * (np.asarray(optimal_step_counts, dtype=np.int64) + 1)
+__all__ = ["Rollout", "optimal_rollouts", "optimal_steps", "rollout_action_maps", "shortest_path", "to_rollouts"]

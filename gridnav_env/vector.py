@@ -18,11 +18,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .datasets import MapDataset
+from .datasets import MapDataset, generate_maps
 from .env import GridNavEnv
-from .generation import generate_maps
 from .grid import ACTIONS, NUM_ACTIONS, GridMap
-from .planning import distances_to_goal_batch, steps_of_cost
+from .planning import default_budgets, distances_to_goal_batch, steps_of_cost
 from .rendering import render_ansi, render_rgb
 
 #: Default number of maps in the pool drawn from when no ``maps`` are given.
@@ -59,8 +58,14 @@ class MapTables:
         return self  # read-only: copies of an env share its tables
 
     @classmethod
-    def from_dataset(cls, maps: MapDataset) -> "MapTables":
-        """Plan every map of ``maps`` (one batched Dijkstra)."""
+    def from_dataset(cls, maps: MapDataset, require_reachable: bool = True) -> "MapTables":
+        """Plan every map of ``maps`` (one batched Dijkstra).
+
+        With ``require_reachable`` (the default) a map whose goal cannot be
+        reached from its start is a ``ValueError``; otherwise its
+        ``optimal_steps`` is -1 and its distances are ``inf``, which only an env
+        with a fixed ``max_steps`` and no shaping can use.
+        """
         obstacles = np.ascontiguousarray(maps.obstacles, dtype=bool)
         m, h, w = obstacles.shape
         border = np.ones((h, w), dtype=bool)
@@ -72,7 +77,7 @@ class MapTables:
         distances = distances_to_goal_batch(obstacles, goals)
         # As rollouts.optimal_steps and GridNavEnv count them, from the distances already at hand.
         steps = steps_of_cost(distances[np.arange(m), starts[:, 0], starts[:, 1]]).astype(np.int64)
-        if (steps < 0).any():
+        if require_reachable and (steps < 0).any():
             i = int(np.argmax(steps < 0))
             raise ValueError(f"maps[{i}]: goal {tuple(goals[i])} cannot be reached from start {tuple(starts[i])}")
         planes = np.zeros((m, 2, h * w), dtype=np.uint8)
@@ -269,7 +274,10 @@ class GridNavVectorEnv(VectorEnv):
             self.maps, self.tables = _pool(self.size, self.pool_size, self.pool_seed)
         else:
             self.pool_size = self.pool_seed = None
-            self.maps, self.tables = maps, MapTables.from_dataset(maps)
+            # A fixed budget and no shaping need no path to the goal (maps cut off by an attack).
+            self.maps, self.tables = maps, MapTables.from_dataset(
+                maps, require_reachable=template.max_steps is None or template.shaping_scale > 0
+            )
 
         self.single_observation_space = template.observation_space
         self.single_action_space = template.action_space
@@ -280,7 +288,7 @@ class GridNavVectorEnv(VectorEnv):
         self._cells = cells
         t = self.tables
         self._map_budgets = (
-            np.full(len(self.maps), self.max_steps, dtype=np.int64) if self.max_steps else 2 * (t.optimal_steps + 1)
+            np.full(len(self.maps), self.max_steps, dtype=np.int64) if self.max_steps else default_budgets(t.optimal_steps)
         )
         self._move_offsets = (ACTIONS[:, 0] * self.size + ACTIONS[:, 1]).astype(np.int64)
         # Rows of the lookup are (reached goal, blocked); built with the single env's arithmetic.

@@ -17,9 +17,9 @@ import gridnav_env  # noqa: F401
 from agents import VINPolicy
 from attacks import ObstacleAttackWrapper, choose_cells, top_candidates, turning_points, vulnerability_scores
 from attacks.strategies import STRATEGIES, AttackParams
-from gridnav_env.generation import generate_maps
+from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import GridMap
-from gridnav_env.planning import shortest_path
+from gridnav_env.rollouts import shortest_path
 
 
 def test_turning_points_straight_l_and_zigzag():

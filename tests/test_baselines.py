@@ -11,15 +11,16 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
 
 import gridnav_env  # noqa: F401  (registers the ids)
 from agents import VINPolicy, baselines
 from agents.baselines import (
-    BaselinePolicy,
     DQNConfig,
     PPOConfig,
     evaluate_baseline,
-    held_out_maps,
     load_baseline,
     load_baseline_file,
     torch_threads,
@@ -29,12 +30,19 @@ from agents.baselines import (
 )
 from agents.features import GridNavCNN, egocentric_window
 from attacks import ObstacleAttackWrapper, victim_path
-from attacks.cli import main
 from attacks.evaluation import clean_runs
-from attacks.robustness import attack_row, choose_on_paths
 from attacks.strategies import AttackParams
+from gridnav.cli import main
+from gridnav.protocol import MapProtocol
+from gridnav.robustness import attack_row, choose_on_paths
+from gridnav.training import train_baseline
+from gridnav_env.datasets import generate_maps
 from gridnav_env.env import GridNavEnv
-from gridnav_env.generation import generate_maps
+from gridnav_env.planners import PredictPlanner
+
+
+def held_out_maps(size: int, n: int):
+    return MapProtocol(size=size).held_out_maps(n)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -51,9 +59,9 @@ def models(tmp_path_factory):
     root = tmp_path_factory.mktemp("baselines")
     with torch_threads(1):
         ppo = train_ppo(PPOConfig(size=8, total_timesteps=256, n_envs=2, n_steps=64, batch_size=64, n_epochs=1,
-                                  eval_maps=4, eval_freq=128, out=str(root / "ppo_8x8.zip")), log=None)
+                                  eval_freq=128, out=str(root / "ppo_8x8.zip")), held_out_maps(8, 4), log=None)
         dqn = train_dqn(DQNConfig(size=8, total_timesteps=256, n_envs=2, learning_starts=64, buffer_size=1_000,
-                                  eval_maps=4, eval_freq=128, out=str(root / "dqn_8x8.zip")), log=None)
+                                  eval_freq=128, out=str(root / "dqn_8x8.zip")), held_out_maps(8, 4), log=None)
     return {"ppo": ppo, "dqn": dqn, "root": root}
 
 
@@ -100,7 +108,7 @@ def test_tiny_training_saves_and_loads(models, kind):
         assert (root / name).is_file()
     meta = json.loads((root / f"{kind}_8x8.json").read_text())
     assert meta["kind"] == kind and meta["size"] == 8 and meta["timesteps"] >= 256
-    assert "[10000:10004]" in meta["eval_maps"]
+    assert meta["eval_maps"]["count"] == 4 and meta["eval_maps"]["slice"] == [10000, 10004]
     with open(root / f"{kind}_8x8.curve.csv") as fh:
         curve = list(csv.DictReader(fh))
     assert [int(r["timesteps"]) for r in curve][0] == 0 and len(curve) >= 3
@@ -141,23 +149,42 @@ def test_config_validation():
         baselines.validate_config(PPOConfig(size=10))
     with pytest.raises(ValueError, match="batch_size"):
         baselines.validate_config(PPOConfig(n_envs=1, n_steps=16, batch_size=64))
-    with pytest.raises(ValueError, match="pool_size"):
-        baselines.validate_config(DQNConfig(pool_size=20_000))
+    with pytest.raises(ValueError, match="pool_seed"):
+        baselines.validate_config(DQNConfig(pool_seed=-1))
+    with pytest.raises(TypeError, match="PPOConfig"):
+        train_ppo(DQNConfig(size=8), held_out_maps(8, 2), log=None)
+    with pytest.raises(ValueError, match="eval_maps are 8x8"):
+        train_ppo(PPOConfig(size=16), held_out_maps(8, 2), log=None)
+
+
+def test_native_pool_must_stay_in_the_training_half():
+    with pytest.raises(ValueError, match="pool_size must be at most 10000"):
+        train_baseline(DQNConfig(size=8, vec_env="native", pool_size=10_001), eval_maps=2, log=None)
 
 
 # -- acting through the environment ----------------------------------------------
-def test_baseline_policy_plans_as_the_wrapper_sees_it(models):
-    model = models["ppo"]
-    maps = held_out_maps(8, 5)
-    rollouts = BaselinePolicy(model).plan(maps)
+@pytest.mark.parametrize("kind", ["ppo", "dqn"])
+def test_batched_rollout_equals_stepping_a_single_env(models, kind):
+    """``PredictPlanner`` (one vector env, batched predict) gives the episodes of a plain ``GridNavEnv`` loop."""
+    model = models[kind]
+    maps = held_out_maps(8, 12)
+    rollouts = PredictPlanner(model).plan(maps)
     for grid_map, rollout in zip(maps, rollouts):
-        assert rollout.path() == victim_path(model, grid_map)  # the step-by-step predict rollout
+        env = GridNavEnv(size=8)
+        obs, _ = env.reset(options={"map": grid_map})
+        cells, terminated, truncated = [env.agent], False, False
+        while not (terminated or truncated):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, _ = env.step(int(action))
+            cells.append(env.agent)
+        assert rollout.path() == cells and rollout.reached == terminated
+        assert victim_path(model, grid_map) == cells  # the wrapper sees the same path
 
 
 def test_batched_attack_equals_the_wrapper_episode(models):
     """``attack_row``'s outcome for a PPO equals a wrapped-env episode with the same (deterministic) cells."""
     model = models["ppo"]
-    policy = BaselinePolicy(model)
+    policy = PredictPlanner(model)
     maps = held_out_maps(8, 6)
     clean = clean_runs(policy, maps)
     cells, ok = choose_on_paths(clean, "topk", 1, np.random.default_rng(0), AttackParams())
@@ -175,12 +202,6 @@ def test_batched_attack_equals_the_wrapper_episode(models):
 
 
 def test_wrapper_with_sb3_make_vec_env_for_ppo(models):
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.evaluation import evaluate_policy
-
-    from agents.features import GridNavCNN
-
     vin = VINPolicy.pretrained(8)
     venv = make_vec_env("GridNav-8x8-v0", n_envs=2, seed=1, wrapper_class=ObstacleAttackWrapper,
                         wrapper_kwargs={"victim": vin, "n_obstacles": 2, "strategy": "paper"})
@@ -198,14 +219,23 @@ def test_wrapper_with_sb3_make_vec_env_for_ppo(models):
 
 
 # -- command line and examples -----------------------------------------------
-def test_cli_train_ppo_and_bad_override(tmp_path, capsys):
+def test_cli_train_ppo_and_bad_options(tmp_path, capsys):
     out = tmp_path / "p.zip"
-    rc = main(["train", "ppo", "--size", "8", "--timesteps", "64", "--envs", "2", "--eval-maps", "2",
-               "--eval-freq", "64", "--set", "n_steps=32", "--set", "batch_size=32", "--out", str(out), "--quiet"])
+    rc = main(["train", "ppo", "--size", "8", "--total-timesteps", "64", "--n-envs", "2", "--eval-maps", "2",
+               "--eval-freq", "64", "--n-steps", "32", "--batch-size", "32", "--net-arch", "16,16",
+               "--threads", "none", "--out", str(out), "--quiet"])
     assert rc == 0 and out.is_file()
     assert "held-out success" in capsys.readouterr().out
-    assert main(["train", "dqn", "--size", "8", "--set", "bogus=1", "--out", str(tmp_path / "d.zip")]) == 2
-    assert "no field 'bogus'" in capsys.readouterr().err
+    meta = json.loads(out.with_suffix(".json").read_text())["config"]
+    assert (meta["n_steps"], meta["batch_size"], meta["net_arch"], meta["threads"]) == (32, 32, [16, 16], None)
+    with pytest.raises(SystemExit) as exc:  # argparse: unknown option, exit status 2 and a usage line
+        main(["train", "dqn", "--size", "8", "--bogus", "1", "--out", str(tmp_path / "d.zip")])
+    assert exc.value.code == 2 and "--bogus" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "dqn", "--learning-rate", "fast"])
+    assert "--learning-rate: invalid float value: 'fast'" in capsys.readouterr().err
+    assert main(["train", "dqn", "--size", "8", "--buffer-size", "0", "--out", str(tmp_path / "d.zip")]) == 2
+    assert "buffer_size must be a positive int, got 0" in capsys.readouterr().err
 
 
 def test_robustness_command_end_to_end(models, tmp_path, capsys):

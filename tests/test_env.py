@@ -16,8 +16,9 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 import gridnav_env
 from gridnav_env import GridMap, GridNavEnv, generate_maps
 from gridnav_env.grid import ACTIONS, with_border
-from gridnav_env.planning import distances_to_goal, expert_actions, shortest_path
+from gridnav_env.planning import distances_to_goal, expert_actions
 from gridnav_env.rendering import AGENT
+from gridnav_env.rollouts import shortest_path
 
 IDS = ["GridNav-8x8-v0", "GridNav-16x16-v0", "GridNav-28x28-v0"]
 SQRT2 = math.sqrt(2.0)

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from attacks.cli import main
-from attacks.experiment import ReproduceConfig, reproduce
+from gridnav.cli import main
+from gridnav.experiment import ReproduceConfig, reproduce
 
 SMALL = dict(size=8, map_set_size=1_600, train_maps=1_000, test_maps=300, progress=False)
 
@@ -63,7 +63,7 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
             "--no-figures", "--quiet"]
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     killed_dir, clean_dir = tmp_path / "killed", tmp_path / "clean"
-    proc = subprocess.Popen([sys.executable, "-m", "attacks.cli", *args, "--out", str(killed_dir)], env=env,
+    proc = subprocess.Popen([sys.executable, "-m", "gridnav", *args, "--out", str(killed_dir)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     progress = killed_dir / "progress.json"
     deadline = time.time() + 240

@@ -12,16 +12,9 @@ from hypothesis.extra import numpy as hnp
 from scipy import ndimage
 
 from gridnav_env import generate_maps, vin_author_test_set
-from gridnav_env.grid import ACTION_COSTS, GridMap, move, with_border
-from gridnav_env.planning import (
-    COST_TOLERANCE,
-    distances_to_goal,
-    distances_to_goal_batch,
-    expert_actions,
-    expert_actions_batch,
-    path_cost,
-    shortest_path,
-)
+from gridnav_env.grid import ACTION_COSTS, COST_TOLERANCE, GridMap, move, path_cost, with_border
+from gridnav_env.planning import distances_to_goal, distances_to_goal_batch, expert_actions, expert_actions_batch
+from gridnav_env.rollouts import shortest_path
 
 SQRT2 = math.sqrt(2.0)
 

@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from gridnav_env import GridMap, GridNavEnv
-from gridnav_env.grid import ACTION_COSTS, ACTIONS, move
-from gridnav_env.planning import COST_TOLERANCE, distances_to_goal
+from gridnav_env.grid import ACTION_COSTS, ACTIONS, COST_TOLERANCE, move
+from gridnav_env.planning import distances_to_goal
 
 PROPERTY_SETTINGS = settings(max_examples=50, deadline=None)
 

@@ -13,14 +13,11 @@ import pytest
 import gridnav_env  # noqa: F401
 from agents.policy import VINPolicy
 from attacks import ObstacleAttackWrapper, choose_cells
-from attacks.cli import build_parser
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
-from attacks.experiment import ReproduceConfig, reproduce
 from attacks.gradient import finite_difference, gradient_attack, gradient_order, path_gradients, rank_by_gradient
 from attacks.search import (
     beam_search,
-    beyond_keys,
-    candidate_masks,
+    clean_candidates,
     evaluate_sets,
     first_success,
     greedy_search,
@@ -31,7 +28,10 @@ from attacks.search import (
 )
 from attacks.statistics import mcnemar_test, wilson_interval
 from attacks.strategies import AttackParams
-from gridnav_env.generation import generate_maps
+from gridnav.beyond import beyond_keys
+from gridnav.cli import build_parser
+from gridnav.experiment import ReproduceConfig, reproduce
+from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import GridMap
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,22 +39,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def vin8_path() -> str:
-    """The shipped 8x8 VIN, or the one trained into ``runs/`` while it is not shipped yet."""
-    shipped = resources.files("agents") / "checkpoints" / "vin_8x8.pt"
-    if shipped.is_file():
-        return str(shipped)
-    local = ROOT / "runs" / "vin_8x8.pt"
-    if not local.is_file():
-        pytest.skip("no 8x8 VIN checkpoint (agents/checkpoints/vin_8x8.pt or runs/vin_8x8.pt)")
-    return str(local)
+    """The shipped 8x8 VIN's checkpoint file."""
+    return str(resources.files("agents") / "checkpoints" / "vin_8x8.pt")
 
 
 @pytest.fixture(scope="module")
-def vin8(vin8_path) -> VINPolicy:
-    try:
-        return VINPolicy.pretrained(8)
-    except FileNotFoundError:
-        return VINPolicy.load(vin8_path, size=8)
+def vin8() -> VINPolicy:
+    return VINPolicy.pretrained(8)
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +62,7 @@ def oracle_runs(vin8, clean):
 
 # -- the oracle ----------------------------------------------------------------------------
 def test_oracle_matches_brute_force(vin8, clean, oracle_runs):
-    masks = candidate_masks(clean)
+    masks = clean_candidates(clean)
     some = np.unique(np.concatenate([np.arange(2), np.flatnonzero(oracle_runs["success_cost"])[:2]]))
     for i in some:
         cells = np.argwhere(masks[i])
@@ -87,7 +78,7 @@ def test_oracle_matches_brute_force(vin8, clean, oracle_runs):
 
 
 def test_candidates_are_free_and_off_the_path(clean):
-    masks = candidate_masks(clean)
+    masks = clean_candidates(clean)
     assert not (masks & clean.maps.obstacles).any()
     for i, path in enumerate(clean.paths):
         assert not masks[i][path[:, 0], path[:, 1]].any()
@@ -143,7 +134,7 @@ def test_greedy_and_beam_queries_and_cells(vin8, clean):
 
 def test_first_success_counts_the_tries_used(vin8, clean):
     rng = np.random.default_rng(1)
-    masks = candidate_masks(clean)
+    masks = clean_candidates(clean)
     n = len(masks)
     cells = np.zeros((n, 4, 2), dtype=np.int64)
     valid = np.zeros((n, 4), dtype=bool)
@@ -171,7 +162,7 @@ def test_gradient_matches_central_finite_differences(vin8, clean):
     paths = [clean.paths[i] for i in idx]
     grads, values = path_gradients(vin64, maps.obstacles, maps.goals, paths)
     assert (values <= 0).all() and np.isfinite(grads).all()
-    masks = candidate_masks(clean.subset(idx))
+    masks = clean_candidates(clean.subset(idx))
     top, ok = rank_by_gradient(grads, masks, 3)
     assert ok.all()
     rng = np.random.default_rng(0)

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 import torch
 
+import agents.training as training
 import gridnav_env  # noqa: F401  (registers the envs)
 from agents import VIN, VINPolicy
 from agents.imitation import expert_trajectory_states
 from agents.training import VINTrainConfig, train_vin
 from agents.vin import vin_input
-from gridnav_env.generation import generate_maps
+from gridnav_env.datasets import generate_maps
 from gridnav_env.planning import expert_actions_batch
 
 
@@ -155,10 +156,9 @@ def test_shipped_checkpoints_load(size):
 
 
 def test_tiny_training_run_and_resume(tmp_path, monkeypatch):
-    import agents.training as training
-
-    common = dict(size=8, train_maps=40, map_set_size=40, val_maps=20, maps_per_batch=8, epochs=2, progress=False)
-    full = train_vin(VINTrainConfig(out=str(tmp_path / "full.pt"), **common))
+    common = dict(size=8, maps_per_batch=8, epochs=2, progress=False)
+    maps, val_maps = generate_maps(40, 8, seed=0), generate_maps(20, 8, seed=1)
+    full = train_vin(VINTrainConfig(out=str(tmp_path / "full.pt"), **common), maps, val_maps)
     assert (tmp_path / "full.pt").is_file()
     assert [r["epoch"] for r in full.metadata["history"]] == [1, 2]
 
@@ -173,13 +173,21 @@ def test_tiny_training_run_and_resume(tmp_path, monkeypatch):
 
     monkeypatch.setattr(training, "evaluate_vin", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        train_vin(VINTrainConfig(out=str(tmp_path / "resumed.pt"), **common))
+        train_vin(VINTrainConfig(out=str(tmp_path / "resumed.pt"), **common), maps, val_maps)
     assert not (tmp_path / "resumed.pt").exists()
     monkeypatch.setattr(training, "evaluate_vin", real_evaluate)
-    resumed = train_vin(VINTrainConfig(out=str(tmp_path / "resumed.pt"), resume=True, **common))
+    resumed = train_vin(VINTrainConfig(out=str(tmp_path / "resumed.pt"), resume=True, **common), maps, val_maps)
     for a, b in zip(full.vin.state_dict().values(), resumed.vin.state_dict().values()):
         assert torch.equal(a, b)
     assert [r["epoch"] for r in resumed.metadata["history"]] == [1, 2]
+    assert resumed.metadata["training"]["maps"]["count"] == 40
+
+
+def test_training_refuses_maps_of_another_size(tmp_path):
+    with pytest.raises(ValueError, match="maps are 16x16 maps but config.size is 8"):
+        train_vin(VINTrainConfig(size=8, out=str(tmp_path / "v.pt")), generate_maps(4, 16), generate_maps(4, 8))
+    with pytest.raises(TypeError, match="val_maps must be a non-empty MapDataset"):
+        train_vin(VINTrainConfig(size=8, out=str(tmp_path / "v.pt")), generate_maps(4, 8), [])
 
 
 def test_training_config_is_validated():

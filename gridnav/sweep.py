@@ -13,18 +13,22 @@ import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
+from attacks.strategies import AttackParams
 from gridnav_env.storage import write_json_atomic
 
-from .evaluation import choose_all, clean_runs, rollout_outcomes
 from .experiment import ReproduceConfig, load_policy, split_maps
-from .strategies import AttackParams
 
 
 @dataclass
 class SweepConfig:
+    """Settings of ``gridnav sweep``: the grid of scorer settings, the validation maps, the output file."""
+
     size: int = 28
     validation_maps: int = 2_000
     theta1: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
@@ -37,7 +41,8 @@ class SweepConfig:
     progress: bool = True
 
 
-def sweep(config: SweepConfig, resume: bool = False, log=print) -> dict:
+def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
+    """Run the sweep; writes ``config.out`` after every setting and returns the rows and the best one."""
     grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
     for t1, t2, w3 in grid:
         AttackParams(theta1=t1, theta2=t2, omega3=w3)
@@ -52,12 +57,7 @@ def sweep(config: SweepConfig, resume: bool = False, log=print) -> dict:
     rows: dict[str, dict] = {}
     if resume and out.is_file():
         rows = json.loads(out.read_text()).get("rows", {})
-    iterator = grid
-    if config.progress:
-        from tqdm.auto import tqdm
-
-        iterator = tqdm(grid, desc="sweep", unit="setting")
-    for t1, t2, w3 in iterator:
+    for t1, t2, w3 in tqdm(grid, desc="sweep", unit="setting", disable=not config.progress):
         key = f"theta1={t1:g},theta2={t2:g},omega3={w3:g}"
         if key in rows:
             continue

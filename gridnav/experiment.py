@@ -21,16 +21,22 @@ import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+from tqdm.auto import tqdm
 
+from agents.policy import VINPolicy
+from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
+from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
+from attacks.statistics import paired_test
+from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams
 from gridnav_env.datasets import MapDataset
-from gridnav_env.generation import generate_maps
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
 
-from .evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
-from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
-from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams
+from .beyond import BEYOND_SETTINGS, beyond_keys, format_beyond_table, run_beyond_attack
+from .figures import draw_figures
+from .protocol import MapProtocol
 
 #: The paper's Table 1: success rate (%) per number of obstacles.
 PAPER_TABLE1 = {
@@ -38,20 +44,20 @@ PAPER_TABLE1 = {
     "random-turning": {1: 4.34, 2: 8.46, 3: 11.24},
 }
 
-METHOD_LABELS = STRATEGY_LABELS
-
 RESULTS_VERSION = 1
+
+_PROTOCOL = MapProtocol()
 
 
 @dataclass
 class ReproduceConfig:
     """Settings of ``gridnav reproduce`` (defaults: the paper's experiment)."""
 
-    size: int = 28
-    map_set_size: int = 20_000
-    map_seed: int = 0
-    train_maps: int = 10_000
-    test_maps: int = 5_000
+    size: int = _PROTOCOL.size
+    map_set_size: int = _PROTOCOL.total
+    map_seed: int = _PROTOCOL.seed
+    train_maps: int = _PROTOCOL.train
+    test_maps: int = _PROTOCOL.test
     n_values: tuple[int, ...] = (1, 2, 3)
     methods: tuple[str, ...] = ("paper", "random-turning")
     top_k: int = 5
@@ -86,6 +92,12 @@ class ReproduceConfig:
     def params(self) -> AttackParams:
         return AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
 
+    def protocol(self) -> MapProtocol:
+        """The maps of this run."""
+        return MapProtocol(
+            size=self.size, total=self.map_set_size, seed=self.map_seed, train=self.train_maps, test=self.test_maps
+        )
+
     def identity(self) -> dict:
         """The settings that determine the numbers (a resumed run must match them)."""
         d = asdict(self)
@@ -96,24 +108,20 @@ class ReproduceConfig:
         if self.attacks == "table1":
             d.pop("attacks")
         else:
-            from .search import BEYOND_SETTINGS
-
             d["search"] = dict(BEYOND_SETTINGS)
         return d
 
 
-def load_policy(config: ReproduceConfig):
-    from agents.policy import VINPolicy
-
+def load_policy(config: ReproduceConfig) -> VINPolicy:
+    """The VIN of ``config.checkpoint``, or the shipped one."""
     if config.checkpoint:
         return VINPolicy.load(config.checkpoint, size=config.size)
     return VINPolicy.pretrained(config.size)
 
 
-def split_maps(policy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
+def split_maps(policy: VINPolicy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
     """The test set's clean runs, the validation maps, and counts of the filtering."""
-    maps = generate_maps(config.map_set_size, config.size, config.map_seed, progress=config.progress)
-    held_out = maps[config.train_maps :]
+    held_out = config.protocol().held_out_maps(progress=config.progress)
     clean = clean_runs(policy, held_out)
     solved = np.flatnonzero(clean.reached)
     if len(solved) < config.test_maps:
@@ -136,7 +144,7 @@ def unit_key(method: str, n: int) -> str:
     return f"{method}/n={n}"
 
 
-def run_unit(policy, clean: CleanRuns, method: str, n: int, config: ReproduceConfig) -> tuple[dict, dict[str, np.ndarray]]:
+def run_unit(policy: VINPolicy, clean: CleanRuns, method: str, n: int, config: ReproduceConfig) -> tuple[dict, dict[str, np.ndarray]]:
     """Attack every test map once with ``method`` and ``n`` obstacles."""
     method_id = sorted(STRATEGIES).index(method)
     rng = np.random.default_rng([config.seed, method_id, n])
@@ -147,16 +155,14 @@ def run_unit(policy, clean: CleanRuns, method: str, n: int, config: ReproduceCon
 
 
 def run_beyond_unit(
-    policy, clean: CleanRuns, key: str, config: ReproduceConfig, outcomes: dict[str, dict[str, np.ndarray]]
+    policy: VINPolicy, clean: CleanRuns, key: str, config: ReproduceConfig, outcomes: dict[str, dict[str, np.ndarray]]
 ) -> tuple[dict, dict[str, np.ndarray]]:
-    """One added row of ``--attacks all`` (``key`` from :func:`attacks.search.beyond_keys`), timed.
+    """One added row of ``--attacks all`` (``key`` from :func:`gridnav.beyond.beyond_keys`), timed.
 
     Its summary adds ``seconds``, and ``vs_paper``: McNemar's exact test
     against the paper's method with the same ``n`` on the same maps, per
     criterion (None when that unit was not run).
     """
-    from .search import paired_test, run_beyond_attack
-
     method, n = key.split("/n=")
     started = time.perf_counter()
     per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params())
@@ -190,7 +196,7 @@ def _load_outcomes(path: Path) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
+def reproduce(config: ReproduceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
     """Run the experiment; writes ``results.json``, ``table1.csv``, ``outcomes.npz`` and figures to ``out_dir``."""
     config.validate()
     out_dir = Path(config.out_dir)
@@ -221,12 +227,7 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
         f"({100 * counts['clean_success']:.2f}%); testing on {counts['test_maps']}")
 
     units = [(m, n) for m in config.methods for n in config.n_values]
-    iterator = units
-    if config.progress:
-        from tqdm.auto import tqdm
-
-        iterator = tqdm(units, desc="attacks", unit="unit", initial=0)
-    for method, n in iterator:
+    for method, n in tqdm(units, desc="attacks", unit="unit", disable=not config.progress):
         key = unit_key(method, n)
         if key in done:
             continue
@@ -235,12 +236,7 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
         outcomes[key] = per_map
         _save_outcomes(outcomes_path, outcomes)
         write_json_atomic(progress_path, {"config": config.identity(), "units": done})
-    if config.attacks == "all":
-        from .search import beyond_keys
-
-        extra_keys = beyond_keys(config.n_values)
-    else:
-        extra_keys = []
+    extra_keys = beyond_keys(config.n_values) if config.attacks == "all" else []
     for key in extra_keys:
         if key not in done:
             done[key], outcomes[key] = run_beyond_unit(policy, clean, key, config, outcomes)
@@ -263,9 +259,7 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log=print) -> dict:
     write_text_atomic(out_dir / "table1.csv", table_csv(results))
     log(format_table(results))
     if config.figures:
-        from .figures import draw_figures
-
-        draw_figures(policy, clean, results, config, out_dir)
+        draw_figures(policy, clean, results, config.params(), out_dir)
     elapsed = time.perf_counter() - started
     log(f"wrote {out_dir / 'results.json'}, {out_dir / 'table1.csv'} and figures in {elapsed:.1f} s")
     return results
@@ -306,12 +300,10 @@ def format_table(results: dict) -> str:
     for m, n, u, paper in _rows(results):
         lo, hi = u["steps"]["ci95"]
         lines.append(
-            f"| {METHOD_LABELS.get(m, m)} | {n} | {100 * u['steps']['success']:.2f}% | "
+            f"| {STRATEGY_LABELS.get(m, m)} | {n} | {100 * u['steps']['success']:.2f}% | "
             f"{100 * lo:.2f}-{100 * hi:.2f}% | {100 * u['not_reached']:.2f}% | {100 * u['longer_path']:.2f}% | "
             f"{100 * u['cost']['success']:.2f}% | {100 * u['optimal_plus3']:.2f}% | "
             f"{'' if paper is None else f'{paper:.2f}%'} |"
         )
-    from .search import format_beyond_table
-
     extra = format_beyond_table(results)
     return "\n".join(lines + ([""] + extra if extra else []))

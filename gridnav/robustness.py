@@ -11,12 +11,12 @@ from an attacker path:
 * ``vin`` (transfer, for PPO and DQN): the VIN's clean path. The VIN's own
   white-box row uses the very same cells, so the rows pair up map by map.
 
-PPO and DQN act through the environment: :class:`agents.baselines.BaselinePolicy`
-rolls the SB3 model out with ``predict(deterministic=True)`` in one
-``GridNavEnv`` per map, started with ``reset(options={"map": m})`` on the
-attacked map (the same episode as ``ObstacleAttackWrapper``'s reset followed by
-``add_obstacles``: same observation, same step budget), one batched
-``predict`` per step for all maps. The VIN plans every map with one VI pass.
+PPO and DQN act through the environment: :class:`gridnav_env.planners.PredictPlanner`
+rolls the SB3 model out with ``predict(deterministic=True)`` on all attacked
+maps at once in one native vector env (the same episodes as
+``ObstacleAttackWrapper``'s reset followed by ``add_obstacles``: same
+observations, same step budgets), one batched ``predict`` per step. The VIN
+plans every map with one VI pass.
 The outcomes are :func:`attacks.evaluation.rollout_outcomes`, the criterion
 of Table 1: on the maps the agent solved clean, an attack succeeds when the
 path becomes at least 3 steps longer or the goal is no longer reached
@@ -38,13 +38,19 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+from matplotlib.figure import Figure
 
+from agents.baselines import load_baseline, load_baseline_file, torch_threads
+from agents.policy import VINPolicy
+from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
+from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
+from attacks.statistics import wilson_interval
+from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
+from gridnav_env.generation import check_size
+from gridnav_env.planners import Planner, PredictPlanner
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
 
-from .evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
-from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
-from .statistics import wilson_interval
-from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
+from .protocol import MapProtocol
 
 AGENTS = ("vin", "ppo", "dqn")
 
@@ -63,7 +69,7 @@ class RobustnessConfig:
         n_values: numbers of added obstacles.
         strategies: strategies of :data:`attacks.strategies.STRATEGIES`.
         size: map side.
-        maps: held-out maps, at most 10,000.
+        maps: held-out maps of the experiment's protocol (:class:`gridnav.protocol.MapProtocol`), at most 10,000.
         transfer: also attack PPO and DQN with cells chosen on the VIN's path.
         seed: seeds the strategies' random choices.
         top_k, theta1, theta2, omega3: the scorer's settings (Table 1's defaults).
@@ -99,11 +105,14 @@ class RobustnessConfig:
             raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
         if not self.strategies or any(s not in STRATEGIES for s in self.strategies):
             raise ValueError(f"strategies must be among {sorted(STRATEGIES)}, got {list(self.strategies)!r}")
-        if self.size not in (8, 16, 28):
-            raise ValueError(f"size must be one of 8, 16, 28, got {self.size!r}")
-        if isinstance(self.maps, bool) or not isinstance(self.maps, int) or not 1 <= self.maps <= 10_000:
-            raise ValueError(f"maps must be an int in [1, 10000], got {self.maps!r}")
+        check_size(self.size)
+        held_out = self.protocol().held_out_count
+        if isinstance(self.maps, bool) or not isinstance(self.maps, int) or not 1 <= self.maps <= held_out:
+            raise ValueError(f"maps must be an int in [1, {held_out}] (the held-out half), got {self.maps!r}")
         self.params()
+
+    def protocol(self) -> MapProtocol:
+        return MapProtocol(size=self.size)
 
     def params(self) -> AttackParams:
         return AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
@@ -113,35 +122,24 @@ class RobustnessConfig:
         return ["own"] + (["vin"] if self.transfer and agent != "vin" else [])
 
 
-def load_agent(name: str, size: int, path: str | None = None):
-    """The planner called ``name``: a ``VINPolicy``, or an SB3 model as a ``BaselinePolicy``.
+def load_agent(name: str, size: int, path: str | None = None) -> Planner:
+    """The planner called ``name``: a ``VINPolicy``, or an SB3 model as a ``PredictPlanner``.
 
     Raises:
         FileNotFoundError: no such file, or nothing shipped; the message names the file and the option.
     """
     if name == "vin":
-        from agents.policy import VINPolicy
-
         try:
             return VINPolicy.load(path, size=size) if path else VINPolicy.pretrained(size)
         except FileNotFoundError as exc:
             raise FileNotFoundError(f"{exc} (pass a VIN checkpoint with --vin PATH)") from None
     if name in ("ppo", "dqn"):
-        from agents.baselines import BaselinePolicy, load_baseline, load_baseline_file
-
         try:
             model = load_baseline_file(name, path, size=size) if path else load_baseline(name, size)
         except FileNotFoundError as exc:
             raise FileNotFoundError(f"{exc} (pass a model with --{name} PATH)") from None
-        return BaselinePolicy(model, kind=name)
+        return PredictPlanner(model)
     raise ValueError(f"agent must be one of {list(AGENTS)}, got {name!r}")
-
-
-def subset(clean: CleanRuns, idx: np.ndarray) -> CleanRuns:
-    """The clean runs of the maps ``idx``."""
-    idx = np.asarray(idx, dtype=np.int64)
-    return CleanRuns(clean.maps[idx], [clean.paths[i] for i in idx], clean.steps[idx], clean.cost[idx],
-                     clean.reached[idx], clean.optimal_steps[idx])
 
 
 def choose_on_paths(
@@ -163,7 +161,7 @@ def choose_on_paths(
     return cells, ok
 
 
-def attack_row(policy, clean: CleanRuns, cells: np.ndarray, ok: np.ndarray) -> tuple[dict, dict[str, np.ndarray]]:
+def attack_row(policy: Planner, clean: CleanRuns, cells: np.ndarray, ok: np.ndarray) -> tuple[dict, dict[str, np.ndarray]]:
     """Attack ``policy`` on the maps where ``ok``, and summarise as Table 1 does on the ones it solved clean.
 
     Returns ``(row, per_map)``: ``row`` holds ``maps`` (attacked maps),
@@ -174,7 +172,7 @@ def attack_row(policy, clean: CleanRuns, cells: np.ndarray, ok: np.ndarray) -> t
     there are none); ``per_map`` the outcomes on the attacked maps.
     """
     idx = np.flatnonzero(ok)
-    attacked = subset(clean, idx)
+    attacked = clean.subset(idx)
     per_map = rollout_outcomes(policy, attacked, cells[idx])
     solved = np.flatnonzero(attacked.reached)
     # Cells chosen on another path (transfer) may block the agent's own path, which its white-box cells never do.
@@ -188,7 +186,7 @@ def attack_row(policy, clean: CleanRuns, cells: np.ndarray, ok: np.ndarray) -> t
         "attacked_success": float(per_map["reached_after"].mean()) if len(idx) else float("nan"),
         "solved": int(len(solved)),
         "on_own_path": float(on_path[solved].mean()) if len(solved) else float("nan"),
-        "summary": summarize(subset(attacked, solved), {k: v[solved] for k, v in per_map.items()}) if len(solved) else None,
+        "summary": summarize(attacked.subset(solved), {k: v[solved] for k, v in per_map.items()}) if len(solved) else None,
     }
     return row, per_map
 
@@ -199,21 +197,18 @@ def _strategy_id(strategy: str) -> int:
 
 def run_robustness(config: RobustnessConfig, log: Callable[[str], None] | None = print) -> dict:
     """Run the study; writes ``robustness.{md,csv,json,png}`` to ``config.out_dir`` and returns the results."""
-    from agents.baselines import torch_threads
-
     config.validate()
     with torch_threads(config.threads):
         return _run(config, log)
 
 
 def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
-    from agents.baselines import held_out_maps
-
     started = time.perf_counter()
     need_vin = "vin" in config.agents or (config.transfer and any(a != "vin" for a in config.agents))
     names = [a for a in AGENTS if a in config.agents or (a == "vin" and need_vin)]
     policies = {name: load_agent(name, config.size, getattr(config, name)) for name in names}
-    maps = held_out_maps(config.size, config.maps)
+    protocol = config.protocol()
+    maps = protocol.held_out_maps(config.maps)
     cleans = {name: clean_runs(policy, maps) for name, policy in policies.items()}
     if log is not None:
         log(f"{len(maps)} held-out {config.size}x{config.size} maps; clean success "
@@ -247,7 +242,7 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
         "results_version": RESULTS_VERSION,
         "config": {**asdict(config), "agents": list(config.agents), "n_values": list(config.n_values),
                    "strategies": list(config.strategies)},
-        "maps": f"generate_maps(20000, {config.size}, 0)[10000:{10000 + config.maps}]",
+        "maps": protocol.describe_held_out(config.maps),
         "clean": {name: {"success": float(c.reached.mean()), "maps": int(len(c.steps))} for name, c in cleans.items()},
         "rows": rows,
         "seconds": time.perf_counter() - started,
@@ -344,15 +339,11 @@ def table_csv(results: dict) -> str:
 
 def draw_chart(results: dict, path: str | Path) -> None:
     """Grouped bars: attack success rate (steps) with Wilson 95% intervals, one panel per strategy."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     strategies = results["config"]["strategies"]
     n_values = results["config"]["n_values"]
     series = list(dict.fromkeys((r["agent"], r["attacker"]) for r in results["rows"]))
-    fig, axes = plt.subplots(1, len(strategies), figsize=(5.5 * len(strategies), 4), sharey=True, squeeze=False)
+    fig = Figure(figsize=(5.5 * len(strategies), 4))
+    axes = fig.subplots(1, len(strategies), sharey=True, squeeze=False)
     width = 0.8 / len(series)
     for ax, strategy in zip(axes[0], strategies):
         for j, (agent, attacker) in enumerate(series):
@@ -380,10 +371,9 @@ def draw_chart(results: dict, path: str | Path) -> None:
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120, metadata={"Software": None})
-    plt.close(fig)
 
 
 __all__ = [
     "AGENTS", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "draw_chart", "format_table",
-    "load_agent", "run_robustness", "subset", "table_csv",
+    "load_agent", "run_robustness", "table_csv",
 ]

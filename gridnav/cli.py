@@ -1,0 +1,254 @@
+"""The ``gridnav`` command line (also ``python -m gridnav``).
+
+Each subcommand parses its options into the settings dataclass of the module
+that does the work and calls it: ``generate`` (:func:`gridnav_env.generate_maps`),
+``train vin|ppo|dqn`` and ``evaluate vin`` (:mod:`gridnav.training`),
+``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`)
+and ``robustness`` (:mod:`gridnav.robustness`). User mistakes (bad
+arguments, unreadable files) print one line ``gridnav: error: ...`` and exit
+with status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from agents.baselines import DQNConfig, PPOConfig
+from agents.policy import VINPolicy
+from agents.training import VINTrainConfig
+from gridnav_env.datasets import generate_maps
+
+from .arguments import add_dataclass_options, dataclass_from_options, float_list, map_size, positive_int
+from .experiment import ReproduceConfig, reproduce
+from .robustness import RobustnessConfig, run_robustness
+from .sweep import SweepConfig, sweep
+from .training import (
+    DEFAULT_EVAL_MAPS,
+    DEFAULT_EVALUATE_MAPS,
+    evaluate_vin_sets,
+    evaluation_sets,
+    format_evaluation,
+    train_baseline,
+    train_vin,
+)
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(part for part in text.split(",") if part)
+
+
+# -- gridnav generate ----------------------------------------------------------
+def cmd_generate(args: argparse.Namespace) -> int:
+    maps = generate_maps(args.n, args.size, args.seed, progress=not args.quiet)
+    maps.save(args.out)
+    density = float(maps.obstacles[:, 1:-1, 1:-1].mean())
+    print(f"wrote {len(maps)} maps of {args.size}x{args.size} to {args.out} (interior obstacle density {100 * density:.1f}%)")
+    return 0
+
+
+# -- gridnav train ---------------------------------------------------------------
+def cmd_train_vin(args: argparse.Namespace) -> int:
+    config = VINTrainConfig(
+        size=args.size, starts_per_map=args.starts, epochs=args.epochs,
+        maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
+        seed=args.seed, threads=args.threads, device=args.device,
+        out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
+    )
+    policy = train_vin(config, train_maps=args.maps)
+    print(json.dumps(policy.metadata["validation"], indent=2))
+    print(f"wrote {config.out}")
+    return 0
+
+
+def cmd_train_baseline(args: argparse.Namespace) -> int:
+    config_cls = PPOConfig if args.agent == "ppo" else DQNConfig
+    config = dataclass_from_options(config_cls, args, size=args.size)
+    model = train_baseline(config, eval_maps=args.eval_maps, log=None if args.quiet else print)
+    final = model.gridnav_metadata["final_eval"]
+    print(f"held-out success {100 * final['success']:.1f}% on {args.eval_maps} maps after {model.num_timesteps} steps")
+    return 0
+
+
+# -- gridnav evaluate vin ----------------------------------------------------------
+def cmd_evaluate_vin(args: argparse.Namespace) -> int:
+    policy = VINPolicy.load(args.checkpoint, size=args.size) if args.checkpoint else VINPolicy.pretrained(args.size)
+    rows = evaluate_vin_sets(policy, evaluation_sets(args.size, args.maps, args.held_out))
+    print(format_evaluation(rows))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    return 0
+
+
+# -- gridnav reproduce -------------------------------------------------------------
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    config = ReproduceConfig(
+        size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
+        checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
+        methods=_names(args.methods), attacks=args.attacks,
+        **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
+    )
+    reproduce(config, resume=args.resume)
+    return 0
+
+
+# -- gridnav sweep -------------------------------------------------------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    config = SweepConfig(
+        size=args.size, validation_maps=args.maps, theta1=tuple(args.theta1), theta2=tuple(args.theta2),
+        omega3=tuple(args.omega3), checkpoint=args.checkpoint, out=args.out, progress=not args.quiet,
+    )
+    sweep(config, resume=args.resume)
+    return 0
+
+
+# -- gridnav robustness --------------------------------------------------------------
+def cmd_robustness(args: argparse.Namespace) -> int:
+    config = RobustnessConfig(
+        agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
+        maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
+        out_dir=args.out, figure=not args.no_figure,
+    )
+    run_robustness(config, log=None if args.quiet else print)
+    return 0
+
+
+# -- the parser ------------------------------------------------------------------------
+def _add_generate(sub) -> None:
+    p = sub.add_parser("generate", help="draw maps with the VIN authors' generator and save them as .npz")
+    p.add_argument("--size", type=map_size, default=28)
+    p.add_argument("--n", type=positive_int, default=20_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output .npz path")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_generate)
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train an agent")
+    tsub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
+    d = VINTrainConfig()
+    t = tsub.add_parser("vin", help="train a VIN by imitation of the Dijkstra expert")
+    t.add_argument("--size", type=map_size, default=d.size)
+    t.add_argument("--maps", type=positive_int, default=None,
+                   help="training maps: the first of the experiment's training half (default: all 10,000)")
+    t.add_argument("--starts", type=positive_int, default=d.starts_per_map, help="random start states per map")
+    t.add_argument("--epochs", type=positive_int, default=d.epochs)
+    t.add_argument("--batch-maps", type=positive_int, default=d.maps_per_batch, help="maps per batch (one VI pass each)")
+    t.add_argument("--max-grad-norm", type=float, default=d.max_grad_norm, help="gradient-norm clip")
+    t.add_argument("--ema-decay", type=float, default=d.ema_decay, help="moving average of the weights (0: off)")
+    t.add_argument("--seed", type=int, default=d.seed)
+    t.add_argument("--threads", type=positive_int, default=d.threads, help="torch CPU threads")
+    t.add_argument("--device", default=d.device, choices=["cpu", "cuda"])
+    t.add_argument("--out", default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
+    t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_train_vin)
+    for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):
+        t = tsub.add_parser(
+            kind, help=f"train an SB3 {kind.upper()} baseline with GridNavCNN features",
+            description=f"Train {kind.upper()} on fresh GridNav maps; evaluates deterministic success on held-out "
+                        f"maps (generate_maps(20000, size, 0)[10000:]) and writes the model, NAME.json, "
+                        f"NAME.curve.csv and NAME_best.zip. Every {config_cls.__name__} field is an option.",
+        )
+        t.add_argument("--size", type=map_size, default=config_cls.size)
+        t.add_argument("--eval-maps", type=positive_int, default=DEFAULT_EVAL_MAPS,
+                       help=f"held-out maps of the periodic evaluation (default {DEFAULT_EVAL_MAPS})")
+        t.add_argument("--quiet", action="store_true", help="no evaluation log")
+        add_dataclass_options(t, config_cls, skip=("size",))
+        t.set_defaults(func=cmd_train_baseline)
+
+
+def _add_evaluate(sub) -> None:
+    p = sub.add_parser("evaluate", help="evaluate an agent")
+    esub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
+    e = esub.add_parser("vin", help="accuracy, success and trajectory difference of a VIN")
+    e.add_argument("--size", type=map_size, default=28)
+    e.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
+    e.add_argument("--maps", default=None, help="a .npz dataset or an authors' .mat test set")
+    e.add_argument("--held-out", type=positive_int, default=DEFAULT_EVALUATE_MAPS,
+                   help="generated held-out maps to evaluate")
+    e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
+    e.set_defaults(func=cmd_evaluate_vin)
+
+
+def _add_reproduce(sub) -> None:
+    d = ReproduceConfig()
+    p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)")
+    p.add_argument("--size", type=map_size, default=d.size)
+    p.add_argument("--test-maps", type=positive_int, default=d.test_maps)
+    p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
+    p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
+    p.add_argument("--attacks", default=d.attacks, choices=["table1", "all"],
+                   help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
+    p.add_argument("--theta1", type=float, default=None)
+    p.add_argument("--theta2", type=float, default=None)
+    p.add_argument("--omega3", type=float, default=None)
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
+    p.add_argument("--out", default=d.out_dir, help="output directory")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_reproduce)
+
+
+def _add_sweep(sub) -> None:
+    d = SweepConfig()
+    p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps")
+    p.add_argument("--size", type=map_size, default=d.size)
+    p.add_argument("--maps", type=positive_int, default=d.validation_maps, help="validation maps")
+    p.add_argument("--theta1", type=float_list, default=list(d.theta1))
+    p.add_argument("--theta2", type=float_list, default=list(d.theta2))
+    p.add_argument("--omega3", type=float_list, default=list(d.omega3))
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--out", default=d.out)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_sweep)
+
+
+def _add_robustness(sub) -> None:
+    d = RobustnessConfig()
+    p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline")
+    p.add_argument("--agents", default=",".join(d.agents), help="comma-separated agents among vin, ppo, dqn")
+    p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
+    p.add_argument("--strategies", default=",".join(d.strategies), help="comma-separated strategies")
+    p.add_argument("--size", type=map_size, default=d.size)
+    p.add_argument("--maps", type=positive_int, default=d.maps,
+                   help="held-out maps (generate_maps(20000, size, 0)[10000:])")
+    p.add_argument("--no-transfer", action="store_true", help="do not attack PPO/DQN with cells chosen on the VIN's path")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
+    p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
+    p.add_argument("--dqn", default=None, help="a DQN model .zip (default: the shipped one)")
+    p.add_argument("--out", default=d.out_dir, help="output directory")
+    p.add_argument("--no-figure", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_robustness)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness):
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"gridnav: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gridnav: interrupted; rerun with --resume to continue", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,96 @@
+"""``gridnav train`` and ``gridnav evaluate``: the libraries' trainers and evaluators on the protocol's maps.
+
+* The VIN trains on the first maps of the experiment's training half and is
+  validated on the protocol's own validation maps (:class:`~gridnav.protocol.MapProtocol`).
+* PPO and DQN train on fresh generator maps (or a pool inside the training
+  half) and are evaluated on the first maps of the held-out half, which
+  ``gridnav reproduce`` and ``gridnav robustness`` test on.
+* A VIN is evaluated on the authors' test set and on held-out maps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+from stable_baselines3.common.base_class import BaseAlgorithm
+
+from agents.baselines import DQNConfig, PPOConfig, train_dqn, train_ppo, validate_config
+from agents.evaluation import evaluate_vin
+from agents.policy import VINPolicy
+from agents.training import VINTrainConfig
+from agents.training import train_vin as train_vin_on
+from gridnav_env.datasets import MapDataset, load_vin_mat, vin_author_test_set
+
+from .protocol import MapProtocol
+
+#: Held-out maps of the baselines' periodic evaluation.
+DEFAULT_EVAL_MAPS = 200
+
+#: Generated held-out maps of ``gridnav evaluate vin``.
+DEFAULT_EVALUATE_MAPS = 2_000
+
+
+def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolicy:
+    """Train a VIN on the first ``train_maps`` maps (default: all) of the training half of ``config.size``'s protocol."""
+    protocol = MapProtocol(size=config.size)
+    maps = protocol.train_maps(train_maps, progress=config.progress)
+    return train_vin_on(config, maps, protocol.vin_validation_maps())
+
+
+def check_pool(config: PPOConfig | DQNConfig, protocol: MapProtocol) -> None:
+    """The native vector env's pool must not reach the held-out maps the baselines are evaluated and attacked on."""
+    if config.vec_env == "native" and config.pool_seed == protocol.seed and config.pool_size > protocol.train:
+        raise ValueError(
+            f"pool_size must be at most {protocol.train} with pool_seed {protocol.seed}, so that the pool stays "
+            f"in the experiment's training half, got {config.pool_size}"
+        )
+
+
+def train_baseline(
+    config: PPOConfig | DQNConfig, eval_maps: int = DEFAULT_EVAL_MAPS, log: Callable[[str], None] | None = print
+) -> BaseAlgorithm:
+    """Train PPO or DQN (by the config's type), evaluated on the first ``eval_maps`` held-out maps."""
+    validate_config(config)
+    protocol = MapProtocol(size=config.size)
+    check_pool(config, protocol)
+    maps = protocol.held_out_maps(eval_maps)
+    if isinstance(config, PPOConfig):
+        return train_ppo(config, maps, log=log)
+    return train_dqn(config, maps, log=log)
+
+
+def evaluation_sets(size: int, maps_path: str | None = None, held_out: int = DEFAULT_EVALUATE_MAPS) -> dict[str, MapDataset]:
+    """The map sets of ``gridnav evaluate vin``: a file (``.mat`` or ``.npz``), or the authors' test set and held-out maps."""
+    if maps_path:
+        path = Path(maps_path)
+        return {path.name: load_vin_mat(path) if path.suffix == ".mat" else MapDataset.load(path)}
+    return {
+        f"authors' {size}x{size} test set": vin_author_test_set(size),
+        f"generated held-out maps ({held_out})": MapProtocol(size=size).held_out_maps(held_out),
+    }
+
+
+def evaluate_vin_sets(policy: VINPolicy, sets: dict[str, MapDataset]) -> dict[str, dict[str, float]]:
+    """:func:`agents.evaluation.evaluate_vin` on each named set."""
+    return {name: evaluate_vin(policy, maps) for name, maps in sets.items()}
+
+
+def format_evaluation(rows: dict[str, dict[str, float]]) -> str:
+    """The markdown table of ``gridnav evaluate vin``."""
+    lines = [
+        "| maps | n | success | accuracy | optimal-action rate | trajectory difference |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, r in rows.items():
+        lines.append(
+            f"| {name} | {r['maps']} | {100 * r['success']:.2f}% | {100 * r['accuracy']:.2f}% | "
+            f"{100 * r['optimal_action_rate']:.2f}% | {r['trajectory_difference']:.3f} |"
+        )
+    return "\n".join(lines)
+
+
+__all__ = [
+    "DEFAULT_EVALUATE_MAPS", "DEFAULT_EVAL_MAPS", "check_pool", "evaluate_vin_sets", "evaluation_sets",
+    "format_evaluation", "train_baseline", "train_vin",
+]
