@@ -69,16 +69,16 @@ def combined_markdown(report: dict[str, Any], tables: dict[str, str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_benchmark(name: str) -> tuple[dict[str, Any], str | None]:
-    """Run one module's ``main([])``; return its report entry and its own markdown table."""
+def run_benchmark(name: str, argv: list[str] | None = None) -> tuple[dict[str, Any], str | None]:
+    """Run one module's ``main(argv)`` (default ``[]``: its own defaults); return its report entry and markdown table."""
     start = time.perf_counter()
     try:
         module = importlib.import_module(f"benchmarks.{name}")
         main = getattr(module, "main", None)
         if not callable(main):
             return {"skipped": "no main(argv)"}, None
-        results = main([])
-    except Exception:  # one broken benchmark must not lose the others' numbers
+        results = main(list(argv or []))
+    except (Exception, SystemExit):  # one broken benchmark (or a bad argument) must not lose the others' numbers
         return {"error": traceback.format_exc(), "seconds": time.perf_counter() - start}, None
     seconds = time.perf_counter() - start
     if not isinstance(results, dict):

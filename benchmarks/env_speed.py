@@ -22,7 +22,9 @@ import time
 from typing import Any
 
 import gymnasium as gym
+import minigrid  # noqa: F401  (registers the MiniGrid environments; a dev dependency)
 import numpy as np
+import scipy
 
 import gridnav_env
 from gridnav.arguments import positive_int
@@ -91,9 +93,6 @@ def measure_render(env_id: str, steps: int, seed: int = 0) -> dict[str, Any]:
 
 
 def _versions() -> dict[str, str]:
-    import minigrid
-    import scipy
-
     return {
         "python": sys.version.split()[0],
         "numpy": np.__version__,
@@ -126,8 +125,6 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 
 def run(steps: int, seed: int = 0) -> dict[str, Any]:
-    import minigrid  # noqa: F401  (registers the MiniGrid environments)
-
     rows = [measure_steps(env_id, steps, seed) for env_id in (*GRIDNAV_IDS, MINIGRID_ID)]
     by_id = {row["env_id"]: row for row in rows}
     mini = by_id[MINIGRID_ID]["steps_per_s"]

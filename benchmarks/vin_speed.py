@@ -28,9 +28,11 @@ import torch.nn.functional as F
 
 from agents.policy import VINPolicy
 from agents.vin import DEFAULT_K, VIN, vin_input
+from gridnav.arguments import map_size, positive_int
 from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import move
-from gridnav_env.rollouts import default_budgets, optimal_steps
+from gridnav_env.planning import default_budgets
+from gridnav_env.rollouts import optimal_steps
 from gridnav_env.storage import write_json_atomic
 
 
@@ -45,20 +47,16 @@ def _best_of(fn, repeats: int = 3) -> float:
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.vin_speed")
-    parser.add_argument("--size", type=int, default=28)
-    parser.add_argument("--maps", type=int, default=2000)
-    parser.add_argument("--per-step-maps", type=int, default=20)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--size", type=map_size, default=28)
+    parser.add_argument("--maps", type=positive_int, default=2000)
+    parser.add_argument("--per-step-maps", type=positive_int, default=20)
+    parser.add_argument("--threads", type=positive_int, default=2)
     parser.add_argument("--out", default="results/bench_vin.json")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
     size = args.size
-    try:
-        policy = VINPolicy.pretrained(size)
-    except FileNotFoundError:
-        torch.manual_seed(0)
-        policy = VINPolicy(VIN(DEFAULT_K[size]), size)
+    policy = VINPolicy.pretrained(size)
     vin = policy.vin
     maps = generate_maps(args.maps, size, seed=12345)
     budgets = default_budgets(optimal_steps(maps.obstacles, maps.starts, maps.goals))

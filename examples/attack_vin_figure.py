@@ -35,6 +35,7 @@ from attacks import ObstacleAttackWrapper, choose_cells  # noqa: E402
 from attacks.evaluation import MIN_EXTRA_STEPS  # noqa: E402
 from gridnav.protocol import MapProtocol  # noqa: E402
 from gridnav_env.env import GridNavEnv  # noqa: E402
+from gridnav_env.generation import SUPPORTED_SIZES  # noqa: E402
 from gridnav_env.plotting import plot_map  # noqa: E402
 from gridnav_env.storage import atomic_path  # noqa: E402
 
@@ -52,7 +53,7 @@ def play(env, policy, obs) -> tuple[list[tuple[int, int]], bool]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--size", type=int, default=28, choices=[8, 16, 28])
+    parser.add_argument("--size", type=int, default=28, choices=SUPPORTED_SIZES)
     parser.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     parser.add_argument("--n", type=int, default=2, help="obstacles to add")
     parser.add_argument("--tries", type=int, default=100, help="held-out maps to try")

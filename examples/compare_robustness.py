@@ -27,12 +27,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from agents.baselines import DQNConfig, PPOConfig, shipped_path  # noqa: E402
 from gridnav.robustness import RobustnessConfig, run_robustness  # noqa: E402
 from gridnav.training import train_baseline  # noqa: E402
+from gridnav_env.generation import SUPPORTED_SIZES  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--agents", default="vin,ppo", help="two (or more) of vin, ppo, dqn")
-    parser.add_argument("--size", type=int, default=8, choices=[8, 16, 28])
+    parser.add_argument("--size", type=int, default=8, choices=SUPPORTED_SIZES)
     parser.add_argument("--maps", type=int, default=50)
     parser.add_argument("--n", type=int, nargs="+", default=[1, 3])
     parser.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")

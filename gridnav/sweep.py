@@ -31,6 +31,11 @@ class SweepConfig:
 
     size: int = 28
     validation_maps: int = 2_000
+    #: The experiment's maps (defaults: :class:`gridnav.protocol.MapProtocol`'s); the validation maps are the
+    #: held-out maps the VIN solves beyond the first ``test_maps``.
+    map_set_size: int = ReproduceConfig.map_set_size
+    train_maps: int = ReproduceConfig.train_maps
+    test_maps: int = ReproduceConfig.test_maps
     theta1: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
     theta2: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
     omega3: tuple[float, ...] = (0.0, 0.05)
@@ -46,7 +51,10 @@ def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] 
     grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
     for t1, t2, w3 in grid:
         AttackParams(theta1=t1, theta2=t2, omega3=w3)
-    base = ReproduceConfig(size=config.size, checkpoint=config.checkpoint, progress=config.progress)
+    base = ReproduceConfig(
+        size=config.size, map_set_size=config.map_set_size, train_maps=config.train_maps, test_maps=config.test_maps,
+        checkpoint=config.checkpoint, progress=config.progress,
+    )
     policy = load_policy(base)
     _, val_maps, _ = split_maps(policy, base)
     if len(val_maps) < config.validation_maps:

@@ -12,13 +12,14 @@ import torch
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from stable_baselines3.common.env_util import make_vec_env
 
 import gridnav_env  # noqa: F401
 from agents import VINPolicy
 from attacks import ObstacleAttackWrapper, choose_cells, top_candidates, turning_points, vulnerability_scores
 from attacks.strategies import STRATEGIES, AttackParams
 from gridnav_env.datasets import generate_maps
-from gridnav_env.grid import GridMap
+from gridnav_env.grid import GridMap, move
 from gridnav_env.rollouts import shortest_path
 
 
@@ -207,8 +208,6 @@ def test_wrapper_recreates_from_spec():
 
 
 def test_wrapper_under_make_vec_and_sb3(vin8):
-    from stable_baselines3.common.env_util import make_vec_env
-
     vec = gym.make_vec("GridNav-8x8-v0", num_envs=2, vectorization_mode="sync",
                        wrappers=[lambda e: ObstacleAttackWrapper(e, victim=vin8)])
     obs, info = vec.reset(seed=0)
@@ -217,8 +216,17 @@ def test_wrapper_under_make_vec_and_sb3(vin8):
                        wrapper_kwargs={"victim": vin8, "n_obstacles": 1})
     obs = sb3.reset()
     assert obs.shape == (2, 3, 8, 8)
+    for i, info in enumerate(sb3.reset_infos):  # the attack's cells are obstacles in what the policy sees
+        (cell,) = info["attack"]["cells"]
+        assert obs[i, 0][cell] == 1 and info["attack"]["clean_path"][0] == tuple(np.argwhere(obs[i, 2])[0])
     actions, _ = vin8.predict(obs)
-    sb3.step(actions)
+    obs2, rewards, dones, infos = sb3.step(actions)
+    assert obs2.shape == (2, 3, 8, 8) and rewards.shape == (2,) and len(infos) == 2
+    for i in range(2):  # the step moved each agent by the move rule on its attacked map
+        if not dones[i]:
+            start = np.argwhere(obs[i, 2])
+            expected = move(obs[i, 0].astype(bool), start, actions[i : i + 1])
+            np.testing.assert_array_equal(np.argwhere(obs2[i, 2]), expected)
 
 
 def test_wrapper_with_a_predict_victim(vin8):

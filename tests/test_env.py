@@ -71,32 +71,6 @@ def test_sb3_check_env_only_image_warnings(env_id):
     assert all(any(re.match(p, m) for m in messages) for p in SB3_IMAGE_WARNINGS)
 
 
-# pytest applies the filterwarnings mark nearest the function first, so the
-# marks above it win: every warning is an error except SB3's two image ones.
-IGNORE_MIN_RESOLUTION = pytest.mark.filterwarnings("ignore:The minimal resolution for an image is 36x36:UserWarning")
-IGNORE_BOUNDS = pytest.mark.filterwarnings("ignore:It seems that your observation space .* is an image but:UserWarning")
-ALL_ERRORS = pytest.mark.filterwarnings("error")
-
-
-@IGNORE_MIN_RESOLUTION
-@IGNORE_BOUNDS
-@ALL_ERRORS
-@pytest.mark.parametrize("env_id", IDS)
-def test_sb3_check_env_with_filterwarnings(env_id):
-    from stable_baselines3.common.env_checker import check_env as sb3_check_env
-
-    sb3_check_env(gym.make(env_id))
-
-
-@IGNORE_MIN_RESOLUTION
-@IGNORE_BOUNDS
-@ALL_ERRORS
-def test_filterwarnings_marks_fail_on_any_other_warning():
-    with pytest.raises(UserWarning):
-        warnings.warn("some other warning", UserWarning)
-    with pytest.raises(DeprecationWarning):
-        warnings.warn("deprecated", DeprecationWarning)
-    warnings.warn("The minimal resolution for an image is 36x36 for the default", UserWarning)
 
 
 def test_registered_ids_and_module_prefix():

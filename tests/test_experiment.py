@@ -1,10 +1,11 @@
-"""The Table 1 experiment: outputs, determinism, resume after a kill, and the CLI's errors."""
+"""The application layer: Table 1 and its known numbers, determinism, resume after a kill, sweep, evaluate, the CLI."""
 
 from __future__ import annotations
 
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,54 +14,110 @@ from pathlib import Path
 
 import pytest
 
+from agents.evaluation import evaluate_vin
+from agents.policy import VINPolicy
 from gridnav.cli import main
-from gridnav.experiment import ReproduceConfig, reproduce
+from gridnav.experiment import ReproduceConfig, format_table, reproduce
+from gridnav.sweep import SweepConfig, sweep
+from gridnav_env.datasets import MapDataset, generate_maps, vin_author_test_set
 
-SMALL = dict(size=8, map_set_size=1_600, train_maps=1_000, test_maps=300, progress=False)
+QUIET = dict(progress=False)
+
+#: A small Table 1 run on the shipped 28x28 VIN: 2,000 maps, the first 1,000 "training", 800 test maps.
+SMALL = dict(size=28, map_set_size=2_000, train_maps=1_000, test_maps=800, **QUIET)
+
+#: Its numbers, measured with the code before the application layer moved (commit 9c8d997): per unit,
+#: the successes under ``steps``, under ``cost``, and the maps whose goal was no longer reached.
+SMALL_NUMBERS = {
+    "paper/n=1": (4, 13, 2), "paper/n=2": (9, 28, 9), "paper/n=3": (7, 23, 6),
+    "random-turning/n=1": (3, 9, 3), "random-turning/n=2": (2, 6, 1), "random-turning/n=3": (7, 15, 4),
+}
+SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 972, "test_maps": 800, "validation_maps": 172}
+
+#: A small ``--attacks all`` run on the shipped 8x8 VIN (300 test maps, n = 1, 2), measured likewise:
+#: successes under ``steps`` and ``cost``, and queries per map.
+ALL8 = dict(size=8, map_set_size=1_600, train_maps=1_000, test_maps=300, n_values=(1, 2), attacks="all",
+            figures=False, **QUIET)
+ALL8_NUMBERS = {
+    "random-turning-x5/n=1": (0, 3, 5.0), "paper-x5/n=1": (0, 3, 5.0), "gradient/n=1": (0, 4, 5.0),
+    "greedy/n=1": (0, 5, 19.996666666666666), "oracle/n=1": (0, 5, 27.96),
+    "greedy/n=2": (1, 6, 38.99333333333333), "beam/n=2": (1, 6, 73.98666666666666),
+}
 
 
-def _strip_volatile(results: dict) -> dict:
-    return {k: v for k, v in results.items() if k not in ("elapsed_s",)}
+def _silent(*_):
+    pass
 
 
-def test_reproduce_small_writes_table_and_figures(tmp_path):
-    results = reproduce(ReproduceConfig(out_dir=str(tmp_path), **SMALL), log=lambda *_: None)
-    assert (tmp_path / "results.json").is_file()
-    assert (tmp_path / "fig2_candidates.png").stat().st_size > 1000
-    assert (tmp_path / "fig3_success.png").stat().st_size > 1000
-    rows = list(csv.DictReader((tmp_path / "table1.csv").open()))
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    """One small reproduce run (with figures), shared by the tests that read its outputs."""
+    out = tmp_path_factory.mktemp("small")
+    return out, reproduce(ReproduceConfig(out_dir=str(out), **SMALL), log=_silent)
+
+
+def test_small_run_gives_the_known_numbers(small_run):
+    _, results = small_run
+    assert {k: results["maps"][k] for k in SMALL_MAPS} == SMALL_MAPS
+    got = {k: (u["steps"]["successes"], u["cost"]["successes"], round(u["not_reached"] * u["maps"]))
+           for k, u in results["units"].items()}
+    assert got == SMALL_NUMBERS
+
+
+def test_small_run_writes_table_and_figures(small_run):
+    out, results = small_run
+    assert (out / "results.json").is_file()
+    assert (out / "fig2_candidates.png").stat().st_size > 1000
+    assert (out / "fig3_success.png").stat().st_size > 1000
+    rows = list(csv.DictReader((out / "table1.csv").open()))
     assert [(r["method"], r["n"]) for r in rows] == [
         ("paper", "1"), ("paper", "2"), ("paper", "3"),
         ("random-turning", "1"), ("random-turning", "2"), ("random-turning", "3"),
     ]
+    assert [int(round(float(r["success_steps"]) * 800)) for r in rows] == [v[0] for v in SMALL_NUMBERS.values()]
     for unit in results["units"].values():
         s = unit["steps"]
         assert 0 <= s["success"] <= 1 and s["ci95"][0] <= s["success"] <= s["ci95"][1]
-        assert unit["maps"] == 300
+        assert unit["maps"] == 800
         # steps successes split exactly into longer path and goal not reached
         assert s["success"] == pytest.approx(unit["longer_path"] + unit["not_reached"])
         # any path 3 steps longer is also costlier
-        assert unit["cost"]["success"] >= s["success"] - 1e-12
-    assert results["maps"]["test_maps"] == 300
+        assert unit["cost"]["success"] >= s["success"]
+    table = format_table(results)
+    assert "| paper method (n of top-5) | 2 | 1.12% |" in table
 
 
-def test_same_command_gives_identical_results(tmp_path):
-    a = reproduce(ReproduceConfig(out_dir=str(tmp_path / "a"), figures=False, **SMALL), log=lambda *_: None)
-    b = reproduce(ReproduceConfig(out_dir=str(tmp_path / "b"), figures=False, **SMALL), log=lambda *_: None)
-    assert (tmp_path / "a" / "results.json").read_bytes() == (tmp_path / "b" / "results.json").read_bytes()
-    assert a == b
+def test_same_command_gives_identical_results(small_run, tmp_path):
+    out, results = small_run
+    again = reproduce(ReproduceConfig(out_dir=str(tmp_path), figures=False, **SMALL), log=_silent)
+    assert (tmp_path / "results.json").read_bytes() == (out / "results.json").read_bytes()
+    assert (tmp_path / "table1.csv").read_bytes() == (out / "table1.csv").read_bytes()
+    assert again == results
 
 
-def test_resume_refuses_other_settings(tmp_path):
-    reproduce(ReproduceConfig(out_dir=str(tmp_path), figures=False, **SMALL), log=lambda *_: None)
+def test_resume_refuses_other_settings(small_run, tmp_path):
+    out, _ = small_run
+    shutil.copytree(out, tmp_path, dirs_exist_ok=True)
     with pytest.raises(ValueError, match="other settings"):
-        reproduce(ReproduceConfig(out_dir=str(tmp_path), figures=False, seed=1, **SMALL), resume=True,
-                  log=lambda *_: None)
+        reproduce(ReproduceConfig(out_dir=str(tmp_path), figures=False, **{**SMALL, "test_maps": 700}), resume=True,
+                  log=_silent)
+
+
+def test_beyond_rows_give_the_known_numbers(tmp_path):
+    results = reproduce(ReproduceConfig(out_dir=str(tmp_path), **ALL8), log=_silent)
+    got = {k: (u["steps"]["successes"], u["cost"]["successes"], u["queries_per_map"])
+           for k, u in results["units"].items() if k in ALL8_NUMBERS}
+    assert got == ALL8_NUMBERS
+    vs = results["units"]["oracle/n=1"]["vs_paper"]
+    assert vs["unit"] == "paper/n=1" and vs["cost"]["attack_only"] == 5 and vs["cost"]["reference_only"] == 0
+    assert vs["cost"]["p"] == pytest.approx(0.0625)  # 5 discordant pairs, all one way: 2 / 2**5
 
 
 def test_killed_run_resumes_to_the_same_result(tmp_path):
+    """SIGKILL a run after its first finished unit; ``--resume`` must end with the uninterrupted run's bytes."""
     args = ["reproduce", "--size", "8", "--test-maps", "1500", "--n", "1", "2", "3", "4", "5", "6",
             "--no-figures", "--quiet"]
+    units = 2 * 6
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     killed_dir, clean_dir = tmp_path / "killed", tmp_path / "clean"
     proc = subprocess.Popen([sys.executable, "-m", "gridnav", *args, "--out", str(killed_dir)], env=env,
@@ -71,15 +128,63 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
         if progress.is_file() and json.loads(progress.read_text())["units"]:
             proc.send_signal(signal.SIGKILL)
             break
-        time.sleep(0.02)
+        time.sleep(0.005)
     proc.wait()
-    was_killed = proc.returncode == -signal.SIGKILL
-    if was_killed:
-        assert not (killed_dir / "results.json").exists()
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed mid-way"
+    finished = len(json.loads(progress.read_text())["units"])
+    assert 1 <= finished < units and not (killed_dir / "results.json").exists()
     assert main([*args, "--out", str(killed_dir), "--resume"]) == 0
     assert main([*args, "--out", str(clean_dir)]) == 0
     assert (killed_dir / "results.json").read_bytes() == (clean_dir / "results.json").read_bytes()
     assert (killed_dir / "table1.csv").read_bytes() == (clean_dir / "table1.csv").read_bytes()
+
+
+def test_python_dash_m_gridnav_is_the_command():
+    done = subprocess.run([sys.executable, "-m", "gridnav", "--help"], capture_output=True, text=True, check=True)
+    assert "reproduce" in done.stdout and "robustness" in done.stdout
+
+
+def test_sweep_picks_the_best_setting_and_resumes(tmp_path, capsys):
+    out = tmp_path / "sweep.json"
+    common = ["sweep", "--size", "28", "--maps", "120", "--theta2", "0.5", "--omega3", "0.05", "--out", str(out),
+              "--quiet"]
+    sweep_config = dict(size=28, validation_maps=120, theta2=(0.5,), omega3=(0.05,), out=str(out),
+                        map_set_size=2_000, train_maps=1_000, test_maps=800, progress=False)
+    first = sweep(SweepConfig(theta1=(1.0, 3.0), **sweep_config), log=_silent)
+    assert sorted(first["rows"]) == ["theta1=1,theta2=0.5,omega3=0.05", "theta1=3,theta2=0.5,omega3=0.05"]
+    best = max(first["rows"].values(), key=lambda r: (r["mean_success"], r["mean_success_cost"]))
+    assert first["best"]["mean_success"] == best["mean_success"]
+    for row in first["rows"].values():
+        assert row["mean_success"] == pytest.approx(sum(row["success"].values()) / 3)
+    # Resuming with one more setting keeps the finished rows as they are and adds the new one.
+    resumed = sweep(SweepConfig(theta1=(1.0, 2.0, 3.0), **sweep_config), resume=True, log=_silent)
+    assert len(resumed["rows"]) == 3
+    for key, row in first["rows"].items():
+        assert resumed["rows"][key] == row
+    assert json.loads(out.read_text()) == json.loads(json.dumps(resumed))
+    with pytest.raises(SystemExit):
+        main([*common, "--theta1", "one"])
+    assert "expected comma-separated numbers" in capsys.readouterr().err
+
+
+def test_evaluate_vin_on_a_small_set(tmp_path, capsys):
+    maps = generate_maps(40, 8, seed=5)
+    path = tmp_path / "maps.npz"
+    maps.save(path)
+    assert main(["evaluate", "vin", "--size", "8", "--maps", str(path), "--json"]) == 0
+    out = capsys.readouterr().out
+    rows = json.loads(out[out.index("{"):])
+    expected = evaluate_vin(VINPolicy.pretrained(8), maps)
+    assert rows == {"maps.npz": expected}
+    assert f"| maps.npz | 40 | {100 * expected['success']:.2f}% |" in out
+    assert main(["evaluate", "vin", "--size", "16", "--maps", str(path)]) == 2
+    assert "8x8" in capsys.readouterr().err
+
+
+def test_shipped_28x28_vin_keeps_its_quality_on_the_authors_test_set():
+    """The pinned quality of the shipped VIN: at least 97% success (97.5% measured) on the authors' 1,000 maps."""
+    result = evaluate_vin(VINPolicy.pretrained(28), vin_author_test_set(28))
+    assert result["maps"] == 1000 and result["success"] >= 0.97
 
 
 @pytest.mark.parametrize(
@@ -107,7 +212,5 @@ def test_cli_errors_are_one_line_and_nonzero(argv, message, capsys, tmp_path, mo
 def test_cli_generate(tmp_path, capsys):
     out = tmp_path / "maps.npz"
     assert main(["generate", "--size", "8", "--n", "20", "--seed", "1", "--out", str(out), "--quiet"]) == 0
-    from gridnav_env.datasets import MapDataset
-
     maps = MapDataset.load(out)
     assert len(maps) == 20 and maps.metadata["seed"] == 1

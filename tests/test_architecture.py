@@ -1,0 +1,116 @@
+"""The rooms of the code base and what each may import (README, "Layout"), checked on the source.
+
+``gridnav_env`` <- ``agents`` <- ``attacks`` <- ``gridnav`` (the application layer): a package imports only
+from itself and the rooms to its left; ``gridnav_env`` never imports torch or Stable-Baselines3, and only
+``gridnav_env.plotting`` imports matplotlib. Imports stand at the top of a module, and there are no cycles.
+"""
+
+from __future__ import annotations
+
+import ast
+import fnmatch
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ROOMS = ("gridnav_env", "agents", "attacks", "gridnav")
+ALLOWED = {room: set(ROOMS[: i + 1]) for i, room in enumerate(ROOMS)}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for room in ROOMS:
+        for path in sorted((ROOT / room).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path) -> list[tuple[str, ast.AST]]:
+    """Absolute names of everything ``name`` imports, with the import nodes."""
+    tree = ast.parse(path.read_text())
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found += [(alias.name, node) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module
+            found.append((module, node))
+            # ``from . import x`` and ``from pkg import submodule`` import modules too.
+            found += [(f"{module}.{alias.name}", node) for alias in node.names if f"{module}.{alias.name}" in MODULES]
+    return found
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_imports_go_one_way(name):
+    room = name.split(".")[0]
+    for imported, _ in _imports(name, MODULES[name]):
+        top = imported.split(".")[0]
+        if top in ROOMS:
+            assert top in ALLOWED[room], f"{name} imports {imported}: {room} may import only {sorted(ALLOWED[room])}"
+        if room == "gridnav_env":
+            assert top not in ("torch", "stable_baselines3"), f"{name} imports {imported}"
+            if top == "matplotlib":
+                assert name == "gridnav_env.plotting", f"{name} imports matplotlib (only gridnav_env.plotting may)"
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_imports_stand_at_the_top_of_the_module(name):
+    tree = ast.parse(MODULES[name].read_text())
+    top_level = {id(node) for node in tree.body}
+    inner = [node.lineno for node in ast.walk(tree)
+             if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in top_level]
+    assert inner == [], f"{name}: imports inside functions or blocks at lines {inner}"
+
+
+def test_no_import_cycles():
+    graph = {name: {m for m, _ in _imports(name, path) if m in MODULES and m != name}
+             for name, path in MODULES.items()}
+    # A package's __init__ importing its own submodules is how packages are built, not a cycle.
+    for name in graph:
+        graph[name] = {m for m in graph[name] if not m.startswith(name + ".")}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph[node]):
+            if state.get(nxt) == 1:
+                cycle = stack[stack.index(nxt):] + [nxt]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if nxt not in state:
+                visit(nxt)
+        stack.pop()
+        state[node] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name)
+
+
+def test_only_the_four_rooms_are_installed():
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    patterns = config["tool"]["setuptools"]["packages"]["find"]["include"]
+    for package in ("gridnav_env", "agents", "attacks", "gridnav", "gridnav.cli"):
+        assert any(fnmatch.fnmatch(package, p) for p in patterns), package
+    for package in ("benchmarks", "tests", "examples"):
+        assert not any(fnmatch.fnmatch(package, p) for p in patterns), package
+    assert config["project"]["scripts"]["gridnav"] == "gridnav.cli:main"
+
+
+def test_libraries_hold_no_argument_parsing():
+    for name, path in MODULES.items():
+        if name.split(".")[0] != "gridnav":
+            assert "argparse" not in {m for m, _ in _imports(name, path)}, f"{name} parses arguments"
