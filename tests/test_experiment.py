@@ -214,3 +214,15 @@ def test_cli_generate(tmp_path, capsys):
     assert main(["generate", "--size", "8", "--n", "20", "--seed", "1", "--out", str(out), "--quiet"]) == 0
     maps = MapDataset.load(out)
     assert len(maps) == 20 and maps.metadata["seed"] == 1
+
+
+def test_cli_train_vin_on_the_protocols_maps(tmp_path, capsys):
+    out = tmp_path / "vin.pt"
+    assert main(["train", "vin", "--size", "8", "--maps", "24", "--epochs", "1", "--threads", "1", "--quiet",
+                 "--out", str(out)]) == 0
+    policy = VINPolicy.load(out, size=8)
+    training = policy.metadata["training"]
+    assert training["maps"]["count"] == 24 and training["maps"]["slice"] == [0, 24]
+    assert training["val_maps"]["count"] == 1000 and training["val_maps"]["seed"] == 1_000_003
+    assert main(["train", "vin", "--size", "8", "--maps", "10001", "--out", str(out)]) == 2
+    assert "at most 10000 (the training half)" in capsys.readouterr().err
