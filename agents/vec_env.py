@@ -45,14 +45,19 @@ class GridNavSB3VecEnv(VecEnv):
     not changed by it), ``env_method`` calls the native method once and
     returns its result per index, and ``env_is_wrapped`` is False.
 
+    With an attack (``GridNavSB3VecEnv(VectorObstacleAttack(gym.make_vec(...), ...))``)
+    every info dict also holds ``"attack"``, the record of its episode's
+    attack (the finished episode's in a dict with ``"terminal_observation"``).
+
     Args:
         venv: the native vector env (``copy=True`` or ``False``; the terminal
-            observations are copied either way).
+            observations are copied either way), or a vector wrapper of it such
+            as :class:`attacks.vector.VectorObstacleAttack`.
     """
 
-    def __init__(self, venv: GridNavVectorEnv) -> None:
-        if not isinstance(venv, GridNavVectorEnv):
-            raise TypeError(f"venv must be a GridNavVectorEnv, got {type(venv).__name__}")
+    def __init__(self, venv: gym.vector.VectorEnv) -> None:
+        if not isinstance(getattr(venv, "unwrapped", None), GridNavVectorEnv):
+            raise TypeError(f"venv must be a GridNavVectorEnv or wrap one, got {type(venv).__name__}")
         self.venv = venv
         self._actions: np.ndarray | None = None
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
@@ -74,7 +79,7 @@ class GridNavSB3VecEnv(VecEnv):
         else:
             raise ValueError("GridNavSB3VecEnv passes one options dict to all sub-envs; got different ones")
         obs, info = self.venv.reset(seed=seeds, options=native_options)
-        self.reset_infos = [{"is_success": s} for s in info["is_success"].tolist()]
+        self.reset_infos = self._infos(info, {"is_success": info["is_success"].tolist()})
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -88,18 +93,23 @@ class GridNavSB3VecEnv(VecEnv):
         actions, self._actions = np.asarray(self._actions), None
         obs, reward, terminated, truncated, info = self.venv.step(actions.reshape(self.num_envs))
         dones = terminated | truncated
-        infos: list[dict[str, Any]] = [
-            {"is_success": s, "TimeLimit.truncated": t}
-            for s, t in zip(info["is_success"].tolist(), truncated.tolist())
-        ]
+        infos = self._infos(info, {"is_success": info["is_success"].tolist(), "TimeLimit.truncated": truncated.tolist()})
         if dones.any():
             envs = np.flatnonzero(dones)
             for i in envs.tolist():
                 infos[i]["terminal_observation"] = obs[i].copy()
             obs, reset_info = self.venv.reset(options={"reset_mask": dones})
+            fresh = self._infos(reset_info, {"is_success": reset_info["is_success"].tolist()})
             for i in envs.tolist():
-                self.reset_infos[i] = {"is_success": bool(reset_info["is_success"][i])}
+                self.reset_infos[i] = fresh[i]
         return obs, reward.astype(np.float32), dones, infos
+
+    def _infos(self, info: dict[str, np.ndarray], columns: dict[str, list]) -> list[dict[str, Any]]:
+        """One dict per sub-env of ``columns``, and its attack record where it has one."""
+        if "attack" in info:
+            columns["attack"] = [r if ok else None for r, ok in zip(info["attack"], info["_attack"])]
+        keys = list(columns)
+        return [dict(zip(keys, values)) for values in zip(*columns.values())]
 
     def close(self) -> None:
         self.venv.close()
@@ -110,7 +120,7 @@ class GridNavSB3VecEnv(VecEnv):
 
     # -- sub-env access -----------------------------------------------------
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self.venv, attr_name)
+        value = getattr(self.venv.unwrapped, attr_name)
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
@@ -118,17 +128,17 @@ class GridNavSB3VecEnv(VecEnv):
             raise ValueError(
                 f"the sub-envs share one GridNavVectorEnv; set_attr applies to all of them, got indices={indices!r}"
             )
-        setattr(self.venv, attr_name, value)
+        setattr(self.venv.unwrapped, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
-        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+        result = getattr(self.venv.unwrapped, method_name)(*method_args, **method_kwargs)
         return [result for _ in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        if self.venv.render_mode != "rgb_array":
+        if self.venv.unwrapped.render_mode != "rgb_array":
             return [None] * self.num_envs
         return list(self.venv.render())
 

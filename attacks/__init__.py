@@ -7,9 +7,11 @@ application layer, :mod:`gridnav`.
 
 from .scoring import candidate_mask, candidate_masks, top_candidates, turning_points, vulnerability_scores
 from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
-from .wrapper import ObstacleAttackWrapper, Victim, victim_path
+from .vector import VectorObstacleAttack
+from .wrapper import ObstacleAttackWrapper, Victim, resolve_victim, victim_path
 
 __all__ = [
-    "AttackParams", "ObstacleAttackWrapper", "STRATEGIES", "STRATEGY_LABELS", "Victim", "candidate_mask",
-    "candidate_masks", "choose_cells", "top_candidates", "turning_points", "victim_path", "vulnerability_scores",
+    "AttackParams", "ObstacleAttackWrapper", "STRATEGIES", "STRATEGY_LABELS", "VectorObstacleAttack", "Victim",
+    "candidate_mask", "candidate_masks", "choose_cells", "resolve_victim", "top_candidates", "turning_points",
+    "victim_path", "vulnerability_scores",
 ]

@@ -1,26 +1,108 @@
-"""``ObstacleAttackWrapper``: add the attack's obstacles on every reset, for any policy."""
+"""``ObstacleAttackWrapper``: add the attack's obstacles on every reset, for any policy, under any wrappers.
+
+The wrapper resets the environment below it with ``options={"attack": f}``:
+the base :class:`~gridnav_env.env.GridNavEnv` draws its map as usual, calls
+``f`` on it, and starts the episode on the attacked map that ``f`` returns. So
+the attacked map reaches the observation through every wrapper in between
+(``FlattenObservation``, ``DtypeObservation``, SB3's ``Monitor``, ...), and the
+attack's record is in the ``info`` of every ``reset`` and ``step`` of the
+episode, for every wrapper above the base env.
+"""
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from agents.baselines import load_baseline, load_baseline_file
 from agents.policy import VINPolicy
 from gridnav_env.env import GridNavEnv
 from gridnav_env.grid import GridMap
-from gridnav_env.planners import Planner, SupportsPredict, as_planner
+from gridnav_env.planners import Planner, PredictPlanner, SupportsPredict, as_planner
 from gridnav_env.rollouts import shortest_path
 
 from .gradient import gradient_order
 from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
 
-#: What the wrapper attacks: a planner, any object with SB3's ``predict``, or None (the shortest path).
-Victim = Planner | SupportsPredict | None
+#: What the wrapper attacks: a planner, any object with SB3's ``predict``, a victim name (see
+#: :func:`resolve_victim`), or None (the shortest path).
+Victim = Planner | SupportsPredict | str | None
+
+_VICTIM_NAMES = ("vin", "ppo", "dqn")
 
 
-def victim_path(victim: Victim, grid_map: GridMap, max_steps: int | None = None) -> list[tuple[int, int]]:
+class VictimReference(str):
+    """A victim object as recorded in the wrapper's spec: the object itself, by reference.
+
+    It is a ``str`` (``"object:<type>"``), so ``env.spec.to_json()`` works, and
+    copying it (Gymnasium deep-copies specs) keeps the same object, so no
+    victim is ever copied. ``gym.make(env.spec)`` in the same process gets the
+    object back; a spec read back from JSON holds only the string, which
+    :func:`resolve_victim` refuses with a message saying what to pass instead.
+    """
+
+    victim: Any
+
+    def __new__(cls, victim: Any) -> "VictimReference":
+        ref = super().__new__(cls, f"object:{type(victim).__name__}")
+        ref.victim = victim
+        return ref
+
+    def __deepcopy__(self, memo: dict) -> "VictimReference":
+        return self
+
+    def __copy__(self) -> "VictimReference":
+        return self
+
+
+@lru_cache(maxsize=16)
+def _load_victim(name: str, size: int) -> Planner:
+    """A named victim, loaded once per process (sub-envs share it)."""
+    kind, _, path = name.partition(":")
+    if kind == "vin":
+        return VINPolicy.load(path, size=size) if path else VINPolicy.pretrained(size)
+    model = load_baseline_file(kind, path, size=size) if path else load_baseline(kind, size)
+    return PredictPlanner(model)
+
+
+def resolve_victim(victim: Victim, size: int) -> Planner | None:
+    """The planner a wrapper attacks, from what was passed as ``victim``.
+
+    * ``None`` or ``"shortest"``: None, the shortest path (the optimal planner).
+    * a :class:`~gridnav_env.planners.Planner` (a ``VINPolicy``) or an object with
+      SB3's ``predict``: that object, by reference (:func:`~gridnav_env.planners.as_planner`).
+    * ``"vin"``, ``"ppo"``, ``"dqn"``: the model the package ships for ``size``;
+      ``"vin:PATH"``, ``"ppo:PATH"``, ``"dqn:PATH"``: the model in that file. Named
+      victims are JSON-serialisable (specs, rl-zoo3 hyper-parameter files) and
+      loaded once per process.
+
+    Raises:
+        ValueError: an unknown name, or a victim recorded as an object in a spec read back from JSON.
+        TypeError: an object that is neither a planner nor has ``predict``.
+    """
+    if isinstance(victim, VictimReference):
+        return as_planner(victim.victim, size=size)
+    if victim is None or victim == "shortest":
+        return None
+    if isinstance(victim, str):
+        if victim.startswith("object:"):
+            raise ValueError(
+                f"victim {victim!r} was a Python object recorded in a spec that has been serialised; pass the "
+                f"victim again, or name it: {', '.join(map(repr, _VICTIM_NAMES))} (shipped) or 'vin:PATH' etc."
+            )
+        if victim.partition(":")[0] not in _VICTIM_NAMES:
+            raise ValueError(
+                f"victim {victim!r} is not a known name: expected 'shortest', {', '.join(map(repr, _VICTIM_NAMES))}, "
+                f"or one of them with ':PATH' (a model file)"
+            )
+        return _load_victim(victim, int(size))
+    return as_planner(victim, size=size)
+
+
+def victim_path(victim: Planner | SupportsPredict | None, grid_map: GridMap, max_steps: int | None = None) -> list[tuple[int, int]]:
     """The victim's clean greedy path on ``grid_map``, start first.
 
     * ``None``: the shortest path (the optimal planner).
@@ -38,16 +120,19 @@ def victim_path(victim: Victim, grid_map: GridMap, max_steps: int | None = None)
 class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """On every reset, add the obstacles an attack strategy picks against the victim.
 
-    The victim's clean path on the new map is found first (see
+    The victim's clean path on the episode's map is found first (see
     :func:`victim_path`); the strategy then chooses ``n_obstacles`` cells
-    (free, not on that path, not the start or goal), which are added through
-    ``env.unwrapped.add_obstacles`` before the first observation is returned.
+    (free, not on that path, not the start or goal), and the episode is played
+    on the map with those cells turned into obstacles (see the module
+    docstring for how it reaches the observation through inner wrappers).
 
     Args:
-        env: a GridNav environment (possibly wrapped).
+        env: a GridNav environment, wrapped in anything or not.
         victim: ``None`` (attack the shortest path), a
-            :class:`~gridnav_env.planners.Planner` such as a ``VINPolicy``, or
-            any object with SB3's ``predict`` (see :func:`victim_path`).
+            :class:`~gridnav_env.planners.Planner` such as a ``VINPolicy``, any
+            object with SB3's ``predict``, or a name (``"vin"``, ``"ppo:PATH"``,
+            ...; see :func:`resolve_victim`). An object is held by reference,
+            never copied: sub-envs of ``make_vec_env`` share one model.
         n_obstacles: obstacles added per episode.
         strategy: ``"paper"`` (n of the top ``top_k`` at random, the paper's
             Algorithm 1), ``"topk"``, ``"random-turning"`` (the paper's
@@ -59,8 +144,11 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         **scorer_params: ``theta1``, ``theta2``, ``omega3`` of the scorer and
             ``turning_radius`` of the ``"random-turning"`` baseline.
 
-    ``info["attack"]`` after reset holds ``cells`` (list of ``(row, col)``),
-    ``strategy``, ``clean_path`` and ``clean_path_length`` (moves).
+    ``info["attack"]``, in the info of every ``reset`` and ``step`` of the
+    episode, holds ``cells`` (list of ``(row, col)``), ``strategy``,
+    ``n_obstacles``, ``clean_path`` (the victim's path on the clean map) and
+    ``clean_path_length`` (its moves). SB3 users see it in ``evaluate_policy``
+    callbacks and, with ``Monitor(info_keywords=("attack",))``, in the monitor.
 
     Randomness comes from a generator seeded by ``reset(seed=...)`` (or, if
     never seeded, drawn from the environment's ``np_random``).
@@ -76,8 +164,9 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         keep_solvable: bool = True,
         **scorer_params: Any,
     ) -> None:
+        recorded = victim if victim is None or isinstance(victim, str) else VictimReference(victim)
         gym.utils.RecordConstructorArgs.__init__(
-            self, victim=victim, n_obstacles=n_obstacles, strategy=strategy, top_k=top_k,
+            self, _disable_deepcopy=True, victim=recorded, n_obstacles=n_obstacles, strategy=strategy, top_k=top_k,
             keep_solvable=keep_solvable, **scorer_params,
         )
         gym.Wrapper.__init__(self, env)
@@ -89,15 +178,13 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
         if unknown:
             raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
-        if victim is not None:
-            as_planner(victim, size=env.unwrapped.size)  # a TypeError or ValueError now rather than at reset
-        if strategy in VICTIM_STRATEGIES:
-            if not isinstance(victim, VINPolicy):
-                raise ValueError(
-                    f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
-                    f"got {type(victim).__name__}"
-                )
-        self.victim = victim
+        planner = resolve_victim(victim, env.unwrapped.size)
+        if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
+            raise ValueError(
+                f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
+                f"got {type(planner).__name__}"
+            )
+        self.victim = planner
         self.n_obstacles = int(n_obstacles)
         self.strategy = strategy
         self.keep_solvable = bool(keep_solvable)
@@ -105,28 +192,34 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._rng: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
+        if options is not None and "attack" in options:
+            raise ValueError("options['attack'] is set by ObstacleAttackWrapper; do not pass it through the wrapper")
         if seed is not None:
             self._rng = np.random.default_rng([seed, 0xA77AC])
-        elif self._rng is None:
-            self._rng = np.random.default_rng(self.env.unwrapped.np_random.integers(2**63))
+        return self.env.reset(seed=seed, options={**(options or {}), "attack": self._attack})
+
+    def _attack(self, grid_map: GridMap) -> tuple[GridMap, dict[str, Any]]:
+        """The ``options["attack"]`` callback: the attacked map and the record of the attack."""
         base: GridNavEnv = self.env.unwrapped
-        clean_map = base.grid_map
-        path = victim_path(self.victim, clean_map, base.max_steps)
+        if self._rng is None:
+            self._rng = np.random.default_rng(base.np_random.integers(2**63))
+        path = victim_path(self.victim, grid_map, base.step_limit)
         if self.strategy == "gradient":
-            order = gradient_order(self.victim, clean_map, path)
-            cells = take_cells(clean_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
+            order = gradient_order(self.victim, grid_map, path)
+            cells = take_cells(grid_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
         else:
             cells = choose_cells(
-                clean_map, path, self.n_obstacles, self.strategy,
+                grid_map, path, self.n_obstacles, self.strategy,
                 rng=self._rng, params=self.params, keep_solvable=self.keep_solvable,
             )
-        obs = base.add_obstacles(cells)
-        info = {**info, **base.episode_info()}
-        info["attack"] = {
+        record = {
             "cells": [(int(r), int(c)) for r, c in cells],
             "strategy": self.strategy,
+            "n_obstacles": self.n_obstacles,
             "clean_path": [(int(r), int(c)) for r, c in path],
             "clean_path_length": len(path) - 1,
         }
-        return obs, info
+        return grid_map.with_obstacles(record["cells"]), record
+
+
+__all__ = ["ObstacleAttackWrapper", "Victim", "VictimReference", "resolve_victim", "victim_path"]

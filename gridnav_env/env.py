@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Iterable, Sequence
 
 import gymnasium as gym
@@ -12,7 +13,7 @@ from .datasets import MapDataset
 from .generation import sample_problem, settings_for
 from .grid import NUM_ACTIONS, GridMap, move_one
 from .planning import default_budgets, distances_to_goal, steps_of_cost
-from .rendering import render_ansi, render_rgb
+from .rendering import default_cell_size, render_ansi, render_rgb
 
 
 class GridNavEnv(gym.Env[np.ndarray, np.int64]):
@@ -50,8 +51,14 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
 
     ## Episode End
     Terminated when the agent reaches the goal. Truncated after the step
-    budget: ``max_steps`` if given, otherwise 2 x the number of states of the
-    map's optimal trajectory (the VIN authors' evaluation budget).
+    budget: ``max_steps`` if given (it replaces the per-map budget, so it can
+    lengthen episodes as well as shorten them), otherwise 2 x the number of
+    states of the map's optimal trajectory (the VIN authors' evaluation
+    budget). ``gym.make(id, max_episode_steps=N)`` adds Gymnasium's
+    ``TimeLimit``, which can only shorten episodes: Gymnasium applies it
+    outside the env and tells the env nothing, so the per-map budget still
+    ends an episode first where it is shorter. The vector env treats
+    ``max_episode_steps`` the same way (a cap), in every mode.
 
     ## Information
     ``reset`` and ``step`` return ``info`` with ``optimal_path_length`` (moves
@@ -59,6 +66,10 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     sqrt(2) per diagonal), ``distance_to_goal`` (from the agent's cell),
     ``max_steps`` (this episode's budget), ``map_index`` (index in the dataset,
     or -1), ``blocked`` (step only) and ``is_success`` (agent at the goal).
+    In an attacked episode (``reset(options={"attack": ...})``, which
+    :class:`attacks.ObstacleAttackWrapper` uses) every ``info`` also holds
+    ``attack``, the attack's record, so every wrapper above the env (SB3's
+    ``Monitor`` included) sees it.
 
     ## Arguments
     ``gym.make("GridNav-28x28-v0", maps=None, max_steps=None, ...)``:
@@ -69,17 +80,24 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     * ``max_steps``: a fixed step budget, or ``None`` for the per-map one.
     * ``goal_reward``, ``step_penalty``, ``blocked_penalty``,
       ``shaping_scale``, ``shaping_gamma``: the reward, as above.
-    * ``render_mode``: ``"rgb_array"`` (numpy, ``cell_pixels`` per cell) or
-      ``"ansi"``.
+    * ``render_mode``: ``"human"`` (a matplotlib window, drawn on every
+      ``reset`` and ``step``), ``"rgb_array"`` (a numpy frame, ``cell_size``
+      pixels per cell) or ``"ansi"`` (text).
+    * ``cell_size``: pixels per cell of the frames; by default about 448 pixels
+      a side (56 at 8x8, 28 at 16x16, 16 at 28x28).
 
     ``reset(options=...)`` accepts ``{"map": GridMap}`` or
-    ``{"map_index": int}`` (with ``maps``).
+    ``{"map_index": int}`` (with ``maps``), and ``{"attack": f}``: ``f(grid_map)``
+    returns ``(attacked_map, record)`` with the same start and goal; the episode
+    is played on ``attacked_map`` (its budget is that of the attacked map, or of
+    the clean one where the attack cut the goal off) and ``record`` is
+    ``info["attack"]``.
 
     ## Version History
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array", "ansi"], "render_fps": 8}
+    metadata = {"render_modes": ["human", "rgb_array", "ansi"], "render_fps": 8}
 
     def __init__(
         self,
@@ -92,7 +110,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         shaping_scale: float = 0.0,
         shaping_gamma: float = 0.99,
         render_mode: str | None = None,
-        cell_pixels: int = 8,
+        cell_size: int | None = None,
     ) -> None:
         self.settings = settings_for(size)
         self.size = int(size)
@@ -115,8 +133,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             raise ValueError(f"shaping_gamma must lie in [0, 1], got {shaping_gamma!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if isinstance(cell_pixels, bool) or not isinstance(cell_pixels, int) or cell_pixels < 1:
-            raise ValueError(f"cell_pixels must be a positive int, got {cell_pixels!r}")
+        if cell_size is not None and (isinstance(cell_size, bool) or not isinstance(cell_size, (int, np.integer))
+                                      or cell_size < 1):
+            raise ValueError(f"cell_size must be a positive int (pixels per cell) or None, got {cell_size!r}")
         self.maps = maps
         self.max_steps = None if max_steps is None else int(max_steps)
         self.goal_reward = float(goal_reward)
@@ -125,7 +144,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         self.shaping_scale = float(shaping_scale)
         self.shaping_gamma = float(shaping_gamma)
         self.render_mode = render_mode
-        self.cell_pixels = cell_pixels
+        self.cell_size = default_cell_size(self.size) if cell_size is None else int(cell_size)
+        self._viewer = None  # a gridnav_env.plotting.MapViewer once render_mode="human" first draws
+        self._attack_record: dict[str, Any] | None = None
 
         self.observation_space = spaces.Box(0, 1, (3, self.size, self.size), np.uint8)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
@@ -143,9 +164,12 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
-        unknown = set(options) - {"map", "map_index"}
+        unknown = set(options) - {"map", "map_index", "attack"}
         if unknown:
-            raise ValueError(f"options accepts 'map' and 'map_index', got unknown keys {sorted(unknown)}")
+            raise ValueError(f"options accepts 'map', 'map_index' and 'attack', got unknown keys {sorted(unknown)}")
+        attack = options.get("attack")
+        if attack is not None and not callable(attack):
+            raise TypeError(f"options['attack'] must be a callable (GridMap -> (GridMap, dict)), got {attack!r}")
         if "map" in options and "map_index" in options:
             raise ValueError("options may hold 'map' or 'map_index', not both")
         if "map" in options:
@@ -172,13 +196,41 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             obstacles, start, goal = sample_problem(self.np_random, self.settings)
             grid_map = GridMap(obstacles, start, goal)
             index = -1
-        self._set_map(grid_map)
+        self._attack_record = None
+        if attack is None:
+            self._set_map(grid_map)
+        else:
+            self._set_attacked_map(grid_map, *self._apply_attack(attack, grid_map))
         self.map_index = index
         self.agent = grid_map.start
         self.steps = 0
         self._obs[2].fill(0)
         self._obs[2][self.agent] = 1
+        if self.render_mode == "human":
+            self.render()
         return self._obs.copy(), self.episode_info()
+
+    def _apply_attack(self, attack, grid_map: GridMap) -> tuple[GridMap, dict[str, Any]]:
+        attacked = attack(grid_map)
+        if not (isinstance(attacked, tuple) and len(attacked) == 2 and isinstance(attacked[0], GridMap)
+                and isinstance(attacked[1], dict)):
+            raise TypeError(f"options['attack'] must return (GridMap, dict), got {type(attacked).__name__}")
+        new_map, record = attacked
+        if (new_map.shape, new_map.start, new_map.goal) != (grid_map.shape, grid_map.start, grid_map.goal):
+            raise ValueError("options['attack'] must keep the map's size, start and goal")
+        return new_map, record
+
+    def _set_attacked_map(self, clean: GridMap, attacked: GridMap, record: dict[str, Any]) -> None:
+        self._set_map(attacked)
+        if self._optimal_steps < 0 and self.step_limit is None:
+            # The attack cut the goal off: the clean map's budget, as the batched attack evaluation uses.
+            self._budget = int(default_budgets(steps_of_cost(distances_to_goal(clean.obstacles, clean.goal)[clean.start])))
+        self._attack_record = record
+
+    @property
+    def step_limit(self) -> int | None:
+        """The fixed episode budget ``max_steps``; None for the per-map budget."""
+        return self.max_steps
 
     def _set_map(self, grid_map: GridMap) -> None:
         self.grid_map = grid_map
@@ -189,13 +241,13 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         self._optimal_cost = float(self._dist[grid_map.start])
         self._optimal_steps = int(steps_of_cost(self._optimal_cost))  # -1 once add_obstacles cut the goal off
         if self._optimal_steps >= 0:
-            self._budget = self.max_steps or int(default_budgets(self._optimal_steps))
+            self._budget = self.step_limit or int(default_budgets(self._optimal_steps))
         self._blocked = self._obs[0].astype(bool)
 
     def step(self, action):
         if self.grid_map is None:
             raise RuntimeError("call reset() before step()")
-        if not self.action_space.contains(action):
+        if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
             raise ValueError(f"action must be an int in 0..{NUM_ACTIONS - 1}, got {action!r}")
         r, c = self.agent
         self.agent, blocked = move_one(self._blocked, self.agent, int(action))
@@ -214,6 +266,8 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         truncated = not terminated and self.steps >= self._budget
         info = self.episode_info()
         info["blocked"] = bool(blocked)
+        if self.render_mode == "human":
+            self.render()
         return self._obs.copy(), float(reward), terminated, truncated, info
 
     def episode_info(self) -> dict[str, Any]:
@@ -225,6 +279,8 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             "max_steps": self._budget,
             "map_index": self.map_index,
             "is_success": self.agent == self.grid_map.goal,
+            # A copy each time: users keep what they are given (Gymnasium's checker asks for it too).
+            **({} if self._attack_record is None else {"attack": copy.deepcopy(self._attack_record)}),
         }
 
     # -- attacks --------------------------------------------------------------
@@ -254,10 +310,24 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     # -- rendering ------------------------------------------------------------
     def render(self):
         if self.render_mode is None:
-            gym.logger.warn("render() was called with render_mode=None; pass render_mode='rgb_array' or 'ansi'")
+            gym.logger.warn("render() was called with render_mode=None; pass render_mode='human', 'rgb_array' or 'ansi'")
             return None
         if self.grid_map is None:
             raise RuntimeError("call reset() before render()")
         if self.render_mode == "ansi":
             return render_ansi(self.grid_map, self.agent)
-        return render_rgb(self.grid_map, self.agent, self.cell_pixels)
+        frame = render_rgb(self.grid_map, self.agent, self.cell_size)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            from .plotting import MapViewer  # deferred: matplotlib loads only for a human window
+
+            self._viewer = MapViewer(self.metadata["render_fps"], title=f"GridNav {self.size}x{self.size}")
+        self._viewer.show(frame)
+        return None
+
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+        super().close()

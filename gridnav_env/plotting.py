@@ -1,13 +1,17 @@
-"""Matplotlib pictures of maps: obstacles, start and goal, paths, marked and added cells.
+"""Matplotlib pictures of maps: obstacles, start and goal, paths, marked and added cells; the ``human`` window.
 
-Drawn with matplotlib's object-oriented API only, so nothing here selects a
-backend or touches pyplot's global state.
+:func:`plot_map` draws with matplotlib's object-oriented API only, so it
+selects no backend and leaves pyplot's global state alone. :class:`MapViewer`
+is the window of ``render_mode="human"`` (pyplot, whatever backend matplotlib
+chose: a window on a desktop, nothing visible under ``Agg``).
 """
 
 from __future__ import annotations
 
 from typing import Sequence
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -70,4 +74,37 @@ def plot_map(
     return ax
 
 
-__all__ = ["plot_map"]
+class MapViewer:
+    """A pyplot window showing ``rgb_array`` frames, for ``render_mode="human"`` (no pygame needed).
+
+    Args:
+        fps: frames per second to pace the window at (on interactive backends).
+        title: the window's title.
+    """
+
+    def __init__(self, fps: float, title: str = "GridNav") -> None:
+        self.fps = float(fps)
+        self.figure = plt.figure(title)
+        self.axis = self.figure.add_axes((0, 0, 1, 1))
+        self.axis.set_axis_off()
+        self.image = None
+
+    def show(self, frame: np.ndarray) -> None:
+        """Draw ``frame`` (uint8 ``(H, W, 3)``) and let the window's event loop run for one frame's time."""
+        if self.image is None or self.image.get_array().shape != frame.shape:
+            self.axis.clear()
+            self.axis.set_axis_off()
+            self.image = self.axis.imshow(frame, interpolation="nearest")
+        else:
+            self.image.set_data(frame)
+        self.figure.canvas.draw_idle()
+        if matplotlib.get_backend().lower() in ("agg", "pdf", "ps", "svg", "cairo", "template"):
+            self.figure.canvas.flush_events()  # non-interactive: nothing to wait for
+        else:
+            plt.pause(1.0 / self.fps)
+
+    def close(self) -> None:
+        plt.close(self.figure)
+
+
+__all__ = ["MapViewer", "plot_map"]

@@ -19,37 +19,46 @@ AGENT = np.array([220, 50, 40], dtype=np.uint8)
 GRID_LINE = np.array([210, 210, 210], dtype=np.uint8)
 
 
-def map_frame(grid_map: GridMap, cell_pixels: int = 8) -> np.ndarray:
+#: Default frame side in pixels: ``cell_size`` is chosen so that a frame is about this wide.
+DEFAULT_FRAME_PIXELS = 448
+
+
+def default_cell_size(size: int) -> int:
+    """Pixels per cell of a ``size x size`` map's default frame: 56 at 8x8, 28 at 16x16, 16 at 28x28."""
+    return max(4, DEFAULT_FRAME_PIXELS // int(size))
+
+
+def map_frame(grid_map: GridMap, cell_size: int = 8) -> np.ndarray:
     """The frame of a map without the agent: uint8 ``(H * px, W * px, 3)``."""
     h, w = grid_map.shape
     cells = np.where(grid_map.obstacles[..., None], OBSTACLE, FREE)
     cells[grid_map.goal] = GOAL
-    frame = np.repeat(np.repeat(cells, cell_pixels, axis=0), cell_pixels, axis=1)
-    if cell_pixels >= 4:
-        frame[::cell_pixels] = np.where(frame[::cell_pixels] == FREE, GRID_LINE, frame[::cell_pixels])
-        frame[:, ::cell_pixels] = np.where(frame[:, ::cell_pixels] == FREE, GRID_LINE, frame[:, ::cell_pixels])
+    frame = np.repeat(np.repeat(cells, cell_size, axis=0), cell_size, axis=1)
+    if cell_size >= 4:
+        frame[::cell_size] = np.where(frame[::cell_size] == FREE, GRID_LINE, frame[::cell_size])
+        frame[:, ::cell_size] = np.where(frame[:, ::cell_size] == FREE, GRID_LINE, frame[:, ::cell_size])
     return frame
 
 
 _frame_cache: dict[tuple[int, int], tuple[GridMap, np.ndarray]] = {}
 
 
-def render_rgb(grid_map: GridMap, agent: Sequence[int], cell_pixels: int = 8) -> np.ndarray:
+def render_rgb(grid_map: GridMap, agent: Sequence[int], cell_size: int = 8) -> np.ndarray:
     """A frame with the agent drawn: uint8 ``(H * px, W * px, 3)``.
 
-    The map's frame is cached (one per ``cell_pixels``), so a frame of the
+    The map's frame is cached (one per ``cell_size``), so a frame of the
     same map costs one copy and one painted tile.
     """
-    key = (id(grid_map), cell_pixels)
+    key = (id(grid_map), cell_size)
     cached = _frame_cache.get(key)
     if cached is None or cached[0] is not grid_map:
         _frame_cache.clear()
-        cached = (grid_map, map_frame(grid_map, cell_pixels))
+        cached = (grid_map, map_frame(grid_map, cell_size))
         _frame_cache[key] = cached
     frame = cached[1].copy()
     r, c = int(agent[0]), int(agent[1])
-    m = max(cell_pixels // 6, 0)
-    frame[r * cell_pixels + m : (r + 1) * cell_pixels - m, c * cell_pixels + m : (c + 1) * cell_pixels - m] = AGENT
+    m = max(cell_size // 6, 0)
+    frame[r * cell_size + m : (r + 1) * cell_size - m, c * cell_size + m : (c + 1) * cell_size - m] = AGENT
     return frame
 
 

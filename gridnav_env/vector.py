@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -18,7 +18,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .datasets import MapDataset, generate_maps
+from .datasets import MapDataset, as_dataset, generate_maps
 from .env import GridNavEnv
 from .grid import ACTIONS, NUM_ACTIONS, GridMap
 from .planning import default_budgets, distances_to_goal_batch, steps_of_cost
@@ -183,7 +183,7 @@ class GridNavVectorEnv(VectorEnv):
     * ``num_envs``: number of sub-environments, at least 1.
     * ``size``, ``maps``, ``max_steps``, ``goal_reward``, ``step_penalty``,
       ``blocked_penalty``, ``shaping_scale``, ``shaping_gamma``,
-      ``render_mode``, ``cell_pixels``: as ``GridNavEnv`` (and checked by it).
+      ``render_mode``, ``cell_size``: as ``GridNavEnv`` (and checked by it).
     * ``pool_size``: maps in the generated pool (default 4,096); only without
       ``maps``.
     * ``pool_seed``: seed of the pool's generator (default 0); only without
@@ -217,7 +217,7 @@ class GridNavVectorEnv(VectorEnv):
     """
 
     metadata = {
-        "render_modes": GridNavEnv.metadata["render_modes"],
+        "render_modes": ["rgb_array", "ansi"],
         "render_fps": GridNavEnv.metadata["render_fps"],
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
@@ -234,18 +234,23 @@ class GridNavVectorEnv(VectorEnv):
         shaping_scale: float = 0.0,
         shaping_gamma: float = 0.99,
         render_mode: str | None = None,
-        cell_pixels: int = 8,
+        cell_size: int | None = None,
         pool_size: int | None = None,
         pool_seed: int = 0,
         copy: bool = True,
+        max_episode_steps: int | None = None,
     ) -> None:
         if not _is_int(num_envs) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        if max_episode_steps is not None and (not _is_int(max_episode_steps) or max_episode_steps < 1):
+            raise ValueError(f"max_episode_steps must be a positive int or None, got {max_episode_steps!r}")
+        if render_mode == "human":
+            raise ValueError("render_mode 'human' is not available for the vector env; use 'rgb_array' or 'ansi'")
         # The single env checks every argument it shares with us, with its own messages.
         template = GridNavEnv(
             size=size, maps=maps, max_steps=max_steps, goal_reward=goal_reward, step_penalty=step_penalty,
             blocked_penalty=blocked_penalty, shaping_scale=shaping_scale, shaping_gamma=shaping_gamma,
-            render_mode=render_mode, cell_pixels=cell_pixels,
+            render_mode=render_mode, cell_size=cell_size,
         )
         if maps is not None and pool_size is not None:
             raise ValueError("pool_size applies only without maps; got both")
@@ -267,8 +272,10 @@ class GridNavVectorEnv(VectorEnv):
         self.shaping_scale = template.shaping_scale
         self.shaping_gamma = template.shaping_gamma
         self.render_mode = template.render_mode
-        self.cell_pixels = template.cell_pixels
+        self.cell_size = template.cell_size
         self.copy = bool(copy)
+        #: gym.make_vec(id, max_episode_steps=N): a cap on every budget, as Gymnasium's TimeLimit is in sync mode.
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         if maps is None:
             self.pool_size, self.pool_seed = int(pool_size), int(pool_seed)
             self.maps, self.tables = _pool(self.size, self.pool_size, self.pool_seed)
@@ -287,9 +294,15 @@ class GridNavVectorEnv(VectorEnv):
         n, cells = self.num_envs, self.size * self.size
         self._cells = cells
         t = self.tables
-        self._map_budgets = (
-            np.full(len(self.maps), self.max_steps, dtype=np.int64) if self.max_steps else default_budgets(t.optimal_steps)
-        )
+        self._map_budgets = self._budgets_of(t.optimal_steps)
+        # What a step reads, as flat arrays: the maps' tables, and after the first explicit or attacked map also
+        # one slot per sub-env behind them (see _use_slots).
+        self._obstacle_lookup = t.obstacles.reshape(-1)
+        self._distance_lookup = t.distances.reshape(-1)
+        self._slots: dict[str, np.ndarray] | None = None
+        self._slot_maps: list[GridMap | None] = [None] * n
+        self._records: list[dict[str, Any] | None] = [None] * n
+        self.attack: Callable[[MapDataset], tuple[MapDataset, list[dict[str, Any]]]] | None = None
         self._move_offsets = (ACTIONS[:, 0] * self.size + ACTIONS[:, 1]).astype(np.int64)
         # Rows of the lookup are (reached goal, blocked); built with the single env's arithmetic.
         self._reward_table = np.array([
@@ -328,22 +341,95 @@ class GridNavVectorEnv(VectorEnv):
         self._next_draw[envs] += 1
         return picks
 
-    def _start_episodes(self, envs: np.ndarray, map_index: np.ndarray) -> None:
-        """Put sub-envs ``envs`` at the start of maps ``map_index``."""
-        t = self.tables
-        starts = t.starts[map_index]
-        self._map_index[envs] = map_index
-        self._map_offset[envs] = map_index * self._cells
+    def _use_slots(self) -> dict[str, np.ndarray]:
+        """Writable tables of the maps followed by one slot per sub-env, made on first use (one copy of the tables)."""
+        if self._slots is None:
+            t, n = self.tables, self.num_envs
+            self._slots = {
+                "obstacles": np.concatenate([t.obstacles, np.ones((n, self._cells), bool)]),
+                "planes": np.concatenate([t.planes, np.zeros((n, 2 * self._cells), np.uint8)]),
+                "distances": np.concatenate([t.distances, np.full((n, self._cells), np.inf)]),
+                "starts": np.concatenate([t.starts, np.zeros(n, np.int64)]),
+                "goals": np.concatenate([t.goals, np.zeros(n, np.int64)]),
+                "optimal_steps": np.concatenate([t.optimal_steps, np.zeros(n, np.int64)]),
+                "budgets": np.concatenate([self._map_budgets, np.zeros(n, np.int64)]),
+            }
+            self._obstacle_lookup = self._slots["obstacles"].reshape(-1)
+            self._distance_lookup = self._slots["distances"].reshape(-1)
+        return self._slots
+
+    def _budgets_of(self, optimal_steps: np.ndarray) -> np.ndarray:
+        """The env's own episode budgets (``info["max_steps"]``): ``max_steps``, else the per-map ones."""
+        if self.max_steps:
+            return np.full(len(optimal_steps), self.max_steps, dtype=np.int64)
+        return default_budgets(optimal_steps)
+
+    def _table(self, key: str) -> np.ndarray:
+        """One of the tables (``MapTables`` fields and ``"budgets"``), slots included once there are any."""
+        if self._slots is not None:
+            return self._slots[key]
+        return self._map_budgets if key == "budgets" else getattr(self.tables, key)
+
+    def _fill_slots(self, envs: np.ndarray, maps: MapDataset, fallback_steps: np.ndarray | None) -> np.ndarray:
+        """Write ``maps`` into the slots of sub-envs ``envs``; return the slots' table rows.
+
+        ``fallback_steps`` gives each map's budget basis where its goal is cut off (an attack's clean map);
+        None means such a map is refused.
+        """
+        tables = MapTables.from_dataset(maps, require_reachable=False)
+        steps = tables.optimal_steps
+        cut = steps < 0
+        if cut.any() and self.max_steps is None:
+            if fallback_steps is None:
+                i = int(np.argmax(cut))
+                raise ValueError(f"maps[{i}]: goal {tuple(maps.goals[i])} cannot be reached from start {tuple(maps.starts[i])}")
+            if self.shaping_scale:
+                raise ValueError("an attack cut a goal off, which shaping (a distance to the goal) cannot score")
+        slots = self._use_slots()
+        rows = len(self.maps) + envs
+        for key in ("obstacles", "planes", "distances", "starts", "goals", "optimal_steps"):
+            slots[key][rows] = getattr(tables, key)
+        basis = steps if fallback_steps is None else np.where(cut, fallback_steps, steps)
+        slots["budgets"][rows] = self._budgets_of(basis)
+        for i, env in enumerate(envs.tolist()):
+            self._slot_maps[env] = maps[i]
+        return rows
+
+    def _start_episodes(self, envs: np.ndarray, map_index: np.ndarray, maps: MapDataset | None = None) -> None:
+        """Put sub-envs ``envs`` at the start of maps ``map_index`` of ``self.maps``, or of explicit ``maps``.
+
+        With an ``attack`` set, every episode is played on the attacked map (in the sub-env's slot).
+        """
+        rows = map_index
+        explicit = maps is not None
+        if explicit:
+            rows = self._fill_slots(envs, maps, None)
+        for env in envs.tolist():
+            self._records[env] = None
+            if not explicit:
+                self._slot_maps[env] = None
+        if self.attack is not None:
+            clean = maps if explicit else self.maps[map_index]
+            attacked, records = self.attack(clean)
+            if len(records) != len(envs) or len(attacked) != len(envs):
+                raise ValueError(f"attack must return {len(envs)} maps and records, got {len(attacked)} and {len(records)}")
+            fallback = self._use_slots()["optimal_steps"][rows].copy() if explicit else self.tables.optimal_steps[rows]
+            rows = self._fill_slots(envs, attacked, fallback)
+            for env, record in zip(envs.tolist(), records):
+                self._records[env] = record
+        starts = self._table("starts")[rows]
+        self._map_index[envs] = -1 if explicit else map_index
+        self._map_offset[envs] = rows * self._cells
         self._pos[envs] = starts
-        self._goal[envs] = t.goals[map_index]
-        self._dist[envs] = t.distances[map_index, starts]
-        self._optimal[envs] = t.optimal_steps[map_index]
-        self._budget[envs] = self._map_budgets[map_index]
+        self._goal[envs] = self._table("goals")[rows]
+        self._dist[envs] = self._table("distances")[rows, starts]
+        self._optimal[envs] = self._table("optimal_steps")[rows]
+        self._budget[envs] = self._table("budgets")[rows]
         self._steps[envs] = 0
         self._autoreset[envs] = False
-        rows = self._obs.reshape(self.num_envs, 3 * self._cells)
-        rows[envs, : 2 * self._cells] = t.planes[map_index]
-        rows[envs, 2 * self._cells :] = 0
+        obs_rows = self._obs.reshape(self.num_envs, 3 * self._cells)
+        obs_rows[envs, : 2 * self._cells] = self._table("planes")[rows]
+        obs_rows[envs, 2 * self._cells :] = 0
         self._obs.reshape(-1)[self._agent_offsets[envs] + starts] = 1
 
     # -- Gymnasium API ------------------------------------------------------
@@ -358,9 +444,11 @@ class GridNavVectorEnv(VectorEnv):
             if len(seeds) != n or not all(s is None or _is_int(s) for s in seeds):
                 raise ValueError(f"seed must be None, an int or a list of {n} ints or None, got {seed!r}")
         options = dict(options or {})
-        unknown = set(options) - {"reset_mask", "map_index"}
+        unknown = set(options) - {"reset_mask", "map_index", "map"}
         if unknown:
-            raise ValueError(f"options accepts 'reset_mask' and 'map_index', got unknown keys {sorted(unknown)}")
+            raise ValueError(f"options accepts 'reset_mask', 'map_index' and 'map', got unknown keys {sorted(unknown)}")
+        if "map" in options and "map_index" in options:
+            raise ValueError("options may hold 'map' or 'map_index', not both")
         mask = options.get("reset_mask")
         if mask is None:
             envs = np.arange(n)
@@ -382,6 +470,9 @@ class GridNavVectorEnv(VectorEnv):
                 raise ValueError(
                     f"options['map_index'] must be an int or ({n},) ints in [0, {m}), got {options['map_index']!r}"
                 )
+        explicit = None
+        if "map" in options:
+            explicit = self._explicit_maps(options["map"], n)[envs]
         # Everything is checked: from here on the call changes the env.
         if _is_int(seed):
             super().reset(seed=int(seed))
@@ -389,11 +480,28 @@ class GridNavVectorEnv(VectorEnv):
             if seeds[i] is not None:
                 self._rngs[i] = seeding.np_random(seeds[i])[0]
                 self._next_draw[i] = _DRAW_AHEAD  # forget the indices drawn ahead with the old generator
-        map_index = self._draw_maps(envs) if index is None else index[envs].astype(np.int64)
-        self._start_episodes(envs, map_index)
+        if explicit is not None:
+            self._start_episodes(envs, np.full(len(envs), -1), explicit)
+        else:
+            map_index = self._draw_maps(envs) if index is None else index[envs].astype(np.int64)
+            self._start_episodes(envs, map_index)
         self._needs_reset = False
         obs = self._obs.copy() if self.copy else self._obs
         return obs, self._info(np.zeros(n, dtype=bool), mask)
+
+    def _explicit_maps(self, value: object, n: int) -> MapDataset:
+        """``options["map"]``: one ``GridMap`` for every sub-env, or ``num_envs`` of them (a sequence or a ``MapDataset``)."""
+        if isinstance(value, GridMap):
+            value = [value] * n
+        try:
+            maps = as_dataset(value)
+        except TypeError as exc:
+            raise TypeError(f"options['map'] must be a GridMap, {n} GridMaps or a MapDataset of {n} maps: {exc}") from None
+        if len(maps) != n:
+            raise ValueError(f"options['map'] must hold one map per sub-env ({n}), got {len(maps)}")
+        if maps.size != self.size:
+            raise ValueError(f"options['map'] holds {maps.size}x{maps.size} maps but this env is {self.size}x{self.size}")
+        return maps
 
     def step(self, actions: np.ndarray):
         if self._needs_reset:
@@ -407,12 +515,12 @@ class GridNavVectorEnv(VectorEnv):
 
         pos = self._pos
         target = pos + self._move_offsets[actions]
-        blocked = self.tables.obstacles.reshape(-1)[self._map_offset + target]
+        blocked = self._obstacle_lookup[self._map_offset + target]
         new = np.where(blocked, pos, target)
         terminated = new == self._goal
         reward = self._reward_table[(terminated << 1) | blocked]
         if self.shaping_scale:
-            d_new = self.tables.distances.reshape(-1)[self._map_offset + new]
+            d_new = self._distance_lookup[self._map_offset + new]
             reward += self.shaping_scale * (self._dist - self.shaping_gamma * d_new)
             self._dist = d_new
         agent = self._agent_offsets
@@ -421,28 +529,57 @@ class GridNavVectorEnv(VectorEnv):
         flat_obs[agent + new] = 1
         self._pos = new
         self._steps += 1
-        truncated = (self._steps >= self._budget) & ~terminated
+        limit = self._budget if self.max_episode_steps is None else np.minimum(self._budget, self.max_episode_steps)
+        truncated = (self._steps >= limit) & ~terminated
 
         # Next-step autoreset: sub-envs whose episode ended last step start a new one instead.
+        moved = None
         if self._autoreset.any():
             envs = np.flatnonzero(self._autoreset)
             self._start_episodes(envs, self._draw_maps(envs))
             reward[envs] = 0.0
             terminated[envs] = False
             truncated[envs] = False
+            blocked[envs] = False
+            moved = ~self._autoreset  # a reset's info has no "blocked", as in SyncVectorEnv
         self._autoreset = terminated | truncated
         obs = self._obs.copy() if self.copy else self._obs
-        return obs, reward, terminated, truncated, self._info(terminated.copy())
+        return obs, reward, terminated, truncated, self._info(terminated.copy(), blocked=blocked, moved=moved)
 
-    def _info(self, success: np.ndarray, mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """The info dict; ``mask`` marks the sub-envs it describes (all of them if None)."""
+    def _info(
+        self, success: np.ndarray, mask: np.ndarray | None = None, blocked: np.ndarray | None = None,
+        moved: np.ndarray | None = None,
+    ) -> dict[str, np.ndarray]:
+        """The info dict, with the single env's keys as arrays; ``mask`` marks the sub-envs it describes."""
         present = np.ones(self.num_envs, dtype=bool) if mask is None else mask.copy()
-        return {
-            "is_success": success,
-            "_is_success": present,
+        flat_agent = self._map_offset + self._pos
+        values: dict[str, np.ndarray] = {
             "optimal_path_length": self._optimal.copy(),
-            "_optimal_path_length": present.copy(),
+            "optimal_path_cost": self._distance_lookup[self._map_offset + self._start_cells()],
+            "distance_to_goal": self._distance_lookup[flat_agent],
+            "max_steps": self._budget.copy(),
+            "map_index": self._map_index.copy(),
+            "is_success": success,
         }
+        if blocked is not None:
+            values["blocked"] = blocked
+        info: dict[str, np.ndarray] = {}
+        for key, value in values.items():
+            info[key] = value
+            info[f"_{key}"] = present.copy()
+        if moved is not None:
+            info["_blocked"] = moved
+        attacked = np.array([r is not None for r in self._records])
+        if attacked.any():
+            records = np.empty(self.num_envs, dtype=object)
+            records[:] = self._records
+            info["attack"] = records
+            info["_attack"] = present & attacked
+        return info
+
+    def _start_cells(self) -> np.ndarray:
+        """The flat start cell of each sub-env's current map."""
+        return self._table("starts")[self._map_offset // self._cells]
 
     # -- inspection and rendering ----------------------------------------------
     @property
@@ -462,12 +599,12 @@ class GridNavVectorEnv(VectorEnv):
         if self._needs_reset:
             raise RuntimeError("call reset() before render()")
         frames = []
-        for index, agent in zip(self._map_index.tolist(), self.agent_cells.tolist()):
-            grid_map: GridMap = self.maps[index]
+        for env, (index, agent) in enumerate(zip(self._map_index.tolist(), self.agent_cells.tolist())):
+            grid_map: GridMap = self._slot_maps[env] if self._slot_maps[env] is not None else self.maps[index]
             if self.render_mode == "ansi":
                 frames.append(render_ansi(grid_map, agent))
             else:
-                frames.append(render_rgb(grid_map, agent, self.cell_pixels))
+                frames.append(render_rgb(grid_map, agent, self.cell_size))
         return tuple(frames)
 
     def __repr__(self) -> str:

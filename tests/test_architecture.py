@@ -66,11 +66,22 @@ def test_imports_go_one_way(name):
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_imports_stand_at_the_top_of_the_module(name):
-    tree = ast.parse(MODULES[name].read_text())
+    """Except where a comment ``# deferred: why`` says why (a heavy import only one rarely used path needs)."""
+    source = MODULES[name].read_text()
+    lines = source.splitlines()
+    tree = ast.parse(source)
     top_level = {id(node) for node in tree.body}
     inner = [node.lineno for node in ast.walk(tree)
-             if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in top_level]
+             if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in top_level
+             and "# deferred: " not in lines[node.lineno - 1]]
     assert inner == [], f"{name}: imports inside functions or blocks at lines {inner}"
+
+
+def test_the_one_deferred_import_is_the_human_window():
+    deferred = [(name, line.strip()) for name, path in MODULES.items()
+                for line in path.read_text().splitlines() if "# deferred: " in line]
+    assert [(name, line.split("#")[0].strip()) for name, line in deferred] == [
+        ("gridnav_env.env", "from .plotting import MapViewer")]
 
 
 def test_no_import_cycles():

@@ -411,22 +411,48 @@ def test_add_obstacles_before_reset():
 # -- rendering -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("size", [8, 28])
-def test_render_rgb_array(size):
+@pytest.mark.parametrize("size, cell", [(8, 56), (16, 28), (28, 16)])
+def test_render_rgb_array(size, cell):
     env = gym.make(f"GridNav-{size}x{size}-v0", render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
-    assert frame.shape == (size * 8, size * 8, 3) and frame.dtype == np.uint8
+    assert frame.shape == (size * cell, size * cell, 3) and frame.dtype == np.uint8  # about 448 px a side
     r, c = env.unwrapped.agent
-    np.testing.assert_array_equal(frame[r * 8 + 4, c * 8 + 4], AGENT)
+    np.testing.assert_array_equal(frame[r * cell + cell // 2, c * cell + cell // 2], AGENT)
     env.step(env.action_space.sample())
-    assert env.render().shape == (size * 8, size * 8, 3)
+    assert env.render().shape == (size * cell, size * cell, 3)
 
 
-def test_render_cell_pixels():
-    env = make(8, render_mode="rgb_array", cell_pixels=3)
+def test_render_cell_size():
+    env = make(8, render_mode="rgb_array", cell_size=3)
     env.reset(seed=0)
     assert env.render().shape == (24, 24, 3)
+
+
+def test_render_human_draws_a_matplotlib_window_without_pygame():
+    env = gym.make("GridNav-8x8-v0", render_mode="human")
+    assert env.reset(seed=0)[0].shape == (3, 8, 8)  # reset and step draw the window themselves
+    env.step(0)
+    viewer = env.unwrapped._viewer
+    assert viewer is not None and viewer.image.get_array().shape == (8 * 56, 8 * 56, 3)
+    assert env.render() is None
+    env.close()
+    assert env.unwrapped._viewer is None
+
+
+def test_record_video_writes_a_file(tmp_path):
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+
+    env = RecordVideo(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), str(tmp_path), episode_trigger=lambda e: True,
+                      disable_logger=True)
+    env.reset(seed=0)
+    for _ in range(5):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            break
+    env.close()
+    assert list(tmp_path.glob("*.mp4"))
 
 
 def test_render_ansi():
@@ -454,14 +480,14 @@ def test_render_none_warns():
     "kwargs",
     [
         {"size": 10},
-        {"size": 8, "render_mode": "human"},
+        {"size": 8, "render_mode": "rgb"},
         {"size": 8, "max_steps": 0},
         {"size": 8, "max_steps": -3},
         {"size": 8, "max_steps": True},
         {"size": 8, "shaping_scale": -1.0},
         {"size": 8, "shaping_gamma": 1.5},
         {"size": 8, "goal_reward": float("nan")},
-        {"size": 8, "cell_pixels": 0},
+        {"size": 8, "cell_size": 0},
         {"size": 8, "maps": generate_maps(2, size=16)},
     ],
     ids=lambda k: ",".join(f"{a}={b!r}"[:20] for a, b in k.items()),

@@ -235,7 +235,7 @@ def test_render(maps8):
     envs.reset(seed=0)
     frames = envs.render()
     assert len(frames) == 2 and all(f.count("A") == 1 for f in frames)
-    rgb = GridNavVectorEnv(2, size=8, maps=maps8, render_mode="rgb_array", cell_pixels=4)
+    rgb = GridNavVectorEnv(2, size=8, maps=maps8, render_mode="rgb_array", cell_size=4)
     rgb.reset(seed=0)
     assert [f.shape for f in rgb.render()] == [(32, 32, 3)] * 2
 

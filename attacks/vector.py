@@ -1,0 +1,141 @@
+"""``VectorObstacleAttack``: the obstacle attack for the native vector env, batched across sub-envs.
+
+It sets :attr:`gridnav_env.vector.GridNavVectorEnv.attack`: whenever sub-envs
+start episodes (on ``reset`` and on autoreset inside ``step``), the vector env
+hands the clean maps of all of them to the attack in one call; the victim's
+clean paths come from one batched rollout (one VI pass per map for a VIN, one
+batched ``predict`` per time step for an SB3 model), the strategy chooses the
+cells of every map, and the episodes are played on the attacked maps. Wrap it
+in :class:`agents.vec_env.GridNavSB3VecEnv` to train or evaluate SB3 models
+under attack at vector speed.
+
+>>> import gymnasium as gym
+>>> import gridnav_env
+>>> envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v0", num_envs=4, pool_size=64), n_obstacles=2)
+>>> obs, info = envs.reset(seed=0)
+>>> [len(record["cells"]) for record in info["attack"]]
+[2, 2, 2, 2]
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import VectorEnv
+
+from agents.policy import VINPolicy
+from gridnav_env.datasets import MapDataset
+from gridnav_env.planning import default_budgets
+from gridnav_env.rollouts import optimal_rollouts, optimal_steps
+from gridnav_env.vector import GridNavVectorEnv
+
+from .gradient import path_gradients, rank_by_gradient
+from .scoring import candidate_masks
+from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
+from .wrapper import Victim, resolve_victim
+
+
+class VectorObstacleAttack(gym.vector.VectorWrapper):
+    """On every episode start of every sub-env, add the obstacles an attack strategy picks against the victim.
+
+    The same attack as :class:`~attacks.ObstacleAttackWrapper` (same arguments,
+    same ``info["attack"]`` records, one per sub-env, in the info of every
+    ``reset`` and ``step``, masked by ``info["_attack"]``), for a
+    :class:`~gridnav_env.vector.GridNavVectorEnv` (``gym.make_vec(id,
+    num_envs)``'s default mode). The records are shared between calls: copy
+    one before changing it.
+
+    Args:
+        env: a ``GridNavVectorEnv``, possibly wrapped.
+        victim, n_obstacles, strategy, top_k, keep_solvable, **scorer_params:
+            as :class:`~attacks.ObstacleAttackWrapper`.
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        victim: Victim = None,
+        n_obstacles: int = 1,
+        strategy: str = "paper",
+        top_k: int = 5,
+        keep_solvable: bool = True,
+        **scorer_params: Any,
+    ) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        if not isinstance(base, GridNavVectorEnv):
+            raise TypeError(f"env must wrap a GridNavVectorEnv, got {type(base).__name__}")
+        if base.attack is not None:
+            raise ValueError("env is already attacked by another VectorObstacleAttack")
+        check_strategy(strategy)
+        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 1:
+            raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
+        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
+        if unknown:
+            raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
+        planner = resolve_victim(victim, base.size)
+        if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
+            raise ValueError(
+                f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
+                f"got {type(planner).__name__}"
+            )
+        self.victim = planner
+        self.n_obstacles = int(n_obstacles)
+        self.strategy = strategy
+        self.keep_solvable = bool(keep_solvable)
+        self.params = AttackParams(top_k=top_k, **scorer_params)
+        self._rng: np.random.Generator | None = None
+        base.attack = self._attack
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            first = seed if isinstance(seed, (int, np.integer)) else next((s for s in seed if s is not None), None)
+            if first is not None:
+                self._rng = np.random.default_rng([int(first), 0xA77AC, 1])
+        return self.env.reset(seed=seed, options=options)
+
+    def _clean_paths(self, maps: MapDataset) -> list[np.ndarray]:
+        limit = self.env.unwrapped.max_steps
+        if self.victim is None:
+            trajectory, steps, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
+        else:
+            budgets = limit if limit else default_budgets(optimal_steps(maps.obstacles, maps.starts, maps.goals))
+            trajectory, steps, _ = self.victim.plan_arrays(maps, budgets)
+        return [trajectory[i, : steps[i] + 1] for i in range(len(maps))]
+
+    def _attack(self, maps: MapDataset) -> tuple[MapDataset, list[dict[str, Any]]]:
+        """:attr:`GridNavVectorEnv.attack`: the attacked maps of all starting sub-envs and their records."""
+        if self._rng is None:
+            self._rng = np.random.default_rng(self.env.unwrapped.np_random.integers(2**63))
+        paths = self._clean_paths(maps)
+        if self.strategy == "gradient":
+            grads, _ = path_gradients(self.victim, maps.obstacles, maps.goals, paths)
+            orders, valid = rank_by_gradient(grads, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths))
+            cells = [take_cells(maps[i], paths[i], orders[i][valid[i]], self.n_obstacles, keep_solvable=self.keep_solvable)
+                     for i in range(len(maps))]
+        else:
+            cells = [choose_cells(maps[i], paths[i], self.n_obstacles, self.strategy, rng=self._rng,
+                                  params=self.params, keep_solvable=self.keep_solvable) for i in range(len(maps))]
+        chosen = np.stack(cells)
+        obstacles = maps.obstacles.copy()
+        obstacles[np.repeat(np.arange(len(maps)), self.n_obstacles), chosen[..., 0].ravel(), chosen[..., 1].ravel()] = True
+        records = [
+            {
+                "cells": [(int(r), int(c)) for r, c in chosen[i]],
+                "strategy": self.strategy,
+                "n_obstacles": self.n_obstacles,
+                "clean_path": [(int(r), int(c)) for r, c in paths[i]],
+                "clean_path_length": len(paths[i]) - 1,
+            }
+            for i in range(len(maps))
+        ]
+        return MapDataset(obstacles, maps.starts, maps.goals, validate=False), records
+
+    def close(self, **kwargs: Any) -> None:
+        self.env.unwrapped.attack = None
+        super().close(**kwargs)
+
+
+__all__ = ["VectorObstacleAttack"]
