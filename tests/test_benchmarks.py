@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import math
 
-from benchmarks import env_speed, vector_speed, vin_speed
+from benchmarks import attack_speed, env_speed, vector_speed, vin_speed
 from benchmarks.__main__ import combined_markdown, discover, run_benchmark
 
 
@@ -17,7 +17,7 @@ def _finite_positive(value: float) -> bool:
 
 
 def test_discover_lists_every_speed_module():
-    assert discover() == ["env_speed", "vector_speed", "vin_speed"]
+    assert discover() == ["attack_speed", "env_speed", "vector_speed", "vin_speed"]
 
 
 def test_env_speed_smoke(tmp_path):
@@ -56,3 +56,10 @@ def test_vin_speed_smoke_through_the_runner(tmp_path):
 def test_a_failing_benchmark_is_reported_not_raised():
     entry, table = run_benchmark("vin_speed", ["--size", "10"])
     assert table is None and "SystemExit" in entry["error"]
+
+
+def test_attack_speed_smoke(tmp_path):
+    results = attack_speed.main(["--size", "8", "--num-envs", "4", "--steps", "20", "--out", str(tmp_path / "a.json")])
+    assert set(results["rows"]) == {"wrapper", "vector"}
+    assert all(_finite_positive(row["env_steps_per_s"]) and row["episodes"] > 0 for row in results["rows"].values())
+    assert "vector attack / single-env wrapper" in attack_speed.markdown_table(results)
