@@ -32,7 +32,10 @@ import csv
 import importlib.util
 import io
 import json
+import re
 import time
+import zipfile
+from collections import deque
 from dataclasses import asdict, dataclass
 from importlib import resources
 from importlib.metadata import PackageNotFoundError, version
@@ -42,8 +45,10 @@ from typing import Any, Callable, Iterator
 import numpy as np
 import stable_baselines3
 import torch
+from gymnasium import spaces
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
@@ -56,6 +61,7 @@ from gridnav_env.rollouts import optimal_steps
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
 
 from .features import GridNavCNN
+from .training import available_threads
 from .vec_env import GridNavSB3VecEnv
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "dqn": DQN}
@@ -199,6 +205,8 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
     if isinstance(config, DQNConfig) and (isinstance(config.learning_starts, bool) or config.learning_starts < 0):
         raise ValueError(f"learning_starts must be a non-negative int, got {config.learning_starts!r}")
+    if isinstance(config.seed, bool) or not isinstance(config.seed, (int, np.integer)) or config.seed < 0:
+        raise ValueError(f"seed must be a non-negative int, got {config.seed!r}")
     if isinstance(config.pool_seed, bool) or not isinstance(config.pool_seed, (int, np.integer)) or config.pool_seed < 0:
         raise ValueError(f"pool_seed must be a non-negative int, got {config.pool_seed!r}")
     if not 0.0 < config.gamma <= 1.0:
@@ -230,14 +238,17 @@ def train_env_seed(seed: int) -> int:
 
 @contextlib.contextmanager
 def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with ``n`` torch threads (``None``: unchanged), then restore the previous number."""
+    """Run the block with ``n`` torch threads (``None``: unchanged), then restore the previous number.
+
+    ``n`` above the cores present is lowered to ``os.cpu_count()`` with a warning.
+    """
     if n is None:
         yield
         return
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"threads must be a positive int or None, got {n!r}")
     previous = torch.get_num_threads()
-    torch.set_num_threads(int(n))
+    torch.set_num_threads(available_threads(int(n)))
     try:
         yield
     finally:
@@ -474,31 +485,174 @@ def _check_kind(kind: str) -> None:
         raise ValueError(f"kind must be one of {sorted(ALGORITHMS)}, got {kind!r}")
 
 
+#: Fields of an SB3 zip that SB3 stores as cloudpickle blobs (``":serialized:"``) and that
+#: :func:`load_baseline_file` rebuilds itself from plain values, by algorithm. A zip with any
+#: other pickled field is refused: unpickling it could run code.
+SERIALIZED_FIELDS: dict[str, frozenset[str]] = {
+    kind: frozenset({
+        "policy_class", "policy_kwargs", "observation_space", "action_space", "lr_schedule", "_last_obs",
+        "_last_episode_starts", "_last_original_obs", "ep_info_buffer", "ep_success_buffer",
+    }) | extra
+    for kind, extra in (
+        ("ppo", frozenset({"rollout_buffer_class", "clip_range"})),
+        ("dqn", frozenset({"replay_buffer_class", "train_freq", "exploration_schedule"})),
+    )
+}
+
+#: The members of an SB3 zip; ``*.pth`` are read by ``torch.load(weights_only=True)``.
+_ZIP_MEMBERS = frozenset({"data", "pytorch_variables.pth", "policy.pth", "policy.optimizer.pth",
+                          "_stable_baselines3_version", "system_info.txt"})
+
+_POLICY_MODULES = {"ppo": "stable_baselines3.common.policies", "dqn": "stable_baselines3.dqn.policies"}
+_FEATURES_CLASS = f"<class '{GridNavCNN.__module__}.{GridNavCNN.__qualname__}'>"
+_CONSTANT_SCHEDULE = re.compile(r"ConstantSchedule\(val=([-+0-9.eE]+)\)")
+
+
+class UnsafeModelError(ValueError):
+    """An SB3 zip holds content that only unpickling could read (which can run code); it was not loaded."""
+
+
+def _int_list(value: object) -> list[int] | None:
+    if isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) and v > 0
+                                                 for v in value):
+        return value
+    return None
+
+
+def _rebuilt_objects(kind: str, data: dict, where: str) -> dict[str, Any]:
+    """SB3 ``custom_objects`` for every pickled field of ``data``, built from the file's plain values.
+
+    Raises:
+        UnsafeModelError: a pickled field this loader does not know.
+        ValueError: the plain values do not describe a GridNav model of ``kind``.
+    """
+    pickled = sorted(k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v)
+    unknown = [k for k in pickled if k not in SERIALIZED_FIELDS[kind]]
+    if unknown:
+        raise UnsafeModelError(
+            f"{where} holds pickled fields {unknown} that a {kind.upper()} model of gridnav does not have; "
+            "it was not loaded (unpickling a stranger's data can run code)"
+        )
+
+    def hints(key: str) -> dict:
+        value = data.get(key)
+        return value if isinstance(value, dict) else {}
+
+    obs = hints("observation_space")
+    shape = obs.get("_shape")
+    if (obs.get(":type:") != "<class 'gymnasium.spaces.box.Box'>" or obs.get("dtype") != "uint8"
+            or _int_list(shape) is None or len(shape) != 3 or shape[0] != 3 or shape[1] != shape[2]):
+        raise ValueError(f"{where} is not a GridNav model: observation space {obs.get(':type:')} of shape {shape}")
+    size = check_size(shape[1])
+    act = hints("action_space")
+    if act.get(":type:") != "<class 'gymnasium.spaces.discrete.Discrete'>" or str(act.get("n")) != "8" \
+            or str(act.get("start", "0")) != "0":
+        raise ValueError(f"{where} is not a GridNav model: its action space is not Discrete(8)")
+    policy = hints("policy_class")
+    if policy.get("__module__") != _POLICY_MODULES[kind]:
+        raise ValueError(f"{where} has a policy from {policy.get('__module__')!r}, not SB3's {kind.upper()} MlpPolicy")
+    kwargs_hints = {k: v for k, v in hints("policy_kwargs").items() if k not in (":type:", ":serialized:")}
+    extra = sorted(set(kwargs_hints) - {"features_extractor_class", "features_extractor_kwargs", "net_arch"})
+    features = kwargs_hints.get("features_extractor_kwargs")
+    features_dim = features.get("features_dim") if isinstance(features, dict) and len(features) == 1 else None
+    net_arch = kwargs_hints.get("net_arch")
+    if isinstance(net_arch, dict) and set(net_arch) == {"pi", "vf"} and kind == "ppo":
+        arch_ok = _int_list(net_arch["pi"]) is not None and _int_list(net_arch["vf"]) is not None
+    else:
+        arch_ok = _int_list(net_arch) is not None
+    if (extra or kwargs_hints.get("features_extractor_class") != _FEATURES_CLASS or not arch_ok
+            or _int_list([features_dim]) is None):
+        raise ValueError(
+            f"{where} has policy settings this loader cannot rebuild without unpickling "
+            f"(it rebuilds GridNavCNN features_dim and net_arch only): {kwargs_hints}"
+        )
+    window = data.get("_stats_window_size", 100)
+    window = window if isinstance(window, int) and not isinstance(window, bool) and window > 0 else 100
+    record = data.get("gridnav_metadata")
+    recorded = record.get("config", {}) if isinstance(record, dict) and isinstance(record.get("config"), dict) else {}
+    objects: dict[str, Any] = {
+        "policy_class": ALGORITHMS[kind].policy_aliases["MlpPolicy"],
+        "policy_kwargs": {"features_extractor_class": GridNavCNN,
+                          "features_extractor_kwargs": {"features_dim": features_dim}, "net_arch": net_arch},
+        "observation_space": spaces.Box(0, 1, (3, size, size), np.uint8),
+        "action_space": spaces.Discrete(8),
+        # Rebuilt by _setup_model from the plain learning_rate.
+        "lr_schedule": None,
+        # The state of an interrupted rollout: not needed to act, rebuilt by the next learn().
+        "_last_obs": None, "_last_episode_starts": None, "_last_original_obs": None,
+        "ep_info_buffer": deque(maxlen=window), "ep_success_buffer": deque(maxlen=window),
+    }
+    if not isinstance(data.get("learning_rate"), (int, float)) or isinstance(data.get("learning_rate"), bool):
+        raise ValueError(f"{where} has no plain learning_rate (a schedule is stored as a pickle, refused)")
+    if kind == "ppo":
+        objects["rollout_buffer_class"] = RolloutBuffer
+        match = _CONSTANT_SCHEDULE.fullmatch(str(hints("clip_range").get("value_schedule", "")))
+        clip = float(match.group(1)) if match else recorded.get("clip_range")
+        if not isinstance(clip, (int, float)) or not np.isfinite(clip) or clip <= 0:
+            raise ValueError(f"{where} has a clip_range this loader cannot read without unpickling")
+        objects["clip_range"] = float(clip)  # _setup_model wraps it in a FloatSchedule
+    else:
+        objects["replay_buffer_class"] = ReplayBuffer
+        # SB3 keeps train_freq only as a pickle: use the recorded setting, else DQNConfig's (the shipped
+        # model's, 2 steps). It matters only to further training; _setup_model turns it into a TrainFreq.
+        freq = recorded.get("train_freq")
+        valid = isinstance(freq, int) and not isinstance(freq, bool) and freq > 0
+        objects["train_freq"] = (freq if valid else DQNConfig.train_freq, "step")
+        objects["exploration_schedule"] = None  # _setup_model rebuilds it from the plain exploration_* values
+    missing = [k for k in pickled if k not in objects]
+    if missing:  # every pickled field must be replaced, or SB3 would unpickle it
+        raise UnsafeModelError(f"{where} has pickled fields {missing} that this loader cannot rebuild; not loaded")
+    return objects
+
+
 def load_baseline_file(kind: str, path: str | Path, size: int | None = None, device: str = "cpu") -> BaseAlgorithm:
-    """Load an SB3 ``kind`` (``"ppo"`` or ``"dqn"``) model saved at ``path``.
+    """Load an SB3 ``kind`` (``"ppo"`` or ``"dqn"``) model saved at ``path``, without unpickling anything from it.
+
+    SB3's own ``load`` unpickles the zip's ``":serialized:"`` fields, which can run
+    code from the file. Here every such field is replaced (SB3's ``custom_objects``)
+    by an object rebuilt from the file's plain JSON values (the observation shape,
+    ``features_dim``, ``net_arch``, learning rate, ...), and the weights are read by
+    SB3 with ``torch.load(weights_only=True)``, which refuses pickled code. A zip
+    with a pickled field that a gridnav PPO/DQN does not have, or an unknown member,
+    is refused. The file is therefore data: safe to load from a stranger.
 
     Raises:
         FileNotFoundError: ``path`` does not exist.
+        UnsafeModelError: the zip holds content that only unpickling could read (a ``ValueError``).
         ValueError: unknown kind, unreadable file, or a model for another map size.
     """
     _check_kind(kind)
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{str(path)!r} is a directory, not a {kind.upper()} model file")
     if not path.is_file():
         raise FileNotFoundError(f"no {kind.upper()} model at {str(path)!r}")
+    where = repr(str(path))
     try:
-        model = ALGORITHMS[kind].load(path, device=device)
-    except Exception as exc:
-        raise ValueError(f"{str(path)!r} is not a readable {kind.upper()} model: {exc}") from None
-    shape = tuple(getattr(model.observation_space, "shape", ()))
-    if len(shape) != 3 or shape[0] != 3:
-        raise ValueError(f"{str(path)!r} is not a GridNav model: observation shape {shape}")
+        with zipfile.ZipFile(path) as archive:
+            members = set(archive.namelist())
+            data = json.loads(archive.read("data").decode()) if "data" in members else None
+    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, ValueError, EOFError) as exc:
+        raise ValueError(f"{where} is not a readable {kind.upper()} model (an SB3 zip): {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{where} is not a readable {kind.upper()} model: no JSON 'data' record")
+    unknown_members = sorted(members - _ZIP_MEMBERS)
+    if unknown_members:
+        raise UnsafeModelError(f"{where} holds members {unknown_members} that an SB3 {kind.upper()} zip does not have; "
+                               "it was not loaded")
+    objects = _rebuilt_objects(kind, data, where)
+    shape = objects["observation_space"].shape
     if size is not None and shape[1:] != (size, size):
-        raise ValueError(f"{str(path)!r} is a {kind.upper()} model for {shape[1]}x{shape[2]} maps, not size={size}")
+        raise ValueError(f"{where} is a {kind.upper()} model for {shape[1]}x{shape[2]} maps, not size={size}")
+    try:
+        model = ALGORITHMS[kind].load(path, device=device, custom_objects=objects)
+    except Exception as exc:  # torch's weights_only refusal, shapes that do not fit, damaged members
+        raise ValueError(f"{where} is not a readable {kind.upper()} model: {type(exc).__name__}: {exc}") from None
     meta = sidecar_paths(path)["metadata"]
-    if not hasattr(model, "gridnav_metadata") and meta.is_file():
+    if not isinstance(getattr(model, "gridnav_metadata", None), dict) and meta.is_file():
         try:
             model.gridnav_metadata = json.loads(meta.read_text())
-        except ValueError:
+        except (ValueError, OSError):
             pass
     return model
 
@@ -528,6 +682,6 @@ def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorit
 
 __all__ = [
     "ALGORITHMS", "DQNConfig", "HeldOutEvalCallback", "PPOConfig", "build_model", "evaluate_baseline",
-    "load_baseline", "load_baseline_file", "make_training_env", "save_model", "shipped_path", "torch_threads",
-    "train_dqn", "train_env_seed", "train_ppo", "validate_config",
+    "SERIALIZED_FIELDS", "UnsafeModelError", "load_baseline", "load_baseline_file", "make_training_env", "save_model",
+    "shipped_path", "torch_threads", "train_dqn", "train_env_seed", "train_ppo", "validate_config",
 ]

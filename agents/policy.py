@@ -14,19 +14,26 @@ import numpy as np
 import torch
 
 from gridnav_env.datasets import MapDataset, as_dataset
-from gridnav_env.generation import check_size
+from gridnav_env.generation import SUPPORTED_SIZES, check_size
 from gridnav_env.grid import GridMap
 from gridnav_env.planners import budgets_for
 from gridnav_env.rollouts import Rollout, rollout_action_maps, to_rollouts
 from gridnav_env.storage import atomic_path
 
+from .vi_kernel import NUMBA_AVAILABLE, KernelWeights, greedy_action_maps, kernel_fits
 from .vin import VIN, vin_input
 
 CHECKPOINT_KIND = "gridnav.VINPolicy"
 CHECKPOINT_VERSION = 1
 
-#: Maps per VI pass in :meth:`VINPolicy.action_maps`; small batches stay in cache.
+#: The most value iterations a checkpoint may ask for (the paper uses at most 36; a VI pass costs k convolutions).
+MAX_K = 1_000
+
+#: Maps per VI pass in :meth:`VINPolicy.action_maps` on the torch path; small batches stay in cache.
 PLAN_CHUNK = 128
+
+#: Planning backends of :class:`VINPolicy` (see its ``backend`` argument).
+BACKENDS = ("auto", "torch", "numba")
 
 
 def _package_version() -> str:
@@ -34,6 +41,23 @@ def _package_version() -> str:
         return version("gridnav")
     except PackageNotFoundError:
         return "unknown"
+
+
+def _check_observations(obs: np.ndarray) -> None:
+    """GridNav observations ``(B, 3, H, W)``: 0/1 values, one goal and one agent cell each, neither on an obstacle."""
+    if not (np.issubdtype(obs.dtype, np.number) or obs.dtype == np.bool_):
+        raise TypeError(f"observation must be numeric (uint8 0/1), got dtype {obs.dtype}")
+    if not np.isin(obs, (0, 1)).all():
+        bad = obs[~np.isin(obs, (0, 1))]
+        raise ValueError(f"observation must hold only 0 and 1 (obstacle, goal, agent channels), got {bad.flat[0]!r}")
+    for channel, name in ((1, "goal"), (2, "agent")):
+        counts = obs[:, channel].reshape(len(obs), -1).sum(axis=1)
+        if (counts != 1).any():
+            i = int(np.argmax(counts != 1))
+            raise ValueError(f"observation {i} must have exactly one {name} cell, got {int(counts[i])}")
+        on_obstacle = (obs[:, channel] * obs[:, 0]).reshape(len(obs), -1).any(axis=1)
+        if on_obstacle.any():
+            raise ValueError(f"observation {int(np.argmax(on_obstacle))} has its {name} on an obstacle")
 
 
 class VINPolicy:
@@ -44,15 +68,55 @@ class VINPolicy:
         size: the map side length it was trained for.
         metadata: JSON-serialisable facts about training and measured metrics.
         device: ``"cpu"`` (default) or ``"cuda"``; CUDA must be present.
+        backend: how :meth:`action_maps` (and so :meth:`plan`, :meth:`plan_arrays`
+            and greedy :meth:`predict`) runs value iteration. ``"numba"``: the
+            fused compiled kernel of :mod:`agents.vi_kernel` (CPU only, needs
+            numba, the ``fast`` extra); ``"torch"``: the network's own forward
+            pass (any device); ``"auto"`` (default): numba where it can run
+            (numba importable, device CPU, the VIN's 10 q channels and 8
+            actions), else torch. Both give the same actions except where two
+            logits tie to within float rounding. Training and gradients always
+            use torch. Also settable as an attribute.
     """
 
-    def __init__(self, vin: VIN, size: int, metadata: dict | None = None, device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self, vin: VIN, size: int, metadata: dict | None = None, device: str | torch.device = "cpu",
+        backend: str = "auto",
+    ) -> None:
         self.device = torch.device(device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
             raise ValueError("device 'cuda' was asked for but CUDA is not available; use device='cpu'")
         self.vin = vin.to(self.device).eval()
         self.size = int(size)
         self.metadata = dict(metadata or {})
+        self.backend = backend
+
+    @property
+    def backend(self) -> str:
+        """The planning backend asked for: ``"auto"``, ``"torch"`` or ``"numba"`` (see the class docstring)."""
+        return self._backend
+
+    @backend.setter
+    def backend(self, value: str) -> None:
+        if value not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {value!r}")
+        if value == "numba":
+            if not NUMBA_AVAILABLE:
+                raise ValueError('backend "numba" needs numba: pip install "gridnav[fast]", or use backend="torch"')
+            if self.device.type != "cpu":
+                raise ValueError(f'backend "numba" runs on the CPU, but this policy is on {self.device}; '
+                                 'use backend="torch" (or "auto")')
+            if not kernel_fits(self.vin):
+                raise ValueError('backend "numba" is compiled for the VIN\'s 10 q channels and 8 actions; '
+                                 'use backend="torch" for this network')
+        self._backend = value
+
+    @property
+    def uses_numba(self) -> bool:
+        """Whether :meth:`action_maps` runs the numba kernel (``backend`` resolved for this device and network)."""
+        if self._backend == "auto":
+            return NUMBA_AVAILABLE and self.device.type == "cpu" and kernel_fits(self.vin)
+        return self._backend == "numba"
 
     # -- acting ---------------------------------------------------------------
     def _check_shape(self, h: int, w: int, what: str) -> None:
@@ -66,11 +130,18 @@ class VINPolicy:
         Args:
             obstacles: bool ``(B, H, W)``; goals: int ``(B, 2)``.
 
+        Runs the numba kernel or torch as :attr:`uses_numba` says; the kernel
+        runs on ``torch.get_num_threads()`` threads, so one setting governs both.
+
         Returns:
             int64 ``(B, H, W)``.
         """
         obstacles = np.asarray(obstacles)
         self._check_shape(*obstacles.shape[1:], "maps")
+        if self.uses_numba:
+            # Weights are read at every call: a policy wrapping a VIN in training plans with its current weights.
+            return greedy_action_maps(obstacles, np.asarray(goals, dtype=np.int64), KernelWeights.from_vin(self.vin),
+                                      threads=torch.get_num_threads())
         out = np.empty(obstacles.shape, dtype=np.int64)
         for lo in range(0, len(obstacles), PLAN_CHUNK):
             hi = lo + PLAN_CHUNK
@@ -137,18 +208,22 @@ class VINPolicy:
             raise ValueError(f"observation must be (3, H, W) or (B, 3, H, W), got shape {np.asarray(observation).shape}")
         self._check_shape(*obs.shape[2:], "observations")
         b = len(obs)
+        _check_observations(obs)
         goal_flat = obs[:, 1].reshape(b, -1).argmax(axis=1)
         agent_flat = obs[:, 2].reshape(b, -1).argmax(axis=1)
         goals = np.stack(np.divmod(goal_flat, self.size), axis=1)
         agents = np.stack(np.divmod(agent_flat, self.size), axis=1)
-        x = vin_input(torch.from_numpy(obs[:, 0] > 0).to(self.device), torch.from_numpy(goals).to(self.device))
-        idx = torch.arange(b, device=self.device)
-        logits = self.vin(x, idx, torch.from_numpy(agents[:, 0]).to(self.device), torch.from_numpy(agents[:, 1]).to(self.device))
+        obstacles = obs[:, 0] > 0
         if deterministic:
-            actions = logits.argmax(dim=1)
+            # The greedy action is plan()'s: the same folded VI pass over the map, read at the agent's cell.
+            actions = self.action_maps(obstacles, goals)[np.arange(b), agents[:, 0], agents[:, 1]]
         else:
-            actions = torch.distributions.Categorical(logits=logits).sample()
-        actions = actions.cpu().numpy().astype(np.int64)
+            x = vin_input(torch.from_numpy(obstacles).to(self.device), torch.from_numpy(goals).to(self.device))
+            idx = torch.arange(b, device=self.device)
+            rows, cols = (torch.from_numpy(agents[:, j]).to(self.device) for j in (0, 1))
+            logits = self.vin.logits_map(x, fold=True)[idx, :, rows, cols]
+            actions = torch.distributions.Categorical(logits=logits).sample().cpu().numpy()
+        actions = np.asarray(actions, dtype=np.int64)
         return (actions[0] if single else actions), None
 
     # -- files ----------------------------------------------------------------
@@ -180,6 +255,8 @@ class VINPolicy:
                 has another format version, or serves another map size.
         """
         where = repr(str(path)) if not isinstance(path, io.BytesIO) else "the buffer"
+        if not isinstance(path, io.BytesIO) and Path(path).is_dir():
+            raise ValueError(f"{where} is a directory, not a VINPolicy checkpoint file")
         if not isinstance(path, io.BytesIO) and not Path(path).is_file():
             raise FileNotFoundError(f"path {where} does not exist")
         try:
@@ -188,19 +265,33 @@ class VINPolicy:
             state = blob["state_dict"]
         except Exception as exc:
             raise ValueError(f"{where} is not a readable VINPolicy checkpoint: {exc}") from None
+        if not isinstance(meta, dict) or not isinstance(state, dict):
+            raise ValueError(f"{where} is not a VINPolicy checkpoint: its metadata or weights are not a mapping")
         if meta.get("kind") != CHECKPOINT_KIND:
             raise ValueError(f"{where} holds a {meta.get('kind')!r} checkpoint, not {CHECKPOINT_KIND!r}")
         if meta.get("format_version") != CHECKPOINT_VERSION:
             raise ValueError(
                 f"{where} has format_version {meta.get('format_version')!r}; this gridnav reads {CHECKPOINT_VERSION}"
             )
+        for key in ("size", "k"):
+            value = meta.get(key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{where} has metadata {key}={value!r}; a positive int is needed")
+        if meta["size"] not in SUPPORTED_SIZES:
+            raise ValueError(f"{where} is a VIN for {meta['size']}x{meta['size']} maps; gridnav has sizes "
+                             f"{', '.join(map(str, SUPPORTED_SIZES))}")
         if size is not None and meta["size"] != size:
             raise ValueError(f"{where} is a VIN for {meta['size']}x{meta['size']} maps, not size={size}")
+        if meta["k"] > MAX_K:
+            raise ValueError(f"{where} has k={meta['k']} value iterations; at most {MAX_K} are accepted")
         vin = VIN(int(meta["k"]))
         try:
             vin.load_state_dict(state)
         except Exception as exc:
             raise ValueError(f"{where} has weights that do not fit the VIN: {exc}") from None
+        bad = [name for name, w in state.items() if not torch.isfinite(w).all()]
+        if bad:
+            raise ValueError(f"{where} has non-finite (NaN or inf) weights in {bad}")
         return cls(vin, meta["size"], meta, device=device)
 
     @classmethod

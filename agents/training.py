@@ -10,9 +10,12 @@ its own validation maps, see :mod:`gridnav.protocol`).
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
+import os
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -23,7 +26,7 @@ from tqdm.auto import tqdm
 
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size, settings_for
-from gridnav_env.storage import atomic_path
+from gridnav_env.storage import atomic_path, check_output_file
 
 from .evaluation import evaluate_vin
 from .imitation import expert_trajectory_states
@@ -54,7 +57,10 @@ class VINTrainConfig:
     rmsprop_eps: float = 1e-6
     k: int | None = None
     seed: int = 0
-    threads: int = 2
+    #: torch CPU threads. The thread count changes the order of floating-point sums, so 1 and 2
+    #: threads give different weights; the shipped VINs were trained with 1, the default. A count
+    #: above the cores present is lowered to ``os.cpu_count()`` with a warning.
+    threads: int = 1
     device: str = "cpu"
     out: str = "vin.pt"
     log: str | None = None
@@ -62,13 +68,76 @@ class VINTrainConfig:
     resume: bool = False
 
     def validate(self) -> None:
+        """Check every value; ``ValueError``/``TypeError`` names the field, the value and what is allowed."""
         check_size(self.size)
         for name in ("starts_per_map", "epochs", "maps_per_batch", "threads"):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if not self.lr_stages or any(not (lr > 0 and math.isfinite(lr)) for lr in self.lr_stages):
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        if self.k is not None and (isinstance(self.k, bool) or not isinstance(self.k, int) or self.k < 1):
+            raise ValueError(f"k must be None or a positive int, got {self.k!r}")
+        if not self.lr_stages or any(not (_is_number(lr) and lr > 0) for lr in self.lr_stages):
             raise ValueError(f"lr_stages must be positive finite numbers, got {self.lr_stages!r}")
+        if not (_is_number(self.max_grad_norm) and self.max_grad_norm > 0):
+            raise ValueError(f"max_grad_norm must be a finite number > 0, got {self.max_grad_norm!r}")
+        if not (_is_number(self.ema_decay) and 0 <= self.ema_decay < 1):
+            raise ValueError(f"ema_decay must be a number in [0, 1) (0: off), got {self.ema_decay!r}")
+        if not (_is_number(self.rollback_fraction) and 0 <= self.rollback_fraction <= 1):
+            raise ValueError(f"rollback_fraction must be a number in [0, 1], got {self.rollback_fraction!r}")
+        if not (_is_number(self.rmsprop_eps) and self.rmsprop_eps > 0):
+            raise ValueError(f"rmsprop_eps must be a finite number > 0, got {self.rmsprop_eps!r}")
+        if self.device not in ("cpu", "cuda"):
+            raise ValueError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
+        if self.device == "cuda" and not torch.cuda.is_available():
+            raise ValueError("device 'cuda' was asked for but CUDA is not available; use device='cpu'")
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def available_threads(threads: int) -> int:
+    """``threads`` lowered to the cores present (``os.cpu_count()``), with a warning when it is lowered."""
+    cores = os.cpu_count() or 1
+    if threads > cores:
+        warnings.warn(f"threads={threads} is more than the {cores} CPU cores present; using {cores}", stacklevel=2)
+        return cores
+    return threads
+
+
+#: The fields of :class:`VINTrainConfig` that shape the trained weights (the others name files or
+#: switch the progress bar): a resumed run must match every one of them.
+RESULT_FIELDS = (
+    "size", "starts_per_map", "epochs", "maps_per_batch", "ema_decay", "rollback_fraction", "max_grad_norm",
+    "lr_stages", "rmsprop_eps", "k", "seed", "threads", "device",
+)
+
+
+def maps_digest(maps: MapDataset) -> str:
+    """SHA-256 of a dataset's arrays (obstacles, starts, goals, and their shapes): the maps' identity."""
+    digest = hashlib.sha256()
+    for arr in (maps.obstacles, maps.starts, maps.goals):
+        arr = np.ascontiguousarray(arr)
+        digest.update(f"{arr.dtype.str}{arr.shape}".encode())
+        digest.update(arr.tobytes())
+    return digest.hexdigest()
+
+
+def run_fingerprint(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset, threads: int) -> dict:
+    """Everything that shapes a training run's result: :data:`RESULT_FIELDS` and the maps' digests."""
+    fields = {name: getattr(config, name) for name in RESULT_FIELDS}
+    fields["lr_stages"] = list(config.lr_stages)
+    fields["threads"] = int(threads)
+    return {**fields, "maps": maps_digest(maps), "val_maps": maps_digest(val_maps)}
+
+
+def fingerprint_differences(saved: dict, current: dict) -> list[str]:
+    """``name (saved X, now Y)`` for every entry where two fingerprints differ."""
+    names = sorted(set(saved) | set(current))
+    return [f"{n} (saved {saved.get(n, 'missing')!r}, now {current.get(n, 'missing')!r})"
+            for n in names if saved.get(n) != current.get(n)]
 
 
 def _lr_for_epoch(config: VINTrainConfig, epoch: int) -> float:
@@ -78,6 +147,13 @@ def _lr_for_epoch(config: VINTrainConfig, epoch: int) -> float:
 
 def _checkpoint_state_path(out: Path) -> Path:
     return out.with_name(out.name + ".state")
+
+
+def vin_output_paths(config: VINTrainConfig) -> dict[str, Path]:
+    """The files a run writes: ``checkpoint`` (``config.out``), ``state`` (beside it, for resume) and ``log``."""
+    out = Path(config.out)
+    return {"checkpoint": out, "state": _checkpoint_state_path(out),
+            "log": Path(config.log) if config.log else out.with_suffix(".log.jsonl")}
 
 
 def _check_maps(maps: object, name: str, size: int) -> MapDataset:
@@ -94,16 +170,25 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
     Writes ``config.out`` (and a resumable state beside it). The checkpoint's
     metadata records ``config``, the maps' own metadata and counts, the
     training time and the validation numbers.
+
+    With ``config.resume`` the state beside ``config.out`` continues the run if
+    it was written with the same :data:`RESULT_FIELDS` and the same maps
+    (:func:`run_fingerprint`); otherwise ``ValueError`` names what differs.
+    Without it, a state and log left by an earlier run are removed first.
     """
     config.validate()
     _check_maps(maps, "maps", config.size)
     _check_maps(val_maps, "val_maps", config.size)
-    torch.set_num_threads(config.threads)
+    threads = available_threads(config.threads)
+    fingerprint = run_fingerprint(config, maps, val_maps, threads)
+    torch.set_num_threads(threads)
     torch.manual_seed(config.seed)
     device = torch.device(config.device)
     k = config.k or DEFAULT_K[config.size]
-    out = Path(config.out)
-    log_path = Path(config.log) if config.log else out.with_suffix(".log.jsonl")
+    paths = vin_output_paths(config)
+    for path in paths.values():
+        check_output_file(path, "out")  # before any work: only regular files are ever replaced
+    out, log_path = paths["checkpoint"], paths["log"]
 
     # -- data ----------------------------------------------------------------
     data = expert_trajectory_states(maps, config.starts_per_map, np.random.default_rng(config.seed))
@@ -123,20 +208,28 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
                 "optimizer": copy.deepcopy(optimizer.state_dict()), "eval_model": copy.deepcopy(eval_vin.state_dict())}
 
     best = snapshot(-1.0, 0)
-    state_path = _checkpoint_state_path(out)
+    state_path = paths["state"]
     if config.resume and state_path.is_file():
-        state = torch.load(state_path, map_location="cpu", weights_only=True)
-        vin.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        eval_vin.load_state_dict(state["eval_model"])
-        start_epoch = int(state["epoch"])
-        history = json.loads(state["history"])
-        elapsed = float(state["elapsed"])
-        best = {"success": float(state["best_success"]), "epoch": int(state["best_epoch"]),
-                "model": state["best_model"], "optimizer": state["best_optimizer"],
-                "eval_model": state["best_eval_model"]}
-    elif log_path.exists():
-        log_path.unlink()  # a fresh run starts a fresh log
+        state = load_state(state_path, fingerprint)
+        try:
+            vin.load_state_dict(state["model"])
+            optimizer.load_state_dict(state["optimizer"])
+            eval_vin.load_state_dict(state["eval_model"])
+            start_epoch = int(state["epoch"])
+            history = json.loads(state["history"])
+            elapsed = float(state["elapsed"])
+            best = {"success": float(state["best_success"]), "epoch": int(state["best_epoch"]),
+                    "model": state["best_model"], "optimizer": state["best_optimizer"],
+                    "eval_model": state["best_eval_model"]}
+        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            raise ValueError(f"--resume: {str(state_path)!r} is damaged ({type(exc).__name__}: {exc})") from None
+        if not 0 <= start_epoch <= config.epochs:
+            raise ValueError(f"--resume: {str(state_path)!r} is damaged (epoch {start_epoch} of {config.epochs})")
+    else:
+        # A fresh run starts a fresh log and state: nothing of an earlier run into this out survives.
+        for stale in (log_path, state_path):
+            if stale.exists():
+                stale.unlink()
 
     policy = VINPolicy(eval_vin, config.size, device=config.device)
     for epoch in range(start_epoch, config.epochs):
@@ -199,7 +292,7 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
         print(json.dumps(record), flush=True)
         with open(log_path, "a") as fh:
             fh.write(json.dumps(record) + "\n")
-        _save_state(state_path, vin, optimizer, eval_vin, epoch + 1, history, elapsed, best)
+        _save_state(state_path, vin, optimizer, eval_vin, epoch + 1, history, elapsed, best, fingerprint)
 
     # The shipped weights are those of the epoch with the best validation success.
     eval_vin.load_state_dict(best["eval_model"])
@@ -220,13 +313,37 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
     return policy
 
 
+def load_state(path: Path, fingerprint: dict) -> dict:
+    """The resumable state at ``path``, read with ``weights_only=True``, if it was saved by the same run.
+
+    Raises:
+        ValueError: the file is damaged or truncated, or it was written with other settings or maps
+            (the message names each one that differs).
+    """
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        saved = json.loads(state["fingerprint"]) if isinstance(state, dict) and "fingerprint" in state else None
+    except Exception as exc:  # a truncated zip, random bytes, a refused pickle
+        raise ValueError(f"--resume: {str(path)!r} is not a readable training state "
+                         f"({type(exc).__name__}: {exc}); remove it or drop --resume") from None
+    if not isinstance(saved, dict):
+        raise ValueError(f"--resume: {str(path)!r} records no settings fingerprint (an older or foreign file); "
+                         "remove it or drop --resume")
+    differences = fingerprint_differences(saved, fingerprint)
+    if differences:
+        raise ValueError(f"--resume: {str(path)!r} was written with other settings: {'; '.join(differences)}; "
+                         "use the same arguments, or drop --resume to start again")
+    return state
+
+
 def _save_state(
     path: Path, vin: VIN, optimizer: torch.optim.Optimizer, eval_vin: VIN, epoch: int, history: list,
-    elapsed: float, best: dict,
+    elapsed: float, best: dict, fingerprint: dict,
 ) -> None:
     with atomic_path(path) as tmp:
         torch.save(
             {
+                "fingerprint": json.dumps(fingerprint, sort_keys=True),
                 "model": vin.state_dict(),
                 "optimizer": optimizer.state_dict(),
                 "eval_model": eval_vin.state_dict(),

@@ -29,6 +29,9 @@ DEFAULT_THETA1 = 1.0
 DEFAULT_THETA2 = 0.5
 DEFAULT_OMEGA3 = 0.05
 
+#: The largest theta accepted: ``2 theta^2`` must stay finite, and no distance on a map comes near it.
+MAX_THETA = 1e100
+
 
 def _as_path(path: Sequence[Sequence[int]]) -> np.ndarray:
     arr = np.asarray(path, dtype=np.int64)
@@ -56,8 +59,9 @@ def turning_points(path: Sequence[Sequence[int]]) -> list[tuple[int, int]]:
 def check_scorer_params(theta1: float, theta2: float, omega3: float) -> None:
     """Raise ``ValueError`` unless theta1, theta2 > 0 and omega3 >= 0, all finite."""
     for name, value, low in (("theta1", theta1, 0.0), ("theta2", theta2, 0.0)):
-        if not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= low:
-            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        if (not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= low
+                or value > MAX_THETA):
+            raise ValueError(f"{name} must be a finite number > 0 and at most {MAX_THETA:g}, got {value!r}")
     if not isinstance(omega3, (int, float, np.floating, np.integer)) or not math.isfinite(omega3) or omega3 < 0:
         raise ValueError(f"omega3 must be a finite number >= 0, got {omega3!r}")
 
@@ -83,9 +87,16 @@ def vulnerability_scores(
         and on obstacles.
     """
     check_scorer_params(theta1, theta2, omega3)
-    obstacles = np.asarray(obstacles, dtype=bool)
+    obstacles = np.asarray(obstacles)
     if obstacles.ndim != 2:
         raise ValueError(f"obstacles must be (H, W), got shape {obstacles.shape}")
+    if obstacles.dtype != np.bool_:
+        # A float map cast to bool would make every nonzero value an obstacle (and 0.5 is not a cell state).
+        if not np.issubdtype(obstacles.dtype, np.integer):
+            raise TypeError(f"obstacles must be a bool or 0/1 integer array, got dtype {obstacles.dtype}")
+        if not np.isin(obstacles, (0, 1)).all():
+            raise ValueError(f"obstacles must hold only 0 and 1, got values {np.unique(obstacles)[:10]}")
+        obstacles = obstacles.astype(bool)
     arr = _as_path(path)
     h, w = obstacles.shape
     if (arr < 0).any() or (arr[:, 0] >= h).any() or (arr[:, 1] >= w).any():
@@ -168,6 +179,14 @@ def top_candidates(scores: np.ndarray, k: int = 5, mask: np.ndarray | None = Non
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"k must be a positive int, got {k!r}")
     scores = np.asarray(scores, dtype=np.float64)
+    if scores.ndim != 2:
+        raise ValueError(f"scores must be a 2-D (H, W) array, got shape {scores.shape}")
+    if np.isnan(scores).any():
+        raise ValueError("scores must not contain NaN")
     if mask is None:
         mask = scores > 0
+    mask = np.asarray(mask)
+    if mask.shape != scores.shape or mask.dtype != np.bool_:
+        raise ValueError(f"mask must be a bool array of the scores' shape {scores.shape}, "
+                         f"got {mask.dtype} {mask.shape}")
     return rank_candidates(scores, mask)[:k]

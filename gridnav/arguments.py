@@ -11,11 +11,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import os
+import sys
 import types
 import typing
 from typing import Any, Callable
 
 from gridnav_env.generation import SUPPORTED_SIZES
+from gridnav_env.storage import UnsafeOutputError, check_output_dir, check_output_file
+
+#: The largest ``gridnav generate --n``: a million 28x28 maps take 0.8 GB as bool arrays.
+MAX_GENERATED_MAPS = 1_000_000
+
+#: The largest theta1/theta2/omega3 accepted on the command line: distances on these maps are at most
+#: 40 cells, so any larger value acts like this one, and squaring it stays finite.
+MAX_SCORER_VALUE = 1e6
 
 
 def positive_int(text: str) -> int:
@@ -29,6 +40,113 @@ def positive_int(text: str) -> int:
     return value
 
 
+def nonnegative_int(text: str) -> int:
+    """``argparse`` type: an integer >= 0 (seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def int_at_most(limit: int, why: str = "") -> Callable[[str], int]:
+    """``argparse`` type: a positive integer at most ``limit`` (``why`` says where the limit comes from)."""
+    def parse(text: str) -> int:
+        value = positive_int(text)
+        if value > limit:
+            raise argparse.ArgumentTypeError(f"expected at most {limit:,}{why}, got {value:,}")
+        return value
+
+    parse.__name__ = "int_at_most"
+    return parse
+
+
+def thread_count(text: str) -> int:
+    """``argparse`` type: a positive integer, lowered to the CPU cores present with a warning."""
+    value = positive_int(text)
+    cores = os.cpu_count() or 1
+    if value > cores:
+        print(f"gridnav: warning: --threads {value} is more than the {cores} CPU cores present; using {cores}",
+              file=sys.stderr)
+        return cores
+    return value
+
+
+def finite_float(text: str) -> float:
+    """``argparse`` type: a finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _float_option(text: str) -> float:
+    """A dataclass field's float: ``float``'s own error (argparse: "invalid float value"), and finite."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+_float_option.__name__ = "float"  # argparse names the type in its message: "invalid float value: 'fast'"
+
+
+def scorer_value(name: str, positive: bool = True) -> Callable[[str], float]:
+    """``argparse`` type of ``name`` (theta1, theta2: > 0; omega3: >= 0), finite and at most :data:`MAX_SCORER_VALUE`."""
+    bound = "> 0" if positive else ">= 0"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and (value > 0 if positive else value >= 0) and value <= MAX_SCORER_VALUE):
+            raise argparse.ArgumentTypeError(
+                f"{name} must be a finite number {bound} and at most {MAX_SCORER_VALUE:g}, got {text!r}"
+            )
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def scorer_list(name: str, positive: bool = True) -> Callable[[str], list[float]]:
+    """``argparse`` type: comma-separated values of ``name``, at least one (see :func:`scorer_value`)."""
+    one = scorer_value(name, positive)
+
+    def parse(text: str) -> list[float]:
+        values = float_list(text)
+        if not values:
+            raise argparse.ArgumentTypeError(f"expected comma-separated numbers, at least one, got {text!r}")
+        return [one(repr(v)) for v in values]
+
+    parse.__name__ = f"{name}_list"
+    return parse
+
+
+def output_file(text: str) -> str:
+    """``argparse`` type: a path that may be written as a regular file (see :func:`gridnav_env.storage.check_output_file`)."""
+    try:
+        check_output_file(text, "")
+    except UnsafeOutputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def output_dir(text: str) -> str:
+    """``argparse`` type: a directory, or a path where one can be made."""
+    try:
+        check_output_dir(text, "")
+    except UnsafeOutputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def map_size(text: str) -> int:
     """``argparse`` type: one of the supported map sizes."""
     value = positive_int(text)
@@ -38,11 +156,14 @@ def map_size(text: str) -> int:
 
 
 def float_list(text: str) -> list[float]:
-    """``argparse`` type: comma-separated numbers."""
+    """``argparse`` type: comma-separated finite numbers."""
     try:
-        return [float(v) for v in text.split(",") if v]
+        values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers, got {text!r}")
+    return values
 
 
 def _boolean(text: str) -> bool:
@@ -78,7 +199,7 @@ def _parser_for(annotation: Any) -> tuple[Callable[[str], Any], str]:
         return _optional(parse), f"{metavar}|none"
     if typing.get_origin(annotation) is tuple:
         return _int_tuple, "INT,INT,..."
-    table = {bool: (_boolean, "BOOL"), int: (int, "INT"), float: (float, "FLOAT"), str: (str, "TEXT")}
+    table = {bool: (_boolean, "BOOL"), int: (int, "INT"), float: (_float_option, "FLOAT"), str: (str, "TEXT")}
     if annotation not in table:
         raise TypeError(f"no command-line type for a field annotated {annotation!r}")
     return table[annotation]
@@ -108,4 +229,8 @@ def dataclass_from_options(config_cls: type, args: argparse.Namespace, **values:
     return config_cls(**values)
 
 
-__all__ = ["add_dataclass_options", "dataclass_from_options", "float_list", "map_size", "positive_int"]
+__all__ = [
+    "MAX_GENERATED_MAPS", "MAX_SCORER_VALUE", "add_dataclass_options", "dataclass_from_options", "finite_float",
+    "float_list", "int_at_most", "map_size", "nonnegative_int", "output_dir", "output_file", "positive_int",
+    "scorer_list", "scorer_value", "thread_count",
+]

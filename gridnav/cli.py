@@ -6,7 +6,11 @@ that does the work and calls it: ``generate`` (:func:`gridnav_env.generate_maps`
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`)
 and ``robustness`` (:mod:`gridnav.robustness`). User mistakes (bad
 arguments, unreadable files) print one line ``gridnav: error: ...`` and exit
-with status 2, without a traceback.
+with status 2, without a traceback. Arguments and output paths are checked
+first (argparse types, then the settings dataclass), data after, and only
+then does long work start. Every command that writes a set of files
+(``train``, ``reproduce``, ``sweep``, ``robustness``) holds a lock on its
+output while it runs, so two runs cannot write into one ``--out`` at once.
 """
 
 from __future__ import annotations
@@ -19,8 +23,22 @@ from agents.baselines import DQNConfig, PPOConfig
 from agents.policy import VINPolicy
 from agents.training import VINTrainConfig
 from gridnav_env.datasets import generate_maps
+from gridnav_env.storage import check_output_dir, output_lock
 
-from .arguments import add_dataclass_options, dataclass_from_options, float_list, map_size, positive_int
+from .arguments import (
+    MAX_GENERATED_MAPS,
+    add_dataclass_options,
+    dataclass_from_options,
+    int_at_most,
+    map_size,
+    nonnegative_int,
+    output_dir,
+    output_file,
+    positive_int,
+    scorer_list,
+    scorer_value,
+    thread_count,
+)
 from .experiment import ReproduceConfig, reproduce
 from .robustness import RobustnessConfig, run_robustness
 from .sweep import SweepConfig, sweep
@@ -41,6 +59,7 @@ def _names(text: str) -> tuple[str, ...]:
 
 # -- gridnav generate ----------------------------------------------------------
 def cmd_generate(args: argparse.Namespace) -> int:
+    # One file, written atomically: a concurrent run cannot mix it, so no lock.
     maps = generate_maps(args.n, args.size, args.seed, progress=not args.quiet)
     maps.save(args.out)
     density = float(maps.obstacles[:, 1:-1, 1:-1].mean())
@@ -56,7 +75,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
         seed=args.seed, threads=args.threads, device=args.device,
         out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
     )
-    policy = train_vin(config, train_maps=args.maps)
+    policy = train_vin(config, train_maps=args.maps)  # checks the settings and output paths before any work
     print(json.dumps(policy.metadata["validation"], indent=2))
     print(f"wrote {config.out}")
     return 0
@@ -110,7 +129,10 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
         out_dir=args.out, figure=not args.no_figure,
     )
-    run_robustness(config, log=None if args.quiet else print)
+    config.validate()
+    check_output_dir(config.out_dir, "--out")
+    with output_lock(config.out_dir, is_dir=True):
+        run_robustness(config, log=None if args.quiet else print)
     return 0
 
 
@@ -118,9 +140,9 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 def _add_generate(sub) -> None:
     p = sub.add_parser("generate", help="draw maps with the VIN authors' generator and save them as .npz")
     p.add_argument("--size", type=map_size, default=28)
-    p.add_argument("--n", type=positive_int, default=20_000)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True, help="output .npz path")
+    p.add_argument("--n", type=int_at_most(MAX_GENERATED_MAPS), default=20_000)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--out", type=output_file, required=True, help="output .npz path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate)
 
@@ -136,12 +158,14 @@ def _add_train(sub) -> None:
     t.add_argument("--starts", type=positive_int, default=d.starts_per_map, help="random start states per map")
     t.add_argument("--epochs", type=positive_int, default=d.epochs)
     t.add_argument("--batch-maps", type=positive_int, default=d.maps_per_batch, help="maps per batch (one VI pass each)")
-    t.add_argument("--max-grad-norm", type=float, default=d.max_grad_norm, help="gradient-norm clip")
-    t.add_argument("--ema-decay", type=float, default=d.ema_decay, help="moving average of the weights (0: off)")
-    t.add_argument("--seed", type=int, default=d.seed)
-    t.add_argument("--threads", type=positive_int, default=d.threads, help="torch CPU threads")
+    t.add_argument("--max-grad-norm", type=float, default=d.max_grad_norm, help="gradient-norm clip (> 0)")
+    t.add_argument("--ema-decay", type=float, default=d.ema_decay,
+                   help="moving average of the weights, in [0, 1) (0: off)")
+    t.add_argument("--seed", type=nonnegative_int, default=d.seed)
+    t.add_argument("--threads", type=thread_count, default=d.threads,
+                   help=f"torch CPU threads, at most the cores present (default {d.threads}, as the shipped VINs)")
     t.add_argument("--device", default=d.device, choices=["cpu", "cuda"])
-    t.add_argument("--out", default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
+    t.add_argument("--out", type=output_file, default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train_vin)
@@ -182,12 +206,12 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
     p.add_argument("--attacks", default=d.attacks, choices=["table1", "all"],
                    help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
-    p.add_argument("--theta1", type=float, default=None)
-    p.add_argument("--theta2", type=float, default=None)
-    p.add_argument("--omega3", type=float, default=None)
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--theta1", type=scorer_value("theta1"), default=None)
+    p.add_argument("--theta2", type=scorer_value("theta2"), default=None)
+    p.add_argument("--omega3", type=scorer_value("omega3", positive=False), default=None)
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed)
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
-    p.add_argument("--out", default=d.out_dir, help="output directory")
+    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quiet", action="store_true")
@@ -199,11 +223,11 @@ def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps")
     p.add_argument("--size", type=map_size, default=d.size)
     p.add_argument("--maps", type=positive_int, default=d.validation_maps, help="validation maps")
-    p.add_argument("--theta1", type=float_list, default=list(d.theta1))
-    p.add_argument("--theta2", type=float_list, default=list(d.theta2))
-    p.add_argument("--omega3", type=float_list, default=list(d.omega3))
+    p.add_argument("--theta1", type=scorer_list("theta1"), default=list(d.theta1))
+    p.add_argument("--theta2", type=scorer_list("theta2"), default=list(d.theta2))
+    p.add_argument("--omega3", type=scorer_list("omega3", positive=False), default=list(d.omega3))
     p.add_argument("--checkpoint", default=None)
-    p.add_argument("--out", default=d.out)
+    p.add_argument("--out", type=output_file, default=d.out)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_sweep)
@@ -219,11 +243,11 @@ def _add_robustness(sub) -> None:
     p.add_argument("--maps", type=positive_int, default=d.maps,
                    help="held-out maps (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--no-transfer", action="store_true", help="do not attack PPO/DQN with cells chosen on the VIN's path")
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed)
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
     p.add_argument("--dqn", default=None, help="a DQN model .zip (default: the shipped one)")
-    p.add_argument("--out", default=d.out_dir, help="output directory")
+    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--no-figure", action="store_true")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_robustness)
@@ -242,8 +266,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ValueError, TypeError, FileNotFoundError) as exc:
+    except (ValueError, TypeError, OSError) as exc:  # OSError: unreadable or unwritable files
         print(f"gridnav: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("gridnav: error: out of memory; ask for fewer maps", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gridnav: interrupted; rerun with --resume to continue", file=sys.stderr)

@@ -16,10 +16,12 @@ an uninterrupted one.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import time
 from dataclasses import asdict, dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Callable
 
@@ -32,7 +34,14 @@ from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams
 from gridnav_env.datasets import MapDataset
-from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
+from gridnav_env.storage import (
+    atomic_path,
+    check_output_dir,
+    check_output_file,
+    output_lock,
+    write_json_atomic,
+    write_text_atomic,
+)
 
 from .beyond import BEYOND_SETTINGS, beyond_keys, format_beyond_table, run_beyond_attack
 from .figures import draw_figures
@@ -45,6 +54,11 @@ PAPER_TABLE1 = {
 }
 
 RESULTS_VERSION = 1
+
+#: Every file a run writes in its ``out_dir``: a fresh run removes those of an earlier run first, so
+#: the directory never holds a mixed set.
+OUTPUT_FILES = ("progress.json", "outcomes.npz", "results.json", "table1.csv", "fig2_candidates.png",
+                "fig3_success.png")
 
 _PROTOCOL = MapProtocol()
 
@@ -80,6 +94,14 @@ class ReproduceConfig:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         if self.train_maps >= self.map_set_size:
             raise ValueError(f"train_maps ({self.train_maps}) must be below map_set_size ({self.map_set_size})")
+        held_out = self.map_set_size - self.train_maps
+        if self.test_maps > held_out:
+            raise ValueError(f"test_maps must be at most {held_out} (the held-out maps, of which the VIN's "
+                             f"solved ones are the test set), got {self.test_maps}")
+        for name in ("seed", "map_seed"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be a non-negative int, got {value!r}")
         if not self.n_values or any(not isinstance(n, int) or n < 1 for n in self.n_values):
             raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
         for m in self.methods:
@@ -110,6 +132,55 @@ class ReproduceConfig:
         else:
             d["search"] = dict(BEYOND_SETTINGS)
         return d
+
+
+def checkpoint_path(config: ReproduceConfig) -> Path:
+    """The VIN file a run reads: ``config.checkpoint``, or the shipped one of ``config.size``."""
+    if config.checkpoint:
+        return Path(config.checkpoint)
+    return Path(str(resources.files("agents") / "checkpoints" / f"vin_{config.size}x{config.size}.pt"))
+
+
+def checkpoint_digest(config: ReproduceConfig) -> str:
+    """SHA-256 of the VIN file's bytes: a resumed run must attack the same network.
+
+    Raises:
+        FileNotFoundError: the file does not exist.
+        ValueError: it is a directory.
+    """
+    path = checkpoint_path(config)
+    if path.is_dir():
+        raise ValueError(f"checkpoint {str(path)!r} is a directory, not a VIN checkpoint file")
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def run_identity(config: ReproduceConfig) -> dict:
+    """What ``progress.json`` records of a run: the settings (:meth:`ReproduceConfig.identity`) and the VIN file."""
+    return {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(config)}
+
+
+def identity_differences(saved: dict, current: dict) -> list[str]:
+    """``name (saved X, now Y)`` for each setting (``config`` entries flattened) that differs."""
+    def flat(d: dict) -> dict:
+        config = d.get("config") if isinstance(d.get("config"), dict) else {}
+        return {**{k: v for k, v in d.items() if k != "config"}, **config}
+
+    a, b = flat(saved), flat(current)
+    return [f"{k} (saved {a.get(k, 'missing')!r}, now {b.get(k, 'missing')!r})"
+            for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+
+
+def read_json_file(path: Path, what: str) -> dict:
+    """A JSON object from ``path``; ``ValueError`` names the file when it is damaged."""
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"{what} {str(path)!r} is damaged ({exc}); remove it or drop --resume") from None
+    if not isinstance(obj, dict):
+        raise ValueError(f"{what} {str(path)!r} is damaged (not a JSON object); remove it or drop --resume")
+    return obj
 
 
 def load_policy(config: ReproduceConfig) -> VINPolicy:
@@ -189,36 +260,67 @@ def _load_outcomes(path: Path) -> dict[str, dict[str, np.ndarray]]:
     out: dict[str, dict[str, np.ndarray]] = {}
     if not path.is_file():
         return out
-    with np.load(path) as data:
-        for name in data.files:
-            key, field_ = name.rsplit(":", 1)
-            out.setdefault(key, {})[field_] = data[name]
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            for name in data.files:
+                key, field_ = name.rsplit(":", 1)
+                out.setdefault(key, {})[field_] = data[name]
+    except Exception as exc:  # a truncated zip, random bytes, a name without ":"
+        raise ValueError(f"--resume: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); "
+                         "remove it or drop --resume") from None
     return out
 
 
+def check_outputs(out_dir: str | Path) -> Path:
+    """Check ``out_dir`` and the files a run writes there before any work (see :mod:`gridnav_env.storage`)."""
+    out = check_output_dir(out_dir, "--out")
+    for name in OUTPUT_FILES:
+        check_output_file(out / name, "--out")
+    return Path(out_dir)
+
+
 def reproduce(config: ReproduceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
-    """Run the experiment; writes ``results.json``, ``table1.csv``, ``outcomes.npz`` and figures to ``out_dir``."""
+    """Run the experiment; writes ``results.json``, ``table1.csv``, ``outcomes.npz`` and figures to ``out_dir``.
+
+    Settings and output paths are checked first. The run holds a lock on
+    ``out_dir`` (a second run into it is refused while this one runs). A fresh
+    run removes an earlier run's files (:data:`OUTPUT_FILES`) and writes
+    ``progress.json`` (the settings and the VIN file's digest) before any
+    attack; ``resume=True`` continues only a run with the same settings and
+    VIN file, and names what differs otherwise.
+    """
     config.validate()
-    out_dir = Path(config.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = check_outputs(config.out_dir)
+    identity = run_identity(config)
+    with output_lock(out_dir, is_dir=True):
+        return _reproduce(config, out_dir, identity, resume, log)
+
+
+def _reproduce(config: ReproduceConfig, out_dir: Path, identity: dict, resume: bool, log: Callable[[str], None]) -> dict:
     progress_path = out_dir / "progress.json"
     outcomes_path = out_dir / "outcomes.npz"
     started = time.perf_counter()
 
     done: dict[str, dict] = {}
+    outcomes: dict[str, dict[str, np.ndarray]] = {}
     if resume and progress_path.is_file():
-        saved = json.loads(progress_path.read_text())
-        if saved.get("config") != config.identity():
+        saved = read_json_file(progress_path, "--resume:")
+        differences = identity_differences({k: v for k, v in saved.items() if k != "units"}, identity)
+        if differences:
             raise ValueError(
-                f"--resume: {progress_path} was written with other settings; "
+                f"--resume: {progress_path} was written with other settings: {'; '.join(differences)}; "
                 "use the same arguments or another --out directory"
             )
-        done = saved["units"]
-    elif not resume:
-        for stale in (progress_path, outcomes_path):
-            if stale.exists():
-                stale.unlink()
-    outcomes = _load_outcomes(outcomes_path) if resume else {}
+        done = saved.get("units")
+        if not isinstance(done, dict):
+            raise ValueError(f"--resume: {str(progress_path)!r} is damaged (no units); remove it or drop --resume")
+        outcomes = _load_outcomes(outcomes_path)
+    else:
+        # Nothing to continue: start clean, so that no file of an earlier run stays beside this run's.
+        for name in OUTPUT_FILES:
+            if (out_dir / name).exists():
+                (out_dir / name).unlink()
+        write_json_atomic(progress_path, {**identity, "units": {}})
     done = {k: v for k, v in done.items() if k in outcomes}
 
     policy = load_policy(config)
@@ -235,13 +337,13 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log: Callable[[str]
         done[key] = summary
         outcomes[key] = per_map
         _save_outcomes(outcomes_path, outcomes)
-        write_json_atomic(progress_path, {"config": config.identity(), "units": done})
+        write_json_atomic(progress_path, {**identity, "units": done})
     extra_keys = beyond_keys(config.n_values) if config.attacks == "all" else []
     for key in extra_keys:
         if key not in done:
             done[key], outcomes[key] = run_beyond_unit(policy, clean, key, config, outcomes)
             _save_outcomes(outcomes_path, outcomes)
-            write_json_atomic(progress_path, {"config": config.identity(), "units": done})
+            write_json_atomic(progress_path, {**identity, "units": done})
 
     results = {
         "results_version": RESULTS_VERSION,

@@ -10,8 +10,7 @@ saved as it finishes, so ``--resume`` continues an interrupted sweep.
 from __future__ import annotations
 
 import itertools
-import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -20,9 +19,16 @@ from tqdm.auto import tqdm
 
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
 from attacks.strategies import AttackParams
-from gridnav_env.storage import write_json_atomic
+from gridnav_env.storage import check_output_file, output_lock, write_json_atomic
 
-from .experiment import ReproduceConfig, load_policy, split_maps
+from .experiment import (
+    ReproduceConfig,
+    checkpoint_digest,
+    identity_differences,
+    load_policy,
+    read_json_file,
+    split_maps,
+)
 
 
 @dataclass
@@ -45,28 +51,79 @@ class SweepConfig:
     out: str = "results/sweep.json"
     progress: bool = True
 
+    def validate(self) -> None:
+        """Check every value; ``ValueError`` names the field, the value and what is allowed."""
+        for name in ("validation_maps", "map_set_size", "train_maps", "test_maps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        for name in ("theta1", "theta2", "omega3"):
+            if not getattr(self, name):
+                raise ValueError(f"{name} must hold at least one value, got {getattr(self, name)!r}")
+        if not self.n_values or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.n_values):
+            raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
+        for t1, t2, w3 in itertools.product(self.theta1, self.theta2, self.omega3):
+            AttackParams(theta1=t1, theta2=t2, omega3=w3)
+        held_out = self.map_set_size - self.train_maps
+        if held_out < 1 or self.test_maps + self.validation_maps > held_out:
+            raise ValueError(
+                f"test_maps + validation_maps must be at most {max(held_out, 0)} (the held-out maps), "
+                f"got {self.test_maps} + {self.validation_maps}"
+            )
+
+    def identity(self) -> dict:
+        """The settings that shape every row (the grid is not among them: rows are keyed by their setting)."""
+        d = asdict(self)
+        for k in ("theta1", "theta2", "omega3", "out", "progress"):
+            d.pop(k)
+        d["n_values"] = list(self.n_values)
+        return d
+
 
 def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
-    """Run the sweep; writes ``config.out`` after every setting and returns the rows and the best one."""
-    grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
-    for t1, t2, w3 in grid:
-        AttackParams(theta1=t1, theta2=t2, omega3=w3)
+    """Run the sweep; writes ``config.out`` after every setting and returns the rows and the best one.
+
+    Settings and ``config.out`` are checked first, and ``config.out`` is locked
+    for the run. ``resume=True`` keeps the finished rows of the current grid
+    only if the file was written with the same :meth:`SweepConfig.identity` and
+    VIN file, and names what differs otherwise; without it the file is rewritten.
+    """
+    config.validate()
+    check_output_file(config.out, "--out")
     base = ReproduceConfig(
         size=config.size, map_set_size=config.map_set_size, train_maps=config.train_maps, test_maps=config.test_maps,
         checkpoint=config.checkpoint, progress=config.progress,
     )
+    identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(base)}
+    with output_lock(config.out, is_dir=False):
+        return _sweep(config, base, identity, resume, log)
+
+
+def _sweep(config: SweepConfig, base: ReproduceConfig, identity: dict, resume: bool, log: Callable[[str], None]) -> dict:
+    grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
+    keys = [f"theta1={t1:g},theta2={t2:g},omega3={w3:g}" for t1, t2, w3 in grid]
+    out = Path(config.out)
+    rows: dict[str, dict] = {}
+    if resume and out.is_file():
+        saved = read_json_file(out, "--resume: sweep file")
+        differences = identity_differences({k: saved.get(k) for k in identity}, identity)
+        if differences:
+            raise ValueError(f"--resume: {str(out)!r} was written with other settings: {'; '.join(differences)}; "
+                             "use the same arguments or another --out")
+        saved_rows = saved.get("rows")
+        if not isinstance(saved_rows, dict):
+            raise ValueError(f"--resume: sweep file {str(out)!r} is damaged (no rows); remove it or drop --resume")
+        rows = {k: saved_rows[k] for k in keys if k in saved_rows}  # the file describes this grid only
     policy = load_policy(base)
     _, val_maps, _ = split_maps(policy, base)
     if len(val_maps) < config.validation_maps:
         raise ValueError(f"validation_maps={config.validation_maps} but only {len(val_maps)} are available")
     val = clean_runs(policy, val_maps[: config.validation_maps])
 
-    out = Path(config.out)
-    rows: dict[str, dict] = {}
-    if resume and out.is_file():
-        rows = json.loads(out.read_text()).get("rows", {})
-    for t1, t2, w3 in tqdm(grid, desc="sweep", unit="setting", disable=not config.progress):
-        key = f"theta1={t1:g},theta2={t2:g},omega3={w3:g}"
+    record = {**identity, "validation_maps": config.validation_maps}
+    for (t1, t2, w3), key in tqdm(list(zip(grid, keys)), desc="sweep", unit="setting", disable=not config.progress):
         if key in rows:
             continue
         params = AttackParams(theta1=t1, theta2=t2, omega3=w3)
@@ -80,9 +137,9 @@ def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] 
         rows[key] = {"theta1": t1, "theta2": t2, "omega3": w3, "success": rates, "success_cost": cost_rates,
                      "mean_success": float(np.mean(list(rates.values()))),
                      "mean_success_cost": float(np.mean(list(cost_rates.values())))}
-        write_json_atomic(out, {"validation_maps": config.validation_maps, "rows": rows})
+        write_json_atomic(out, {**record, "rows": rows})
     best_key = max(rows, key=lambda k: (rows[k]["mean_success"], rows[k]["mean_success_cost"], k))
-    result = {"validation_maps": config.validation_maps, "rows": rows, "best": rows[best_key]}
+    result = {**record, "rows": rows, "best": rows[best_key]}
     write_json_atomic(out, result)
     log(format_sweep(result))
     return result

@@ -15,12 +15,13 @@ from typing import Callable
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
-from agents.baselines import DQNConfig, PPOConfig, train_dqn, train_ppo, validate_config
+from agents.baselines import DQNConfig, PPOConfig, sidecar_paths, train_dqn, train_ppo, validate_config
 from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
-from agents.training import VINTrainConfig
+from agents.training import VINTrainConfig, vin_output_paths
 from agents.training import train_vin as train_vin_on
 from gridnav_env.datasets import MapDataset, load_vin_mat, vin_author_test_set
+from gridnav_env.storage import check_output_dir, check_output_file, output_lock
 
 from .protocol import MapProtocol
 
@@ -32,10 +33,18 @@ DEFAULT_EVALUATE_MAPS = 2_000
 
 
 def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolicy:
-    """Train a VIN on the first ``train_maps`` maps (default: all) of the training half of ``config.size``'s protocol."""
+    """Train a VIN on the first ``train_maps`` maps (default: all) of the training half of ``config.size``'s protocol.
+
+    The settings and every output path (the checkpoint, its ``.state`` and its log) are checked before
+    the maps are drawn; the checkpoint is locked for the run.
+    """
+    config.validate()
+    for path in vin_output_paths(config).values():
+        check_output_file(path, "--out")
     protocol = MapProtocol(size=config.size)
-    maps = protocol.train_maps(train_maps, progress=config.progress)
-    return train_vin_on(config, maps, protocol.vin_validation_maps())
+    with output_lock(config.out, is_dir=False):
+        maps = protocol.train_maps(train_maps, progress=config.progress)
+        return train_vin_on(config, maps, protocol.vin_validation_maps())
 
 
 def check_pool(config: PPOConfig | DQNConfig, protocol: MapProtocol) -> None:
@@ -54,10 +63,16 @@ def train_baseline(
     validate_config(config)
     protocol = MapProtocol(size=config.size)
     check_pool(config, protocol)
-    maps = protocol.held_out_maps(eval_maps)
-    if isinstance(config, PPOConfig):
-        return train_ppo(config, maps, log=log)
-    return train_dqn(config, maps, log=log)
+    kind = "ppo" if isinstance(config, PPOConfig) else "dqn"
+    out = config.out or f"{kind}_{config.size}x{config.size}.zip"
+    paths = sidecar_paths(out)
+    for name, path in paths.items():
+        (check_output_dir if name == "tensorboard" else check_output_file)(path, "--out")
+    with output_lock(out, is_dir=False):
+        maps = protocol.held_out_maps(eval_maps)
+        if isinstance(config, PPOConfig):
+            return train_ppo(config, maps, log=log)
+        return train_dqn(config, maps, log=log)
 
 
 def evaluation_sets(size: int, maps_path: str | None = None, held_out: int = DEFAULT_EVALUATE_MAPS) -> dict[str, MapDataset]:

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from importlib import resources
 from pathlib import Path
 from typing import Iterator, Sequence, overload
 
 import numpy as np
+from scipy import ndimage
 from scipy.io import loadmat
 
 from .generation import check_size, generate_arrays, settings_for
-from .grid import GridMap, validate_obstacles
+from .grid import EIGHT_CONNECTED, GridMap, validate_obstacles
 from .storage import atomic_path
 
 #: Version of the ``.npz`` layout written by :meth:`MapDataset.save`.
@@ -35,6 +37,13 @@ class MapDataset(Sequence[GridMap]):
 
     Indexing with an int gives a ``GridMap``; with a slice or an index array,
     a new ``MapDataset``.
+
+    With ``validate=True`` (the default, and always for :meth:`load`, which
+    also requires at least one map) the arrays are checked at the door: obstacles bool, or
+    integers holding only 0 and 1, with an obstacle border; starts and goals
+    integer cells inside the grid, free, different from each other, and the
+    goal reachable from the start; each trajectory a non-empty path of
+    neighbouring cells from the start to the goal.
     """
 
     def __init__(
@@ -60,6 +69,11 @@ class MapDataset(Sequence[GridMap]):
                 raise TypeError(f"{name} must be an integer array, got dtype {arr.dtype}")
         if trajectories is not None and len(trajectories) != n:
             raise ValueError(f"trajectories must have {n} entries, got {len(trajectories)}")
+        if validate and obstacles.dtype != np.bool_:
+            if not np.issubdtype(obstacles.dtype, np.integer):
+                raise TypeError(f"obstacles must be a bool or 0/1 integer array, got dtype {obstacles.dtype}")
+            if not np.isin(obstacles, (0, 1)).all():
+                raise ValueError(f"obstacles must hold only 0 and 1, got values {np.unique(obstacles)[:10]}")
         self.obstacles = np.ascontiguousarray(obstacles, dtype=bool)
         self.starts = starts.astype(np.int64)
         self.goals = goals.astype(np.int64)
@@ -85,6 +99,36 @@ class MapDataset(Sequence[GridMap]):
             if on_obstacle.any():
                 i = int(np.argmax(on_obstacle))
                 raise ValueError(f"{name}[{i}] {tuple(cells[i])} is on an obstacle")
+        same = (self.starts == self.goals).all(axis=1)
+        if same.any():
+            i = int(np.argmax(same))
+            raise ValueError(f"starts[{i}] and goals[{i}] must differ, both are {tuple(self.starts[i].tolist())}")
+        # One labelling of the whole batch: the structure joins the 8 neighbours within a map, never across maps.
+        structure = np.zeros((3, 3, 3), dtype=bool)
+        structure[1] = EIGHT_CONNECTED
+        labels, _ = ndimage.label(~self.obstacles, structure=structure)
+        rows = np.arange(len(self))
+        cut_off = labels[rows, self.starts[:, 0], self.starts[:, 1]] != labels[rows, self.goals[:, 0], self.goals[:, 1]]
+        if cut_off.any():
+            i = int(np.argmax(cut_off))
+            raise ValueError(f"goals[{i}] {tuple(self.goals[i].tolist())} cannot be reached from "
+                             f"starts[{i}] {tuple(self.starts[i].tolist())}")
+        if self.trajectories is not None:
+            self._validate_trajectories()
+
+    def _validate_trajectories(self) -> None:
+        h, w = self.obstacles.shape[1:]
+        for i, t in enumerate(self.trajectories or []):
+            if t.ndim != 2 or t.shape[1] != 2 or len(t) == 0:
+                raise ValueError(f"trajectories[{i}] must be a non-empty (L, 2) array of cells, got shape {t.shape}")
+            if (t[:, 0] < 0).any() or (t[:, 0] >= h).any() or (t[:, 1] < 0).any() or (t[:, 1] >= w).any():
+                raise ValueError(f"trajectories[{i}] has cells outside the {h}x{w} grid")
+            if not (np.array_equal(t[0], self.starts[i]) and np.array_equal(t[-1], self.goals[i])):
+                raise ValueError(f"trajectories[{i}] must run from starts[{i}] {tuple(self.starts[i].tolist())} to "
+                                 f"goals[{i}] {tuple(self.goals[i].tolist())}, got {tuple(t[0].tolist())} to "
+                                 f"{tuple(t[-1].tolist())}")
+            if (np.abs(np.diff(t, axis=0)) > 1).any():
+                raise ValueError(f"trajectories[{i}] has consecutive cells more than one move apart")
 
     # -- Sequence protocol -------------------------------------------------
     def __len__(self) -> int:
@@ -161,13 +205,22 @@ class MapDataset(Sequence[GridMap]):
     def load(cls, path: str | os.PathLike) -> "MapDataset":
         """Read a dataset written by :meth:`save`.
 
+        The file is data: ``allow_pickle=False``, and every array is validated
+        (see the class docstring) before a dataset is returned.
+
         Raises:
-            ValueError: the file is not a GridNav dataset, is damaged, or has
-                another format version.
+            ValueError: the file is not a GridNav dataset, is damaged, has
+                another format version, holds no map, or holds maps that are
+                not valid problems (the message names the first one).
         """
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{str(path)!r} is a directory, not a map dataset (.npz) file")
         if not path.is_file():
             raise FileNotFoundError(f"path {str(path)!r} does not exist")
+        if not zipfile.is_zipfile(path):
+            # Checked first: numpy would read other bytes as a pickle, and its refusal suggests allow_pickle.
+            raise ValueError(f"{str(path)!r} is not a GridNav map dataset: not an .npz (zip) archive")
         try:
             with np.load(path, allow_pickle=False) as data:
                 missing = [k for k in _REQUIRED_KEYS if k not in data.files]
@@ -193,11 +246,23 @@ class MapDataset(Sequence[GridMap]):
         if "trajectory_lengths" in arrays:
             if "trajectory_cells" not in arrays:
                 raise ValueError(f"{str(path)!r} is damaged: trajectory_lengths without trajectory_cells")
-            lengths = arrays["trajectory_lengths"]
-            bounds = np.cumsum(lengths)[:-1]
-            trajectories = np.split(arrays["trajectory_cells"], bounds) if len(lengths) else []
-        return cls(arrays["obstacles"], arrays["starts"], arrays["goals"],
-                   trajectories=trajectories, metadata=metadata)
+            lengths, cells = arrays["trajectory_lengths"], arrays["trajectory_cells"]
+            if (lengths.ndim != 1 or not np.issubdtype(lengths.dtype, np.integer) or (lengths < 1).any()
+                    or cells.ndim != 2 or cells.shape[1:] != (2,) or not np.issubdtype(cells.dtype, np.integer)
+                    or int(lengths.sum()) != len(cells)):
+                raise ValueError(
+                    f"{str(path)!r} is damaged: trajectory_lengths (shape {lengths.shape}, sum "
+                    f"{int(lengths.sum()) if lengths.size and np.issubdtype(lengths.dtype, np.number) else 0}) "
+                    f"do not match trajectory_cells (shape {cells.shape})"
+                )
+            trajectories = np.split(cells, np.cumsum(lengths)[:-1]) if len(lengths) else []
+        if len(arrays["obstacles"]) == 0:
+            raise ValueError(f"{str(path)!r} holds no maps; a map dataset must hold at least one")
+        try:
+            return cls(arrays["obstacles"], arrays["starts"], arrays["goals"],
+                       trajectories=trajectories, metadata=metadata)
+        except (TypeError, ValueError) as exc:
+            raise type(exc)(f"{str(path)!r} is not a valid GridNav map dataset: {exc}") from None
 
 
 def load_vin_mat(path: str | os.PathLike) -> MapDataset:
@@ -211,6 +276,8 @@ def load_vin_mat(path: str | os.PathLike) -> MapDataset:
         ValueError: the file cannot be read or lacks the authors' arrays.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{str(path)!r} is a directory, not a VIN test set (.mat) file")
     if not path.is_file():
         raise FileNotFoundError(f"path {str(path)!r} does not exist")
     try:
@@ -221,19 +288,33 @@ def load_vin_mat(path: str | os.PathLike) -> MapDataset:
         if key not in data:
             raise ValueError(f"{str(path)!r} is not a VIN test set: missing {key!r}")
     images = np.asarray(data["all_im_data"])
+    if images.ndim != 2 or len(images) == 0 or not np.issubdtype(images.dtype, np.number):
+        raise ValueError(f"{str(path)!r}: all_im_data must be a non-empty (N, H*W) numeric array, "
+                         f"got shape {images.shape}")
     side = int(round(np.sqrt(images.shape[1])))
     if side * side != images.shape[1]:
         raise ValueError(f"{str(path)!r}: images of {images.shape[1]} cells are not square")
     obstacles = images.reshape(-1, side, side).transpose(0, 2, 1) == 0
-    trajectories = [np.asarray(s[0], dtype=np.int64) - 1 for s in data["all_states_xy"]]
-    if len(trajectories) != len(obstacles):
-        raise ValueError(f"{str(path)!r}: {len(obstacles)} images but {len(trajectories)} trajectories")
+    states = np.asarray(data["all_states_xy"], dtype=object).reshape(-1)
+    if len(states) != len(obstacles):
+        raise ValueError(f"{str(path)!r}: {len(obstacles)} images but {len(states)} trajectories")
+    trajectories = []
+    for i, s in enumerate(states):
+        cells = np.asarray(s[0] if isinstance(s, np.ndarray) and s.dtype == object and s.size else s)
+        if cells.ndim != 2 or cells.shape[1:] != (2,) or len(cells) == 0 or not np.issubdtype(cells.dtype, np.number) \
+                or not np.array_equal(cells, np.round(cells)):
+            raise ValueError(f"{str(path)!r}: trajectory {i} must be a non-empty (L, 2) array of integer cells, "
+                             f"got shape {cells.shape}")
+        trajectories.append(cells.astype(np.int64) - 1)
     starts = np.array([t[0] for t in trajectories])
     goals = np.array([t[-1] for t in trajectories])
-    return MapDataset(
-        obstacles, starts, goals, trajectories=trajectories,
-        metadata={"source": "vin-author", "file": path.name, "size": side},
-    )
+    try:
+        return MapDataset(
+            obstacles, starts, goals, trajectories=trajectories,
+            metadata={"source": "vin-author", "file": path.name, "size": side},
+        )
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"{str(path)!r} is not a valid VIN test set: {exc}") from None
 
 
 def vin_author_test_set(size: int = 28) -> MapDataset:

@@ -159,11 +159,25 @@ def validate_obstacles(obstacles: object, name: str = "obstacles") -> np.ndarray
     return arr
 
 
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def _as_cell(value: object, name: str, shape: tuple[int, int]) -> Cell:
-    try:
-        r, c = (int(v) for v in value)  # type: ignore[union-attr]
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a (row, col) pair of integers, got {value!r}") from None
+    """``value`` as a ``(row, col)`` tuple of Python ints inside the grid.
+
+    Only integers are cells: floats, strings and bools are refused rather than
+    truncated (``(1.7, 1.2)`` is not ``(1, 1)``).
+    """
+    if isinstance(value, np.ndarray):
+        ok = value.shape == (2,) and np.issubdtype(value.dtype, np.integer)
+        items = value.tolist() if ok else []
+    else:
+        ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(_is_int(v) for v in value)
+        items = list(value) if ok else []
+    if not ok:
+        raise TypeError(f"{name} must be a (row, col) pair of integers, got {value!r}")
+    r, c = int(items[0]), int(items[1])
     if not (0 <= r < shape[0] and 0 <= c < shape[1]):
         raise ValueError(f"{name} {(r, c)} lies outside the {shape[0]}x{shape[1]} grid")
     return (r, c)
@@ -185,8 +199,9 @@ class GridMap:
 
     An immutable value: the obstacle array is read-only, and
     :meth:`with_obstacles` returns a new map. Construction validates the
-    arguments and raises :class:`ValueError` for a start or goal that is
-    outside the grid or on an obstacle, and for a start that cannot reach the
+    arguments: :class:`TypeError` for a start or goal that is not a pair of
+    integers, :class:`ValueError` for one that is outside the grid or on an
+    obstacle, for a start equal to the goal, and for a start that cannot reach the
     goal (checked unless ``check_reachable=False`` is passed to
     :meth:`create`).
 
@@ -208,6 +223,8 @@ class GridMap:
             raise ValueError(f"start {start} is on an obstacle")
         if obstacles[goal]:
             raise ValueError(f"goal {goal} is on an obstacle")
+        if start == goal:
+            raise ValueError(f"start and goal must differ, both are {start}")
         object.__setattr__(self, "obstacles", obstacles)
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "goal", goal)
@@ -222,7 +239,7 @@ class GridMap:
         check_reachable: bool = True,
     ) -> "GridMap":
         """Build a map and, by default, check that the goal is reachable."""
-        grid_map = cls(np.asarray(obstacles), tuple(start), tuple(goal))  # type: ignore[arg-type]
+        grid_map = cls(np.asarray(obstacles), start, goal)  # type: ignore[arg-type]
         if check_reachable and not grid_map.is_solvable():
             raise ValueError(f"goal {grid_map.goal} cannot be reached from start {grid_map.start}")
         return grid_map

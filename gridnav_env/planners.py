@@ -37,7 +37,7 @@ from .datasets import MapDataset, as_dataset
 from .generation import check_size
 from .grid import GridMap
 from .planning import default_budgets
-from .rollouts import Rollout, optimal_steps, to_rollouts
+from .rollouts import Rollout, TrajectoryBuffer, optimal_steps, to_rollouts
 from .vector import GridNavVectorEnv
 
 Maps = MapDataset | GridMap | Sequence[GridMap]
@@ -50,7 +50,7 @@ class Planner(Protocol):
     ``plan_arrays(maps, max_steps=None)`` returns ``(trajectory, steps,
     reached)``: int64 ``(B, T + 1, 2)`` cells (entries after an episode's end
     repeat its last cell), int64 ``(B,)`` moves taken and bool ``(B,)`` goal
-    reached, ``T`` the largest budget. ``max_steps`` is one budget or one per
+    reached, ``T`` the longest episode's moves (at most the largest budget). ``max_steps`` is one budget or one per
     map; ``None`` means the environment's, 2 x the number of states of the
     map's optimal trajectory (:func:`gridnav_env.planning.default_budgets`).
     """
@@ -154,16 +154,14 @@ class PredictPlanner:
         envs = GridNavVectorEnv(b, size=self.size, maps=ds, max_steps=max(horizon, 1))
         obs, _ = envs.reset(options={"map_index": np.arange(b)})
         pos = ds.starts.copy()
-        trajectory = np.empty((b, horizon + 1, 2), dtype=np.int64)
-        trajectory[:, 0] = pos
+        trajectory = TrajectoryBuffer(pos, horizon)  # grows with the steps taken, not the budget
         steps = np.zeros(b, dtype=np.int64)
         reached = (pos == ds.goals).all(axis=1)
         done = reached | (budgets == 0)
         actions = np.zeros(b, dtype=np.int64)
-        for t in range(horizon):
+        for _ in range(horizon):
             running = ~done
             if not running.any():
-                trajectory[:, t + 1 :] = pos[:, None]
                 break
             chosen, _ = self.policy.predict(obs[running], deterministic=self.deterministic)
             actions[:] = 0  # finished episodes step too; what they do is ignored
@@ -173,9 +171,9 @@ class PredictPlanner:
             steps += running
             reached |= running & terminated
             done |= reached | (steps >= budgets)
-            trajectory[:, t + 1] = pos
+            trajectory.append(pos)
         envs.close()
-        return trajectory, steps, reached
+        return trajectory.result(), steps, reached
 
     def __repr__(self) -> str:
         return f"PredictPlanner({type(self.policy).__name__}, size={self.size})"

@@ -63,32 +63,71 @@ def rollout_action_maps(
 
     Returns:
         ``(trajectory, steps, reached)``: int64 ``(B, T + 1, 2)`` cells with
-        ``T = max(budgets)`` (entries after an episode's end repeat its last
-        cell), int64 ``(B,)`` moves taken, bool ``(B,)`` goal reached.
+        ``T = max(steps)``, the longest episode (entries after an episode's end
+        repeat its last cell), int64 ``(B,)`` moves taken, bool ``(B,)`` goal
+        reached. The buffer grows with the moves actually taken, so a huge
+        budget on a short map costs no memory.
     """
     b = len(starts)
-    budgets = np.broadcast_to(np.asarray(budgets, dtype=np.int64), (b,))
+    budgets = np.asarray(budgets)
+    if not np.issubdtype(budgets.dtype, np.integer) or budgets.ndim > 1 or (budgets < 0).any():
+        raise ValueError(f"budgets must be non-negative ints, one or one per map, got {budgets!r:.80}")
+    budgets = np.broadcast_to(budgets.astype(np.int64), (b,))
     horizon = int(budgets.max(initial=0))
     action_maps = np.maximum(action_maps, 0)
     pos = np.asarray(starts, dtype=np.int64).copy()
     goals = np.asarray(goals, dtype=np.int64)
-    trajectory = np.empty((b, horizon + 1, 2), dtype=np.int64)
-    trajectory[:, 0] = pos
+    trajectory = TrajectoryBuffer(pos, horizon)
     steps = np.zeros(b, dtype=np.int64)
     done = (pos == goals).all(axis=1)
     rows = np.arange(b)
-    for t in range(horizon):
+    for _ in range(horizon):
         running = ~done & (steps < budgets)
         if not running.any():
-            trajectory[:, t + 1 :] = pos[:, None]
             break
         actions = action_maps[rows, pos[:, 0], pos[:, 1]]
         nxt = move(obstacles, pos, actions)
         pos = np.where(running[:, None], nxt, pos)
         steps += running
         done |= (pos == goals).all(axis=1)
-        trajectory[:, t + 1] = pos
-    return trajectory, steps, done
+        trajectory.append(pos)
+    return trajectory.result(), steps, done
+
+
+class TrajectoryBuffer:
+    """The cells of a batch of episodes, one row per time step, in a buffer that doubles when full.
+
+    Rollouts with a large budget usually end long before it: sizing the buffer
+    by the budget would allocate ``B x budget`` cells (1.8 GB for a budget of
+    ``10**8`` on one map); this one holds at most twice the steps taken.
+
+    Args:
+        first: int ``(B, 2)`` cells at time 0.
+        horizon: the most steps that will be appended (the budget).
+    """
+
+    #: Rows allocated at first (plus the start); 64 covers a default budget on the authors' maps.
+    INITIAL_ROWS = 64
+
+    def __init__(self, first: np.ndarray, horizon: int) -> None:
+        self._horizon = int(horizon)
+        self._cells = np.empty((len(first), min(self._horizon, self.INITIAL_ROWS) + 1, 2), dtype=np.int64)
+        self._cells[:, 0] = first
+        self._t = 0
+
+    def append(self, cells: np.ndarray) -> None:
+        """Record the cells of the next time step."""
+        if self._t + 1 == self._cells.shape[1]:
+            rows = min(2 * (self._cells.shape[1] - 1), self._horizon) + 1
+            grown = np.empty((self._cells.shape[0], max(rows, self._t + 2), 2), dtype=np.int64)
+            grown[:, : self._t + 1] = self._cells[:, : self._t + 1]
+            self._cells = grown
+        self._t += 1
+        self._cells[:, self._t] = cells
+
+    def result(self) -> np.ndarray:
+        """int64 ``(B, T + 1, 2)``, ``T`` the steps appended (a copy trimmed to them)."""
+        return self._cells[:, : self._t + 1].copy()
 
 
 def to_rollouts(trajectory: np.ndarray, steps: np.ndarray, reached: np.ndarray) -> list[Rollout]:
@@ -118,7 +157,6 @@ def optimal_rollouts(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarra
     return rollout_action_maps(obstacles, starts, goals, labels, h * w)
 
 
-
 def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
     """Moves of the optimal trajectory of each map; ``-1`` where the goal is unreachable."""
     dist = distances_to_goal_batch(obstacles, goals)
@@ -126,4 +164,4 @@ def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) 
     return steps_of_cost(dist[np.arange(len(starts)), starts[:, 0], starts[:, 1]])
 
 
-__all__ = ["Rollout", "optimal_rollouts", "optimal_steps", "rollout_action_maps", "shortest_path", "to_rollouts"]
+__all__ = ["Rollout", "TrajectoryBuffer", "optimal_rollouts", "optimal_steps", "rollout_action_maps", "shortest_path", "to_rollouts"]

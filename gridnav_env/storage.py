@@ -1,26 +1,145 @@
-"""Atomic file writes: a reader never sees a half-written file."""
+"""Safe file writes: a reader never sees a half-written file, and only regular files are ever replaced.
+
+* :func:`atomic_path` writes a temporary file beside the target, flushes it to
+  disk (``fsync``), renames it over the target and flushes the directory, so a
+  crash leaves the old file or the new one, never a mixture.
+* Only a regular file (or nothing) is replaced. A target that is a directory,
+  a FIFO, a socket or a device is refused with :class:`UnsafeOutputError`
+  before anything is written (:func:`check_output_file`), so ``--out /dev/null``
+  cannot turn a device node into a zip file.
+* Symlinks are written through: the file a link points to is replaced (in the
+  directory where that file lives) and the link stays a link, as a shell's
+  ``>`` would do. A link to a directory or a device is refused like the thing
+  it points to.
+* :func:`output_lock` holds an exclusive ``flock`` on a lock file for the
+  length of a run, so a second run into the same output is refused while the
+  first runs (:class:`OutputLockedError`). Lock files are left in place
+  (removing them would race a run that is just taking the lock).
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Iterator
 
+try:  # POSIX (Linux, macOS): the run lock is an flock, released by the kernel when a run dies
+    import fcntl
+except ImportError:  # Windows: outputs are still written atomically, but a second run into one --out is not refused
+    fcntl = None
+
+
+class UnsafeOutputError(ValueError):
+    """An output path is not something gridnav may replace (a directory, FIFO, socket, device, or no path)."""
+
+
+class OutputLockedError(ValueError):
+    """Another run holds the lock of an output (the same ``--out``)."""
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "FIFO (named pipe)"),
+                       (stat.S_ISSOCK, "socket"), (stat.S_ISCHR, "character device"),
+                       (stat.S_ISBLK, "block device")):
+        if test(mode):
+            return name
+    return "special file"
+
+
+def _named(label: str, path: str | os.PathLike) -> str:
+    return f"{label} {str(path)!r}" if label else repr(str(path))
+
+
+def _check_parent(target: Path, shown: str) -> None:
+    """The nearest existing ancestor of ``target`` must be a directory (``a_file/out.npz`` cannot be made)."""
+    for parent in target.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise UnsafeOutputError(f"{shown} cannot be made: {str(parent)!r} is a file, not a directory")
+            return
+
+
+def check_output_file(path: str | os.PathLike, label: str = "output") -> Path:
+    """Check that ``path`` can be written as a regular file, and return where the bytes will go.
+
+    A symlink is followed (its target is what gets replaced). Nothing is created.
+
+    Raises:
+        UnsafeOutputError: ``path`` is empty, is (or points to) a directory, FIFO,
+            socket or device, or lies under a file.
+    """
+    if not str(path):
+        raise UnsafeOutputError(f"{label or 'the'} path must not be empty")
+    target = Path(os.path.realpath(path))
+    try:
+        mode = os.stat(target).st_mode
+    except FileNotFoundError:
+        _check_parent(target, _named(label, path))
+        return target
+    except NotADirectoryError:
+        _check_parent(target, _named(label, path))
+        raise UnsafeOutputError(f"{_named(label, path)} lies under a file, not a directory") from None
+    if not stat.S_ISREG(mode):
+        shown = str(path) if str(target) == os.path.abspath(path) else f"{str(path)} -> {target}"
+        raise UnsafeOutputError(
+            f"{_named(label, shown)} is a {_file_kind(mode)}, not a regular file; gridnav only replaces regular files"
+        )
+    return target
+
+
+def check_output_dir(path: str | os.PathLike, label: str = "output directory") -> Path:
+    """Check that ``path`` is a directory or can be made one (nothing is created).
+
+    Raises:
+        UnsafeOutputError: ``path`` is empty, or it or an ancestor is a file or a special file.
+    """
+    if not str(path):
+        raise UnsafeOutputError(f"{label or 'the'} path must not be empty")
+    target = Path(os.path.realpath(path))
+    if target.exists():
+        if not target.is_dir():
+            mode = os.stat(target).st_mode
+            kind = "regular file" if stat.S_ISREG(mode) else _file_kind(mode)
+            raise UnsafeOutputError(f"{_named(label, path)} is a {kind}, not a directory")
+        return target
+    _check_parent(target, _named(label, path))
+    return target
+
+
+def _fsync_dir(directory: Path) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # some file systems do not open directories; the rename is still atomic
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
+    """Yield a temporary path beside ``path``; flush it and rename it onto ``path`` on success.
 
     The temporary file keeps ``path``'s suffix so that writers which append a
     suffix of their own (``numpy.savez`` adds ``.npz``) leave it unchanged. On
-    an exception the temporary file is removed and ``path`` is untouched.
+    an exception the temporary file is removed and ``path`` is untouched. The
+    target is checked before the writer runs and again before the rename
+    (:func:`check_output_file`): only a regular file is ever replaced, and a
+    symlink's target is replaced, not the link.
+
+    Raises:
+        UnsafeOutputError: ``path`` is not something that may be replaced.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=path.parent)
+    target = check_output_file(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=f".tmp{target.suffix}", dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     # mkstemp makes the file private (0600); give it the mode a plain open() would.
@@ -29,7 +148,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.chmod(tmp_path, 0o666 & ~umask)
     try:
         yield tmp_path
-        os.replace(tmp_path, path)
+        fd = os.open(tmp_path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        check_output_file(path)  # something other than a regular file may have appeared meanwhile
+        os.replace(tmp_path, target)
+        _fsync_dir(target.parent)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -44,3 +170,47 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
 def write_json_atomic(path: str | os.PathLike, obj: object) -> None:
     """Write ``obj`` as indented, key-sorted JSON to ``path`` atomically."""
     write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def lock_path_for(path: str | os.PathLike, is_dir: bool) -> Path:
+    """The lock file of an output: ``DIR/.gridnav.lock`` for a directory, ``PARENT/.NAME.lock`` for a file."""
+    target = Path(os.path.realpath(path))
+    return target / ".gridnav.lock" if is_dir else target.with_name(f".{target.name}.lock")
+
+
+@contextlib.contextmanager
+def output_lock(path: str | os.PathLike, is_dir: bool) -> Iterator[Path]:
+    """Hold an exclusive lock on the output ``path`` (a directory or a file) for the block.
+
+    The lock is an ``fcntl.flock`` on :func:`lock_path_for`'s file, released when
+    the block ends or the process dies. Directories are created as needed.
+
+    Raises:
+        OutputLockedError: another process holds the lock.
+        UnsafeOutputError: ``path`` cannot be an output of that kind.
+    """
+    if is_dir:
+        check_output_dir(path)
+    else:
+        check_output_file(path)
+    lock = lock_path_for(path, is_dir)
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            if fcntl is not None:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputLockedError(
+                f"another gridnav run is writing to {str(path)!r} (it holds {str(lock)!r}); "
+                "wait for it to finish or choose another --out"
+            ) from None
+        yield lock
+    finally:
+        os.close(fd)  # closing the descriptor releases the flock
+
+
+__all__ = [
+    "OutputLockedError", "UnsafeOutputError", "atomic_path", "check_output_dir", "check_output_file",
+    "lock_path_for", "output_lock", "write_json_atomic", "write_text_atomic",
+]

@@ -170,12 +170,15 @@ class GridNavVectorEnv(VectorEnv):
     reward 0 and ``terminated = truncated = False``.
 
     ## Information
-    ``reset`` and ``step`` return ``info`` with ``"is_success"`` (bool
-    ``(num_envs,)``, agent at the goal) and ``"optimal_path_length"`` (int64
-    ``(num_envs,)``, moves of the optimal trajectory of the current map),
-    each with its Gymnasium mask (``"_is_success"``,
-    ``"_optimal_path_length"``: all True, except after a reset with a
-    ``reset_mask``, where they are that mask).
+    ``reset`` and ``step`` return ``info`` with the keys of ``GridNavEnv``'s
+    info as ``(num_envs,)`` arrays (``optimal_path_length``,
+    ``optimal_path_cost``, ``distance_to_goal``, ``max_steps``, ``map_index``,
+    ``is_success``, and ``blocked`` from ``step``), each with its Gymnasium
+    mask (``"_is_success"``, ...: all True, except after a reset with a
+    ``reset_mask``, where they are that mask, and ``"_blocked"``, False for
+    sub-envs that were reset in that step, as in ``SyncVectorEnv``). Under
+    :class:`attacks.VectorObstacleAttack` it also holds ``"attack"``, one
+    record per sub-env (an object array).
 
     ## Arguments
     ``GridNavVectorEnv(num_envs, size=28, maps=None, max_steps=None, ...)``:
@@ -195,8 +198,22 @@ class GridNavVectorEnv(VectorEnv):
     ``reset(seed=..., options=...)``: ``seed`` is an int (env ``i`` gets
     ``seed + i``), a list of ``num_envs`` ints or ``None``; ``options`` may hold
     ``"reset_mask"`` (bool ``(num_envs,)``, reset only those sub-envs, as in
-    Gymnasium) and ``"map_index"`` (an int or an int ``(num_envs,)`` array:
-    use these maps instead of drawing).
+    Gymnasium), ``"map_index"`` (an int or an int ``(num_envs,)`` array:
+    use these maps instead of drawing) or ``"map"`` (a ``GridMap`` for every
+    sub-env, or ``num_envs`` of them: play these maps, as ``GridNavEnv``'s
+    ``options={"map": m}``; ``map_index`` then reports -1). Explicit and
+    attacked maps are held in one slot per sub-env behind the maps' tables
+    (made on first use).
+
+    ``max_episode_steps`` (what ``gym.make_vec(id, max_episode_steps=N)``
+    passes) caps every episode at ``N`` steps, as Gymnasium's ``TimeLimit``
+    does to each ``GridNavEnv`` in ``"sync"`` mode; ``max_steps`` replaces the
+    per-map budget, in both modes.
+
+    ``attack``: None, or a callable ``f(maps) -> (attacked_maps, records)``
+    (a ``MapDataset`` in and out, one record per map) applied to the maps of
+    all sub-envs that start an episode, in one call per reset or step;
+    :class:`attacks.VectorObstacleAttack` sets it.
 
     ``render()`` returns a tuple with one frame (``"rgb_array"``) or string
     (``"ansi"``) per sub-env.
@@ -212,8 +229,8 @@ class GridNavVectorEnv(VectorEnv):
         >>> obs.shape, obs.dtype
         ((4, 3, 8, 8), dtype('uint8'))
         >>> obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
-        >>> reward.shape, terminated.dtype, sorted(info)
-        ((4,), dtype('bool'), ['_is_success', '_optimal_path_length', 'is_success', 'optimal_path_length'])
+        >>> reward.shape, terminated.dtype, sorted(k for k in info if not k.startswith("_"))
+        ((4,), dtype('bool'), ['blocked', 'distance_to_goal', 'is_success', 'map_index', 'max_steps', 'optimal_path_cost', 'optimal_path_length'])
     """
 
     metadata = {

@@ -66,11 +66,17 @@ def test_imports_go_one_way(name):
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_imports_stand_at_the_top_of_the_module(name):
-    """Except where a comment ``# deferred: why`` says why (a heavy import only one rarely used path needs)."""
+    """Except where a comment ``# deferred: why`` says why (a heavy import only one rarely used path needs).
+
+    An import in a module-level ``try`` (an optional or platform module with a fallback) is at the top too.
+    """
     source = MODULES[name].read_text()
     lines = source.splitlines()
     tree = ast.parse(source)
     top_level = {id(node) for node in tree.body}
+    for node in tree.body:
+        if isinstance(node, ast.Try):
+            top_level |= {id(inner) for inner in node.body}
     inner = [node.lineno for node in ast.walk(tree)
              if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in top_level
              and "# deferred: " not in lines[node.lineno - 1]]

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy import ndimage
 from scipy.io import savemat
 
 from gridnav_env import GridMap, MapDataset, generate_maps, load_vin_mat, vin_author_test_set
 from gridnav_env.datasets import FORMAT_VERSION
+from gridnav_env.rollouts import shortest_path
 
 
 def author_mat(size: int = 8) -> Path:
@@ -133,12 +135,14 @@ def test_round_trip_keeps_author_trajectories(tmp_path):
     assert_same(data, loaded)
 
 
-def test_empty_dataset_round_trip(tmp_path):
+def test_an_empty_dataset_saves_but_does_not_load(tmp_path):
+    """A file of zero maps is no dataset to train or attack on: the loader refuses it by name."""
     for trajectories in (None, []):
         data = MapDataset(np.ones((0, 5, 5), bool), np.zeros((0, 2), int), np.zeros((0, 2), int),
                           trajectories=trajectories)
         data.save(tmp_path / "empty.npz")
-        assert_same(data, MapDataset.load(tmp_path / "empty.npz"))
+        with pytest.raises(ValueError, match="at least one"):
+            MapDataset.load(tmp_path / "empty.npz")
 
 
 def test_file_holds_format_version_and_metadata(tmp_path):
@@ -317,22 +321,26 @@ def test_load_vin_mat_reads_layout():
 
 @st.composite
 def small_datasets(draw):
+    """Valid datasets: distinct start and goal in one connected area, trajectories that are shortest paths."""
     n = draw(st.integers(1, 4))
-    h = draw(st.integers(3, 7))
-    w = draw(st.integers(3, 7))
+    h = draw(st.integers(4, 7))
+    w = draw(st.integers(4, 7))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
     obstacles = np.ones((n, h, w), dtype=bool)
     obstacles[:, 1:-1, 1:-1] = rng.random((n, h - 2, w - 2)) < draw(st.floats(0, 0.6))
-    obstacles[:, 1, 1] = False
+    obstacles[:, 1, 1:3] = False  # at least two joined free cells
     starts, goals = [], []
     for i in range(n):
-        free = np.argwhere(~obstacles[i])
-        starts.append(free[rng.integers(len(free))])
-        goals.append(free[rng.integers(len(free))])
+        labels, _ = ndimage.label(~obstacles[i], structure=np.ones((3, 3), bool))
+        area = np.argwhere(labels == labels[1, 1])
+        start, goal = area[rng.choice(len(area), size=2, replace=False)]
+        starts.append(start)
+        goals.append(goal)
     trajectories = None
     if draw(st.booleans()):
-        trajectories = [rng.integers(0, 7, size=(int(rng.integers(1, 6)), 2)) for _ in range(n)]
+        trajectories = [np.array(shortest_path(GridMap(obstacles[i], tuple(starts[i]), tuple(goals[i]))))
+                        for i in range(n)]
     metadata = draw(st.dictionaries(
         st.text(min_size=1, max_size=8).filter(lambda k: k != "format_version"),
         st.one_of(st.integers(-10**9, 10**9), st.text(max_size=10), st.booleans(), st.none(),

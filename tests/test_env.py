@@ -444,7 +444,7 @@ def test_record_video_writes_a_file(tmp_path):
     pytest.importorskip("moviepy")
     from gymnasium.wrappers import RecordVideo
 
-    env = RecordVideo(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), str(tmp_path), episode_trigger=lambda e: True,
+    env = RecordVideo(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), str(tmp_path / "videos"), episode_trigger=lambda e: True,
                       disable_logger=True)
     env.reset(seed=0)
     for _ in range(5):
@@ -452,7 +452,7 @@ def test_record_video_writes_a_file(tmp_path):
         if terminated or truncated:
             break
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))
 
 
 def test_render_ansi():

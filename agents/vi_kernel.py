@@ -1,0 +1,312 @@
+"""Fused value iteration for planning: all K iterations of the VIN and its greedy action, compiled with numba.
+
+:meth:`agents.VIN.logits_map` with ``fold=True`` computes, per map, the reward
+map ``r`` (h and r folded into one 2 -> 1 3x3 conv), ``q_r = conv(r, q.weight)``,
+``v = max_c q_r``, K - 1 times ``v = max_c (q_r + conv(v, w))``, a final
+``q = q_r + conv(v, w)`` and the logits ``fc.weight @ q`` at every cell.
+:func:`greedy_action_maps` computes exactly that function and the greedy
+action (the first largest of the 8 logits, as ``torch.argmax``), with no
+autograd and no Q tensor per iteration: each value map is built channel by
+channel as a running maximum, so besides ``q_r`` (10 channels, read by every
+iteration, and overwritten by the final ``q``) only two value maps live.
+
+Layout: maps run in blocks of :data:`LANES`, and the parallel workers
+(``prange``) take blocks in turn. A block's work arrays are ``(padded cell,
+lane)`` flattened, the lane (the map within the block) varying fastest, on the
+grid with a one-cell zero border; so each 3x3 convolution of a block is one
+contiguous loop over nine shifted views, which the compiler vectorises (the
+border columns are computed, then zeroed again: the convolutions' zero
+padding). A 28x28 pass is about 2.8 M multiply-adds (36 iterations x 10
+channels x 9 taps x 784 cells, plus q_r and the logits).
+
+Float32 throughout, as the torch path; only the order of the additions
+differs, so the two paths give the same action wherever the two largest
+logits are not tied to within float rounding (``tests/test_vi_kernel.py``
+measures the agreement).
+
+numba is an optional dependency (the ``fast`` extra). Without it
+:data:`NUMBA_AVAILABLE` is False and :func:`greedy_action_maps` raises;
+:class:`agents.VINPolicy` then plans with torch. The compiled code is cached
+on disk (``cache=True``), so only the first call after an install pays the
+compilation (about 10 s).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from .vin import GOAL_VALUE, VIN
+
+try:  # numba is optional (the "fast" extra); without it VINPolicy plans with torch
+    numba = importlib.import_module("numba")
+except ImportError:
+    numba = None
+
+#: Whether numba can be imported, so that :func:`greedy_action_maps` can run.
+NUMBA_AVAILABLE = numba is not None
+
+#: Channels of the VIN's q layer (``l_q``) and actions (outputs of ``fc``) that the kernel is compiled for
+#: (the VIN of the paper; constant trip counts let the compiler unroll the loops over them).
+CHANNELS = 10
+ACTIONS = 8
+
+#: Maps per block: the vector lanes of a block's loops run across its cells and maps alike.
+LANES = 16
+
+
+def kernel_fits(vin: VIN) -> bool:
+    """Whether the kernel computes ``vin``: :data:`CHANNELS` q channels and :data:`ACTIONS` actions."""
+    return vin.q.weight.shape[0] == CHANNELS and tuple(vin.fc.weight.shape) == (ACTIONS, CHANNELS)
+
+
+@dataclass(frozen=True)
+class KernelWeights:
+    """The VIN's weights as the kernel reads them: float32, the 3x3 taps of each filter flattened row-major.
+
+    Attributes:
+        reward: ``(2, 9)`` the folded h-and-r filter over the obstacle and goal channels.
+        reward_bias: ``(1,)`` its bias.
+        q: ``(10, 9)`` ``q.weight``.
+        w: ``(10, 9)`` the feedback weights ``w``.
+        fc: ``(8, 10)`` ``fc.weight``.
+        k: VI iterations.
+    """
+
+    reward: np.ndarray
+    reward_bias: np.ndarray
+    q: np.ndarray
+    w: np.ndarray
+    fc: np.ndarray
+    k: int
+
+    @classmethod
+    @torch.no_grad()
+    def from_vin(cls, vin: VIN) -> "KernelWeights":
+        """The weights of ``vin``, h and r folded with the same operations as :meth:`agents.VIN.reward`.
+
+        Raises:
+            ValueError: ``vin`` has other than 10 q channels and 8 actions (:func:`kernel_fits`).
+        """
+        if not kernel_fits(vin):
+            raise ValueError(f"the kernel is compiled for {CHANNELS} q channels and {ACTIONS} actions; this VIN has "
+                             f"{vin.q.weight.shape[0]} and {vin.fc.weight.shape[0]}")
+        r_w = vin.r.weight[:, :, 0, 0]  # (1, l_h)
+        folded = torch.einsum("oc,cikl->oikl", r_w, vin.h.weight)  # (1, 2, 3, 3), as VIN.reward(fold=True)
+        bias = r_w @ vin.h.bias
+
+        def arr(t: torch.Tensor, shape: tuple[int, ...]) -> np.ndarray:
+            return np.ascontiguousarray(t.detach().cpu().to(torch.float32).numpy().reshape(shape))
+
+        return cls(reward=arr(folded, (2, 9)), reward_bias=arr(bias, (1,)), q=arr(vin.q.weight, (CHANNELS, 9)),
+                   w=arr(vin.w, (CHANNELS, 9)), fc=arr(vin.fc.weight, (ACTIONS, CHANNELS)), k=int(vin.k))
+
+
+def _jit(**options):
+    """``numba.njit(**options)``; without numba the function stays plain Python (and is never called)."""
+    if numba is None:
+        return lambda fn: fn
+    return numba.njit(**options)
+
+
+_prange = numba.prange if numba is not None else range
+
+
+@_jit(inline="always", cache=True)
+def _conv_into(out, src, base, w, c, a, e, s, lanes, running_max):
+    """``out[a:e] = base[a:e] + conv(src, w_c)[a:e]`` over flat ``(cell, lane)`` indices; with ``running_max`` the
+    larger of that and ``out`` (a select, which vectorises where ``max()`` branches).
+
+    ``src`` is a padded map laid out ``(cell, lane)`` with row stride ``s`` cells. The nine shifted views of
+    ``src`` start at non-negative offsets, so the loop indexes every array from 0 and the compiler vectorises it.
+    """
+    w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
+    up, row, down = (-s) * lanes, 0, s * lanes
+    o0, o1, o2 = src[a + up - lanes:e + up - lanes], src[a + up:e + up], src[a + up + lanes:e + up + lanes]
+    o3, o4, o5 = src[a + row - lanes:e + row - lanes], src[a:e], src[a + row + lanes:e + row + lanes]
+    o6, o7, o8 = (src[a + down - lanes:e + down - lanes], src[a + down:e + down],
+                  src[a + down + lanes:e + down + lanes])
+    base = base[a:e]
+    dst = out[a:e]
+    if running_max:
+        for i in range(e - a):
+            acc = base[i] + (w0 * o0[i] + w1 * o1[i] + w2 * o2[i] + w3 * o3[i] + w4 * o4[i]
+                             + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
+            cur = dst[i]
+            dst[i] = acc if acc > cur else cur
+    else:
+        for i in range(e - a):
+            dst[i] = base[i] + (w0 * o0[i] + w1 * o1[i] + w2 * o2[i] + w3 * o3[i] + w4 * o4[i]
+                                + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
+
+
+@_jit(inline="always", cache=True)
+def _zero_border_columns(a, h, s, lanes):
+    """Zero the padding columns of rows 0..h+1 of the padded map ``a`` (the convolutions' zero padding)."""
+    for i in range(h + 2):
+        for lane in range(lanes):
+            a[i * s * lanes + lane] = 0.0
+            a[(i * s + s - 1) * lanes + lane] = 0.0
+
+
+@_jit(inline="always", cache=True)
+def _greedy_actions(q, fc, a, e, logit, best, actions):
+    """``actions[a:e]``: the first largest of the logits ``fc @ q[:, i]`` at every flat index, as torch.argmax.
+
+    Each logit is summed over the channels in order, one contiguous pass per channel and action (``logit``
+    and ``best`` are work arrays). Every loop runs from 0 over views that start at ``a``: an index the
+    compiler cannot prove non-negative gets a wrap-around check that stops vectorisation.
+    """
+    logit, best, actions = logit[a:e], best[a:e], actions[a:e]
+    for act in range(ACTIONS):
+        f = fc[act, 0]
+        q_c = q[0, a:e]
+        for i in range(e - a):
+            logit[i] = f * q_c[i]
+        for c in range(1, CHANNELS):
+            f = fc[act, c]
+            q_c = q[c, a:e]
+            for i in range(e - a):
+                logit[i] += f * q_c[i]
+        if act == 0:
+            for i in range(e - a):
+                best[i] = logit[i]
+                actions[i] = 0
+        else:
+            for i in range(e - a):
+                better = logit[i] > best[i]
+                best[i] = logit[i] if better else best[i]
+                actions[i] = act if better else actions[i]
+
+
+@_jit(inline="always", cache=True)
+def _max_into(out, src, a, e):
+    """``out[a:e] = max(out[a:e], src[a:e])`` (a select, which vectorises where ``max()`` branches)."""
+    out, src = out[a:e], src[a:e]
+    for i in range(e - a):
+        out[i] = src[i] if src[i] > out[i] else out[i]
+
+
+@_jit(parallel=True, cache=True)
+def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_value, workers, out):
+    """Greedy action maps of all maps into ``out`` (int64 ``(B, H, W)``); see the module docstring.
+
+    Maps run in blocks of :data:`LANES`; a block's maps are the fastest-varying index of every work array,
+    ``(padded cell, lane)`` flattened, so one contiguous loop covers all cells of all maps of the block.
+    Each of the ``workers`` parallel workers allocates its work arrays once and runs every ``workers``-th block.
+    """
+    b, h, wd = obstacles.shape
+    s = wd + 2  # padded row stride, in cells
+    n = (h + 2) * s  # padded cells
+    lanes = LANES
+    a = (s + 1) * lanes  # flat index of cell (0, 0), lane 0
+    e = (h * s + wd + 1) * lanes  # one past cell (h - 1, w - 1)
+    bias = np.full(n * lanes, reward_bias[0], dtype=np.float32)
+    zero = np.zeros(n * lanes, dtype=np.float32)
+    blocks = (b + lanes - 1) // lanes
+    for worker in _prange(workers):
+        # Padding rows and columns stay zero: only [a, e) is written, and the border columns are zeroed again.
+        x = np.zeros(n * lanes, dtype=np.float32)
+        r = np.zeros(n * lanes, dtype=np.float32)
+        v = np.zeros(n * lanes, dtype=np.float32)
+        vn = np.zeros(n * lanes, dtype=np.float32)
+        q = np.zeros((CHANNELS, n * lanes), dtype=np.float32)
+        logit = np.zeros(n * lanes, dtype=np.float32)
+        best = np.zeros(n * lanes, dtype=np.float32)
+        actions = np.zeros(n * lanes, dtype=np.int32)
+        for block in range(worker, blocks, workers):
+            first = block * lanes
+            # Lanes past the last map repeat it; their results are not written.
+            for lane in range(lanes):
+                m = min(first + lane, b - 1)
+                for i in range(h):
+                    for j in range(wd):
+                        x[((i + 1) * s + j + 1) * lanes + lane] = 1.0 if obstacles[m, i, j] else 0.0
+            # The reward map r: the folded 2 -> 1 conv of the obstacle channel plus its bias, then of the goal
+            # channel (goal_value at the goal, 0 elsewhere), which touches only the goal's 3x3 neighbourhood.
+            _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
+            for lane in range(lanes):
+                m = min(first + lane, b - 1)
+                gp = (goals[m, 0] + 1) * s + goals[m, 1] + 1
+                for t in range(9):
+                    r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
+            _zero_border_columns(r, h, s, lanes)
+            # q_r = conv(r, q.weight), the same in every iteration (kept in q); v = max_c q_r.
+            for c in range(CHANNELS):
+                _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
+            v[a:e] = q[0, a:e]
+            for c in range(1, CHANNELS):
+                _max_into(v, q[c], a, e)
+            _zero_border_columns(v, h, s, lanes)
+            # K - 1 times v = max_c (q_r + conv(v, w)).
+            for _ in range(k - 1):
+                for c in range(CHANNELS):
+                    _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, c > 0)
+                _zero_border_columns(vn, h, s, lanes)
+                v, vn = vn, v
+            # The final q = q_r + conv(v, w), in place of q_r (no iteration needs q_r after it), and the
+            # greedy action of fc.weight @ q.
+            for c in range(CHANNELS):
+                _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, False)
+                q[c, a:e] = vn[a:e]  # through vn: an in-place loop would not vectorise
+            _greedy_actions(q, fc, a, e, logit, best, actions)
+            for lane in range(min(lanes, b - first)):
+                for i in range(h):
+                    for j in range(wd):
+                        out[first + lane, i, j] = actions[((i + 1) * s + j + 1) * lanes + lane]
+
+
+def greedy_action_maps(
+    obstacles: np.ndarray, goals: np.ndarray, weights: KernelWeights, threads: int | None = None
+) -> np.ndarray:
+    """The VIN's greedy action at every cell of many maps, one fused VI pass per map.
+
+    Args:
+        obstacles: bool ``(B, H, W)``.
+        goals: int ``(B, 2)`` goal cells, inside the grid.
+        weights: the VIN's weights (:meth:`KernelWeights.from_vin`).
+        threads: threads to run on (at most numba's ``NUMBA_NUM_THREADS``,
+            the cores); default: numba's current setting.
+
+    Returns:
+        int64 ``(B, H, W)``: argmax over the 8 actions of ``fc.weight @ q``.
+
+    Raises:
+        RuntimeError: numba is not installed (``pip install "gridnav[fast]"``).
+        ValueError: inputs of the wrong shape or goals outside the grid.
+    """
+    if numba is None:
+        raise RuntimeError('the numba kernel needs numba; install it with pip install "gridnav[fast]" '
+                           'or plan with backend="torch"')
+    obstacles = np.ascontiguousarray(obstacles, dtype=bool)
+    goals = np.ascontiguousarray(goals, dtype=np.int64)
+    if obstacles.ndim != 3:
+        raise ValueError(f"obstacles must be (B, H, W), got shape {obstacles.shape}")
+    b, h, w = obstacles.shape
+    if goals.shape != (b, 2):
+        raise ValueError(f"goals must be ({b}, 2) for {b} maps, got shape {goals.shape}")
+    if weights.k < 1:
+        raise ValueError(f"weights.k must be a positive int, got {weights.k!r}")
+    if b and ((goals < 0).any() or (goals[:, 0] >= h).any() or (goals[:, 1] >= w).any()):
+        raise ValueError(f"goals must be cells of the {h}x{w} grid")
+    out = np.empty((b, h, w), dtype=np.int64)
+    if b == 0:
+        return out
+    previous = numba.get_num_threads()
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ValueError(f"threads must be a positive int, got {threads!r}")
+        numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    try:
+        workers = min((b + LANES - 1) // LANES, numba.get_num_threads())
+        _vi_action_maps(obstacles, goals, weights.reward, weights.reward_bias, weights.q, weights.w, weights.fc,
+                        weights.k, np.float32(GOAL_VALUE), workers, out)
+    finally:
+        numba.set_num_threads(previous)
+    return out
+
+
+__all__ = ["ACTIONS", "CHANNELS", "LANES", "NUMBA_AVAILABLE", "KernelWeights", "greedy_action_maps", "kernel_fits"]
