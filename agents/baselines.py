@@ -100,6 +100,7 @@ class PPOConfig:
             steps/s against 380 with two threads for PPO at 8x8, measured.
         out: the model's path (``None``: ``ppo_SIZExSIZE.zip``).
         verbose: SB3's verbosity (0, 1 or 2).
+        progress_bar: SB3's progress bar over the timesteps (needs tqdm and rich).
     """
 
     size: int = 28
@@ -127,6 +128,7 @@ class PPOConfig:
     threads: int | None = 1
     out: str | None = None
     verbose: int = 0
+    progress_bar: bool = False
 
 
 @dataclass
@@ -136,7 +138,7 @@ class DQNConfig:
     Attributes:
         size, total_timesteps, n_envs, learning_rate, gamma, max_grad_norm,
         features_dim, net_arch, shaping_scale, seed, vec_env, pool_size, pool_seed,
-        eval_freq, device, threads, out, verbose: as :class:`PPOConfig`.
+        eval_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
         buffer_size: transitions in the replay buffer (uint8 observations:
             about 4.7 KB each at 28x28, observation and next observation).
         learning_starts: transitions collected before the first update.
@@ -175,12 +177,13 @@ class DQNConfig:
     threads: int | None = 1
     out: str | None = None
     verbose: int = 0
+    progress_bar: bool = False
 
 
 #: Fields of both configs that are the run's, not the algorithm's.
 _RUN_FIELDS = (
     "size", "total_timesteps", "n_envs", "features_dim", "net_arch", "shaping_scale", "seed", "vec_env",
-    "pool_size", "pool_seed", "eval_freq", "device", "threads", "out", "verbose",
+    "pool_size", "pool_seed", "eval_freq", "device", "threads", "out", "verbose", "progress_bar",
 )
 
 
@@ -435,7 +438,8 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
             f"evaluating on {len(eval_maps)} held-out maps every {config.eval_freq} steps"
             + ("" if tensorboard_log else " (tensorboard not installed: no TensorBoard logs)"))
     started = time.perf_counter()
-    model.learn(total_timesteps=config.total_timesteps, callback=callback, tb_log_name=kind)
+    model.learn(total_timesteps=config.total_timesteps, callback=callback, tb_log_name=kind,
+                progress_bar=config.progress_bar)
     seconds = time.perf_counter() - started
     env.close()
     metadata = {
@@ -446,6 +450,7 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
         "train_seconds": seconds,
         "steps_per_second": model.num_timesteps / seconds if seconds > 0 else None,
         "final_eval": callback.curve[-1] if callback.curve else None,
+        "curve": callback.curve,
         "best_eval": callback.best,
         "eval_maps": {"count": len(eval_maps), **eval_maps.metadata},
         "training_maps": (

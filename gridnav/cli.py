@@ -83,7 +83,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
 
 def cmd_train_baseline(args: argparse.Namespace) -> int:
     config_cls = PPOConfig if args.agent == "ppo" else DQNConfig
-    config = dataclass_from_options(config_cls, args, size=args.size)
+    config = dataclass_from_options(config_cls, args, size=args.size, progress_bar=not args.quiet)
     model = train_baseline(config, eval_maps=args.eval_maps, log=None if args.quiet else print)
     final = model.gridnav_metadata["final_eval"]
     print(f"held-out success {100 * final['success']:.1f}% on {args.eval_maps} maps after {model.num_timesteps} steps")
@@ -93,7 +93,7 @@ def cmd_train_baseline(args: argparse.Namespace) -> int:
 # -- gridnav evaluate vin ----------------------------------------------------------
 def cmd_evaluate_vin(args: argparse.Namespace) -> int:
     policy = VINPolicy.load(args.checkpoint, size=args.size) if args.checkpoint else VINPolicy.pretrained(args.size)
-    rows = evaluate_vin_sets(policy, evaluation_sets(args.size, args.maps, args.held_out))
+    rows = evaluate_vin_sets(policy, evaluation_sets(args.size, args.maps, args.held_out), progress=not args.quiet)
     print(format_evaluation(rows))
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -127,7 +127,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     config = RobustnessConfig(
         agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
         maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
-        out_dir=args.out, figure=not args.no_figure,
+        out_dir=args.out, figure=not args.no_figure, progress=not args.quiet,
     )
     config.validate()
     check_output_dir(config.out_dir, "--out")
@@ -138,10 +138,11 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 # -- the parser ------------------------------------------------------------------------
 def _add_generate(sub) -> None:
-    p = sub.add_parser("generate", help="draw maps with the VIN authors' generator and save them as .npz")
-    p.add_argument("--size", type=map_size, default=28)
-    p.add_argument("--n", type=int_at_most(MAX_GENERATED_MAPS), default=20_000)
-    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p = sub.add_parser("generate", help="draw maps with the VIN authors' generator and save them as .npz",
+                       description="Draw maps with the VIN authors' generator.\n\n" + WRITES["generate"])
+    p.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+    p.add_argument("--n", type=int_at_most(MAX_GENERATED_MAPS), default=20_000, help="maps to draw")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
     p.add_argument("--out", type=output_file, required=True, help="output .npz path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate)
@@ -151,110 +152,160 @@ def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train an agent")
     tsub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
     d = VINTrainConfig()
-    t = tsub.add_parser("vin", help="train a VIN by imitation of the Dijkstra expert")
-    t.add_argument("--size", type=map_size, default=d.size)
+    t = tsub.add_parser("vin", help="train a VIN by imitation of the Dijkstra expert",
+                        description="Train a VIN by imitation of the Dijkstra expert on the first --maps maps of the "
+                                    "attack experiment's training half.\n\n" + WRITES["train vin"])
+    t.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
     t.add_argument("--maps", type=positive_int, default=None,
                    help="training maps: the first of the experiment's training half (default: all 10,000)")
     t.add_argument("--starts", type=positive_int, default=d.starts_per_map, help="random start states per map")
-    t.add_argument("--epochs", type=positive_int, default=d.epochs)
+    t.add_argument("--epochs", type=positive_int, default=d.epochs, help="training epochs")
     t.add_argument("--batch-maps", type=positive_int, default=d.maps_per_batch, help="maps per batch (one VI pass each)")
     t.add_argument("--max-grad-norm", type=float, default=d.max_grad_norm, help="gradient-norm clip (> 0)")
     t.add_argument("--ema-decay", type=float, default=d.ema_decay,
                    help="moving average of the weights, in [0, 1) (0: off)")
-    t.add_argument("--seed", type=nonnegative_int, default=d.seed)
+    t.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     t.add_argument("--threads", type=thread_count, default=d.threads,
                    help=f"torch CPU threads, at most the cores present (default {d.threads}, as the shipped VINs)")
-    t.add_argument("--device", default=d.device, choices=["cpu", "cuda"])
+    t.add_argument("--device", default=d.device, choices=["cpu", "cuda"], help="torch device")
     t.add_argument("--out", type=output_file, default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
-    t.add_argument("--quiet", action="store_true")
+    t.add_argument("--quiet", action="store_true", help="no progress bar or log")
     t.set_defaults(func=cmd_train_vin)
     for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):
         t = tsub.add_parser(
             kind, help=f"train an SB3 {kind.upper()} baseline with GridNavCNN features",
-            description=f"Train {kind.upper()} on fresh GridNav maps; evaluates deterministic success on held-out "
-                        f"maps (generate_maps(20000, size, 0)[10000:]) and writes the model, NAME.json, "
-                        f"NAME.curve.csv and NAME_best.zip. Every {config_cls.__name__} field is an option.",
+            description=f"Train {kind.upper()} on fresh GridNav maps, evaluating greedy success on held-out maps "
+                        f"(generate_maps(20000, size, 0)[10000:]). Every {config_cls.__name__} field is an option."
+                        "\n\n" + WRITES["train baseline"],
         )
-        t.add_argument("--size", type=map_size, default=config_cls.size)
+        t.add_argument("--size", type=map_size, default=config_cls.size, help="map side: 8, 16 or 28")
         t.add_argument("--eval-maps", type=positive_int, default=DEFAULT_EVAL_MAPS,
                        help=f"held-out maps of the periodic evaluation (default {DEFAULT_EVAL_MAPS})")
-        t.add_argument("--quiet", action="store_true", help="no evaluation log")
-        add_dataclass_options(t, config_cls, skip=("size",))
+        t.add_argument("--quiet", action="store_true", help="no evaluation log and no progress bar")
+        add_dataclass_options(t, config_cls, skip=("size", "progress_bar"))
         t.set_defaults(func=cmd_train_baseline)
 
 
 def _add_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="evaluate an agent")
     esub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
-    e = esub.add_parser("vin", help="accuracy, success and trajectory difference of a VIN")
-    e.add_argument("--size", type=map_size, default=28)
+    e = esub.add_parser("vin", help="accuracy, success and trajectory difference of a VIN",
+                        description="Evaluate a VIN as the authors do: on their test set and held-out maps, or on "
+                                    "--maps.\n\n" + WRITES["evaluate vin"])
+    e.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
     e.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     e.add_argument("--maps", default=None, help="a .npz dataset or an authors' .mat test set")
     e.add_argument("--held-out", type=positive_int, default=DEFAULT_EVALUATE_MAPS,
                    help="generated held-out maps to evaluate")
     e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate_vin)
 
 
 def _add_reproduce(sub) -> None:
     d = ReproduceConfig()
-    p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)")
-    p.add_argument("--size", type=map_size, default=d.size)
-    p.add_argument("--test-maps", type=positive_int, default=d.test_maps)
+    p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)",
+                       description="Reproduce the paper's Table 1 (Algorithm 1) with the shipped VIN.\n\n"
+                                   + WRITES["reproduce"])
+    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    p.add_argument("--test-maps", type=positive_int, default=d.test_maps, help="held-out maps the VIN solves that are attacked")
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
     p.add_argument("--attacks", default=d.attacks, choices=["table1", "all"],
                    help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
-    p.add_argument("--theta1", type=scorer_value("theta1"), default=None)
-    p.add_argument("--theta2", type=scorer_value("theta2"), default=None)
-    p.add_argument("--omega3", type=scorer_value("omega3", positive=False), default=None)
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed)
+    p.add_argument("--theta1", type=scorer_value("theta1"), default=None, help="peak distance of v1 (default: the sweep's choice, attacks.scoring.DEFAULT_THETA1)")
+    p.add_argument("--theta2", type=scorer_value("theta2"), default=None, help="peak distance of v2 (default: attacks.scoring.DEFAULT_THETA2)")
+    p.add_argument("--omega3", type=scorer_value("omega3", positive=False), default=None, help="weight of the distance to the goal (default: attacks.scoring.DEFAULT_OMEGA3)")
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
-    p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-figures", action="store_true", help="skip Fig. 2 and Fig. 3")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
     p.set_defaults(func=cmd_reproduce)
 
 
 def _add_sweep(sub) -> None:
     d = SweepConfig()
-    p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps")
-    p.add_argument("--size", type=map_size, default=d.size)
+    p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps",
+                       description="Choose the scorer's theta1, theta2, omega3 on validation maps.\n\n"
+                                   + WRITES["sweep"])
+    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
     p.add_argument("--maps", type=positive_int, default=d.validation_maps, help="validation maps")
-    p.add_argument("--theta1", type=scorer_list("theta1"), default=list(d.theta1))
-    p.add_argument("--theta2", type=scorer_list("theta2"), default=list(d.theta2))
-    p.add_argument("--omega3", type=scorer_list("omega3", positive=False), default=list(d.omega3))
-    p.add_argument("--checkpoint", default=None)
-    p.add_argument("--out", type=output_file, default=d.out)
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--theta1", type=scorer_list("theta1"), default=list(d.theta1), help="comma-separated theta1 values")
+    p.add_argument("--theta2", type=scorer_list("theta2"), default=list(d.theta2), help="comma-separated theta2 values")
+    p.add_argument("--omega3", type=scorer_list("omega3", positive=False), default=list(d.omega3), help="comma-separated omega3 values")
+    p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
+    p.add_argument("--out", type=output_file, default=d.out, help="output JSON file")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
     p.set_defaults(func=cmd_sweep)
 
 
 def _add_robustness(sub) -> None:
     d = RobustnessConfig()
-    p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline")
+    p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline",
+                       description="Attack the VIN, PPO and DQN on the same held-out maps, white-box and by "
+                                   "transfer from the VIN's path.\n\n" + WRITES["robustness"])
     p.add_argument("--agents", default=",".join(d.agents), help="comma-separated agents among vin, ppo, dqn")
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--strategies", default=",".join(d.strategies), help="comma-separated strategies")
-    p.add_argument("--size", type=map_size, default=d.size)
+    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
     p.add_argument("--maps", type=positive_int, default=d.maps,
                    help="held-out maps (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--no-transfer", action="store_true", help="do not attack PPO/DQN with cells chosen on the VIN's path")
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed)
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
     p.add_argument("--dqn", default=None, help="a DQN model .zip (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
-    p.add_argument("--no-figure", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-figure", action="store_true", help="skip robustness.png")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
     p.set_defaults(func=cmd_robustness)
 
 
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions as written; every option's default in its help, unless the help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if ("(default" in text or default is None or default is False or default is argparse.SUPPRESS
+                or not action.option_strings or isinstance(action, argparse._HelpAction)):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, (list, tuple)) else default
+        return f"{text} (default: {shown})" if text else f"(default: {shown})"
+
+
+class _Parser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` whose subcommands show their defaults too."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
+#: What each command writes, for its --help.
+WRITES = {
+    "generate": "Writes OUT: a .npz map dataset (obstacles, starts, goals, JSON metadata).",
+    "train vin": "Writes OUT (the checkpoint, weights of the best validation epoch), OUT.state (the state to --resume "
+                 "from, after every epoch), NAME.log.jsonl (one JSON line per epoch) and NAME.curve.png (validation "
+                 "success per epoch).",
+    "train baseline": "Writes OUT (the SB3 model), NAME.json (settings, timings, evaluations), NAME.curve.csv and "
+                      "NAME.curve.png (held-out success every --eval-freq steps), NAME_best.zip (the model at its best "
+                      "evaluation) and, with tensorboard installed, NAME_tb/.",
+    "evaluate vin": "Writes nothing: prints a markdown table (and, with --json, the numbers as JSON).",
+    "reproduce": "Writes, in OUT: results.json (every number and the settings), table1.csv, outcomes.npz (per-map "
+                 "outcomes), progress.json (for --resume), fig2_candidates.png and fig3_success.png.",
+    "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
+    "robustness": "Writes, in OUT: robustness.md (the table), robustness.csv, robustness.json (settings and every "
+                  "number) and robustness.png.",
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
+    parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness):
         add(sub)

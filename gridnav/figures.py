@@ -128,3 +128,21 @@ def _draw_fig3(results: dict, path: Path) -> None:
                  fontsize=10)
     fig.tight_layout()
     _savefig(fig, path)
+
+
+def draw_learning_curve(x: list[float], success: list[float], path: str | Path, *, xlabel: str, title: str) -> None:
+    """A learning curve (held-out or validation success against training progress) as a PNG at ``path``."""
+    fig = Figure(figsize=(5.0, 3.4))
+    ax = fig.subplots()
+    ax.plot(x, [100 * v for v in success], "o-", ms=3)
+    best = int(np.argmax(success)) if success else 0
+    if success:
+        ax.plot([x[best]], [100 * success[best]], "*", ms=12, color="tab:red", label=f"best {100 * success[best]:.1f}%")
+        ax.legend(fontsize=8, loc="lower right")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("success (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    _savefig(fig, Path(path))

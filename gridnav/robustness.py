@@ -39,6 +39,7 @@ from typing import Any, Callable
 
 import numpy as np
 from matplotlib.figure import Figure
+from tqdm.auto import tqdm
 
 from agents.baselines import load_baseline, load_baseline_file, torch_threads
 from agents.policy import VINPolicy
@@ -76,6 +77,7 @@ class RobustnessConfig:
         vin, ppo, dqn: model files; ``None`` loads the shipped ones.
         out_dir: output directory.
         figure: draw ``robustness.png``.
+        progress: a progress bar over the rows.
         threads: torch threads during the study (``None``: unchanged); one is
             far faster for the small batches here on a busy 2-core machine.
     """
@@ -97,6 +99,7 @@ class RobustnessConfig:
     out_dir: str = "results/robustness"
     figure: bool = True
     threads: int | None = 1
+    progress: bool = False
 
     def validate(self) -> None:
         if not self.agents or len(set(self.agents)) != len(self.agents) or any(a not in AGENTS for a in self.agents):
@@ -225,22 +228,21 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
         return cell_cache[key]
 
     rows = []
-    for agent in config.agents:
-        for attacker in config.attackers(agent):
-            path_of = agent if attacker == "own" else "vin"
-            for strategy in config.strategies:
-                for n in config.n_values:
-                    t0 = time.perf_counter()
-                    cells, ok = cells_for(path_of, strategy, n)
-                    row, _ = attack_row(policies[agent], cleans[agent], cells, ok)
-                    row.update(agent=agent, attacker=attacker, strategy=strategy, n=int(n),
-                               seconds=time.perf_counter() - t0)
-                    rows.append(row)
-                    if log is not None:
-                        log(_row_line(row))
+    units = [(agent, attacker, strategy, n) for agent in config.agents for attacker in config.attackers(agent)
+             for strategy in config.strategies for n in config.n_values]
+    for agent, attacker, strategy, n in tqdm(units, desc="robustness", unit="row", disable=not config.progress):
+        path_of = agent if attacker == "own" else "vin"
+        t0 = time.perf_counter()
+        cells, ok = cells_for(path_of, strategy, n)
+        row, _ = attack_row(policies[agent], cleans[agent], cells, ok)
+        row.update(agent=agent, attacker=attacker, strategy=strategy, n=int(n), seconds=time.perf_counter() - t0)
+        rows.append(row)
+        if log is not None:
+            log(_row_line(row))
     results = {
         "results_version": RESULTS_VERSION,
-        "config": {**asdict(config), "agents": list(config.agents), "n_values": list(config.n_values),
+        "config": {**{k: v for k, v in asdict(config).items() if k != "progress"}, "agents": list(config.agents),
+                   "n_values": list(config.n_values),
                    "strategies": list(config.strategies)},
         "maps": protocol.describe_held_out(config.maps),
         "clean": {name: {"success": float(c.reached.mean()), "maps": int(len(c.steps))} for name, c in cleans.items()},

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Callable
 
 from stable_baselines3.common.base_class import BaseAlgorithm
+from tqdm.auto import tqdm
 
 from agents.baselines import DQNConfig, PPOConfig, sidecar_paths, train_dqn, train_ppo, validate_config
 from agents.evaluation import evaluate_vin
@@ -23,6 +24,7 @@ from agents.training import train_vin as train_vin_on
 from gridnav_env.datasets import MapDataset, load_vin_mat, vin_author_test_set
 from gridnav_env.storage import check_output_dir, check_output_file, output_lock
 
+from .figures import draw_learning_curve
 from .protocol import MapProtocol
 
 #: Held-out maps of the baselines' periodic evaluation.
@@ -42,9 +44,22 @@ def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolic
     for path in vin_output_paths(config).values():
         check_output_file(path, "--out")
     protocol = MapProtocol(size=config.size)
+    curve = curve_png(config.out)
+    check_output_file(curve, "--out")
     with output_lock(config.out, is_dir=False):
         maps = protocol.train_maps(train_maps, progress=config.progress)
-        return train_vin_on(config, maps, protocol.vin_validation_maps())
+        policy = train_vin_on(config, maps, protocol.vin_validation_maps())
+        history = policy.metadata["history"]
+        draw_learning_curve([r["epoch"] for r in history], [r["val_success"] for r in history], curve,
+                            xlabel="epoch", title=f"VIN {config.size}x{config.size}: success on "
+                            f"{policy.metadata['validation']['maps']:,} validation maps")
+        return policy
+
+
+def curve_png(out: str | Path) -> Path:
+    """Where a training run draws its learning curve: beside the model, ``NAME.curve.png``."""
+    out = Path(out)
+    return out.with_name(out.with_suffix("").name + ".curve.png")
 
 
 def check_pool(config: PPOConfig | DQNConfig, protocol: MapProtocol) -> None:
@@ -65,14 +80,17 @@ def train_baseline(
     check_pool(config, protocol)
     kind = "ppo" if isinstance(config, PPOConfig) else "dqn"
     out = config.out or f"{kind}_{config.size}x{config.size}.zip"
-    paths = sidecar_paths(out)
+    paths = {**sidecar_paths(out), "curve_png": curve_png(out)}
     for name, path in paths.items():
         (check_output_dir if name == "tensorboard" else check_output_file)(path, "--out")
     with output_lock(out, is_dir=False):
         maps = protocol.held_out_maps(eval_maps)
-        if isinstance(config, PPOConfig):
-            return train_ppo(config, maps, log=log)
-        return train_dqn(config, maps, log=log)
+        model = (train_ppo if isinstance(config, PPOConfig) else train_dqn)(config, maps, log=log)
+        curve = model.gridnav_metadata["curve"]
+        draw_learning_curve([r["timesteps"] for r in curve], [r["success"] for r in curve], paths["curve_png"],
+                            xlabel="environment steps", title=f"{kind.upper()} {config.size}x{config.size}: "
+                            f"greedy success on {len(maps):,} held-out maps")
+        return model
 
 
 def evaluation_sets(size: int, maps_path: str | None = None, held_out: int = DEFAULT_EVALUATE_MAPS) -> dict[str, MapDataset]:
@@ -86,9 +104,12 @@ def evaluation_sets(size: int, maps_path: str | None = None, held_out: int = DEF
     }
 
 
-def evaluate_vin_sets(policy: VINPolicy, sets: dict[str, MapDataset]) -> dict[str, dict[str, float]]:
+def evaluate_vin_sets(
+    policy: VINPolicy, sets: dict[str, MapDataset], progress: bool = False
+) -> dict[str, dict[str, float]]:
     """:func:`agents.evaluation.evaluate_vin` on each named set."""
-    return {name: evaluate_vin(policy, maps) for name, maps in sets.items()}
+    return {name: evaluate_vin(policy, sets[name])
+            for name in tqdm(sets, desc="evaluating", unit="set", disable=not progress)}
 
 
 def format_evaluation(rows: dict[str, dict[str, float]]) -> str:

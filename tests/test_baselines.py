@@ -224,7 +224,7 @@ def test_cli_train_ppo_and_bad_options(tmp_path, capsys):
     rc = main(["train", "ppo", "--size", "8", "--total-timesteps", "64", "--n-envs", "2", "--eval-maps", "2",
                "--eval-freq", "64", "--n-steps", "32", "--batch-size", "32", "--net-arch", "16,16",
                "--threads", "none", "--out", str(out), "--quiet"])
-    assert rc == 0 and out.is_file()
+    assert rc == 0 and out.is_file() and (tmp_path / "p.curve.png").stat().st_size > 1_000
     assert "held-out success" in capsys.readouterr().out
     meta = json.loads(out.with_suffix(".json").read_text())["config"]
     assert (meta["n_steps"], meta["batch_size"], meta["net_arch"], meta["threads"]) == (32, 32, [16, 16], None)

@@ -221,8 +221,20 @@ def test_cli_train_vin_on_the_protocols_maps(tmp_path, capsys):
     assert main(["train", "vin", "--size", "8", "--maps", "24", "--epochs", "1", "--threads", "1", "--quiet",
                  "--out", str(out)]) == 0
     policy = VINPolicy.load(out, size=8)
+    assert (tmp_path / "vin.curve.png").stat().st_size > 1_000  # the learning curve beside the checkpoint
     training = policy.metadata["training"]
     assert training["maps"]["count"] == 24 and training["maps"]["slice"] == [0, 24]
     assert training["val_maps"]["count"] == 1000 and training["val_maps"]["seed"] == 1_000_003
     assert main(["train", "vin", "--size", "8", "--maps", "10001", "--out", str(out)]) == 2
     assert "at most 10000 (the training half)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["generate"], ["train", "vin"], ["train", "ppo"], ["train", "dqn"],
+                                     ["evaluate", "vin"], ["reproduce"], ["sweep"], ["robustness"]])
+def test_every_help_says_its_defaults_and_what_it_writes(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([*command, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    assert "Writes" in text and "(default" in text
+    assert "--size SIZE" not in text or "map side: 8, 16 or 28 (default: " in text
