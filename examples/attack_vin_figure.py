@@ -99,9 +99,13 @@ def main(argv: list[str] | None = None) -> int:
              ax=axes[0], title=f"clean: {attack['clean_path_length']} steps")
     plot_map(attacked_map, {"VIN before": attack["clean_path"], "VIN after": after},
              added=attack["cells"], ax=axes[1], title=f"{args.n} added (purple): {outcome}")
-    axes[1].legend(fontsize=7, loc="lower right")
+    handles = {}
+    for ax in axes:  # one legend for both panels, below them: off the maps, so off the goal
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(label, handle)
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.suptitle(f"Paper's attack on the VIN, held-out {args.size}x{args.size} map {index}", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     out = Path(args.out or f"results/attack_vin_{args.size}x{args.size}.png")
     with atomic_path(out) as tmp:
         fig.savefig(tmp, format="png", dpi=120)
