@@ -33,7 +33,6 @@ compilation (about 10 s).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,7 +41,7 @@ import torch
 from .vin import GOAL_VALUE, VIN
 
 try:  # numba is optional (the "fast" extra); without it VINPolicy plans with torch
-    numba = importlib.import_module("numba")
+    import numba
 except ImportError:
     numba = None
 
@@ -94,9 +93,7 @@ class KernelWeights:
         if not kernel_fits(vin):
             raise ValueError(f"the kernel is compiled for {CHANNELS} q channels and {ACTIONS} actions; this VIN has "
                              f"{vin.q.weight.shape[0]} and {vin.fc.weight.shape[0]}")
-        r_w = vin.r.weight[:, :, 0, 0]  # (1, l_h)
-        folded = torch.einsum("oc,cikl->oikl", r_w, vin.h.weight)  # (1, 2, 3, 3), as VIN.reward(fold=True)
-        bias = r_w @ vin.h.bias
+        folded, bias = vin.folded_reward()  # (1, 2, 3, 3) and (1,), as VIN.reward(fold=True) uses them
 
         def arr(t: torch.Tensor, shape: tuple[int, ...]) -> np.ndarray:
             return np.ascontiguousarray(t.detach().cpu().to(torch.float32).numpy().reshape(shape))

@@ -73,10 +73,13 @@ class VIN(nn.Module):
         """
         if not fold:
             return self.r(self.h(x))
-        r_w = self.r.weight[:, :, 0, 0]  # (1, l_h)
-        weight = torch.einsum("oc,cikl->oikl", r_w, self.h.weight)
-        bias = r_w @ self.h.bias
+        weight, bias = self.folded_reward()
         return F.conv2d(x, weight, bias, padding=1)
+
+    def folded_reward(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """``h`` and ``r`` folded into one 2 -> 1 3x3 conv: its weight ``(1, 2, 3, 3)`` and bias ``(1,)``."""
+        r_w = self.r.weight[:, :, 0, 0]  # (1, l_h)
+        return torch.einsum("oc,cikl->oikl", r_w, self.h.weight), r_w @ self.h.bias
 
     def q_map(self, x: torch.Tensor, fold: bool = False) -> torch.Tensor:
         """The final Q map of one VI pass, ``(B, l_q, H, W)``, for input ``(B, 2, H, W)``."""

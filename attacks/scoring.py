@@ -101,25 +101,98 @@ def vulnerability_scores(
     h, w = obstacles.shape
     if (arr < 0).any() or (arr[:, 0] >= h).any() or (arr[:, 1] >= w).any():
         raise ValueError(f"path has cells outside the {h}x{w} grid")
+    return vulnerability_scores_batch(obstacles[None], [arr], theta1=theta1, theta2=theta2, omega3=omega3)[0]
+
+
+#: (path cell, grid cell) pairs per chunk of :func:`vulnerability_scores_batch`: about 1 MB arrays, which stay in cache.
+_SCORE_CHUNK_ELEMENTS = 1 << 16
+
+
+def vulnerability_scores_batch(
+    obstacles: np.ndarray,
+    paths: Sequence[Sequence[Sequence[int]]],
+    *,
+    theta1: float = DEFAULT_THETA1,
+    theta2: float = DEFAULT_THETA2,
+    omega3: float = DEFAULT_OMEGA3,
+) -> np.ndarray:
+    """:func:`vulnerability_scores` of many maps at once, with the same numbers bit for bit.
+
+    The one implementation of the score (:func:`vulnerability_scores` is this
+    with one map). The paths are concatenated, deduplicated and their turning
+    points found in one pass; the distances from every grid cell to every
+    path cell (and turning point) of a chunk of maps are taken at once and
+    reduced per map with ``np.minimum.reduceat``. Every elementwise step is
+    the single-map expression on the same integers, so no value depends on
+    the batch.
+
+    Args:
+        obstacles: bool ``(N, H, W)``.
+        paths: the victim's clean path on each map, ``(L_i, 2)`` cells.
+        theta1, theta2, omega3: as in :func:`vulnerability_scores`.
+
+    Returns:
+        float64 ``(N, H, W)``.
+    """
+    check_scorer_params(theta1, theta2, omega3)
+    obstacles = np.asarray(obstacles)
+    if obstacles.ndim != 3 or obstacles.dtype != np.bool_:
+        raise ValueError(f"obstacles must be a bool (N, H, W) array, got {obstacles.dtype} {obstacles.shape}")
+    n, h, w = obstacles.shape
+    arrs = [np.asarray(p, dtype=np.int64) for p in paths]
+    if len(arrs) != n:
+        raise ValueError(f"paths must hold one path per map ({n}), got {len(arrs)}")
+    for i, arr in enumerate(arrs):
+        if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) == 0:
+            raise ValueError(f"path {i} must be a non-empty sequence of (row, col) cells, got shape {arr.shape}")
+    out = np.zeros((n, h, w), dtype=np.float64)
+    if n == 0:
+        return out
+    cells = np.concatenate(arrs)
+    which = np.repeat(np.arange(n), [len(a) for a in arrs])
+    # A blocked move repeats a cell; it is not a step of the path (as _as_path).
+    keep = np.ones(len(cells), dtype=bool)
+    keep[1:] = (cells[1:] != cells[:-1]).any(axis=1) | (which[1:] != which[:-1])
+    cells, which = cells[keep], which[keep]
+    if (cells < 0).any() or (cells[:, 0] >= h).any() or (cells[:, 1] >= w).any():
+        raise ValueError(f"path has cells outside the {h}x{w} grid")
+    counts = np.bincount(which, minlength=n)
+    first = np.cumsum(counts) - counts
+    pos = np.arange(len(cells)) - first[which]
+    goals = cells[first + counts - 1]
+    # Turning points (as turning_points): x_j, 0 < j < L - 1, where x_{j+1} - x_j differs from x_j - x_{j-1}.
+    inner = (pos > 0) & (pos < counts[which] - 1)
+    idx = np.flatnonzero(inner)
+    turn = np.zeros(len(cells), dtype=bool)
+    turn[idx] = ((cells[idx + 1] - cells[idx]) != (cells[idx] - cells[idx - 1])).any(axis=1)
     rows, cols = np.mgrid[0:h, 0:w]
-    cells = np.stack([rows.ravel(), cols.ravel()], axis=1)  # (HW, 2)
-
-    diff = cells[:, None, :] - arr[None, :, :]
-    d1 = np.sqrt((diff**2).sum(axis=2).min(axis=1))
-    v = np.exp(-(d1**2) / (2 * theta1**2)) * d1
-
-    turns = np.asarray(turning_points(arr), dtype=np.int64).reshape(-1, 2)
-    if len(turns):
-        d2 = np.abs(cells[:, None, :] - turns[None, :, :]).max(axis=2).min(axis=1)
-        v = v + np.exp(-(d2**2) / (2 * theta2**2)) * d2
-
-    d3 = np.abs(cells - arr[-1]).max(axis=1)
-    v = v + omega3 * d3
-
-    v = v.reshape(h, w)
-    v[obstacles] = 0.0
-    v[arr[:, 0], arr[:, 1]] = 0.0
-    return v
+    grid = np.stack([rows.ravel(), cols.ravel()], axis=1)  # (HW, 2)
+    flat = out.reshape(n, h * w)
+    # Chunks of whole maps, about _SCORE_CHUNK_ELEMENTS (path cell, grid cell) pairs each, bound the memory.
+    ends = np.cumsum(counts)
+    bounds = [0]
+    while bounds[-1] < n:
+        budget = (ends[bounds[-1] - 1] if bounds[-1] else 0) + _SCORE_CHUNK_ELEMENTS // (h * w)
+        bounds.append(max(bounds[-1] + 1, int(np.searchsorted(ends, budget, side="right"))))
+    for lo, hi in zip(bounds[:-1], bounds[1:]):
+        a, b = first[lo], ends[hi - 1]
+        # Each map's minimum over its own path cells: rows of one map are contiguous, so reduceat takes it.
+        sq = ((grid[None, :, :] - cells[a:b, None, :]) ** 2).sum(axis=2)
+        d1 = np.sqrt(np.minimum.reduceat(sq, first[lo:hi] - a, axis=0))
+        v = np.exp(-(d1**2) / (2 * theta1**2)) * d1
+        t = turn[a:b]
+        m = which[a:b][t]
+        if len(m):
+            cheb = np.abs(grid[None, :, :] - cells[a:b][t][:, None, :]).max(axis=2)
+            starts = np.flatnonzero(np.r_[True, m[1:] != m[:-1]])
+            d2 = np.minimum.reduceat(cheb, starts, axis=0)
+            turned = m[starts] - lo
+            v[turned] = v[turned] + np.exp(-(d2**2) / (2 * theta2**2)) * d2
+        d3 = np.abs(grid[None, :, :] - goals[lo:hi, None, :]).max(axis=2)
+        flat[lo:hi] = v + omega3 * d3
+    out[obstacles] = 0.0
+    out[which, cells[:, 0], cells[:, 1]] = 0.0
+    return out
 
 
 def candidate_masks(

@@ -13,7 +13,7 @@ many (map, cell set) pairs become one attacked :class:`MapDataset` per chunk.
   one-obstacle attack on the same maps and victim.
 * :func:`greedy_search` and :func:`beam_search` build sets of ``n`` cells one
   cell at a time. To stay cheap, each map's candidates are restricted to its
-  ``top_m`` cells by the paper's score (:func:`attacks.scoring.vulnerability_scores`);
+  ``top_m`` cells by the paper's score (:func:`attacks.scoring.vulnerability_scores_batch`);
   every victim evaluation counts as a query. Round ``r`` evaluates each kept
   partial set plus each pool cell not in it (duplicate sets evaluated once),
   ranks the results and keeps the best ``beam_width`` sets (greedy: 1). The
@@ -37,7 +37,7 @@ import numpy as np
 from gridnav_env.planners import Planner
 
 from .evaluation import CleanRuns, rollout_outcomes
-from .scoring import candidate_masks, rank_candidates, vulnerability_scores
+from .scoring import candidate_masks, vulnerability_scores_batch
 from .strategies import STRATEGIES, AttackParams
 
 #: Candidates kept per map by greedy and beam search: the top cells by the paper's score.
@@ -158,14 +158,31 @@ def score_pool(
     if isinstance(top_m, bool) or not isinstance(top_m, (int, np.integer)) or top_m < 1:
         raise ValueError(f"top_m must be a positive int, got {top_m!r}")
     masks = clean_candidates(clean)
-    n = len(masks)
+    scores = vulnerability_scores_batch(clean.maps.obstacles, clean.paths, **params.scorer())
+    return top_ranked(scores, masks, top_m)
+
+
+def top_ranked(scores: np.ndarray, masks: np.ndarray, top_m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each map's ``top_m`` cells of ``masks`` by ``scores``, in :func:`attacks.scoring.rank_candidates`' order.
+
+    Highest score first, ties by row, then column: a stable sort of each map's
+    negated scores in row-major order, cells outside the mask last.
+
+    Args:
+        scores: float ``(N, H, W)``, finite on the masks; masks: bool ``(N, H, W)``.
+
+    Returns:
+        int ``(N, top_m, 2)`` cells and bool ``(N, top_m)`` (False past a map's candidates).
+    """
+    n, h, w = masks.shape
+    flat_masks = masks.reshape(n, h * w)
+    key = np.where(flat_masks, -scores.reshape(n, h * w), np.inf)
+    order = np.argsort(key, axis=1, kind="stable")[:, :top_m]
+    valid = np.arange(order.shape[1]) < flat_masks.sum(axis=1)[:, None]
     pool = np.full((n, top_m, 2), -1, dtype=np.int64)
-    valid = np.zeros((n, top_m), dtype=bool)
-    for i in range(n):  # the scorer works on one map at a time
-        scores = vulnerability_scores(clean.maps.obstacles[i], clean.paths[i], **params.scorer())
-        ranked = rank_candidates(scores, masks[i])[:top_m]
-        pool[i, : len(ranked)] = ranked
-        valid[i, : len(ranked)] = True
+    cells = np.stack(np.divmod(order, w), axis=2)
+    pool[:, : order.shape[1]] = np.where(valid[..., None], cells, -1)
+    valid = np.pad(valid, ((0, 0), (0, top_m - order.shape[1])))
     return pool, valid
 
 

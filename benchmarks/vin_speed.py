@@ -3,7 +3,12 @@
 Measured side by side in one run, on the same maps and weights:
 
 * ``plan``: :meth:`agents.VINPolicy.plan_arrays` (h and r folded, one VI pass
-  per map, the rollout as array indexing), with the step budgets given;
+  per map, the rollout as array indexing), with the step budgets given, on
+  both backends: the fused numba kernel (:mod:`agents.vi_kernel`, when numba
+  is installed) and torch; also their value iteration alone
+  (:meth:`~agents.VINPolicy.action_maps`), and the kernel's share of the
+  compute bound (multiply-adds per map x maps/s over cores x clock x 2 FMA
+  units x SIMD lanes, float32);
 * per-step: what public VIN code does to evaluate, one forward pass of the
   unfolded network per step with batch 1;
 * unfolded batched forward: the network as trained (h and r apart), batched,
@@ -13,6 +18,8 @@ Measured side by side in one run, on the same maps and weights:
   own VI pass (batches of states, as public code trains).
 
 Run: ``python -m benchmarks.vin_speed [--size 28] [--maps 2000] [--out FILE]``.
+The load average before and after is recorded: on a shared machine, compare
+the ratios measured in one run rather than absolute rates.
 """
 
 from __future__ import annotations
@@ -21,12 +28,14 @@ import argparse
 import os
 import platform
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from agents.policy import VINPolicy
+from agents.vi_kernel import ACTIONS, CHANNELS, NUMBA_AVAILABLE
 from agents.vin import DEFAULT_K, VIN, vin_input
 from gridnav.arguments import map_size, positive_int
 from gridnav_env.datasets import generate_maps
@@ -45,6 +54,36 @@ def _best_of(fn, repeats: int = 3) -> float:
     return best
 
 
+def multiply_adds_per_map(size: int, k: int) -> int:
+    """Multiply-adds of one folded VI pass and its logits on a ``size`` x ``size`` map.
+
+    The folded reward conv (2 x 9 taps), ``q_r`` (10 x 9), K convolutions of
+    ``v`` with ``w`` (10 x 9 each; K - 1 iterations and the final q) and the
+    logits (8 x 10) at every cell: 2.69 M at 28x28 with K = 36.
+    """
+    per_cell = 2 * 9 + CHANNELS * 9 + k * CHANNELS * 9 + ACTIONS * CHANNELS
+    return per_cell * size * size
+
+
+def peak_multiply_adds_per_s(cores: int) -> tuple[float, dict]:
+    """The float32 multiply-add bound of ``cores`` cores: cores x clock x 2 FMA units x SIMD lanes.
+
+    Clock and vector width are read from ``/proc/cpuinfo`` (Linux x86; 16
+    lanes with AVX-512, 8 with AVX2); 0.0 where they cannot be read.
+    """
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return 0.0, {}
+    mhz = [float(line.split(":")[1]) for line in info.splitlines() if line.startswith("cpu MHz")]
+    flags = next((line.split(":")[1].split() for line in info.splitlines() if line.startswith("flags")), [])
+    lanes = 16 if "avx512f" in flags else 8 if "avx2" in flags else 4
+    if not mhz:
+        return 0.0, {}
+    ghz = max(mhz) / 1000
+    return cores * ghz * 1e9 * 2 * lanes, {"cores": cores, "ghz": ghz, "float32_lanes": lanes, "fma_units": 2}
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.vin_speed")
     parser.add_argument("--size", type=map_size, default=28)
@@ -55,15 +94,27 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
 
+    load_before = os.getloadavg()
     size = args.size
     policy = VINPolicy.pretrained(size)
+    policy.backend = "torch"
     vin = policy.vin
     maps = generate_maps(args.maps, size, seed=12345)
     budgets = default_budgets(optimal_steps(maps.obstacles, maps.starts, maps.goals))
 
     policy.plan_arrays(maps[:64], budgets[:64])  # warm-up
     t_plan = _best_of(lambda: policy.plan_arrays(maps, budgets))
-    plan_rate = args.maps / t_plan
+    torch_plan_rate = args.maps / t_plan
+    torch_vi_rate = args.maps / _best_of(lambda: policy.action_maps(maps.obstacles, maps.goals))
+    numba_plan_rate = numba_vi_rate = None
+    if NUMBA_AVAILABLE:
+        fast = VINPolicy(vin, size, backend="numba")
+        fast.plan_arrays(maps[:64], budgets[:64])  # warm-up (and the first call's compilation, unless cached)
+        numba_plan_rate = args.maps / _best_of(lambda: fast.plan_arrays(maps, budgets), repeats=5)
+        numba_vi_rate = args.maps / _best_of(lambda: fast.action_maps(maps.obstacles, maps.goals), repeats=5)
+    plan_rate = max(torch_plan_rate, numba_plan_rate or 0.0)
+    macs = multiply_adds_per_map(size, vin.k)
+    peak, peak_basis = peak_multiply_adds_per_s(min(args.threads, os.cpu_count() or 1))
 
     # Per-step evaluation, batch 1, unfolded network: one forward pass per step.
     m = args.per_step_maps
@@ -118,10 +169,21 @@ def main(argv: list[str] | None = None) -> dict:
 
     results = {
         "machine": {"cpus": os.cpu_count(), "torch_threads": args.threads, "platform": platform.platform(),
-                    "torch": torch.__version__},
+                    "torch": torch.__version__, "load_average_before": load_before,
+                    "load_average_after": os.getloadavg(), "peak_basis": peak_basis},
         "size": size,
         "k": vin.k,
         "plan_maps_per_s": plan_rate,
+        "plan_torch_maps_per_s": torch_plan_rate,
+        "plan_numba_maps_per_s": numba_plan_rate,
+        "plan_numba_speedup_vs_torch": None if numba_plan_rate is None else numba_plan_rate / torch_plan_rate,
+        "vi_torch_maps_per_s": torch_vi_rate,
+        "vi_numba_maps_per_s": numba_vi_rate,
+        "vi_numba_speedup_vs_torch": None if numba_vi_rate is None else numba_vi_rate / torch_vi_rate,
+        "multiply_adds_per_map": macs,
+        "peak_multiply_adds_per_s": peak,
+        "vi_numba_compute_bound_fraction": None if numba_vi_rate is None or not peak else numba_vi_rate * macs / peak,
+        "vi_torch_compute_bound_fraction": torch_vi_rate * macs / peak if peak else None,
         "per_step_maps_per_s": per_step_rate,
         "plan_speedup_vs_per_step": plan_rate / per_step_rate,
         "unfolded_forward_maps_per_s": unfolded_rate,
@@ -136,11 +198,24 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def format_table(r: dict) -> str:
-    return "\n".join([
-        f"VIN {r['size']}x{r['size']}, K = {r['k']}, {r['machine']['torch_threads']} threads",
+    load = r["machine"].get("load_average_before")
+    lines = [
+        f"VIN {r['size']}x{r['size']}, K = {r['k']}, {r['machine']['torch_threads']} threads"
+        + (f", load average {load[0]:.2f} before the run" if load else ""),
         "| measurement | rate | reference | ratio |",
         "| --- | --- | --- | --- |",
-        f"| plan (folded, one VI pass per map, array rollout) | {r['plan_maps_per_s']:,.0f} maps/s | "
+    ]
+    if r.get("plan_numba_maps_per_s") is not None:
+        bound = r.get("vi_numba_compute_bound_fraction")
+        lines += [
+            f"| plan, numba kernel | {r['plan_numba_maps_per_s']:,.0f} maps/s | "
+            f"plan, torch: {r['plan_torch_maps_per_s']:,.0f} maps/s | {r['plan_numba_speedup_vs_torch']:.1f}x |",
+            f"| value iteration alone, numba kernel | {r['vi_numba_maps_per_s']:,.0f} maps/s"
+            + (f" ({100 * bound:.0f}% of the compute bound)" if bound else "")
+            + f" | torch: {r['vi_torch_maps_per_s']:,.0f} maps/s | {r['vi_numba_speedup_vs_torch']:.1f}x |",
+        ]
+    return "\n".join(lines + [
+        f"| plan, faster backend (folded, one VI pass per map, array rollout) | {r['plan_maps_per_s']:,.0f} maps/s | "
         f"per-step forward, batch 1: {r['per_step_maps_per_s']:,.1f} maps/s | {r['plan_speedup_vs_per_step']:,.0f}x |",
         f"| unfolded batched forward (no rollout) | {r['unfolded_forward_maps_per_s']:,.0f} maps/s | | |",
         f"| training, one VI pass per map | {r['train_maps_per_s']:,.0f} maps/s = {r['train_states_per_s']:,.0f} states/s | "

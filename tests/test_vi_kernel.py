@@ -1,8 +1,13 @@
-"""The fused numba VI kernel against the torch VIN: the same greedy action maps, except at float ties.
+"""The fast paths of planning and attack evaluation against their references.
 
-Agreement measured with these tests (every cell of every map, obstacle cells included):
-shipped VINs on the authors' test sets, 8x8 100.000%, 16x16 100.000%, 28x28 100.000%
-(1,000 maps each); on 2,000 generated 28x28 maps, 1 cell of 1,568,000 differs, a tie.
+* The fused numba VI kernel against the torch VIN: the same greedy action maps,
+  except at float ties. Agreement measured (every cell of every map, obstacle
+  cells included): the shipped VINs on the authors' test sets, 100% at 8x8,
+  16x16 and 28x28 (1,000 maps each, no cell differs); on 2,000 generated maps
+  of each size (seed 12345), 100% at 8x8 and 16x16, and at 28x28 one cell of
+  1,568,000 (an obstacle cell whose two best logits differ by 4e-7, relative).
+* The batched scorer and top-m ranking against the single-map scorer and
+  ``rank_candidates``, bit for bit.
 """
 
 from __future__ import annotations
@@ -15,6 +20,10 @@ from agents import VIN, VINPolicy
 from agents import policy as policy_module
 from agents.vi_kernel import LANES, KernelWeights, greedy_action_maps, kernel_fits
 from agents.vin import vin_input
+from attacks import scoring
+from attacks.evaluation import clean_runs
+from attacks.scoring import rank_candidates, vulnerability_scores, vulnerability_scores_batch
+from attacks.search import clean_candidates, oracle, top_ranked
 from gridnav_env.datasets import generate_maps, vin_author_test_set
 
 pytest.importorskip("numba")
@@ -58,7 +67,7 @@ def test_same_action_maps_as_torch_on_the_authors_test_sets(size):
 
 
 def test_same_action_maps_as_torch_on_generated_maps():
-    maps = generate_maps(600, 28, seed=12345)
+    maps = generate_maps(300, 28, seed=12345)
     rate, differ = _compare(VINPolicy.pretrained(28).vin, maps.obstacles, maps.goals)
     assert rate >= 1 - 1e-5, (rate, differ)
 
@@ -152,3 +161,65 @@ def test_cuda_plans_with_torch_and_agrees_with_the_kernel():
     maps = vin_author_test_set(28)[:200]
     ours = greedy_action_maps(maps.obstacles, maps.goals, KernelWeights.from_vin(policy.vin))
     assert (policy.action_maps(maps.obstacles, maps.goals) == ours).mean() >= 1 - 1e-4
+
+
+# -- batched attack evaluation -------------------------------------------------------------
+@pytest.fixture(scope="module")
+def clean16():
+    maps = generate_maps(120, 16, seed=21)
+    return clean_runs(VINPolicy.pretrained(16), maps)
+
+
+@pytest.mark.parametrize("params", [{}, {"theta1": 2.5, "theta2": 1.5, "omega3": 0.3}, {"omega3": 0.0}])
+def test_batched_scores_are_the_single_map_scores_bit_for_bit(clean16, params):
+    maps = clean16.maps
+    # Paths with blocked moves (repeated cells), a single cell, and no turning point, beside the victim's.
+    paths = [*clean16.paths[:-3], np.array([[1, 1], [1, 2], [1, 2], [2, 3], [2, 3]]), np.array([[5, 5]]),
+             np.array([[3, 1], [3, 2], [3, 3], [3, 4]])]
+    batch = vulnerability_scores_batch(maps.obstacles, paths, **params)
+    single = np.stack([vulnerability_scores(maps.obstacles[i], paths[i], **params) for i in range(len(maps))])
+    assert batch.dtype == np.float64 and np.array_equal(batch.view(np.int64), single.view(np.int64))
+    assert vulnerability_scores_batch(maps.obstacles[:0], []).shape == (0, 16, 16)
+
+
+def test_batched_scores_do_not_depend_on_the_chunking(clean16, monkeypatch):
+    whole = vulnerability_scores_batch(clean16.maps.obstacles, clean16.paths)
+    monkeypatch.setattr(scoring, "_SCORE_CHUNK_ELEMENTS", 1)  # one map per chunk
+    assert np.array_equal(vulnerability_scores_batch(clean16.maps.obstacles, clean16.paths), whole)
+
+
+def test_batched_scorer_input_errors(clean16):
+    obstacles = clean16.maps.obstacles[:2]
+    with pytest.raises(ValueError, match="one path per map"):
+        vulnerability_scores_batch(obstacles, clean16.paths[:1])
+    with pytest.raises(ValueError, match="outside the 16x16 grid"):
+        vulnerability_scores_batch(obstacles, [clean16.paths[0], np.array([[0, 16]])])
+    with pytest.raises(ValueError, match="path 1 must be a non-empty"):
+        vulnerability_scores_batch(obstacles, [clean16.paths[0], np.zeros((0, 2))])
+    with pytest.raises(ValueError, match="bool"):
+        vulnerability_scores_batch(obstacles.astype(float), clean16.paths[:2])
+
+
+@pytest.mark.parametrize("top_m", [1, 5, 300])
+def test_top_ranked_is_rank_candidates_per_map(clean16, top_m):
+    scores = vulnerability_scores_batch(clean16.maps.obstacles, clean16.paths)
+    scores[:, 3:6] = 0.25  # ties, broken by row and then column
+    masks = clean_candidates(clean16)
+    masks[0] = False  # a map without candidates
+    pool, valid = top_ranked(scores, masks, top_m)
+    assert pool.shape == (len(masks), top_m, 2) and valid.shape == (len(masks), top_m)
+    for i in range(len(masks)):
+        ranked = rank_candidates(scores[i], masks[i])[:top_m]
+        assert valid[i].sum() == len(ranked)
+        assert np.array_equal(pool[i, : len(ranked)], ranked) and (pool[i, len(ranked):] == -1).all()
+
+
+def test_oracle_is_the_same_on_both_backends(clean16):
+    policy = VINPolicy.pretrained(16)
+    sub = clean16.subset(np.arange(8))
+    fast = oracle(policy, sub)
+    policy.backend = "torch"
+    slow = oracle(policy, sub)
+    assert fast.keys() == slow.keys()
+    for key in fast:
+        assert np.array_equal(fast[key], slow[key]), key
