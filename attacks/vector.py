@@ -25,7 +25,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorEnv
 
-from agents.policy import VINPolicy
 from gridnav_env.datasets import MapDataset
 from gridnav_env.planning import default_budgets
 from gridnav_env.rollouts import optimal_rollouts, optimal_steps
@@ -33,8 +32,7 @@ from gridnav_env.vector import GridNavVectorEnv
 
 from .gradient import path_gradients, rank_by_gradient
 from .scoring import candidate_masks
-from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
-from .wrapper import Victim, resolve_victim
+from .wrapper import AttackSpec, Victim
 
 
 class VectorObstacleAttack(gym.vector.VectorWrapper):
@@ -69,23 +67,8 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
             raise TypeError(f"env must wrap a GridNavVectorEnv, got {type(base).__name__}")
         if base.attack is not None:
             raise ValueError("env is already attacked by another VectorObstacleAttack")
-        check_strategy(strategy)
-        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 1:
-            raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
-        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
-        if unknown:
-            raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
-        planner = resolve_victim(victim, base.size)
-        if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
-            raise ValueError(
-                f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
-                f"got {type(planner).__name__}"
-            )
-        self.victim = planner
-        self.n_obstacles = int(n_obstacles)
-        self.strategy = strategy
-        self.keep_solvable = bool(keep_solvable)
-        self.params = AttackParams(top_k=top_k, **scorer_params)
+        self.attack_spec = AttackSpec.create(victim, base.size, n_obstacles, strategy, top_k, keep_solvable, scorer_params)
+        self.victim, self.n_obstacles, self.strategy = self.attack_spec.victim, self.attack_spec.n_obstacles, strategy
         self._rng: np.random.Generator | None = None
         base.attack = self._attack
 
@@ -110,28 +93,16 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
         if self._rng is None:
             self._rng = np.random.default_rng(self.env.unwrapped.np_random.integers(2**63))
         paths = self._clean_paths(maps)
-        if self.strategy == "gradient":
+        orders: list[np.ndarray | None] = [None] * len(maps)
+        if self.strategy == "gradient":  # one backward pass ranks the candidates of every map
             grads, _ = path_gradients(self.victim, maps.obstacles, maps.goals, paths)
-            orders, valid = rank_by_gradient(grads, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths))
-            cells = [take_cells(maps[i], paths[i], orders[i][valid[i]], self.n_obstacles, keep_solvable=self.keep_solvable)
-                     for i in range(len(maps))]
-        else:
-            cells = [choose_cells(maps[i], paths[i], self.n_obstacles, self.strategy, rng=self._rng,
-                                  params=self.params, keep_solvable=self.keep_solvable) for i in range(len(maps))]
-        chosen = np.stack(cells)
+            ranked, valid = rank_by_gradient(grads, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths))
+            orders = [ranked[i][valid[i]] for i in range(len(maps))]
+        chosen, records = zip(*(self.attack_spec.choose(maps[i], paths[i], self._rng, orders[i]) for i in range(len(maps))))
+        cells = np.stack(chosen)
         obstacles = maps.obstacles.copy()
-        obstacles[np.repeat(np.arange(len(maps)), self.n_obstacles), chosen[..., 0].ravel(), chosen[..., 1].ravel()] = True
-        records = [
-            {
-                "cells": [(int(r), int(c)) for r, c in chosen[i]],
-                "strategy": self.strategy,
-                "n_obstacles": self.n_obstacles,
-                "clean_path": [(int(r), int(c)) for r, c in paths[i]],
-                "clean_path_length": len(paths[i]) - 1,
-            }
-            for i in range(len(maps))
-        ]
-        return MapDataset(obstacles, maps.starts, maps.goals, validate=False), records
+        obstacles[np.repeat(np.arange(len(maps)), self.n_obstacles), cells[..., 0].ravel(), cells[..., 1].ravel()] = True
+        return MapDataset(obstacles, maps.starts, maps.goals, validate=False), list(records)
 
     def close(self, **kwargs: Any) -> None:
         self.env.unwrapped.attack = None

@@ -11,6 +11,7 @@ episode, for every wrapper above the base env.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
@@ -102,6 +103,64 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
     return as_planner(victim, size=size)
 
 
+@dataclass(frozen=True)
+class AttackSpec:
+    """One attack, checked: the victim as a planner (None: the shortest path), the strategy and its settings.
+
+    Shared by :class:`ObstacleAttackWrapper` and :class:`attacks.VectorObstacleAttack`; build it with
+    :meth:`create`, which names a bad argument and what is allowed.
+    """
+
+    victim: Planner | None
+    n_obstacles: int
+    strategy: str
+    keep_solvable: bool
+    params: AttackParams
+
+    @classmethod
+    def create(
+        cls, victim: Victim, size: int, n_obstacles: int, strategy: str, top_k: int, keep_solvable: bool,
+        scorer_params: dict[str, Any],
+    ) -> "AttackSpec":
+        check_strategy(strategy)
+        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 1:
+            raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
+        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
+        if unknown:
+            raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
+        planner = resolve_victim(victim, size)
+        if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
+            raise ValueError(
+                f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
+                f"got {type(planner).__name__}"
+            )
+        return cls(planner, int(n_obstacles), strategy, bool(keep_solvable), AttackParams(top_k=top_k, **scorer_params))
+
+    def choose(
+        self, grid_map: GridMap, path: np.ndarray, rng: np.random.Generator, order: np.ndarray | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """The cells to add on ``grid_map`` against the victim's clean ``path``, and the attack's record.
+
+        ``order`` is the gradient strategy's ranking of the candidates when it was computed for many maps at
+        once; by default it is computed here.
+        """
+        if self.strategy == "gradient":
+            if order is None:
+                order = gradient_order(self.victim, grid_map, path)
+            cells = take_cells(grid_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
+        else:
+            cells = choose_cells(grid_map, path, self.n_obstacles, self.strategy, rng=rng, params=self.params,
+                                 keep_solvable=self.keep_solvable)
+        record = {
+            "cells": [(int(r), int(c)) for r, c in cells],
+            "strategy": self.strategy,
+            "n_obstacles": self.n_obstacles,
+            "clean_path": [(int(r), int(c)) for r, c in path],
+            "clean_path_length": len(path) - 1,
+        }
+        return cells, record
+
+
 def victim_path(victim: Planner | SupportsPredict | None, grid_map: GridMap, max_steps: int | None = None) -> list[tuple[int, int]]:
     """The victim's clean greedy path on ``grid_map``, start first.
 
@@ -172,23 +231,10 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         gym.Wrapper.__init__(self, env)
         if not isinstance(env.unwrapped, GridNavEnv):
             raise TypeError(f"env must wrap a GridNavEnv, got {type(env.unwrapped).__name__}")
-        check_strategy(strategy)
-        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 1:
-            raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
-        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
-        if unknown:
-            raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
-        planner = resolve_victim(victim, env.unwrapped.size)
-        if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
-            raise ValueError(
-                f"strategy {strategy!r} differentiates the victim, so victim must be a VINPolicy, "
-                f"got {type(planner).__name__}"
-            )
-        self.victim = planner
-        self.n_obstacles = int(n_obstacles)
-        self.strategy = strategy
-        self.keep_solvable = bool(keep_solvable)
-        self.params = AttackParams(top_k=top_k, **scorer_params)
+        self.attack_spec = AttackSpec.create(victim, env.unwrapped.size, n_obstacles, strategy, top_k, keep_solvable,
+                                       scorer_params)
+        self.victim, self.n_obstacles, self.strategy = self.attack_spec.victim, self.attack_spec.n_obstacles, strategy
+        self.keep_solvable, self.params = self.attack_spec.keep_solvable, self.attack_spec.params
         self._rng: np.random.Generator | None = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -203,23 +249,9 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         base: GridNavEnv = self.env.unwrapped
         if self._rng is None:
             self._rng = np.random.default_rng(base.np_random.integers(2**63))
-        path = victim_path(self.victim, grid_map, base.step_limit)
-        if self.strategy == "gradient":
-            order = gradient_order(self.victim, grid_map, path)
-            cells = take_cells(grid_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
-        else:
-            cells = choose_cells(
-                grid_map, path, self.n_obstacles, self.strategy,
-                rng=self._rng, params=self.params, keep_solvable=self.keep_solvable,
-            )
-        record = {
-            "cells": [(int(r), int(c)) for r, c in cells],
-            "strategy": self.strategy,
-            "n_obstacles": self.n_obstacles,
-            "clean_path": [(int(r), int(c)) for r, c in path],
-            "clean_path_length": len(path) - 1,
-        }
+        path = np.asarray(victim_path(self.victim, grid_map, base.step_limit), dtype=np.int64)
+        _, record = self.attack_spec.choose(grid_map, path, self._rng)
         return grid_map.with_obstacles(record["cells"]), record
 
 
-__all__ = ["ObstacleAttackWrapper", "Victim", "VictimReference", "resolve_victim", "victim_path"]
+__all__ = ["AttackSpec", "ObstacleAttackWrapper", "Victim", "VictimReference", "resolve_victim", "victim_path"]

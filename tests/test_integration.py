@@ -172,17 +172,20 @@ def test_spec_to_json_with_a_victim_and_gym_make_of_the_spec():
         ObstacleAttackWrapper(gym.make(ID), victim="vni")
 
 
-def test_vector_attack_equals_the_single_env_attack_on_the_same_maps():
-    """Same maps, the deterministic top-n strategy: the batched attack adds the wrapper's cells."""
+@pytest.mark.parametrize("strategy", ["topk", "gradient"])
+def test_vector_attack_equals_the_single_env_attack_on_the_same_maps(strategy):
+    """Same maps, a deterministic strategy: the batched attack adds the wrapper's cells."""
     maps = generate_maps(12, 8, seed=11)
     vin = VINPolicy.pretrained(8)
-    envs = VectorObstacleAttack(GridNavVectorEnv(12, size=8, maps=maps), victim=vin, n_obstacles=2, strategy="topk")
+    envs = VectorObstacleAttack(GridNavVectorEnv(12, size=8, maps=maps), victim=vin, n_obstacles=2, strategy=strategy)
     obs, info = envs.reset(seed=0, options={"map_index": np.arange(12)})
-    single = ObstacleAttackWrapper(gym.make(ID), victim=vin, n_obstacles=2, strategy="topk")
+    single = ObstacleAttackWrapper(gym.make(ID), victim=vin, n_obstacles=2, strategy=strategy)
     for i in range(12):
         o, inf = single.reset(options={"map": maps[i]})
         np.testing.assert_array_equal(obs[i], o)
         assert info["attack"][i]["cells"] == inf["attack"]["cells"]
+    if strategy == "gradient":
+        return
     # Autoreset attacks the new maps too, and SB3 sees the records.
     adapter = GridNavSB3VecEnv(VectorObstacleAttack(gym.make_vec(ID, num_envs=4, pool_size=64), victim=vin))
     venv = VecMonitor(adapter)
