@@ -2,7 +2,8 @@
 
 from gridnav_env.rollouts import Rollout
 
+from .inspection import VINMaps, vin_maps
 from .policy import VINPolicy
 from .vin import DEFAULT_K, VIN
 
-__all__ = ["DEFAULT_K", "Rollout", "VIN", "VINPolicy"]
+__all__ = ["DEFAULT_K", "Rollout", "VIN", "VINMaps", "VINPolicy", "vin_maps"]

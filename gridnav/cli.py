@@ -203,20 +203,35 @@ def _add_evaluate(sub) -> None:
     e.set_defaults(func=cmd_evaluate_vin)
 
 
+_SCORER_HELP = {"theta1": "peak distance of v1", "theta2": "peak distance of v2",
+                "omega3": "weight of the distance to the goal"}
+
+
+def _add_scorer_options(p: argparse.ArgumentParser, grid: SweepConfig | None) -> None:
+    """``--theta1``, ``--theta2``, ``--omega3``: one value each (default: the sweep's choice), or a sweep's lists."""
+    for name, text in _SCORER_HELP.items():
+        positive = name != "omega3"
+        if grid is None:
+            p.add_argument(f"--{name}", type=scorer_value(name, positive=positive), default=None,
+                           help=f"{text} (default: attacks.scoring.DEFAULT_{name.upper()}, the sweep's choice)")
+        else:
+            p.add_argument(f"--{name}", type=scorer_list(name, positive=positive), default=list(getattr(grid, name)),
+                           help=f"comma-separated {name} values, {text}")
+
+
 def _add_reproduce(sub) -> None:
     d = ReproduceConfig()
     p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)",
                        description="Reproduce the paper's Table 1 (Algorithm 1) with the shipped VIN.\n\n"
                                    + WRITES["reproduce"])
     p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
-    p.add_argument("--test-maps", type=positive_int, default=d.test_maps, help="held-out maps the VIN solves that are attacked")
+    p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
+                   help="held-out maps the VIN solves that are attacked")
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
     p.add_argument("--attacks", default=d.attacks, choices=["table1", "all"],
                    help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
-    p.add_argument("--theta1", type=scorer_value("theta1"), default=None, help="peak distance of v1 (default: the sweep's choice, attacks.scoring.DEFAULT_THETA1)")
-    p.add_argument("--theta2", type=scorer_value("theta2"), default=None, help="peak distance of v2 (default: attacks.scoring.DEFAULT_THETA2)")
-    p.add_argument("--omega3", type=scorer_value("omega3", positive=False), default=None, help="weight of the distance to the goal (default: attacks.scoring.DEFAULT_OMEGA3)")
+    _add_scorer_options(p, None)
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
@@ -233,9 +248,7 @@ def _add_sweep(sub) -> None:
                                    + WRITES["sweep"])
     p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
     p.add_argument("--maps", type=positive_int, default=d.validation_maps, help="validation maps")
-    p.add_argument("--theta1", type=scorer_list("theta1"), default=list(d.theta1), help="comma-separated theta1 values")
-    p.add_argument("--theta2", type=scorer_list("theta2"), default=list(d.theta2), help="comma-separated theta2 values")
-    p.add_argument("--omega3", type=scorer_list("omega3", positive=False), default=list(d.omega3), help="comma-separated omega3 values")
+    _add_scorer_options(p, d)
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--out", type=output_file, default=d.out, help="output JSON file")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
@@ -297,7 +310,11 @@ WRITES = {
                       "evaluation) and, with tensorboard installed, NAME_tb/.",
     "evaluate vin": "Writes nothing: prints a markdown table (and, with --json, the numbers as JSON).",
     "reproduce": "Writes, in OUT: results.json (every number and the settings), table1.csv, outcomes.npz (per-map "
-                 "outcomes), progress.json (for --resume), fig2_candidates.png and fig3_success.png.",
+                 "outcomes), progress.json (for --resume) and the figures: fig1_vin_path.png (the VIN's path beside a "
+                 "shortest path), fig2_candidates.png, fig3_success.png, fig4_gallery.png (successful n = 2 attacks "
+                 "of the paper's method, when --methods has paper and --n has 2) and vin_value_map.png (the VIN's reward, value and "
+                 "action maps before and after one of them); with --attacks all also vulnerability_heatmaps.png "
+                 "(the one-obstacle oracle cell by cell beside the paper's score).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
     "robustness": "Writes, in OUT: robustness.md (the table), robustness.csv, robustness.json (settings and every "
                   "number) and robustness.png.",

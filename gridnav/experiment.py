@@ -44,7 +44,7 @@ from gridnav_env.storage import (
 )
 
 from .beyond import BEYOND_SETTINGS, beyond_keys, format_beyond_table, run_beyond_attack
-from .figures import draw_figures
+from .figures import FIGURE_FILES, draw_figures
 from .protocol import MapProtocol
 
 #: The paper's Table 1: success rate (%) per number of obstacles.
@@ -57,8 +57,7 @@ RESULTS_VERSION = 1
 
 #: Every file a run writes in its ``out_dir``: a fresh run removes those of an earlier run first, so
 #: the directory never holds a mixed set.
-OUTPUT_FILES = ("progress.json", "outcomes.npz", "results.json", "table1.csv", "fig2_candidates.png",
-                "fig3_success.png")
+OUTPUT_FILES = ("progress.json", "outcomes.npz", "results.json", "table1.csv", *FIGURE_FILES)
 
 _PROTOCOL = MapProtocol()
 
@@ -361,7 +360,7 @@ def _reproduce(config: ReproduceConfig, out_dir: Path, identity: dict, resume: b
     write_text_atomic(out_dir / "table1.csv", table_csv(results))
     log(format_table(results))
     if config.figures:
-        draw_figures(policy, clean, results, config.params(), out_dir)
+        draw_figures(policy, clean, results, config.params(), out_dir, outcomes, heatmaps=config.attacks == "all")
     elapsed = time.perf_counter() - started
     log(f"wrote {out_dir / 'results.json'}, {out_dir / 'table1.csv'} and figures in {elapsed:.1f} s")
     return results

@@ -1,22 +1,57 @@
-"""The paper's Fig. 2 (a map and its top-5 candidates) and Fig. 3 (success against n)."""
+"""The paper's figures and what the VIN sees.
+
+Fig. 1 (the VIN's path beside a shortest path), Fig. 2 (a map and its top-5
+candidates), Fig. 3 (success against n), Fig. 4 (a gallery of successful
+n = 2 attacks), the VIN's reward, value and action maps before and after an
+attack, and vulnerability heat maps (the exhaustive one-obstacle oracle cell
+by cell beside the paper's score). Every map figure chooses its maps by a
+rule stated in its docstring and its title.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
-from matplotlib.patches import Rectangle
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch, Rectangle
 
+from agents.inspection import vin_maps
 from agents.policy import VINPolicy
-from attacks.evaluation import CleanRuns, rollout_outcomes
-from attacks.scoring import candidate_mask, top_candidates, vulnerability_scores
+from attacks.evaluation import MIN_EXTRA_STEPS, CleanRuns, attacked_maps, clean_runs, rollout_outcomes
+from attacks.scoring import candidate_mask, rank_candidates, top_candidates, vulnerability_scores
+from attacks.search import evaluate_sets, oracle_pool
 from attacks.strategies import STRATEGY_LABELS, AttackParams
-from gridnav_env.plotting import plot_map
+from gridnav_env.datasets import MapDataset
+from gridnav_env.grid import ACTIONS, GridMap, path_costs
+from gridnav_env.planning import default_budgets
+from gridnav_env.plotting import ADDED, plot_map
+from gridnav_env.rollouts import optimal_rollouts
 from gridnav_env.storage import atomic_path
 
 #: Test maps searched for a Fig. 2 example on which a top-5 candidate succeeds.
 FIG2_SEARCH = 300
+
+#: Test maps searched for the Fig. 1 example (the largest cost gap between the VIN's path and a shortest path).
+FIG1_SEARCH = 100
+
+#: Successful attacks shown in the Fig. 4 gallery.
+GALLERY_SIZE = 6
+
+#: The unit of the Table 1 run whose successes Fig. 4 shows and whose first success the value-map figure shows.
+GALLERY_UNIT = "paper/n=2"
+
+#: The unit of ``--attacks all`` whose per-map outcomes choose the heat maps' maps.
+ORACLE_UNIT = "oracle/n=1"
+
+#: Test maps shown in the vulnerability heat maps.
+HEATMAP_MAPS = 3
+
+#: Files :func:`draw_figures` may write.
+FIGURE_FILES = ("fig1_vin_path.png", "fig2_candidates.png", "fig3_success.png", "fig4_gallery.png",
+                "vin_value_map.png", "vulnerability_heatmaps.png")
 
 
 def _savefig(fig: Figure, path: Path) -> None:
@@ -24,8 +59,22 @@ def _savefig(fig: Figure, path: Path) -> None:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
 
 
-def draw_figures(policy: VINPolicy, clean: CleanRuns, results: dict, params: AttackParams, out_dir: Path) -> None:
-    """Write ``fig2_candidates.png`` and ``fig3_success.png`` of a Table 1 run to ``out_dir``."""
+def draw_figures(
+    policy: VINPolicy, clean: CleanRuns, results: dict, params: AttackParams, out_dir: Path,
+    outcomes: dict[str, dict[str, np.ndarray]] | None = None, heatmaps: bool = False,
+) -> list[Path]:
+    """Write the figures of a Table 1 run to ``out_dir``; return the paths written.
+
+    Always ``fig1_vin_path.png``, ``fig2_candidates.png`` and ``fig3_success.png``;
+    with the per-map ``outcomes`` of unit :data:`GALLERY_UNIT` also
+    ``fig4_gallery.png`` and ``vin_value_map.png``; with ``heatmaps`` (the
+    ``--attacks all`` run) also ``vulnerability_heatmaps.png``, its maps chosen
+    by the outcomes of unit :data:`ORACLE_UNIT` where there are any.
+    """
+    out_dir = Path(out_dir)
+    outcomes = outcomes or {}
+    written = [out_dir / "fig1_vin_path.png", out_dir / "fig2_candidates.png", out_dir / "fig3_success.png"]
+    draw_fig1(policy, clean, written[0])
     k = params.top_k
     m = min(FIG2_SEARCH, len(clean.steps))
     # Each of the first m maps with each of its top-k candidates alone: m * k attacked maps.
@@ -38,8 +87,362 @@ def draw_figures(policy: VINPolicy, clean: CleanRuns, results: dict, params: Att
     rep = np.repeat(np.arange(m), k)
     out = rollout_outcomes(policy, clean.subset(rep), cands.reshape(-1, 1, 2))
     hits = out["success_steps"].reshape(m, k)
-    _draw_fig2(policy, clean, cands, hits, k, out_dir / "fig2_candidates.png")
-    _draw_fig3(results, out_dir / "fig3_success.png")
+    _draw_fig2(policy, clean, cands, hits, k, written[1])
+    _draw_fig3(results, written[2])
+    unit = outcomes.get(GALLERY_UNIT)
+    if unit is not None:
+        written.append(out_dir / "fig4_gallery.png")
+        shown = draw_fig4(policy, clean, unit, written[-1])
+        i = int(shown[0]) if len(shown) else 0
+        written.append(out_dir / "vin_value_map.png")
+        rule = "the first map of Fig. 4" if len(shown) else f"no {GALLERY_UNIT} attack succeeded; the first map's"
+        draw_value_map(policy, clean.maps[i], unit["cells"][i], written[-1],
+                       title=f"What the VIN sees on test map {i}, before and after the paper's n = 2 attack ({rule})")
+    if heatmaps:
+        written.append(out_dir / "vulnerability_heatmaps.png")
+        draw_heatmaps(policy, clean, heatmap_maps(clean, outcomes.get(ORACLE_UNIT)), params, written[-1])
+    return written
+
+
+def _legend_below(fig: Figure, axes, extra: dict | None = None, ncol: int | None = None, skip=()) -> None:
+    """One legend for all ``axes`` (plus ``extra`` label -> handle), below them: off every map.
+
+    ``fig`` must use the constrained layout, which makes room for the legend outside the axes.
+    """
+    handles: dict = {}
+    for ax in np.ravel(axes):
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            if label not in skip:
+                handles.setdefault(label, handle)
+    handles.update(extra or {})
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=ncol or len(handles),
+               fontsize=9, frameon=False)
+
+
+# -- Fig. 1: the VIN's path and a shortest path ------------------------------------------------------
+def fig1_map(clean: CleanRuns, search: int = FIG1_SEARCH) -> tuple[int, np.ndarray, float]:
+    """The Fig. 1 map: among the first ``search`` maps, the largest cost of the VIN's path over a shortest path.
+
+    Ties go to the smaller index (so where no path is costlier, map 0).
+
+    Returns:
+        ``(index, shortest path (L, 2), its cost)``.
+    """
+    m = min(search, len(clean.steps))
+    if m < 1:
+        raise ValueError("clean holds no maps")
+    maps = clean.maps[:m]
+    traj, steps, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
+    best = path_costs(traj, steps)
+    gap = np.where(clean.reached[:m], clean.cost[:m] - best, -np.inf)  # a map the VIN fails shows no "VIN path"
+    i = int(np.argmax(gap))
+    return i, traj[i, : steps[i] + 1], float(best[i])
+
+
+def draw_fig1(policy: VINPolicy, clean: CleanRuns, path: Path, search: int = FIG1_SEARCH) -> int:
+    """Fig. 1: the VIN's path and a shortest path (Dijkstra) on the map :func:`fig1_map` picks; returns its index."""
+    i, shortest, best = fig1_map(clean, search)
+    grid_map = clean.maps[i]
+    fig = Figure(figsize=(5.6, 5.6))
+    ax = fig.subplots()
+    plot_map(grid_map, ax=ax)
+    # Drawn under the start and goal markers; the shortest path wide and pale so the VIN's shows on top of it.
+    ax.plot(shortest[:, 1], shortest[:, 0], "-", lw=6, color="tab:green", alpha=0.45, zorder=1.5,
+            label=f"shortest path: {len(shortest) - 1} moves, cost {best:.2f}")
+    vin = clean.paths[i]
+    ax.plot(vin[:, 1], vin[:, 0], "-", lw=2, color="tab:orange", zorder=1.6,
+            label=f"VIN's path: {clean.steps[i]} moves, cost {clean.cost[i]:.2f}")
+    n = min(search, len(clean.steps))
+    ax.set_title(f"Fig. 1: the VIN reaches the goal, not along the shortest path\n"
+                 f"test map {i}: the largest cost gap among the first {n} test maps", fontsize=10)
+    handles, labels = ax.get_legend_handles_labels()
+    order = [labels.index(x) for x in labels if "path" in x] + [labels.index(x) for x in labels if "path" not in x]
+    ax.legend([handles[j] for j in order], [labels[j] for j in order], loc="upper center", ncol=2, fontsize=9,
+              frameon=False, bbox_to_anchor=(0.5, -0.01))
+    _savefig(fig, path)
+    return i
+
+
+# -- Fig. 4: a gallery of successful attacks -----------------------------------------------------------
+def gallery_maps(unit: dict[str, np.ndarray], count: int = GALLERY_SIZE) -> np.ndarray:
+    """The Fig. 4 maps: the first ``count`` test maps (by index) where the attack succeeds under ``steps``."""
+    return np.flatnonzero(np.asarray(unit["success_steps"], dtype=bool))[:count]
+
+
+def _gallery_window(before: np.ndarray, after: np.ndarray, cells: np.ndarray, shape: tuple[int, int],
+                    margin: int = 3, min_side: int = 11) -> tuple[int, int, int, int]:
+    """Fig. 4's zoom: a square around the added cells, the cell where the paths part and the new path off the old.
+
+    At least ``min_side`` cells a side (``margin`` around those cells), inside the map.
+    """
+    common = 0
+    while common < min(len(before), len(after)) and (before[common] == after[common]).all():
+        common += 1
+    old = {tuple(c) for c in before.tolist()}
+    new = [c for c in after.tolist() if tuple(c) not in old]
+    focus = np.array([*cells.tolist(), before[max(common - 1, 0)].tolist(), *new], dtype=np.int64)
+    spread = max(int(np.ptp(focus[:, 0])), int(np.ptp(focus[:, 1])))
+    return _zoom(focus, shape, margin=max(margin, -(-(min_side - 1 - spread) // 2)))
+
+
+def draw_fig4(policy: VINPolicy, clean: CleanRuns, unit: dict[str, np.ndarray], path: Path,
+              count: int = GALLERY_SIZE) -> np.ndarray:
+    """Fig. 4: the attacks :func:`gallery_maps` picks, each map zoomed on its paths; returns the map indices.
+
+    ``unit`` holds the per-map outcomes of an attack unit (``cells`` ``(N, n, 2)``,
+    ``success_steps``, ``steps_after``, ``reached_after``, ``optimal_steps_after``);
+    the VIN's path after the attack is rolled out again with the run's budget
+    and must agree with them.
+    """
+    shown = gallery_maps(unit, count)
+    cols = 3 if len(shown) else 1
+    rows = max(1, -(-len(shown) // cols))
+    fig = Figure(figsize=(3.4 * cols, 3.8 * rows + 0.8) if len(shown) else (7.5, 2.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
+    n = int(np.asarray(unit["cells"]).shape[1])
+    if len(shown):
+        sub = clean.subset(shown)
+        cells = np.asarray(unit["cells"])[shown]
+        attacked = attacked_maps(sub, cells)
+        traj, steps, reached = policy.plan_arrays(attacked, default_budgets(unit["optimal_steps_after"][shown]))
+        if not (np.array_equal(steps, unit["steps_after"][shown]) and np.array_equal(reached, unit["reached_after"][shown])):
+            raise ValueError("the outcomes do not belong to this VIN and these maps: its attacked rollouts differ")
+    for j, ax in enumerate(axes):
+        if j >= len(shown):
+            ax.set_axis_off()
+            continue
+        i = int(shown[j])
+        before, after = sub.paths[j], traj[j, : steps[j] + 1]
+        visited = len(np.unique(after, axis=0))
+        outcome = (f"goal not reached: {steps[j]} moves over {visited} cells" if not reached[j] else
+                   f"longer path: {sub.steps[j]} -> {steps[j]} moves")
+        plot_map(attacked[j], {"VIN before": before, "VIN after": after}, added=cells[j], ax=ax,
+                 title=f"test map {i}\n{outcome}")
+        ax.title.set_fontsize(9.5)
+        r0, r1, c0, c1 = _gallery_window(before, after, cells[j], attacked[j].shape)
+        ax.set_xlim(c0 - 0.5, c1 + 0.5)
+        ax.set_ylim(r1 + 0.5, r0 - 0.5)
+    total = len(clean.steps)
+    criterion = f"steps criterion: >= {MIN_EXTRA_STEPS} more moves or goal not reached"
+    if len(shown):
+        _legend_below(fig, axes, {"added obstacle": Patch(color=tuple(ADDED / 255))})
+        fig.suptitle(f"Fig. 4: the first {len(shown)} successes (by test-map index) of the paper's attack with "
+                     f"n = {n} of its top-5 cells\n({criterion}; {int(np.sum(unit['success_steps']))} of {total} "
+                     "test maps; each zoomed on the added cells and the new path)",
+                     fontsize=10)
+    else:
+        axes[0].text(0.5, 0.5, f"Fig. 4: no successful attack of the paper's method with n = {n}\n"
+                     f"of its top-5 cells among {total} test maps\n({criterion})", ha="center", va="center",
+                     fontsize=10, transform=axes[0].transAxes)
+    _savefig(fig, path)
+    return shown
+
+
+# -- what the VIN sees -----------------------------------------------------------------------------------
+def _mark_cells(ax, cells, label: str | None = "added obstacle") -> None:
+    arr = np.asarray(cells).reshape(-1, 2)
+    ax.plot(arr[:, 1], arr[:, 0], "s", ms=7, mfc="none", mec="magenta", mew=2, label=label)
+
+
+def _action_field(ax, grid_map: GridMap, actions: np.ndarray, changed: np.ndarray | None) -> None:
+    """Greedy-action arrows at the free cells other than the goal; red where ``changed``."""
+    free = ~grid_map.obstacles
+    free[grid_map.goal] = False
+    rows, cols = np.nonzero(free)
+    d = ACTIONS[actions[rows, cols]].astype(float)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    # angles="uv" draws (U, V) in screen space, y up: a step down the rows (+row) points down (-V).
+    colour = np.where(changed[rows, cols], "tab:red", "0.35") if changed is not None else "0.35"
+    ax.quiver(cols, rows, d[:, 1], -d[:, 0], color=colour, angles="uv", pivot="middle", scale_units="xy",
+              scale=1 / 0.62, width=0.006, headwidth=4, headlength=4, headaxislength=3.5, zorder=1.4)
+
+
+def draw_value_map(policy: VINPolicy, grid_map: GridMap, cells, path: Path, title: str | None = None) -> None:
+    """The VIN's reward map, value map and greedy action field on ``grid_map``, and with ``cells`` added.
+
+    Row 1 is the clean map, row 2 the map with ``cells`` as obstacles; the
+    reward and value columns each share one colour scale, so the rows compare
+    directly. The action field is zoomed on the added cells and the part of
+    the VIN's path they change (the dashed box in the other panels; Fig. 4's
+    window, at least 13 cells a side), marks in red the arrows the added cells
+    changed, and shows the VIN's greedy paths (budget: twice the states of
+    the optimal trajectory).
+
+    Args:
+        policy: the VIN.
+        grid_map: the map.
+        cells: int ``(n, 2)`` cells to add (free, not the start or goal).
+        path: the PNG to write.
+        title: the figure's title (default: names the map's size and the cells).
+
+    Raises:
+        ValueError: a cell is outside the grid or is the start or goal, or the
+            start cannot reach the goal on the clean or the attacked map.
+    """
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    attacked = grid_map.with_obstacles([tuple(c) for c in cells])
+    for m, what in ((grid_map, "the map"), (attacked, "the map with the cells added")):
+        if not m.is_solvable():
+            raise ValueError(f"on {what} the start {m.start} cannot reach the goal {m.goal}: nothing to plan")
+    maps = MapDataset.from_maps([grid_map, attacked])
+    seen = vin_maps(policy, maps)
+    runs = clean_runs(policy, maps)
+    changed = (seen.action_map[1] != seen.action_map[0]) & ~attacked.obstacles
+    changed[grid_map.goal] = False
+    r_lim = float(np.abs(seen.reward_map).max()) or 1.0
+    r_norm = TwoSlopeNorm(vcenter=0.0, vmin=-r_lim, vmax=r_lim)
+    v_lo, v_hi = float(seen.value_map.min()), float(seen.value_map.max())
+    r0, r1, c0, c1 = _gallery_window(runs.paths[0], runs.paths[1], cells, grid_map.shape, min_side=13)
+    fig = Figure(figsize=(10.5, 10.8), layout="constrained")
+    axes = fig.subplots(2, 3)
+    cell_text = ", ".join(f"({r}, {c})" for r, c in cells)
+    for row, (m, label) in enumerate(((grid_map, "clean map"), (attacked, f"with {cell_text} added"))):
+        steps, reached = int(runs.steps[row]), bool(runs.reached[row])
+        outcome = f"{steps} moves to the goal" if reached else f"goal not reached in {steps} moves"
+        r_img = axes[row, 0].imshow(seen.reward_map[row], cmap="PiYG", norm=r_norm, interpolation="nearest")
+        v_img = axes[row, 1].imshow(seen.value_map[row], cmap="viridis", vmin=v_lo, vmax=v_hi, interpolation="nearest")
+        for ax, box in zip(axes[row, :2], ("black", "white")):
+            ax.plot(*m.start[::-1], "o", color="tab:blue", ms=8, mec="white", label="start")
+            ax.plot(*m.goal[::-1], "*", color="tab:green", ms=14, mec="white", label="goal")
+            if row == 1:
+                _mark_cells(ax, cells)
+            ax.add_patch(Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0 + 1, r1 - r0 + 1, fill=False, lw=1.3, ls="--",
+                                   color=box))
+            ax.set_xticks([])
+            ax.set_yticks([])
+        axes[row, 0].set_title(f"{label}\nreward map r", fontsize=10)
+        axes[row, 1].set_title(f"{label}\nvalue map v = max_c q", fontsize=10)
+        ax = axes[row, 2]
+        plot_map(m, added=cells if row == 1 else None, ax=ax)
+        _action_field(ax, m, seen.action_map[row], changed if row == 1 else None)
+        before = runs.paths[0]
+        ax.plot(before[:, 1], before[:, 0], "-" if row == 0 else "--", lw=2.2 if row == 0 else 1.6,
+                color="tab:blue", zorder=1.5, label="VIN's path, clean map")
+        if row == 1:
+            after = runs.paths[1]
+            ax.plot(after[:, 1], after[:, 0], "-", lw=2.4, color="tab:orange", zorder=1.6,
+                    label="VIN's path, cells added")
+        ax.set_xlim(c0 - 0.5, c1 + 0.5)
+        ax.set_ylim(r1 + 0.5, r0 - 0.5)
+        ax.set_title(f"{label}\ngreedy actions in the box", fontsize=10)
+        ax.set_xlabel(f"VIN: {outcome}", fontsize=10)
+    fig.colorbar(r_img, ax=axes[:, 0], shrink=0.8, location="bottom", label="reward r (the VIN's own scale and sign)")
+    fig.colorbar(v_img, ax=axes[:, 1], shrink=0.8, location="bottom", label="value v after the K iterations")
+    extra = {
+        "greedy action": Line2D([], [], marker=r"$\rightarrow$", ls="none", color="0.35", ms=12),
+        "action changed by the added cells": Line2D([], [], marker=r"$\rightarrow$", ls="none", color="tab:red",
+                                                    ms=12),
+        "added obstacle (filled purple on the right)": Line2D([], [], marker="s", ls="none", mfc="none",
+                                                             mec="magenta", mew=2, ms=8),
+    }
+    _legend_below(fig, axes, extra, ncol=3, skip=("added obstacle",))
+    size = grid_map.shape[0]
+    fig.suptitle(title or f"What the VIN sees on a {size}x{size} map, before and after adding {cell_text}",
+                 fontsize=11)
+    _savefig(fig, path)
+
+
+# -- vulnerability heat maps -----------------------------------------------------------------------------
+#: Oracle outcome classes of a candidate cell, in drawing order, with their colours.
+OUTCOME_CLASSES = (
+    ("no costlier path", (0.93, 0.93, 0.93)),
+    ("costlier path only (cost criterion)", (0.99, 0.80, 0.45)),
+    (f">= {MIN_EXTRA_STEPS} more moves (steps)", (0.90, 0.35, 0.15)),
+    ("goal not reached (steps)", (0.45, 0.05, 0.10)),
+)
+
+
+def heatmap_maps(clean: CleanRuns, oracle: dict[str, np.ndarray] | None, count: int = HEATMAP_MAPS) -> np.ndarray:
+    """The heat maps' maps: the first ``count`` test maps the oracle fools under ``steps``, then the first others.
+
+    ``oracle`` holds the per-map outcomes of the exhaustive one-obstacle
+    search (unit :data:`ORACLE_UNIT`), or None: then the first ``count`` maps.
+    """
+    n = len(clean.steps)
+    fooled = np.zeros(n, dtype=bool) if oracle is None else np.asarray(oracle["success_steps"], dtype=bool)
+    order = np.concatenate([np.flatnonzero(fooled), np.flatnonzero(~fooled)])
+    return order[:count]
+
+
+def cell_outcomes(policy: VINPolicy, clean: CleanRuns, index) -> tuple[np.ndarray, np.ndarray]:
+    """The exhaustive one-obstacle oracle cell by cell on maps ``index``.
+
+    Every candidate cell (:func:`attacks.search.oracle_pool`) is added alone
+    and the VIN rolled out again (:func:`attacks.search.evaluate_sets`).
+
+    Returns:
+        int ``(M, H, W)``: the index into :data:`OUTCOME_CLASSES` at every
+        candidate cell, -1 elsewhere; and bool ``(M, H, W)``, the candidate cells.
+    """
+    sub = clean.subset(np.asarray(index, dtype=np.int64))
+    pool, valid = oracle_pool(sub)
+    which, pos = np.nonzero(valid)
+    res = evaluate_sets(policy, sub, which, pool[which, pos][:, None, :])
+    classes = np.full(sub.maps.obstacles.shape, -1, dtype=np.int64)
+    cls = np.where(~res["reached_after"], 3, np.where(res["success_steps"], 2, np.where(res["success_cost"], 1, 0)))
+    rows, cols = pool[which, pos, 0], pool[which, pos, 1]
+    classes[which, rows, cols] = cls
+    mask = np.zeros(classes.shape, dtype=bool)
+    mask[which, rows, cols] = True
+    return classes, mask
+
+
+def draw_heatmaps(policy: VINPolicy, clean: CleanRuns, index, params: AttackParams, path: Path) -> None:
+    """Vulnerability heat maps: per map, the oracle's outcome at every candidate cell beside the paper's score.
+
+    Left: each candidate cell coloured by what adding it alone does to the
+    VIN (:data:`OUTCOME_CLASSES`). Right: the paper's score
+    (:func:`attacks.scoring.vulnerability_scores`) on the candidate cells, its
+    top-k crossed, the cells that fool the VIN under ``steps`` outlined; the
+    title gives how many of them the top-k holds and the best rank of one.
+    """
+    index = np.asarray(index, dtype=np.int64)
+    if len(index) < 1:
+        raise ValueError("index must name at least one map")
+    classes, mask = cell_outcomes(policy, clean, index)
+    k = params.top_k
+    fig = Figure(figsize=(8.6, 4.1 * len(index) + 0.8), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(index), 2))
+    colours = np.array([c for _, c in OUTCOME_CLASSES])
+    for row, i in enumerate(index):
+        grid_map, clean_path = clean.maps[int(i)], clean.paths[int(i)]
+        fooling = classes[row] >= 2
+        left, right = axes[row]
+        image = np.where(grid_map.obstacles[..., None], 0.16, 1.0) * np.ones(3)
+        image[mask[row]] = colours[classes[row][mask[row]]]
+        left.imshow(image, interpolation="nearest")
+        scores = vulnerability_scores(grid_map.obstacles, clean_path, **params.scorer())
+        shown = np.ma.masked_where(~mask[row], scores)
+        s_img = right.imshow(np.where(grid_map.obstacles, 0.16, 1.0), cmap="gray", vmin=0, vmax=1,
+                             interpolation="nearest")
+        s_img = right.imshow(shown, cmap="viridis", interpolation="nearest")
+        fig.colorbar(s_img, ax=right, shrink=0.8, label="paper's score v")
+        ranked = rank_candidates(scores, mask[row])
+        top = ranked[:k]
+        rank_of = {tuple(c): r for r, c in enumerate(ranked.tolist(), start=1)}
+        fool_cells = np.argwhere(fooling)
+        in_top = sum(rank_of[tuple(c)] <= k for c in fool_cells.tolist())
+        best = min((rank_of[tuple(c)] for c in fool_cells.tolist()), default=None)
+        for ax in (left, right):
+            ax.plot(clean_path[:, 1], clean_path[:, 0], "-", lw=2, color="tab:blue", label="VIN's clean path")
+            ax.plot(grid_map.start[1], grid_map.start[0], "o", color="tab:blue", ms=8, label="start")
+            ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color="tab:green", ms=14, mec="white", label="goal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        if len(fool_cells):
+            right.plot(fool_cells[:, 1], fool_cells[:, 0], "s", ms=6, mfc="none", mec="magenta", mew=1.5,
+                       label="cell that fools the VIN (steps)")
+        right.plot(top[:, 1], top[:, 0], "X", color="tab:red", mec="white", mew=0.8, ms=10, label=f"paper's top {k}")
+        left.set_title(f"test map {int(i)}: the oracle, cell by cell\n{len(fool_cells)} of {int(mask[row].sum())} "
+                       "candidate cells fool the VIN (steps)", fontsize=9.5)
+        where = ("none fools it" if best is None else
+                 f"{in_top} of them in its top {k}; best-ranked one: #{best}")
+        right.set_title(f"test map {int(i)}: the paper's score\n{where}", fontsize=9.5)
+    extra = {label: Patch(color=c) for label, c in OUTCOME_CLASSES}
+    _legend_below(fig, axes, extra, ncol=4)
+    fig.suptitle("Where one added obstacle fools the VIN (exhaustive oracle, every candidate cell alone)\n"
+                 "beside the paper's vulnerability score", fontsize=11)
+    _savefig(fig, path)
 
 
 def _fig2_map(hits: np.ndarray) -> int:

@@ -1,0 +1,203 @@
+"""What the VIN sees (``agents.inspection``) and the figures of ``gridnav.figures``, on 8x8 maps."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents import VIN, VINMaps, VINPolicy, vin_maps
+from agents.vi_kernel import NUMBA_AVAILABLE
+from agents.vin import vin_input
+from attacks.evaluation import MIN_EXTRA_STEPS, choose_all, clean_runs, rollout_outcomes
+from attacks.search import oracle_pool
+from attacks.strategies import AttackParams
+from gridnav import figures
+from gridnav.experiment import ReproduceConfig, reproduce
+from gridnav_env.datasets import generate_maps, vin_author_test_set
+from gridnav_env.grid import ACTIONS, path_cost
+from gridnav_env.rollouts import shortest_path
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.fixture(scope="module")
+def vin8():
+    return VINPolicy.pretrained(8)
+
+
+@pytest.fixture(scope="module")
+def weak8():
+    """The shipped 8x8 VIN run with K = 4 instead of 10: it still solves most maps, and attacks fool it now and then.
+
+    (The shipped 8x8 VIN itself is fooled by no paper n = 2 attack on a few hundred maps, so a gallery of it
+    would be empty.)
+    """
+    base = VINPolicy.pretrained(8)
+    vin = VIN(4)
+    vin.load_state_dict(base.vin.state_dict())
+    return VINPolicy(vin, 8)
+
+
+@pytest.fixture(scope="module")
+def attacked8(weak8):
+    """The weak VIN's clean runs on the generated 8x8 maps it solves (293 of 300), and its paper n = 2 outcomes."""
+    maps = generate_maps(300, 8, seed=1)
+    clean = clean_runs(weak8, maps)
+    clean = clean.subset(np.flatnonzero(clean.reached))
+    cells = choose_all(clean, "paper", 2, np.random.default_rng(0), AttackParams())
+    unit = rollout_outcomes(weak8, clean, cells)
+    unit["cells"] = cells
+    return clean, unit
+
+
+def _png(path: Path) -> bool:
+    return path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5_000
+
+
+# -- agents.inspection ---------------------------------------------------------------------------
+def test_vin_maps_shapes_and_types(vin8):
+    maps = vin_author_test_set(8)[:20]
+    seen = vin_maps(vin8, maps)
+    assert isinstance(seen, VINMaps) and len(seen) == 20
+    for name, dtype in (("reward_map", np.float32), ("value_map", np.float32), ("action_map", np.int64)):
+        arr = getattr(seen, name)
+        assert arr.shape == (20, 8, 8) and arr.dtype == dtype, name
+    assert seen.action_map.min() >= 0 and seen.action_map.max() < len(ACTIONS)
+    one = vin_maps(vin8, maps[3])  # a single GridMap, and a list of them
+    assert one.value_map.shape == (1, 8, 8) and np.array_equal(one.action_map[0], seen.action_map[3])
+    np.testing.assert_allclose(one.value_map[0], seen.value_map[3], rtol=1e-5, atol=1e-4)  # a batch rounds otherwise
+    assert np.array_equal(vin_maps(vin8, [maps[3], maps[4]]).action_map, seen.action_map[3:5])
+
+
+def test_vin_maps_are_the_unfolded_networks_reward_and_value(vin8):
+    """Checked against the network's own unfolded layers: r(h(x)) and the max over the final Q map's channels."""
+    maps = vin_author_test_set(8)[:50]
+    seen = vin_maps(vin8, maps)
+    with torch.no_grad():
+        x = vin_input(torch.from_numpy(maps.obstacles), torch.from_numpy(maps.goals.astype(np.int64)))
+        reward = vin8.vin.r(vin8.vin.h(x))[:, 0].numpy()
+        value = vin8.vin.q_map(x, fold=False).amax(dim=1).numpy()
+    np.testing.assert_allclose(seen.reward_map, reward, rtol=1e-4, atol=1e-3)
+    np.testing.assert_allclose(seen.value_map, value, rtol=1e-4, atol=1e-2)
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+def test_action_map_is_the_policys_action_map(vin8, backend):
+    """On all 1,000 of the authors' 8x8 test maps, equal at every cell.
+
+    The numba kernel may break a float tie between two logits otherwise than torch (VINPolicy's docstring);
+    none occurs on these maps, so equality is required.
+    """
+    if backend == "numba" and not NUMBA_AVAILABLE:
+        pytest.skip("numba is not installed (the fast extra)")
+    maps = vin_author_test_set(8)
+    policy = VINPolicy(vin8.vin, 8, backend=backend)
+    np.testing.assert_array_equal(vin_maps(policy, maps).action_map, policy.action_maps(maps.obstacles, maps.goals))
+
+
+def test_vin_maps_refuses_other_sizes_and_non_policies(vin8):
+    with pytest.raises(ValueError, match="16x16 but this VIN was trained for 8x8"):
+        vin_maps(vin8, generate_maps(2, 16, seed=0))
+    with pytest.raises(TypeError, match="must be an agents.VINPolicy"):
+        vin_maps(vin8.vin, vin_author_test_set(8)[:2])
+
+
+# -- figures ------------------------------------------------------------------------------------------
+def test_fig1_takes_the_largest_cost_gap(weak8, attacked8, tmp_path):
+    clean, _ = attacked8
+    i, shortest, best = figures.fig1_map(clean, search=40)
+    # Independently: one Dijkstra path per map, its cost against the VIN's.
+    gaps = [clean.cost[j] - path_cost(shortest_path(clean.maps[j])) for j in range(40)]
+    assert i == int(np.argmax(gaps)) and gaps[i] > 0
+    assert best == pytest.approx(path_cost(shortest_path(clean.maps[i])))
+    assert tuple(shortest[0]) == clean.maps[i].start and tuple(shortest[-1]) == clean.maps[i].goal
+    assert figures.draw_fig1(weak8, clean, tmp_path / "fig1.png", search=40) == i
+    assert _png(tmp_path / "fig1.png")
+
+
+def test_fig4_shows_the_first_successes(weak8, vin8, attacked8, tmp_path):
+    clean, unit = attacked8
+    successes = np.flatnonzero(unit["success_steps"])
+    assert len(successes) >= 2  # the weak VIN is fooled on a few of these maps
+    shown = figures.draw_fig4(weak8, clean, unit, tmp_path / "fig4.png")
+    assert np.array_equal(shown, successes[: figures.GALLERY_SIZE]) and _png(tmp_path / "fig4.png")
+    for i in shown:  # each shown attack is a success: goal not reached or >= 3 more moves
+        assert not unit["reached_after"][i] or unit["steps_after"][i] >= clean.steps[i] + MIN_EXTRA_STEPS
+    with pytest.raises(ValueError, match="do not belong to this VIN"):
+        figures.draw_fig4(vin8, clean, unit, tmp_path / "other.png")  # the full VIN is not fooled there
+    none = {**unit, "success_steps": np.zeros_like(unit["success_steps"])}
+    assert len(figures.draw_fig4(weak8, clean, none, tmp_path / "empty.png")) == 0
+    assert _png(tmp_path / "empty.png")
+
+
+def test_value_map_figure(weak8, attacked8, tmp_path):
+    clean, unit = attacked8
+    i = int(np.flatnonzero(unit["success_steps"])[0])
+    figures.draw_value_map(weak8, clean.maps[i], unit["cells"][i], tmp_path / "value.png")
+    assert _png(tmp_path / "value.png")
+    far = [m for m in clean.maps if max(abs(m.start[0] - m.goal[0]), abs(m.start[1] - m.goal[1])) > 1]
+    grid_map = far[0]
+    ring = [(grid_map.start[0] + dr, grid_map.start[1] + dc) for dr, dc in ACTIONS.tolist()]
+    with pytest.raises(ValueError, match="cannot reach the goal"):  # walling the start in leaves nothing to plan
+        figures.draw_value_map(weak8, grid_map, ring, tmp_path / "walled.png")
+    with pytest.raises(ValueError, match="start or the goal"):
+        figures.draw_value_map(weak8, grid_map, [grid_map.goal], tmp_path / "goal.png")
+
+
+def test_heatmap_cells_are_the_oracles_queries(weak8, attacked8, tmp_path):
+    clean, unit = attacked8
+    index = np.flatnonzero(unit["success_steps"])[:2]
+    classes, mask = figures.cell_outcomes(weak8, clean, index)
+    pool, valid = oracle_pool(clean.subset(index))
+    for row, i in enumerate(index):
+        assert mask[row].sum() == valid[row].sum() and (classes[row][mask[row]] >= 0).all()
+        assert (classes[row][~mask[row]] == -1).all()
+        # Independently, cell by cell: plan on the map with that cell added.
+        for cell in pool[row][valid[row]].tolist()[:12]:
+            after = weak8.plan([clean.maps[int(i)].with_obstacles([cell])])[0]
+            fooled = not after.reached or after.steps >= clean.steps[i] + MIN_EXTRA_STEPS
+            assert (classes[row][tuple(cell)] >= 2) == fooled
+            assert (classes[row][tuple(cell)] == 3) == (not after.reached)
+    oracle = {"success_steps": np.isin(np.arange(len(clean.steps)), [5, 9])}
+    assert figures.heatmap_maps(clean, oracle, 3).tolist() == [5, 9, 0]
+    assert figures.heatmap_maps(clean, None, 2).tolist() == [0, 1]
+    figures.draw_heatmaps(weak8, clean, index, AttackParams(), tmp_path / "heat.png")
+    assert _png(tmp_path / "heat.png")
+
+
+def test_reproduce_writes_the_figures_and_the_same_numbers(tmp_path):
+    small = dict(size=8, map_set_size=1_100, train_maps=1_000, test_maps=60, n_values=(2,), methods=("paper",),
+                 attacks="all", progress=False)
+    reproduce(ReproduceConfig(out_dir=str(tmp_path / "with"), **small), log=lambda *_: None)
+    reproduce(ReproduceConfig(out_dir=str(tmp_path / "without"), figures=False, **small), log=lambda *_: None)
+    for name in figures.FIGURE_FILES:
+        assert _png(tmp_path / "with" / name), name
+        assert not (tmp_path / "without" / name).exists()
+    assert (tmp_path / "with" / "table1.csv").read_bytes() == (tmp_path / "without" / "table1.csv").read_bytes()
+    # results.json is the same but for the wall-clock seconds that every --attacks all row records.
+    with_, without = (re.sub(r'"seconds": [0-9.e+-]+', "", (tmp_path / d / "results.json").read_text())
+                      for d in ("with", "without"))
+    assert with_ == without
+
+
+def test_vin_value_map_example(tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("vin_value_map", EXAMPLES / "vin_value_map.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    assert example.main(["--size", "8", "--index", "3", "--out", str(tmp_path / "v.png")]) == 0
+    assert "the authors' 8x8 test map 3" in capsys.readouterr().out and _png(tmp_path / "v.png")
+    path = tmp_path / "maps.npz"
+    generate_maps(5, 8, seed=2).save(path)
+    grid_map = generate_maps(5, 8, seed=2)[4]
+    free = [tuple(c) for c in np.argwhere(~grid_map.obstacles).tolist() if tuple(c) not in (grid_map.start,
+                                                                                           grid_map.goal)]
+    cell = f"{free[0][0]},{free[0][1]}"
+    assert example.main(["--maps", str(path), "--index", "4", "--cells", cell, "--out", str(tmp_path / "w.png")]) == 0
+    assert _png(tmp_path / "w.png")
+    assert example.main(["--size", "8", "--index", "1000", "--out", str(tmp_path / "x.png")]) == 2
+    assert "--index must be in 0..999" in capsys.readouterr().err
