@@ -86,7 +86,11 @@ class GridNavCNN(BaseFeaturesExtractor):
         coarse: int = 9,
         channels: int = 32,
     ) -> None:
-        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 3 or observation_space.shape[0] != 3:
+        if (
+            not isinstance(observation_space, spaces.Box)
+            or len(observation_space.shape) != 3
+            or observation_space.shape[0] != 3
+        ):
             raise ValueError(f"observation_space must be a Box of shape (3, H, W), got {observation_space!r}")
         for name, value, low in (("features_dim", features_dim, 1), ("local_radius", local_radius, 1),
                                  ("coarse", coarse, 3), ("channels", channels, 1)):

@@ -205,7 +205,9 @@ class VINPolicy:
         if single:
             obs = obs[None]
         if obs.ndim != 4 or obs.shape[1] != 3:
-            raise ValueError(f"observation must be (3, H, W) or (B, 3, H, W), got shape {np.asarray(observation).shape}")
+            raise ValueError(
+                f"observation must be (3, H, W) or (B, 3, H, W), got shape {np.asarray(observation).shape}"
+            )
         self._check_shape(*obs.shape[2:], "observations")
         b = len(obs)
         _check_observations(obs)

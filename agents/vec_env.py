@@ -93,7 +93,9 @@ class GridNavSB3VecEnv(VecEnv):
         actions, self._actions = np.asarray(self._actions), None
         obs, reward, terminated, truncated, info = self.venv.step(actions.reshape(self.num_envs))
         dones = terminated | truncated
-        infos = self._infos(info, {"is_success": info["is_success"].tolist(), "TimeLimit.truncated": truncated.tolist()})
+        infos = self._infos(
+            info, {"is_success": info["is_success"].tolist(), "TimeLimit.truncated": truncated.tolist()}
+        )
         if dones.any():
             envs = np.flatnonzero(dones)
             for i in envs.tolist():

@@ -55,7 +55,10 @@ class CleanRuns:
 
 
 def clean_runs(policy: Planner, maps: MapDataset) -> CleanRuns:
-    """Roll out ``policy`` on the clean maps (wrap a ``predict``-only victim with :func:`gridnav_env.planners.as_planner`)."""
+    """Roll out ``policy`` on the clean maps.
+
+    Wrap a ``predict``-only victim with :func:`gridnav_env.planners.as_planner`.
+    """
     opt_traj, opt, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
     on_opt = np.zeros(maps.obstacles.shape, dtype=bool)
     rows = np.repeat(np.arange(len(maps)), opt_traj.shape[1])
@@ -131,7 +134,9 @@ def summarize(clean: CleanRuns, outcomes: dict[str, np.ndarray], queries: float 
     summary["unchanged_or_shorter"] = float((~outcomes["success_steps"]).mean())
     summary["optimal_plus3"] = float((opt_increase >= MIN_EXTRA_STEPS).mean())
     summary["optimal_increase_mean"] = float(opt_increase.mean())
-    summary["victim_increase_mean"] = float((outcomes["steps_after"] - clean.steps)[~not_reached].mean()) if (~not_reached).any() else float("nan")
+    summary["victim_increase_mean"] = (
+        float((outcomes["steps_after"] - clean.steps)[~not_reached].mean()) if (~not_reached).any() else float("nan")
+    )
     if queries is not None:
         summary["queries_per_map"] = float(queries)
     return summary

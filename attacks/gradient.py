@@ -108,7 +108,8 @@ def relaxed_objective(
 
 
 def path_gradients(
-    victim: VINPolicy | VIN, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray], chunk: int = GRADIENT_CHUNK
+    victim: VINPolicy | VIN, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray],
+    chunk: int = GRADIENT_CHUNK
 ) -> tuple[np.ndarray, np.ndarray]:
     """``dJ/dx0`` at every cell of many maps, and ``J``, at the clean obstacle channel.
 

@@ -1,4 +1,7 @@
-"""Honest success rates: Wilson intervals and McNemar's exact paired test, each one call of ``scipy.stats.binomtest``."""
+"""Honest success rates.
+
+Wilson intervals and McNemar's exact paired test, each one call of ``scipy.stats.binomtest``.
+"""
 
 from __future__ import annotations
 

@@ -67,7 +67,9 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
             raise TypeError(f"env must wrap a GridNavVectorEnv, got {type(base).__name__}")
         if base.attack is not None:
             raise ValueError("env is already attacked by another VectorObstacleAttack")
-        self.attack_spec = AttackSpec.create(victim, base.size, n_obstacles, strategy, top_k, keep_solvable, scorer_params)
+        self.attack_spec = AttackSpec.create(
+            victim, base.size, n_obstacles, strategy, top_k, keep_solvable, scorer_params
+        )
         self.victim, self.n_obstacles, self.strategy = self.attack_spec.victim, self.attack_spec.n_obstacles, strategy
         self._rng: np.random.Generator | None = None
         base.attack = self._attack
@@ -98,10 +100,14 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
             grads, _ = path_gradients(self.victim, maps.obstacles, maps.goals, paths)
             ranked, valid = rank_by_gradient(grads, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths))
             orders = [ranked[i][valid[i]] for i in range(len(maps))]
-        chosen, records = zip(*(self.attack_spec.choose(maps[i], paths[i], self._rng, orders[i]) for i in range(len(maps))))
+        chosen, records = zip(
+            *(self.attack_spec.choose(maps[i], paths[i], self._rng, orders[i]) for i in range(len(maps)))
+        )
         cells = np.stack(chosen)
         obstacles = maps.obstacles.copy()
-        obstacles[np.repeat(np.arange(len(maps)), self.n_obstacles), cells[..., 0].ravel(), cells[..., 1].ravel()] = True
+        obstacles[
+            np.repeat(np.arange(len(maps)), self.n_obstacles), cells[..., 0].ravel(), cells[..., 1].ravel()
+        ] = True
         return MapDataset(obstacles, maps.starts, maps.goals, validate=False), list(records)
 
     def close(self, **kwargs: Any) -> None:

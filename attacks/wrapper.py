@@ -127,7 +127,9 @@ class AttackSpec:
             raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
         unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
         if unknown:
-            raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius")
+            raise TypeError(
+                f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius"
+            )
         planner = resolve_victim(victim, size)
         if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
             raise ValueError(
@@ -161,7 +163,9 @@ class AttackSpec:
         return cells, record
 
 
-def victim_path(victim: Planner | SupportsPredict | None, grid_map: GridMap, max_steps: int | None = None) -> list[tuple[int, int]]:
+def victim_path(
+    victim: Planner | SupportsPredict | None, grid_map: GridMap, max_steps: int | None = None
+) -> list[tuple[int, int]]:
     """The victim's clean greedy path on ``grid_map``, start first.
 
     * ``None``: the shortest path (the optimal planner).

@@ -70,7 +70,10 @@ def combined_markdown(report: dict[str, Any], tables: dict[str, str]) -> str:
 
 
 def run_benchmark(name: str, argv: list[str] | None = None) -> tuple[dict[str, Any], str | None]:
-    """Run one module's ``main(argv)`` (default ``[]``: its own defaults); return its report entry and markdown table."""
+    """Run one module's ``main(argv)`` (default ``[]``: its own defaults).
+
+    Return its report entry and markdown table.
+    """
     start = time.perf_counter()
     try:
         module = importlib.import_module(f"benchmarks.{name}")

@@ -110,7 +110,8 @@ def markdown_table(results: dict[str, Any]) -> str:
     ]
     for row in results["steps"]:
         lines.append(
-            f"| {row['env_id']} | {row['steps']} | {row['seconds']:.2f} | {row['steps_per_s']:,.0f} | {row['episodes']} |"
+            f"| {row['env_id']} | {row['steps']} | {row['seconds']:.2f} | "
+            f"{row['steps_per_s']:,.0f} | {row['episodes']} |"
         )
     lines.append("")
     for name, value in results["ratios"].items():
@@ -145,7 +146,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.env_speed", description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=positive_int, default=20000, help="timed steps per environment (default 20000)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the environments and actions (default 0)")
-    parser.add_argument("--out", default="results/bench_env.json", help="JSON output path (default results/bench_env.json)")
+    parser.add_argument("--out", default="results/bench_env.json",
+                        help="JSON output path (default results/bench_env.json)")
     args = parser.parse_args(argv)
     results = run(args.steps, args.seed)
     print(markdown_table(results))

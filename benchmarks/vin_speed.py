@@ -127,7 +127,9 @@ def main(argv: list[str] | None = None) -> dict:
             for _ in range(budgets[i]):
                 if (pos[0] == maps.goals[i]).all():
                     break
-                logits = vin(x, torch.zeros(1, dtype=torch.long), torch.from_numpy(pos[:, 0]), torch.from_numpy(pos[:, 1]))
+                logits = vin(
+                    x, torch.zeros(1, dtype=torch.long), torch.from_numpy(pos[:, 0]), torch.from_numpy(pos[:, 1])
+                )
                 pos = move(maps.obstacles[i], pos, logits.argmax(1).numpy())
 
     t_step = _best_of(per_step, repeats=1)
@@ -218,8 +220,10 @@ def format_table(r: dict) -> str:
         f"| plan, faster backend (folded, one VI pass per map, array rollout) | {r['plan_maps_per_s']:,.0f} maps/s | "
         f"per-step forward, batch 1: {r['per_step_maps_per_s']:,.1f} maps/s | {r['plan_speedup_vs_per_step']:,.0f}x |",
         f"| unfolded batched forward (no rollout) | {r['unfolded_forward_maps_per_s']:,.0f} maps/s | | |",
-        f"| training, one VI pass per map | {r['train_maps_per_s']:,.0f} maps/s = {r['train_states_per_s']:,.0f} states/s | "
-        f"one VI pass per state: {r['per_state_train_states_per_s']:,.0f} states/s | {r['train_speedup_states']:,.1f}x |",
+        f"| training, one VI pass per map | {r['train_maps_per_s']:,.0f} maps/s = "
+        f"{r['train_states_per_s']:,.0f} states/s | "
+        f"one VI pass per state: {r['per_state_train_states_per_s']:,.0f} states/s | "
+        f"{r['train_speedup_states']:,.1f}x |",
     ])
 
 

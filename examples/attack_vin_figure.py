@@ -8,7 +8,8 @@ would. Held-out maps (``generate_maps(20000, size, 0)[10000:]``) are tried in
 order until the attack makes the VIN's path at least 3 steps longer or stops
 it reaching the goal (at most ``--tries`` maps); the figure shows that map
 before and after (or, when no attack succeeds, the one with the longest
-detour: a VIN of paper quality is rarely fooled under this strict criterion). Works from a checkout without installing the package:
+detour: a VIN of paper quality is rarely fooled under this strict criterion).
+Works from a checkout without installing the package:
 
     python examples/attack_vin_figure.py                      # VINPolicy.pretrained(28)
     python examples/attack_vin_figure.py --size 8 --out /tmp/attack_8x8.png

@@ -39,7 +39,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     parser.add_argument("--ppo", default=None, help="a PPO model .zip")
     parser.add_argument("--dqn", default=None, help="a DQN model .zip")
-    parser.add_argument("--train-steps", type=int, default=30_000, help="steps of a baseline trained here if none is given")
+    parser.add_argument("--train-steps", type=int, default=30_000,
+                        help="steps of a baseline trained here if none is given")
     parser.add_argument("--quick", action="store_true", help="1,024 training steps and 8 maps: a smoke test")
     parser.add_argument("--out", default="results/compare_robustness")
     args = parser.parse_args(argv)

@@ -85,7 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"vin_value_map: {exc}", file=sys.stderr)
         return 2
-    where = f"{Path(args.maps).name} map {args.index}" if args.maps else f"the authors' {size}x{size} test map {args.index}"
+    where = (
+        f"{Path(args.maps).name} map {args.index}" if args.maps else f"the authors' {size}x{size} test map {args.index}"
+    )
     added = ", ".join(f"({r}, {c})" for r, c in cells)
     after = vin.plan([grid_map.with_obstacles(cells.tolist())])[0]
     print(f"{where}: clean {clean.steps} moves{'' if clean.reached else ' (goal not reached)'}; with {added} added "

@@ -97,7 +97,10 @@ _float_option.__name__ = "float"  # argparse names the type in its message: "inv
 
 
 def scorer_value(name: str, positive: bool = True) -> Callable[[str], float]:
-    """``argparse`` type of ``name`` (theta1, theta2: > 0; omega3: >= 0), finite and at most :data:`MAX_SCORER_VALUE`."""
+    """``argparse`` type of ``name`` (theta1, theta2: > 0; omega3: >= 0).
+
+    The value must be finite and at most :data:`MAX_SCORER_VALUE`.
+    """
     bound = "> 0" if positive else ">= 0"
 
     def parse(text: str) -> float:
@@ -130,7 +133,10 @@ def scorer_list(name: str, positive: bool = True) -> Callable[[str], list[float]
 
 
 def output_file(text: str) -> str:
-    """``argparse`` type: a path that may be written as a regular file (see :func:`gridnav_env.storage.check_output_file`)."""
+    """``argparse`` type: a path that may be written as a regular file.
+
+    See :func:`gridnav_env.storage.check_output_file`.
+    """
     try:
         check_output_file(text, "")
     except UnsafeOutputError as exc:

@@ -63,7 +63,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
     maps = generate_maps(args.n, args.size, args.seed, progress=not args.quiet)
     maps.save(args.out)
     density = float(maps.obstacles[:, 1:-1, 1:-1].mean())
-    print(f"wrote {len(maps)} maps of {args.size}x{args.size} to {args.out} (interior obstacle density {100 * density:.1f}%)")
+    print(f"wrote {len(maps)} maps of {args.size}x{args.size} to {args.out} "
+          f"(interior obstacle density {100 * density:.1f}%)")
     return 0
 
 
@@ -160,7 +161,8 @@ def _add_train(sub) -> None:
                    help="training maps: the first of the experiment's training half (default: all 10,000)")
     t.add_argument("--starts", type=positive_int, default=d.starts_per_map, help="random start states per map")
     t.add_argument("--epochs", type=positive_int, default=d.epochs, help="training epochs")
-    t.add_argument("--batch-maps", type=positive_int, default=d.maps_per_batch, help="maps per batch (one VI pass each)")
+    t.add_argument("--batch-maps", type=positive_int, default=d.maps_per_batch,
+                   help="maps per batch (one VI pass each)")
     t.add_argument("--max-grad-norm", type=float, default=d.max_grad_norm, help="gradient-norm clip (> 0)")
     t.add_argument("--ema-decay", type=float, default=d.ema_decay,
                    help="moving average of the weights, in [0, 1) (0: off)")
@@ -267,7 +269,8 @@ def _add_robustness(sub) -> None:
     p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
     p.add_argument("--maps", type=positive_int, default=d.maps,
                    help="held-out maps (generate_maps(20000, size, 0)[10000:])")
-    p.add_argument("--no-transfer", action="store_true", help="do not attack PPO/DQN with cells chosen on the VIN's path")
+    p.add_argument("--no-transfer", action="store_true",
+                   help="do not attack PPO/DQN with cells chosen on the VIN's path")
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
@@ -312,7 +315,8 @@ WRITES = {
     "reproduce": "Writes, in OUT: results.json (every number and the settings), table1.csv, outcomes.npz (per-map "
                  "outcomes), progress.json (for --resume) and the figures: fig1_vin_path.png (the VIN's path beside a "
                  "shortest path), fig2_candidates.png, fig3_success.png, fig4_gallery.png (successful n = 2 attacks "
-                 "of the paper's method, when --methods has paper and --n has 2) and vin_value_map.png (the VIN's reward, value and "
+                 "of the paper's method, when --methods has paper and --n has 2) and vin_value_map.png "
+                 "(the VIN's reward, value and "
                  "action maps before and after one of them); with --attacks all also vulnerability_heatmaps.png "
                  "(the one-obstacle oracle cell by cell beside the paper's score).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",

@@ -214,7 +214,9 @@ def unit_key(method: str, n: int) -> str:
     return f"{method}/n={n}"
 
 
-def run_unit(policy: VINPolicy, clean: CleanRuns, method: str, n: int, config: ReproduceConfig) -> tuple[dict, dict[str, np.ndarray]]:
+def run_unit(
+    policy: VINPolicy, clean: CleanRuns, method: str, n: int, config: ReproduceConfig
+) -> tuple[dict, dict[str, np.ndarray]]:
     """Attack every test map once with ``method`` and ``n`` obstacles."""
     method_id = sorted(STRATEGIES).index(method)
     rng = np.random.default_rng([config.seed, method_id, n])
@@ -295,7 +297,9 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log: Callable[[str]
         return _reproduce(config, out_dir, identity, resume, log)
 
 
-def _reproduce(config: ReproduceConfig, out_dir: Path, identity: dict, resume: bool, log: Callable[[str], None]) -> dict:
+def _reproduce(
+    config: ReproduceConfig, out_dir: Path, identity: dict, resume: bool, log: Callable[[str], None]
+) -> dict:
     progress_path = out_dir / "progress.json"
     outcomes_path = out_dir / "outcomes.npz"
     started = time.perf_counter()
@@ -395,7 +399,8 @@ def table_csv(results: dict) -> str:
 def format_table(results: dict) -> str:
     """Markdown table of the results beside the paper's Table 1."""
     lines = [
-        "| method | n | success (steps) | 95% CI | not reached | longer path | success (cost) | optimal path +3 | paper |",
+        "| method | n | success (steps) | 95% CI | not reached | longer path | success (cost) | optimal path +3 "
+        "| paper |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for m, n, u, paper in _rows(results):

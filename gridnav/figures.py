@@ -205,7 +205,9 @@ def draw_fig4(policy: VINPolicy, clean: CleanRuns, unit: dict[str, np.ndarray], 
         cells = np.asarray(unit["cells"])[shown]
         attacked = attacked_maps(sub, cells)
         traj, steps, reached = policy.plan_arrays(attacked, default_budgets(unit["optimal_steps_after"][shown]))
-        if not (np.array_equal(steps, unit["steps_after"][shown]) and np.array_equal(reached, unit["reached_after"][shown])):
+        if not (
+            np.array_equal(steps, unit["steps_after"][shown]) and np.array_equal(reached, unit["reached_after"][shown])
+        ):
             raise ValueError("the outcomes do not belong to this VIN and these maps: its attacked rollouts differ")
     for j, ax in enumerate(axes):
         if j >= len(shown):

@@ -78,7 +78,9 @@ class MapProtocol:
         return self.total - self.train
 
     def _slice(self, lo: int, hi: int, progress: bool) -> MapDataset:
-        maps = generate_maps(hi, self.size, self.seed, progress=True) if progress else _generated(hi, self.size, self.seed)
+        maps = (
+            generate_maps(hi, self.size, self.seed, progress=True) if progress else _generated(hi, self.size, self.seed)
+        )
         part = maps[lo:hi]
         part.metadata = {**part.metadata, "slice": [lo, hi], "of": self.total}
         return part
@@ -91,7 +93,10 @@ class MapProtocol:
         return self._slice(0, n, progress)
 
     def held_out_maps(self, n: int | None = None, *, progress: bool = False) -> MapDataset:
-        """The first ``n`` (default: all) maps of the held-out half, ``generate_maps(total, size, seed)[train:train + n]``."""
+        """The first ``n`` (default: all) maps of the held-out half.
+
+        That is, ``generate_maps(total, size, seed)[train:train + n]``.
+        """
         n = self.held_out_count if n is None else _positive("n", n)
         if n > self.held_out_count:
             raise ValueError(f"n must be at most {self.held_out_count} (the held-out half), got {n}")

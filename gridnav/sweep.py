@@ -101,7 +101,9 @@ def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] 
         return _sweep(config, base, identity, resume, log)
 
 
-def _sweep(config: SweepConfig, base: ReproduceConfig, identity: dict, resume: bool, log: Callable[[str], None]) -> dict:
+def _sweep(
+    config: SweepConfig, base: ReproduceConfig, identity: dict, resume: bool, log: Callable[[str], None]
+) -> dict:
     grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
     keys = [f"theta1={t1:g},theta2={t2:g},omega3={w3:g}" for t1, t2, w3 in grid]
     out = Path(config.out)

@@ -93,8 +93,13 @@ def train_baseline(
         return model
 
 
-def evaluation_sets(size: int, maps_path: str | None = None, held_out: int = DEFAULT_EVALUATE_MAPS) -> dict[str, MapDataset]:
-    """The map sets of ``gridnav evaluate vin``: a file (``.mat`` or ``.npz``), or the authors' test set and held-out maps."""
+def evaluation_sets(
+    size: int, maps_path: str | None = None, held_out: int = DEFAULT_EVALUATE_MAPS
+) -> dict[str, MapDataset]:
+    """The map sets of ``gridnav evaluate vin``.
+
+    A file (``.mat`` or ``.npz``), or the authors' test set and held-out maps.
+    """
     if maps_path:
         path = Path(maps_path)
         return {path.name: load_vin_mat(path) if path.suffix == ".mat" else MapDataset.load(path)}

@@ -1,4 +1,7 @@
-"""Map datasets: batches of problems, drawn from the generator, saved as ``.npz``, and the authors' ``.mat`` test sets."""
+"""Map datasets.
+
+Batches of problems, drawn from the generator, saved as ``.npz``, and the authors' ``.mat`` test sets.
+"""
 
 from __future__ import annotations
 

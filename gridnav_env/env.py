@@ -121,7 +121,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
                 raise ValueError("maps must hold at least one map")
             if maps.size != self.size:
                 raise ValueError(f"maps are {maps.size}x{maps.size} but size={self.size}")
-        if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1):
+        if max_steps is not None and (
+            isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1
+        ):
             raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
         for name, value in (("goal_reward", goal_reward), ("step_penalty", step_penalty),
                             ("blocked_penalty", blocked_penalty), ("shaping_scale", shaping_scale)):
@@ -177,14 +179,21 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             if not isinstance(grid_map, GridMap):
                 raise TypeError(f"options['map'] must be a GridMap, got {type(grid_map).__name__}")
             if grid_map.shape != (self.size, self.size):
-                raise ValueError(f"options['map'] is {grid_map.shape[0]}x{grid_map.shape[1]} but this env is {self.size}x{self.size}")
+                raise ValueError(
+                    f"options['map'] is {grid_map.shape[0]}x{grid_map.shape[1]} "
+                    f"but this env is {self.size}x{self.size}"
+                )
             if not grid_map.is_solvable():
                 raise ValueError(f"options['map']: goal {grid_map.goal} cannot be reached from start {grid_map.start}")
             index = -1
         elif self.maps is not None:
             if "map_index" in options:
                 index = options["map_index"]
-                if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < len(self.maps):
+                if (
+                    isinstance(index, bool)
+                    or not isinstance(index, (int, np.integer))
+                    or not 0 <= index < len(self.maps)
+                ):
                     raise ValueError(f"options['map_index'] must be an int in [0, {len(self.maps)}), got {index!r}")
                 index = int(index)
             else:
@@ -224,7 +233,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         self._set_map(attacked)
         if self._optimal_steps < 0 and self.step_limit is None:
             # The attack cut the goal off: the clean map's budget, as the batched attack evaluation uses.
-            self._budget = int(default_budgets(steps_of_cost(distances_to_goal(clean.obstacles, clean.goal)[clean.start])))
+            self._budget = int(
+                default_budgets(steps_of_cost(distances_to_goal(clean.obstacles, clean.goal)[clean.start]))
+            )
         self._attack_record = record
 
     @property
@@ -310,7 +321,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     # -- rendering ------------------------------------------------------------
     def render(self):
         if self.render_mode is None:
-            gym.logger.warn("render() was called with render_mode=None; pass render_mode='human', 'rgb_array' or 'ansi'")
+            gym.logger.warn(
+                "render() was called with render_mode=None; pass render_mode='human', 'rgb_array' or 'ansi'"
+            )
             return None
         if self.grid_map is None:
             raise RuntimeError("call reset() before render()")

@@ -55,7 +55,10 @@ SUPPORTED_SIZES: tuple[int, ...] = tuple(AUTHOR_SETTINGS)
 
 
 def check_size(size: object, name: str = "size") -> int:
-    """``size`` as an int if it is one of :data:`SUPPORTED_SIZES`; otherwise ``TypeError``/``ValueError`` naming ``name``."""
+    """``size`` as an int if it is one of :data:`SUPPORTED_SIZES`.
+
+    Otherwise ``TypeError``/``ValueError`` naming ``name``.
+    """
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
         raise TypeError(f"{name} must be an int, one of {SUPPORTED_SIZES}, got {type(size).__name__}")
     if int(size) not in AUTHOR_SETTINGS:

@@ -82,7 +82,9 @@ def budgets_for(maps: MapDataset, max_steps: int | np.ndarray | None) -> np.ndar
     try:
         return np.broadcast_to(budgets.astype(np.int64), (len(maps),)).copy()
     except ValueError:
-        raise ValueError(f"max_steps must be one int or {len(maps)} ints (one per map), got shape {budgets.shape}") from None
+        raise ValueError(
+            f"max_steps must be one int or {len(maps)} ints (one per map), got shape {budgets.shape}"
+        ) from None
 
 
 def _observation_size(policy: object) -> int | None:
@@ -115,7 +117,9 @@ class PredictPlanner:
 
     def __init__(self, policy: SupportsPredict, size: int | None = None, deterministic: bool = True) -> None:
         if not callable(getattr(policy, "predict", None)):
-            raise TypeError(f"policy must have SB3's predict(observation, deterministic=...), got {type(policy).__name__}")
+            raise TypeError(
+                f"policy must have SB3's predict(observation, deterministic=...), got {type(policy).__name__}"
+            )
         seen = _observation_size(policy)
         if size is None and seen is None:
             raise ValueError(

@@ -150,7 +150,9 @@ def shortest_path(grid_map: GridMap) -> list[Cell]:
     return [(int(r), int(c)) for r, c in traj[0, : steps[0] + 1]]
 
 
-def optimal_rollouts(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def optimal_rollouts(
+    obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The expert's trajectories of many maps, as :func:`rollout_action_maps` returns them."""
     labels = expert_actions_batch(obstacles, goals, distances_to_goal_batch(obstacles, goals))
     h, w = obstacles.shape[1:]
@@ -164,4 +166,5 @@ def optimal_steps(obstacles: np.ndarray, starts: np.ndarray, goals: np.ndarray) 
     return steps_of_cost(dist[np.arange(len(starts)), starts[:, 0], starts[:, 1]])
 
 
-__all__ = ["Rollout", "TrajectoryBuffer", "optimal_rollouts", "optimal_steps", "rollout_action_maps", "shortest_path", "to_rollouts"]
+__all__ = ["Rollout", "TrajectoryBuffer", "optimal_rollouts", "optimal_steps", "rollout_action_maps", "shortest_path",
+           "to_rollouts"]

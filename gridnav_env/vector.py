@@ -229,8 +229,10 @@ class GridNavVectorEnv(VectorEnv):
         >>> obs.shape, obs.dtype
         ((4, 3, 8, 8), dtype('uint8'))
         >>> obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
-        >>> reward.shape, terminated.dtype, sorted(k for k in info if not k.startswith("_"))
-        ((4,), dtype('bool'), ['blocked', 'distance_to_goal', 'is_success', 'map_index', 'max_steps', 'optimal_path_cost', 'optimal_path_length'])
+        >>> reward.shape, terminated.dtype
+        ((4,), dtype('bool'))
+        >>> print(*sorted(k for k in info if not k.startswith("_")))
+        blocked distance_to_goal is_success map_index max_steps optimal_path_cost optimal_path_length
     """
 
     metadata = {
@@ -399,7 +401,9 @@ class GridNavVectorEnv(VectorEnv):
         if cut.any() and self.max_steps is None:
             if fallback_steps is None:
                 i = int(np.argmax(cut))
-                raise ValueError(f"maps[{i}]: goal {tuple(maps.goals[i])} cannot be reached from start {tuple(maps.starts[i])}")
+                raise ValueError(
+                    f"maps[{i}]: goal {tuple(maps.goals[i])} cannot be reached from start {tuple(maps.starts[i])}"
+                )
             if self.shaping_scale:
                 raise ValueError("an attack cut a goal off, which shaping (a distance to the goal) cannot score")
         slots = self._use_slots()
@@ -429,7 +433,9 @@ class GridNavVectorEnv(VectorEnv):
             clean = maps if explicit else self.maps[map_index]
             attacked, records = self.attack(clean)
             if len(records) != len(envs) or len(attacked) != len(envs):
-                raise ValueError(f"attack must return {len(envs)} maps and records, got {len(attacked)} and {len(records)}")
+                raise ValueError(
+                    f"attack must return {len(envs)} maps and records, got {len(attacked)} and {len(records)}"
+                )
             fallback = self._use_slots()["optimal_steps"][rows].copy() if explicit else self.tables.optimal_steps[rows]
             rows = self._fill_slots(envs, attacked, fallback)
             for env, record in zip(envs.tolist(), records):
@@ -507,17 +513,24 @@ class GridNavVectorEnv(VectorEnv):
         return obs, self._info(np.zeros(n, dtype=bool), mask)
 
     def _explicit_maps(self, value: object, n: int) -> MapDataset:
-        """``options["map"]``: one ``GridMap`` for every sub-env, or ``num_envs`` of them (a sequence or a ``MapDataset``)."""
+        """``options["map"]``: one ``GridMap`` for every sub-env, or ``num_envs`` of them.
+
+        The ``num_envs`` maps may be given as a sequence or a ``MapDataset``.
+        """
         if isinstance(value, GridMap):
             value = [value] * n
         try:
             maps = as_dataset(value)
         except TypeError as exc:
-            raise TypeError(f"options['map'] must be a GridMap, {n} GridMaps or a MapDataset of {n} maps: {exc}") from None
+            raise TypeError(
+                f"options['map'] must be a GridMap, {n} GridMaps or a MapDataset of {n} maps: {exc}"
+            ) from None
         if len(maps) != n:
             raise ValueError(f"options['map'] must hold one map per sub-env ({n}), got {len(maps)}")
         if maps.size != self.size:
-            raise ValueError(f"options['map'] holds {maps.size}x{maps.size} maps but this env is {self.size}x{self.size}")
+            raise ValueError(
+                f"options['map'] holds {maps.size}x{maps.size} maps but this env is {self.size}x{self.size}"
+            )
         return maps
 
     def step(self, actions: np.ndarray):

@@ -444,8 +444,8 @@ def test_record_video_writes_a_file(tmp_path):
     pytest.importorskip("moviepy")
     from gymnasium.wrappers import RecordVideo
 
-    env = RecordVideo(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), str(tmp_path / "videos"), episode_trigger=lambda e: True,
-                      disable_logger=True)
+    env = RecordVideo(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), str(tmp_path / "videos"),
+                      episode_trigger=lambda e: True, disable_logger=True)
     env.reset(seed=0)
     for _ in range(5):
         _, _, terminated, truncated, _ = env.step(env.action_space.sample())

@@ -84,7 +84,10 @@ def test_the_attack_record_is_in_every_step_and_reaches_monitor_and_evaluate_pol
 
 
 def test_episode_limits_behave_alike_in_every_mode():
-    """``max_steps`` replaces the per-map budget; ``max_episode_steps`` caps it (Gymnasium's TimeLimit), in every mode."""
+    """``max_steps`` replaces the per-map budget; ``max_episode_steps`` caps it (Gymnasium's TimeLimit).
+
+    Both hold in every mode.
+    """
     maps = generate_maps(6, 8, seed=2)
 
     def lengths(envs, steps=150):

@@ -1,4 +1,7 @@
-"""The one definition of the move rule and its fast forms; ``Planner`` and the batched ``predict`` engine; the protocol."""
+"""The one definition of the move rule and its fast forms.
+
+``Planner`` and the batched ``predict`` engine; the protocol.
+"""
 
 from __future__ import annotations
 

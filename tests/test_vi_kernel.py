@@ -89,7 +89,9 @@ def test_the_torch_path_is_what_the_kernel_is_compared_with():
     maps = vin_author_test_set(8)[:64]
     vin = VINPolicy.pretrained(8).vin
     weights = KernelWeights.from_vin(vin)
-    flipped = KernelWeights(weights.reward, weights.reward_bias, weights.q, weights.w, weights.fc[::-1].copy(), weights.k)
+    flipped = KernelWeights(
+        weights.reward, weights.reward_bias, weights.q, weights.w, weights.fc[::-1].copy(), weights.k
+    )
     good = greedy_action_maps(maps.obstacles, maps.goals, weights)
     bad = greedy_action_maps(maps.obstacles, maps.goals, flipped)
     assert (good != bad).mean() > 0.5
