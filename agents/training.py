@@ -189,6 +189,7 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
     for path in paths.values():
         check_output_file(path, "out")  # before any work: only regular files are ever replaced
     out, log_path = paths["checkpoint"], paths["log"]
+    log_path.parent.mkdir(parents=True, exist_ok=True)
 
     # -- data ----------------------------------------------------------------
     data = expert_trajectory_states(maps, config.starts_per_map, np.random.default_rng(config.seed))

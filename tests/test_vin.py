@@ -195,3 +195,10 @@ def test_training_config_is_validated():
         VINTrainConfig(size=10).validate()
     with pytest.raises(ValueError, match="epochs must be a positive int"):
         VINTrainConfig(epochs=0).validate()
+
+
+def test_training_makes_the_directory_of_its_outputs(tmp_path):
+    out = tmp_path / "new" / "dir" / "vin.pt"
+    train_vin(VINTrainConfig(size=8, epochs=1, maps_per_batch=8, progress=False, out=str(out)),
+              generate_maps(8, 8, seed=0), generate_maps(4, 8, seed=1))
+    assert out.is_file() and out.with_suffix(".log.jsonl").is_file()
