@@ -34,6 +34,7 @@ import io
 import json
 import re
 import time
+import warnings
 import zipfile
 from collections import deque
 from dataclasses import asdict, dataclass
@@ -48,15 +49,17 @@ import torch
 from gymnasium import spaces
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer, RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 import gridnav_env  # noqa: F401  (registers the GridNav ids for make_vec_env)
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
 from gridnav_env.planners import PredictPlanner
+from gridnav_env.planning import distances_to_goal_batch
 from gridnav_env.rollouts import optimal_steps
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
 
@@ -90,6 +93,11 @@ class PPOConfig:
         net_arch: hidden layers of the policy and value heads after the features.
         shaping_scale: potential-based shaping ``scale * (d(s) - gamma * d(s'))``
             with ``d`` the Dijkstra distance to the goal; 0 switches it off.
+        step_penalty: the env's cost of every move that does not reach the goal (its default 0.01).
+            It sets the true action gaps: the shaping leaves them as they are unshaped (Ng et al.),
+            about ``step_penalty + 0.008`` at 28x28 starts with ``gamma`` 0.99, a detour costing
+            one or two moves. DQN's greedy argmax needs them larger than its Q errors (see
+            :class:`DQNConfig`); the goal is still reached by the shortest paths whatever its value.
         seed: seeds the algorithm and, through ``10_000 * (seed + 1) + i``, the sub-envs.
         vec_env: ``"dummy"`` (fresh generator maps) or ``"native"`` (a pool, see the module docstring).
         pool_size, pool_seed: the ``"native"`` pool, ``generate_maps(pool_size, size, pool_seed)``.
@@ -119,6 +127,7 @@ class PPOConfig:
     features_dim: int = 128
     net_arch: tuple[int, ...] = (64,)
     shaping_scale: float = 0.1
+    step_penalty: float = 0.01
     seed: int = 0
     vec_env: str = "dummy"
     pool_size: int = 10_000
@@ -133,11 +142,22 @@ class PPOConfig:
 
 @dataclass
 class DQNConfig:
-    """Settings of ``gridnav train dqn`` (defaults sized for a ~15 min run at 28x28 on 2 CPU cores).
+    """Settings of ``gridnav train dqn``; the defaults are the shipped 28x28 model's (with ``vec_env="native"``).
+
+    Why these values: with the env's default ``step_penalty`` 0.01 the true action gaps are tiny
+    (``Q*`` of the best and second-best move differ by 0.018 at the 28x28 starts; all eight moves lie
+    within 0.035), because potential-based shaping adds ``-Phi(s)`` to every action alike. Early in
+    training the Q-values are short-horizon sums where the shaping's immediate +-0.1 dominates, and
+    the greedy policy heads for the goal; as they converge (``q_start`` of
+    :class:`DQNDiagnosticsCallback` reaching ``v_star_start``) the shaping cancels out, the remaining
+    gaps drop below the network's Q errors (centred per state, 0.03-0.07) and the greedy policy
+    loops: success fell from 63.5% to 0% (old settings) and from 82% to 24% (n-step, larger buffer,
+    slower target). ``step_penalty`` 0.1 makes the gaps about 0.11 and the run keeps its success;
+    n-step returns, the large batch and the decaying learning rate keep the errors down.
 
     Attributes:
         size, total_timesteps, n_envs, learning_rate, gamma, max_grad_norm,
-        features_dim, net_arch, shaping_scale, seed, vec_env, pool_size, pool_seed,
+        features_dim, net_arch, shaping_scale, step_penalty, seed, vec_env, pool_size, pool_seed,
         eval_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
         buffer_size: transitions in the replay buffer (uint8 observations:
             about 4.7 KB each at 28x28, observation and next observation).
@@ -148,31 +168,43 @@ class DQNConfig:
         target_update_interval: transitions between target-network copies.
         exploration_fraction: share of the run over which epsilon decays.
         exploration_initial_eps, exploration_final_eps: epsilon's range.
+        n_steps: n-step returns (SB3's ``NStepReplayBuffer``); 1 is plain one-step Q-learning.
+        learning_rate_final: ``None`` keeps ``learning_rate`` constant; a number decays it linearly
+            to this value over the run. The schedule acts during this run only: the zip keeps the
+            plain ``learning_rate`` (the safe loader never unpickles a schedule), and a loaded model
+            trains further at that constant rate.
+        diagnostics_freq: environment steps between Q-value diagnostics (:class:`DQNDiagnosticsCallback`:
+            mean greedy Q at the held-out maps' starts against their true optimal value, TD error on a
+            replay sample), written to ``<stem>.diag.csv``; 0 switches them off.
     """
 
     size: int = 28
-    total_timesteps: int = 300_000
-    n_envs: int = 4
-    buffer_size: int = 50_000
-    learning_starts: int = 5_000
-    batch_size: int = 64
-    train_freq: int = 2
+    total_timesteps: int = 600_000
+    n_envs: int = 16
+    buffer_size: int = 300_000
+    learning_starts: int = 20_000
+    batch_size: int = 256
+    train_freq: int = 4
     gradient_steps: int = 1
-    target_update_interval: int = 2_000
-    exploration_fraction: float = 0.3
+    target_update_interval: int = 32_000
+    exploration_fraction: float = 0.25
     exploration_initial_eps: float = 1.0
     exploration_final_eps: float = 0.05
-    learning_rate: float = 2.5e-4
+    learning_rate: float = 3e-4
     gamma: float = 0.99
-    max_grad_norm: float = 10.0
+    max_grad_norm: float = 5.0
+    n_steps: int = 3
+    learning_rate_final: float | None = 3e-5
+    diagnostics_freq: int = 10_000
     features_dim: int = 128
     net_arch: tuple[int, ...] = (64,)
     shaping_scale: float = 0.1
+    step_penalty: float = 0.1
     seed: int = 0
     vec_env: str = "dummy"
     pool_size: int = 10_000
     pool_seed: int = 0
-    eval_freq: int = 25_000
+    eval_freq: int = 50_000
     device: str = "cpu"
     threads: int | None = 1
     out: str | None = None
@@ -184,6 +216,7 @@ class DQNConfig:
 _RUN_FIELDS = (
     "size", "total_timesteps", "n_envs", "features_dim", "net_arch", "shaping_scale", "seed", "vec_env",
     "pool_size", "pool_seed", "eval_freq", "device", "threads", "out", "verbose", "progress_bar",
+    "learning_rate_final", "diagnostics_freq", "step_penalty",
 )
 
 
@@ -201,7 +234,7 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
     check_size(config.size)
     positive = ["total_timesteps", "n_envs", "batch_size", "features_dim", "eval_freq", "pool_size"]
     positive += ["n_steps", "n_epochs"] if isinstance(config, PPOConfig) else [
-        "buffer_size", "train_freq", "gradient_steps", "target_update_interval"]
+        "buffer_size", "train_freq", "gradient_steps", "target_update_interval", "n_steps"]
     for name in positive:
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -216,6 +249,15 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
         raise ValueError(f"gamma must lie in (0, 1], got {config.gamma!r}")
     if not (np.isfinite(config.learning_rate) and config.learning_rate > 0):
         raise ValueError(f"learning_rate must be a positive number, got {config.learning_rate!r}")
+    if isinstance(config, DQNConfig):
+        final = config.learning_rate_final
+        if final is not None and (isinstance(final, bool) or not np.isfinite(final) or final <= 0):
+            raise ValueError(f"learning_rate_final must be a positive number or None, got {final!r}")
+        freq = config.diagnostics_freq
+        if isinstance(freq, bool) or not isinstance(freq, (int, np.integer)) or freq < 0:
+            raise ValueError(f"diagnostics_freq must be a non-negative int, got {freq!r}")
+    if not (np.isfinite(config.step_penalty) and config.step_penalty >= 0):
+        raise ValueError(f"step_penalty must be >= 0, got {config.step_penalty!r}")
     if not (np.isfinite(config.shaping_scale) and config.shaping_scale >= 0):
         raise ValueError(f"shaping_scale must be >= 0, got {config.shaping_scale!r}")
     if not config.net_arch or any(isinstance(u, bool) or not isinstance(u, int) or u < 1 for u in config.net_arch):
@@ -340,13 +382,104 @@ class HeldOutEvalCallback(BaseCallback):
                      f"{100 * row['success']:.1f}%  extra steps {row['extra_steps']:.2f}")
 
 
-def curve_csv(curve: list[dict[str, float]]) -> str:
+def curve_csv(curve: list[dict[str, float]], fields: tuple[str, ...] = CURVE_FIELDS, fmt: str = ".4f") -> str:
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=CURVE_FIELDS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
     writer.writeheader()
     for row in curve:
-        writer.writerow({k: (f"{row[k]:.4f}" if isinstance(row[k], float) else row[k]) for k in CURVE_FIELDS})
+        writer.writerow({k: (format(row[k], fmt) if isinstance(row[k], float) else row[k]) for k in fields})
     return buf.getvalue()
+
+
+def start_observations(maps: MapDataset) -> np.ndarray:
+    """uint8 ``(B, 3, H, W)`` observations of every map at its start (obstacles, goal, agent), as the env gives."""
+    n, size = len(maps), maps.size
+    obs = np.zeros((n, 3, size, size), dtype=np.uint8)
+    obs[:, 0] = np.asarray(maps.obstacles, dtype=bool)
+    rows = np.arange(n)
+    goals, starts = np.asarray(maps.goals, dtype=np.int64), np.asarray(maps.starts, dtype=np.int64)
+    obs[rows, 1, goals[:, 0], goals[:, 1]] = 1
+    obs[rows, 2, starts[:, 0], starts[:, 1]] = 1
+    return obs
+
+
+def optimal_start_values(maps: MapDataset, gamma: float, shaping_scale: float, goal_reward: float = 1.0,
+                         step_penalty: float = 0.01) -> np.ndarray:
+    """The discounted return of the Dijkstra-optimal path (the expert's) from each map's start, under the training reward.
+
+    That is the optimal value wherever the cheapest path is also one with the fewest moves (nearly
+    everywhere: a diagonal costs sqrt(2) but earns the same step penalty as a straight move).
+
+    Along a shortest path of ``k`` moves the shaping telescopes to ``shaping_scale * d(start)``
+    (``d(goal) = 0``), the first ``k - 1`` moves cost ``step_penalty`` each and the last earns
+    ``goal_reward``: ``V* = shaping_scale * d0 - step_penalty * (1 - gamma^(k-1)) / (1 - gamma)
+    + gamma^(k-1) * goal_reward`` (the true value a greedy Q at the start should approach).
+    """
+    dist = distances_to_goal_batch(np.asarray(maps.obstacles, dtype=bool), np.asarray(maps.goals))
+    starts = np.asarray(maps.starts, dtype=np.int64)
+    d0 = dist[np.arange(len(maps)), starts[:, 0], starts[:, 1]]
+    k = optimal_steps(maps.obstacles, maps.starts, maps.goals).astype(float)
+    g = gamma ** (k - 1)
+    penalties = step_penalty * ((k - 1) if gamma == 1.0 else (1 - g) / (1 - gamma))
+    return shaping_scale * d0 - penalties + g * goal_reward
+
+
+DIAGNOSTIC_FIELDS = ("timesteps", "exploration_rate", "learning_rate", "q_start", "v_star_start", "q_overestimate",
+                     "q_max_replay", "td_error", "td_error_max")
+
+
+class DQNDiagnosticsCallback(BaseCallback):
+    """Measure a DQN's Q-values every ``freq`` env steps: do they grow past the true values, does the TD error?
+
+    Each row: ``q_start`` (mean greedy ``max_a Q(s0, a)`` at the start of the held-out ``maps``),
+    ``v_star_start`` (their true optimal discounted return, :func:`optimal_start_values`),
+    ``q_overestimate`` (the difference), ``q_max_replay`` (mean ``max_a Q`` on ``sample`` replayed
+    states), ``td_error`` and ``td_error_max`` (mean and largest ``|target - Q(s, a)|`` on that sample,
+    with the algorithm's own target: target network, n-step discount, terminal masks). Rows are kept in
+    ``rows`` and written (CSV) to ``path``.
+    """
+
+    def __init__(self, maps: MapDataset, freq: int, gamma: float, shaping_scale: float,
+                 path: str | Path | None = None, sample: int = 1024, step_penalty: float = 0.01) -> None:
+        super().__init__()
+        self.freq = int(freq)
+        self.path = None if path is None else Path(path)
+        self.sample = int(sample)
+        self.obs = start_observations(maps)
+        self.v_star = float(np.mean(optimal_start_values(maps, gamma, shaping_scale, step_penalty=step_penalty)))
+        self.rows: list[dict[str, float]] = []
+        self._last = 0
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last >= self.freq:
+            self._last = self.num_timesteps
+            self.measure()
+        return True
+
+    def measure(self) -> dict[str, float]:
+        model = self.model
+        with torch.no_grad():
+            q_start = model.q_net(torch.as_tensor(self.obs, device=model.device)).max(dim=1).values.mean().item()
+            row = {"timesteps": int(self.num_timesteps), "exploration_rate": float(model.exploration_rate),
+                   "learning_rate": float(model.lr_schedule(model._current_progress_remaining)),
+                   "q_start": q_start, "v_star_start": self.v_star, "q_overestimate": q_start - self.v_star,
+                   "q_max_replay": float("nan"), "td_error": float("nan"), "td_error_max": float("nan")}
+            buffer = model.replay_buffer
+            if buffer is not None and buffer.size() > 0:
+                data = buffer.sample(self.sample)
+                discounts = data.discounts if data.discounts is not None else model.gamma
+                next_q = model.q_net_target(data.next_observations).max(dim=1).values.reshape(-1, 1)
+                target = data.rewards + (1 - data.dones) * discounts * next_q
+                q_all = model.q_net(data.observations)
+                td = (torch.gather(q_all, 1, data.actions.long()) - target).abs()
+                row.update(q_max_replay=q_all.max(dim=1).values.mean().item(), td_error=td.mean().item(),
+                           td_error_max=td.max().item())
+        self.rows.append(row)
+        for key in ("q_start", "q_overestimate", "td_error"):
+            self.logger.record(f"diag/{key}", row[key])
+        if self.path is not None:
+            write_text_atomic(self.path, curve_csv(self.rows, DIAGNOSTIC_FIELDS, ".5g"))
+        return row
 
 
 def save_model(model: BaseAlgorithm, path: str | Path) -> None:
@@ -361,7 +494,8 @@ def save_model(model: BaseAlgorithm, path: str | Path) -> None:
 def make_training_env(config: PPOConfig | DQNConfig) -> VecEnv:
     """The SB3 vector env of a config (see the module docstring for the maps), wrapped in a monitor."""
     env_id = f"GridNav-{config.size}x{config.size}-v0"
-    env_kwargs = {"shaping_scale": float(config.shaping_scale), "shaping_gamma": float(config.gamma)}
+    env_kwargs = {"shaping_scale": float(config.shaping_scale), "shaping_gamma": float(config.gamma),
+                  "step_penalty": float(config.step_penalty)}
     seed = train_env_seed(config.seed)
     if config.vec_env == "native":
         venv = GridNavSB3VecEnv.make(
@@ -385,10 +519,14 @@ def build_model(config: PPOConfig | DQNConfig, env, tensorboard_log: str | None 
         "features_extractor_kwargs": {"features_dim": config.features_dim},
         "net_arch": list(config.net_arch),
     }
-    return ALGORITHMS[kind](
+    model = ALGORITHMS[kind](
         "MlpPolicy", env, policy_kwargs=policy_kwargs, seed=config.seed, device=config.device,
         tensorboard_log=tensorboard_log, verbose=config.verbose, **_algorithm_kwargs(config),
     )
+    if kind == "dqn" and config.learning_rate_final is not None:
+        # Set on the model, not passed as learning_rate: the zip keeps a plain learning_rate (see DQNConfig).
+        model.lr_schedule = LinearSchedule(float(config.learning_rate), float(config.learning_rate_final), 1.0)
+    return model
 
 
 def sidecar_paths(out: str | Path) -> dict[str, Path]:
@@ -400,6 +538,7 @@ def sidecar_paths(out: str | Path) -> dict[str, Path]:
         "metadata": stem.with_name(stem.name + ".json"),
         "curve": stem.with_name(stem.name + ".curve.csv"),
         "best": stem.with_name(stem.name + "_best.zip"),
+        "diagnostics": stem.with_name(stem.name + ".diag.csv"),
         "tensorboard": stem.with_name(stem.name + "_tb"),
     }
 
@@ -432,13 +571,18 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
     env = make_training_env(config)
     model = build_model(config, env, tensorboard_log=tensorboard_log)
     callback = HeldOutEvalCallback(eval_maps, config.eval_freq, paths["curve"], paths["best"], log=log)
+    diagnostics = None
+    if kind == "dqn" and config.diagnostics_freq > 0:
+        diagnostics = DQNDiagnosticsCallback(eval_maps, config.diagnostics_freq, config.gamma, config.shaping_scale,
+                                             paths["diagnostics"], step_penalty=config.step_penalty)
     if log is not None:
         log(f"training {kind.upper()} on GridNav-{config.size}x{config.size} for {config.total_timesteps} steps "
             f"({config.n_envs} envs, {sum(p.numel() for p in model.policy.parameters())} parameters); "
             f"evaluating on {len(eval_maps)} held-out maps every {config.eval_freq} steps"
             + ("" if tensorboard_log else " (tensorboard not installed: no TensorBoard logs)"))
     started = time.perf_counter()
-    model.learn(total_timesteps=config.total_timesteps, callback=callback, tb_log_name=kind,
+    callbacks = callback if diagnostics is None else CallbackList([callback, diagnostics])
+    model.learn(total_timesteps=config.total_timesteps, callback=callbacks, tb_log_name=kind,
                 progress_bar=config.progress_bar)
     seconds = time.perf_counter() - started
     env.close()
@@ -452,6 +596,7 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
         "final_eval": callback.curve[-1] if callback.curve else None,
         "curve": callback.curve,
         "best_eval": callback.best,
+        "diagnostics": None if diagnostics is None else diagnostics.rows,
         "eval_maps": {"count": len(eval_maps), **eval_maps.metadata},
         "training_maps": (
             f"fresh generator maps, sub-env i seeded {train_env_seed(config.seed)} + i"
@@ -597,7 +742,10 @@ def _rebuilt_objects(kind: str, data: dict, where: str) -> dict[str, Any]:
             raise ValueError(f"{where} has a clip_range this loader cannot read without unpickling")
         objects["clip_range"] = float(clip)  # _setup_model wraps it in a FloatSchedule
     else:
-        objects["replay_buffer_class"] = ReplayBuffer
+        # n-step models keep {"n_steps", "gamma"} in their plain replay_buffer_kwargs: only NStepReplayBuffer takes them.
+        n_steps = data.get("n_steps", 1)
+        objects["replay_buffer_class"] = (NStepReplayBuffer if isinstance(n_steps, int) and not isinstance(n_steps, bool)
+                                          and n_steps > 1 else ReplayBuffer)
         # SB3 keeps train_freq only as a pickle: use the recorded setting, else DQNConfig's (the shipped
         # model's, 2 steps). It matters only to further training; _setup_model turns it into a TrainFreq.
         freq = recorded.get("train_freq")
@@ -650,7 +798,10 @@ def load_baseline_file(kind: str, path: str | Path, size: int | None = None, dev
     if size is not None and shape[1:] != (size, size):
         raise ValueError(f"{where} is a {kind.upper()} model for {shape[1]}x{shape[2]} maps, not size={size}")
     try:
-        model = ALGORITHMS[kind].load(path, device=device, custom_objects=objects)
+        with warnings.catch_warnings():
+            # The rebuilt NStepReplayBuffer makes SB3 note that n_steps is "ignored": it is in replay_buffer_kwargs.
+            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored", category=UserWarning)
+            model = ALGORITHMS[kind].load(path, device=device, custom_objects=objects)
     except Exception as exc:  # torch's weights_only refusal, shapes that do not fit, damaged members
         raise ValueError(f"{where} is not a readable {kind.upper()} model: {type(exc).__name__}: {exc}") from None
     meta = sidecar_paths(path)["metadata"]
@@ -686,7 +837,8 @@ def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorit
 
 
 __all__ = [
-    "ALGORITHMS", "DQNConfig", "HeldOutEvalCallback", "PPOConfig", "build_model", "evaluate_baseline",
+    "ALGORITHMS", "DQNConfig", "DQNDiagnosticsCallback", "HeldOutEvalCallback", "PPOConfig", "build_model",
+    "evaluate_baseline", "optimal_start_values", "start_observations",
     "SERIALIZED_FIELDS", "UnsafeModelError", "load_baseline", "load_baseline_file", "make_training_env", "save_model",
     "shipped_path", "torch_threads", "train_dqn", "train_env_seed", "train_ppo", "validate_config",
 ]

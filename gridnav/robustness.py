@@ -23,7 +23,13 @@ path becomes at least 3 steps longer or the goal is no longer reached
 (``steps``; ``cost``, any costlier path, is in the CSV too), with Wilson 95%
 intervals.
 
-Outputs in ``out_dir``, written atomically: ``robustness.md`` (the table),
+Beside that table, the same attacks on common ground (:func:`common_maps_view`): for each
+strategy and n, only the maps that every compared agent solves clean and where every attacker
+path of the row group had usable cells, the same maps for all agents, so a weak navigator's
+failures no longer dilute or inflate its rate; with Wilson intervals and, for every pair of
+agents under the same attacker path, McNemar's exact test on those paired maps.
+
+Outputs in ``out_dir``, written atomically: ``robustness.md`` (the table, then the common-maps table),
 ``robustness.csv``, ``robustness.json`` (settings and every number) and
 ``robustness.png`` (grouped bars of the attack success rate).
 """
@@ -45,7 +51,7 @@ from agents.baselines import load_baseline, load_baseline_file, torch_threads
 from agents.policy import VINPolicy
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
-from attacks.statistics import wilson_interval
+from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
 from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner, PredictPlanner
@@ -227,16 +233,17 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
             cell_cache[key] = choose_on_paths(cleans[path_of], strategy, n, rng, params)
         return cell_cache[key]
 
-    rows = []
+    rows, outcomes = [], []
     units = [(agent, attacker, strategy, n) for agent in config.agents for attacker in config.attackers(agent)
              for strategy in config.strategies for n in config.n_values]
     for agent, attacker, strategy, n in tqdm(units, desc="robustness", unit="row", disable=not config.progress):
         path_of = agent if attacker == "own" else "vin"
         t0 = time.perf_counter()
         cells, ok = cells_for(path_of, strategy, n)
-        row, _ = attack_row(policies[agent], cleans[agent], cells, ok)
+        row, per_map = attack_row(policies[agent], cleans[agent], cells, ok)
         row.update(agent=agent, attacker=attacker, strategy=strategy, n=int(n), seconds=time.perf_counter() - t0)
         rows.append(row)
+        outcomes.append((ok, per_map))
         if log is not None:
             log(_row_line(row))
     results = {
@@ -247,20 +254,107 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
         "maps": protocol.describe_held_out(config.maps),
         "clean": {name: {"success": float(c.reached.mean()), "maps": int(len(c.steps))} for name, c in cleans.items()},
         "rows": rows,
+        "common": common_maps_view(list(config.agents), cleans, rows, outcomes),
         "seconds": time.perf_counter() - started,
     }
     out_dir = Path(config.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "robustness.json", _json_ready(results))
     write_text_atomic(out_dir / "robustness.csv", table_csv(results))
-    write_text_atomic(out_dir / "robustness.md", format_table(results) + "\n")
+    write_text_atomic(out_dir / "robustness.md", format_table(results) + "\n\n" + format_common_table(results) + "\n")
     if config.figure:
         draw_chart(results, out_dir / "robustness.png")
     if log is not None:
         log(format_table(results))
+        log(format_common_table(results))
         log(f"wrote robustness.md, .csv, .json{', .png' if config.figure else ''} to {out_dir} "
             f"in {results['seconds']:.1f} s")
     return results
+
+
+def common_maps_view(
+    agents: list[str], cleans: dict[str, CleanRuns], rows: list[dict], outcomes: list[tuple[np.ndarray, dict]]
+) -> dict:
+    """Attack success of every row on the maps that all ``agents`` solve clean (the same maps for all).
+
+    For each (strategy, n), the common maps are those every agent of ``agents`` solved clean and
+    where every row of that group had usable cells (``ok``). Each row gets ``row["common"]``:
+    ``maps``, ``summary`` (:func:`attacks.evaluation.summarize` on them, or None) and ``success``
+    (the per-map steps criterion, a list of bools in map order). Returns ``agents``,
+    ``solved_by_all`` (maps every agent solves clean) and ``paired``: for each strategy, n and
+    attacker path, McNemar's exact test between every two agents on the common maps.
+    """
+    solved_all = np.logical_and.reduce([np.asarray(cleans[a].reached, dtype=bool) for a in agents])
+    groups: dict[tuple[str, int], list[int]] = {}
+    for i, row in enumerate(rows):
+        groups.setdefault((row["strategy"], row["n"]), []).append(i)
+    paired = []
+    for (strategy, n), members in groups.items():
+        common = solved_all & np.logical_and.reduce([outcomes[i][0] for i in members])
+        for i in members:
+            ok, per_map = outcomes[i]
+            idx = np.flatnonzero(ok)
+            sel = np.flatnonzero(common[idx])  # positions in the attacked maps, in map order
+            row = rows[i]
+            sub = {k: v[sel] for k, v in per_map.items()}
+            row["common"] = {
+                "maps": int(len(sel)),
+                "summary": summarize(cleans[row["agent"]].subset(idx).subset(sel), sub) if len(sel) else None,
+                "success": sub["success_steps"].astype(bool).tolist(),
+            }
+        by_attacker: dict[str, list[dict]] = {}
+        for i in members:
+            by_attacker.setdefault(rows[i]["attacker"], []).append(rows[i])
+        for attacker, group in by_attacker.items():
+            for a in range(len(group)):
+                for b in range(a + 1, len(group)):
+                    ra, rb = group[a], group[b]
+                    test = paired_test(np.array(ra["common"]["success"], dtype=bool),
+                                       np.array(rb["common"]["success"], dtype=bool))
+                    paired.append({"strategy": strategy, "n": n, "attacker": attacker, "a": ra["agent"],
+                                   "b": rb["agent"], "maps": ra["common"]["maps"], "p": test["p"],
+                                   "a_only": test["reference_only"], "b_only": test["attack_only"]})
+    return {"agents": list(agents), "solved_by_all": int(solved_all.sum()), "maps": int(len(solved_all)),
+            "paired": paired}
+
+
+def common_rate(row: dict) -> tuple[float, float, float]:
+    """``(rate, ci_low, ci_high)`` of a row on the common maps (steps criterion); NaN and (0, 1) when none."""
+    common = row.get("common") or {}
+    s = common.get("summary")
+    if s is None:
+        return float("nan"), 0.0, 1.0
+    k, n = s["steps"]["successes"], s["maps"]
+    low, high = wilson_interval(k, n)
+    return k / n, low, high
+
+
+def format_common_table(results: dict) -> str:
+    """The common-maps view as markdown: each row's rate on the maps all agents solve clean, then the paired tests."""
+    common = results["common"]
+    agents = ", ".join(a.upper() for a in common["agents"])
+    lines = [
+        f"Attack success on the maps every compared agent ({agents}) solves clean: "
+        f"{common['solved_by_all']} of {common['maps']} maps, fewer where a strategy lacks cells; "
+        "the same maps for every agent of a strategy and n.",
+        "",
+        "| agent | attacker path | strategy | n | common maps | attack success (steps) | 95% CI |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in results["rows"]:
+        rate, lo, hi = common_rate(row)
+        ci = "n/a" if not np.isfinite(rate) else f"{_pct(lo)}-{_pct(hi)}"
+        lines.append(f"| {row['agent'].upper()} | {ATTACKER_LABELS[row['attacker']]} | "
+                     f"{STRATEGY_LABELS.get(row['strategy'], row['strategy'])} | {row['n']} | "
+                     f"{row['common']['maps']} | {_pct(rate)} | {ci} |")
+    if common["paired"]:
+        lines += ["", "| strategy | n | attacker path | A vs B | maps | only A fooled | only B fooled | McNemar p |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for t in common["paired"]:
+            lines.append(f"| {STRATEGY_LABELS.get(t['strategy'], t['strategy'])} | {t['n']} | "
+                         f"{ATTACKER_LABELS[t['attacker']]} | {t['a'].upper()} vs {t['b'].upper()} | {t['maps']} | "
+                         f"{t['a_only']} | {t['b_only']} | {t['p']:.3g} |")
+    return "\n".join(lines)
 
 
 def _json_ready(obj: Any) -> Any:
@@ -317,6 +411,7 @@ CSV_FIELDS = (
     "agent", "attacker", "strategy", "n", "maps", "skipped_maps", "clean_success", "attacked_success", "solved",
     "success_steps", "ci95_low", "ci95_high", "success_cost", "cost_ci95_low", "cost_ci95_high",
     "not_reached", "longer_path", "optimal_plus3", "on_own_path", "seconds",
+    "common_maps", "common_success_steps", "common_ci95_low", "common_ci95_high",
 )
 
 
@@ -328,11 +423,15 @@ def table_csv(results: dict) -> str:
         rate, lo, hi = attack_rate(row, "steps")
         crate, clo, chi = attack_rate(row, "cost")
         s = row["summary"] or {}
+        common_rate_, common_lo, common_hi = common_rate(row)
+        if not np.isfinite(common_rate_):
+            common_lo = common_hi = float("nan")
         values = [
             row["agent"], row["attacker"], row["strategy"], row["n"], row["maps"], row["skipped_maps"],
             row["clean_success"], row["attacked_success"], row["solved"], rate, lo, hi, crate, clo, chi,
             s.get("not_reached", float("nan")), s.get("longer_path", float("nan")),
             s.get("optimal_plus3", float("nan")), row["on_own_path"], row["seconds"],
+            (row.get("common") or {}).get("maps", ""), common_rate_, common_lo, common_hi,
         ]
         writer.writerow(["" if isinstance(v, float) and not np.isfinite(v) else (f"{v:.4f}" if isinstance(v, float) else v)
                          for v in values])
@@ -376,6 +475,7 @@ def draw_chart(results: dict, path: str | Path) -> None:
 
 
 __all__ = [
-    "AGENTS", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "draw_chart", "format_table",
+    "AGENTS", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "common_maps_view", "common_rate",
+    "draw_chart", "format_common_table", "format_table",
     "load_agent", "run_robustness", "table_csv",
 ]

@@ -4,7 +4,7 @@
 # policy_kwargs is evaluated by the zoo; __import__ reaches the package's feature extractor from there.
 
 GridNav-8x8-v0:
-  n_timesteps: !!float 6e+04
+  n_timesteps: !!float 1e+05
   policy: 'MlpPolicy'
   n_envs: 8
   n_steps: 128
