@@ -181,10 +181,12 @@ def test_evaluate_vin_on_a_small_set(tmp_path, capsys):
     assert "8x8" in capsys.readouterr().err
 
 
-def test_shipped_28x28_vin_keeps_its_quality_on_the_authors_test_set():
-    """The pinned quality of the shipped VIN: at least 97% success (97.5% measured) on the authors' 1,000 maps."""
-    result = evaluate_vin(VINPolicy.pretrained(28), vin_author_test_set(28))
-    assert result["maps"] == 1000 and result["success"] >= 0.97
+@pytest.mark.parametrize("size, floor", [(28, 0.97), (16, 0.993)])
+def test_shipped_vins_keep_their_quality_on_the_authors_test_sets(size, floor):
+    """The pinned quality of the shipped VINs on the authors' 1,000 maps: 28x28 >= 97% (97.5% measured),
+    16x16 >= 99.3%, the paper's figure (99.9% measured)."""
+    result = evaluate_vin(VINPolicy.pretrained(size), vin_author_test_set(size))
+    assert result["maps"] == 1000 and result["success"] >= floor
 
 
 @pytest.mark.parametrize(
