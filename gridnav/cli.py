@@ -128,7 +128,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     config = RobustnessConfig(
         agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
         maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
-        out_dir=args.out, figure=not args.no_figure, progress=not args.quiet,
+        out_dir=args.out, figure=not args.no_figure, progress=not args.quiet, oracle_maps=args.oracle_maps,
     )
     config.validate()
     check_output_dir(config.out_dir, "--out")
@@ -271,6 +271,9 @@ def _add_robustness(sub) -> None:
                    help="held-out maps (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--no-transfer", action="store_true",
                    help="do not attack PPO/DQN with cells chosen on the VIN's path")
+    p.add_argument("--oracle-maps", type=nonnegative_int, default=0,
+                   help="run the exhaustive one-obstacle oracle against every agent on this many maps that all "
+                        "of them solve clean (0: off)")
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
@@ -320,8 +323,9 @@ WRITES = {
                  "action maps before and after one of them); with --attacks all also vulnerability_heatmaps.png "
                  "(the one-obstacle oracle cell by cell beside the paper's score).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
-    "robustness": "Writes, in OUT: robustness.md (the table), robustness.csv, robustness.json (settings and every "
-                  "number) and robustness.png.",
+    "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
+                  "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "
+                  "robustness.json (settings and every number) and robustness.png.",
 }
 
 

@@ -51,6 +51,7 @@ from agents.baselines import load_baseline, load_baseline_file, torch_threads
 from agents.policy import VINPolicy
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
+from attacks.search import oracle
 from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
 from gridnav_env.generation import check_size
@@ -84,6 +85,8 @@ class RobustnessConfig:
         out_dir: output directory.
         figure: draw ``robustness.png``.
         progress: a progress bar over the rows.
+        oracle_maps: run the exhaustive one-obstacle oracle against every agent on the first this many
+            maps that all agents solve clean (0: off): the vulnerability that exists, whatever the strategy.
         threads: torch threads during the study (``None``: unchanged); one is
             far faster for the small batches here on a busy 2-core machine.
     """
@@ -106,6 +109,7 @@ class RobustnessConfig:
     figure: bool = True
     threads: int | None = 1
     progress: bool = False
+    oracle_maps: int = 0
 
     def validate(self) -> None:
         if not self.agents or len(set(self.agents)) != len(self.agents) or any(a not in AGENTS for a in self.agents):
@@ -118,6 +122,8 @@ class RobustnessConfig:
         held_out = self.protocol().held_out_count
         if isinstance(self.maps, bool) or not isinstance(self.maps, int) or not 1 <= self.maps <= held_out:
             raise ValueError(f"maps must be an int in [1, {held_out}] (the held-out half), got {self.maps!r}")
+        if isinstance(self.oracle_maps, bool) or not isinstance(self.oracle_maps, int) or self.oracle_maps < 0:
+            raise ValueError(f"oracle_maps must be a non-negative int (0: no oracle), got {self.oracle_maps!r}")
         self.params()
 
     def protocol(self) -> MapProtocol:
@@ -255,13 +261,16 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
         "clean": {name: {"success": float(c.reached.mean()), "maps": int(len(c.steps))} for name, c in cleans.items()},
         "rows": rows,
         "common": common_maps_view(list(config.agents), cleans, rows, outcomes),
+        "oracle": oracle_view(list(config.agents), policies, cleans, config.oracle_maps, log),
         "seconds": time.perf_counter() - started,
     }
     out_dir = Path(config.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "robustness.json", _json_ready(results))
     write_text_atomic(out_dir / "robustness.csv", table_csv(results))
-    write_text_atomic(out_dir / "robustness.md", format_table(results) + "\n\n" + format_common_table(results) + "\n")
+    write_text_atomic(out_dir / "robustness.md", "\n\n".join(
+        part for part in (format_table(results), format_common_table(results), format_oracle_table(results)) if part
+    ) + "\n")
     if config.figure:
         draw_chart(results, out_dir / "robustness.png")
     if log is not None:
@@ -270,6 +279,65 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
         log(f"wrote robustness.md, .csv, .json{', .png' if config.figure else ''} to {out_dir} "
             f"in {results['seconds']:.1f} s")
     return results
+
+
+def oracle_view(
+    agents: list[str], policies: dict[str, Planner], cleans: dict[str, CleanRuns], maps: int,
+    log: Callable[[str], None] | None = None,
+) -> dict | None:
+    """The exhaustive one-obstacle oracle against each agent on the first ``maps`` maps all of them solve clean.
+
+    Every candidate cell of a map (free, off that agent's own clean path, not start or goal) is tried alone
+    (:func:`attacks.search.oracle`); a map counts as fooled when any cell fools the agent. Returns None when
+    ``maps`` is 0, else per agent the success under both criteria with Wilson intervals and the queries per
+    map, and McNemar's exact test between every two agents on the same maps.
+    """
+    if maps <= 0:
+        return None
+    solved_all = np.logical_and.reduce([cleans[a].reached for a in agents])
+    idx = np.flatnonzero(solved_all)[:maps]
+    per_agent, fooled = {}, {}
+    for agent in agents:
+        t0 = time.perf_counter()
+        clean = cleans[agent].subset(idx)
+        result = oracle(policies[agent], clean)
+        summary = summarize(clean, result, queries=float(result["queries"].mean()))
+        summary["seconds"] = time.perf_counter() - t0
+        per_agent[agent] = summary
+        fooled[agent] = result
+        if log is not None:
+            log(f"oracle against {agent}: {100 * summary['steps']['success']:.1f}% (steps), "
+                f"{100 * summary['cost']['success']:.1f}% (cost) of {len(idx)} maps, "
+                f"{summary['queries_per_map']:.0f} queries a map, {summary['seconds']:.1f} s")
+    paired = [
+        {"a": a, "b": b, "criterion": crit,
+         **paired_test(fooled[a][f"success_{crit}"], fooled[b][f"success_{crit}"])}
+        for i, a in enumerate(agents) for b in agents[i + 1:] for crit in ("steps", "cost")
+    ]
+    return {"maps": int(len(idx)), "agents": per_agent, "paired": paired}
+
+
+def format_oracle_table(results: dict) -> str:
+    """The oracle view as markdown (empty when it was not run)."""
+    view = results.get("oracle")
+    if not view:
+        return ""
+    lines = [
+        f"The exhaustive one-obstacle oracle against each agent, on the first {view['maps']} maps all agents "
+        "solve clean (every candidate cell alone):",
+        "",
+        "| agent | oracle success (steps) | 95% CI | oracle success (cost) | 95% CI | queries/map |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for agent, s in view["agents"].items():
+        (lo, hi), (clo, chi) = s["steps"]["ci95"], s["cost"]["ci95"]
+        lines.append(f"| {agent.upper()} | {_pct(s['steps']['success'])} | {_pct(lo)}-{_pct(hi)} | "
+                     f"{_pct(s['cost']['success'])} | {_pct(clo)}-{_pct(chi)} | {s['queries_per_map']:.0f} |")
+    lines += ["", "| A vs B | criterion | only A fooled | only B fooled | McNemar p |", "| --- | --- | --- | --- | --- |"]
+    for t in view["paired"]:
+        lines.append(f"| {t['a'].upper()} vs {t['b'].upper()} | {t['criterion']} | {t['reference_only']} | "
+                     f"{t['attack_only']} | {t['p']:.3g} |")
+    return "\n".join(lines)
 
 
 def common_maps_view(

@@ -285,3 +285,17 @@ def test_examples_smoke(models, tmp_path, capsys):
     rc = _example("compare_robustness").main(["--quick", "--ppo", str(models["root"] / "ppo_8x8.zip"),
                                                "--out", str(tmp_path / "cmp")])
     assert rc == 0 and (tmp_path / "cmp" / "robustness.md").is_file()
+
+
+def test_robustness_runs_the_oracle_against_every_agent_on_common_maps(tmp_path):
+    rc = main(["robustness", "--size", "8", "--maps", "12", "--n", "1", "--strategies", "paper", "--agents", "vin,dqn",
+               "--no-transfer", "--oracle-maps", "4", "--no-figure", "--out", str(tmp_path), "--quiet"])
+    assert rc == 0
+    results = json.loads((tmp_path / "robustness.json").read_text())
+    view = results["oracle"]
+    assert view["maps"] == 4 and set(view["agents"]) == {"vin", "dqn"}
+    for summary in view["agents"].values():
+        assert summary["maps"] == 4 and summary["queries_per_map"] > 0
+        assert summary["steps"]["successes"] <= summary["cost"]["successes"]  # 3 more moves is also costlier
+    assert {(t["a"], t["b"], t["criterion"]) for t in view["paired"]} == {("vin", "dqn", "steps"), ("vin", "dqn", "cost")}
+    assert "exhaustive one-obstacle oracle against each agent" in (tmp_path / "robustness.md").read_text()
