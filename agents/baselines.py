@@ -243,7 +243,8 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
         raise ValueError(f"learning_starts must be a non-negative int, got {config.learning_starts!r}")
     if isinstance(config.seed, bool) or not isinstance(config.seed, (int, np.integer)) or config.seed < 0:
         raise ValueError(f"seed must be a non-negative int, got {config.seed!r}")
-    if isinstance(config.pool_seed, bool) or not isinstance(config.pool_seed, (int, np.integer)) or config.pool_seed < 0:
+    pool_seed = config.pool_seed
+    if isinstance(pool_seed, bool) or not isinstance(pool_seed, (int, np.integer)) or pool_seed < 0:
         raise ValueError(f"pool_seed must be a non-negative int, got {config.pool_seed!r}")
     if not 0.0 < config.gamma <= 1.0:
         raise ValueError(f"gamma must lie in (0, 1], got {config.gamma!r}")
@@ -405,7 +406,9 @@ def start_observations(maps: MapDataset) -> np.ndarray:
 
 def optimal_start_values(maps: MapDataset, gamma: float, shaping_scale: float, goal_reward: float = 1.0,
                          step_penalty: float = 0.01) -> np.ndarray:
-    """The discounted return of the Dijkstra-optimal path (the expert's) from each map's start, under the training reward.
+    """The discounted return of the Dijkstra-optimal path (the expert's) from each map's start.
+
+    The return is taken under the training reward.
 
     That is the optimal value wherever the cheapest path is also one with the fewest moves (nearly
     everywhere: a diagonal costs sqrt(2) but earns the same step penalty as a straight move).
@@ -742,10 +745,11 @@ def _rebuilt_objects(kind: str, data: dict, where: str) -> dict[str, Any]:
             raise ValueError(f"{where} has a clip_range this loader cannot read without unpickling")
         objects["clip_range"] = float(clip)  # _setup_model wraps it in a FloatSchedule
     else:
-        # n-step models keep {"n_steps", "gamma"} in their plain replay_buffer_kwargs: only NStepReplayBuffer takes them.
+        # n-step models keep {"n_steps", "gamma"} in their plain replay_buffer_kwargs:
+        # only NStepReplayBuffer takes them.
         n_steps = data.get("n_steps", 1)
-        objects["replay_buffer_class"] = (NStepReplayBuffer if isinstance(n_steps, int) and not isinstance(n_steps, bool)
-                                          and n_steps > 1 else ReplayBuffer)
+        n_step = isinstance(n_steps, int) and not isinstance(n_steps, bool) and n_steps > 1
+        objects["replay_buffer_class"] = NStepReplayBuffer if n_step else ReplayBuffer
         # SB3 keeps train_freq only as a pickle: use the recorded setting, else DQNConfig's (the shipped
         # model's, 2 steps). It matters only to further training; _setup_model turns it into a TrainFreq.
         freq = recorded.get("train_freq")

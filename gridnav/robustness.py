@@ -176,7 +176,9 @@ def choose_on_paths(
     return cells, ok
 
 
-def attack_row(policy: Planner, clean: CleanRuns, cells: np.ndarray, ok: np.ndarray) -> tuple[dict, dict[str, np.ndarray]]:
+def attack_row(
+    policy: Planner, clean: CleanRuns, cells: np.ndarray, ok: np.ndarray
+) -> tuple[dict, dict[str, np.ndarray]]:
     """Attack ``policy`` on the maps where ``ok``, and summarise as Table 1 does on the ones it solved clean.
 
     Returns ``(row, per_map)``: ``row`` holds ``maps`` (attacked maps),
@@ -201,7 +203,8 @@ def attack_row(policy: Planner, clean: CleanRuns, cells: np.ndarray, ok: np.ndar
         "attacked_success": float(per_map["reached_after"].mean()) if len(idx) else float("nan"),
         "solved": int(len(solved)),
         "on_own_path": float(on_path[solved].mean()) if len(solved) else float("nan"),
-        "summary": summarize(attacked.subset(solved), {k: v[solved] for k, v in per_map.items()}) if len(solved) else None,
+        "summary": (summarize(attacked.subset(solved), {k: v[solved] for k, v in per_map.items()})
+                    if len(solved) else None),
     }
     return row, per_map
 
@@ -333,7 +336,8 @@ def format_oracle_table(results: dict) -> str:
         (lo, hi), (clo, chi) = s["steps"]["ci95"], s["cost"]["ci95"]
         lines.append(f"| {agent.upper()} | {_pct(s['steps']['success'])} | {_pct(lo)}-{_pct(hi)} | "
                      f"{_pct(s['cost']['success'])} | {_pct(clo)}-{_pct(chi)} | {s['queries_per_map']:.0f} |")
-    lines += ["", "| A vs B | criterion | only A fooled | only B fooled | McNemar p |", "| --- | --- | --- | --- | --- |"]
+    lines += ["", "| A vs B | criterion | only A fooled | only B fooled | McNemar p |",
+              "| --- | --- | --- | --- | --- |"]
     for t in view["paired"]:
         lines.append(f"| {t['a'].upper()} vs {t['b'].upper()} | {t['criterion']} | {t['reference_only']} | "
                      f"{t['attack_only']} | {t['p']:.3g} |")
@@ -483,6 +487,13 @@ CSV_FIELDS = (
 )
 
 
+def _csv_value(value: Any) -> Any:
+    """A CSV cell: floats with 4 decimals, NaN and infinities empty, anything else as it is."""
+    if isinstance(value, float):
+        return f"{value:.4f}" if np.isfinite(value) else ""
+    return value
+
+
 def table_csv(results: dict) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -501,8 +512,7 @@ def table_csv(results: dict) -> str:
             s.get("optimal_plus3", float("nan")), row["on_own_path"], row["seconds"],
             (row.get("common") or {}).get("maps", ""), common_rate_, common_lo, common_hi,
         ]
-        writer.writerow(["" if isinstance(v, float) and not np.isfinite(v) else (f"{v:.4f}" if isinstance(v, float) else v)
-                         for v in values])
+        writer.writerow([_csv_value(v) for v in values])
     return buf.getvalue()
 
 

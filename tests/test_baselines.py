@@ -297,5 +297,6 @@ def test_robustness_runs_the_oracle_against_every_agent_on_common_maps(tmp_path)
     for summary in view["agents"].values():
         assert summary["maps"] == 4 and summary["queries_per_map"] > 0
         assert summary["steps"]["successes"] <= summary["cost"]["successes"]  # 3 more moves is also costlier
-    assert {(t["a"], t["b"], t["criterion"]) for t in view["paired"]} == {("vin", "dqn", "steps"), ("vin", "dqn", "cost")}
+    pairs = {(t["a"], t["b"], t["criterion"]) for t in view["paired"]}
+    assert pairs == {("vin", "dqn", "steps"), ("vin", "dqn", "cost")}
     assert "exhaustive one-obstacle oracle against each agent" in (tmp_path / "robustness.md").read_text()

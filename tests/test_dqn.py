@@ -84,7 +84,8 @@ def test_n_step_dqn_with_a_linear_learning_rate_trains_records_diagnostics_and_l
     rows = list(csv.DictReader((tmp_path / "dqn_8x8.diag.csv").open()))
     assert tuple(rows[0]) == DIAGNOSTIC_FIELDS and len(rows) == 3
     assert [int(r["timesteps"]) for r in rows] == [200, 400, 600]
-    v_star = float(np.mean(optimal_start_values(maps, config.gamma, config.shaping_scale, step_penalty=config.step_penalty)))
+    v_star = float(np.mean(optimal_start_values(maps, config.gamma, config.shaping_scale,
+                                                step_penalty=config.step_penalty)))
     for row in rows:
         assert float(row["v_star_start"]) == pytest.approx(v_star, rel=1e-4)
         assert float(row["q_overestimate"]) == pytest.approx(float(row["q_start"]) - v_star, abs=1e-3)
@@ -144,8 +145,11 @@ def test_robustness_common_maps_view_attacks_every_agent_on_the_same_solved_maps
         assert r["common"]["success"] == per_map["success_steps"].tolist()
         assert r["common"]["summary"]["steps"]["successes"] == int(per_map["success_steps"].sum())
     (test,) = [t for t in results["common"]["paired"] if t["attacker"] == "own"]
-    vin_own, ppo_own = (np.array(next(r for r in rows if (r["agent"], r["attacker"]) == (a, "own"))["common"]["success"])
-                        for a in ("vin", "ppo"))
+    own: dict = {}
+    for r in rows:  # the first own-path row of each agent, as the paired test's
+        if r["attacker"] == "own":
+            own.setdefault(r["agent"], np.array(r["common"]["success"]))
+    vin_own, ppo_own = own["vin"], own["ppo"]
     assert (test["a"], test["b"]) == ("vin", "ppo")
     assert (test["a_only"], test["b_only"]) == (int((vin_own & ~ppo_own).sum()), int((ppo_own & ~vin_own).sum()))
     table = (tmp_path / "rob" / "robustness.md").read_text()
