@@ -29,26 +29,25 @@ MAX_GENERATED_MAPS = 1_000_000
 MAX_SCORER_VALUE = 1e6
 
 
-def positive_int(text: str) -> int:
-    """``argparse`` type: an integer >= 1, with a message that says what was given."""
+def _int_at_least(text: str, low: int, what: str) -> int:
+    """``text`` as an integer >= ``low``, or an ``argparse`` error that says what was given."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
     return value
+
+
+def positive_int(text: str) -> int:
+    """``argparse`` type: an integer >= 1, with a message that says what was given."""
+    return _int_at_least(text, 1, "a positive integer")
 
 
 def nonnegative_int(text: str) -> int:
     """``argparse`` type: an integer >= 0 (seeds)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
+    return _int_at_least(text, 0, "a non-negative integer")
 
 
 def int_at_most(limit: int, why: str = "") -> Callable[[str], int]:

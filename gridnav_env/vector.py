@@ -319,8 +319,8 @@ class GridNavVectorEnv(VectorEnv):
         self._obstacle_lookup = t.obstacles.reshape(-1)
         self._distance_lookup = t.distances.reshape(-1)
         self._slots: dict[str, np.ndarray] | None = None
-        self._slot_maps: list[GridMap | None] = [None] * n
-        self._records: list[dict[str, Any] | None] = [None] * n
+        self._records = np.full(n, None, dtype=object)  # each sub-env's attack record (None: not attacked)
+        self._attacked = np.zeros(n, dtype=bool)
         self.attack: Callable[[MapDataset], tuple[MapDataset, list[dict[str, Any]]]] | None = None
         self._move_offsets = (ACTIONS[:, 0] * self.size + ACTIONS[:, 1]).astype(np.int64)
         # Rows of the lookup are (reached goal, blocked); built with the single env's arithmetic.
@@ -412,8 +412,6 @@ class GridNavVectorEnv(VectorEnv):
             slots[key][rows] = getattr(tables, key)
         basis = steps if fallback_steps is None else np.where(cut, fallback_steps, steps)
         slots["budgets"][rows] = self._budgets_of(basis)
-        for i, env in enumerate(envs.tolist()):
-            self._slot_maps[env] = maps[i]
         return rows
 
     def _start_episodes(self, envs: np.ndarray, map_index: np.ndarray, maps: MapDataset | None = None) -> None:
@@ -425,10 +423,8 @@ class GridNavVectorEnv(VectorEnv):
         explicit = maps is not None
         if explicit:
             rows = self._fill_slots(envs, maps, None)
-        for env in envs.tolist():
-            self._records[env] = None
-            if not explicit:
-                self._slot_maps[env] = None
+        self._records[envs] = None
+        self._attacked[envs] = False
         if self.attack is not None:
             clean = maps if explicit else self.maps[map_index]
             attacked, records = self.attack(clean)
@@ -438,8 +434,8 @@ class GridNavVectorEnv(VectorEnv):
                 )
             fallback = self._use_slots()["optimal_steps"][rows].copy() if explicit else self.tables.optimal_steps[rows]
             rows = self._fill_slots(envs, attacked, fallback)
-            for env, record in zip(envs.tolist(), records):
-                self._records[env] = record
+            self._records[envs] = list(records)
+            self._attacked[envs] = True
         starts = self._table("starts")[rows]
         self._map_index[envs] = -1 if explicit else map_index
         self._map_offset[envs] = rows * self._cells
@@ -599,13 +595,20 @@ class GridNavVectorEnv(VectorEnv):
             info[f"_{key}"] = present.copy()
         if moved is not None:
             info["_blocked"] = moved
-        attacked = np.array([r is not None for r in self._records])
-        if attacked.any():
-            records = np.empty(self.num_envs, dtype=object)
-            records[:] = self._records
-            info["attack"] = records
-            info["_attack"] = present & attacked
+        if self._attacked.any():
+            info["attack"] = self._records.copy()
+            info["_attack"] = present & self._attacked
         return info
+
+    def _current_map(self, env: int) -> GridMap:
+        """The ``GridMap`` sub-env ``env`` plays: a map of ``maps``, or the explicit or attacked one in its slot."""
+        row = int(self._map_offset[env]) // self._cells
+        if row < len(self.maps):
+            return self.maps[row]
+        side = self.size
+        obstacles = self._table("obstacles")[row].reshape(side, side)
+        start, goal = (divmod(int(self._table(key)[row]), side) for key in ("starts", "goals"))
+        return GridMap(obstacles, start, goal)
 
     def _start_cells(self) -> np.ndarray:
         """The flat start cell of each sub-env's current map."""
@@ -629,8 +632,8 @@ class GridNavVectorEnv(VectorEnv):
         if self._needs_reset:
             raise RuntimeError("call reset() before render()")
         frames = []
-        for env, (index, agent) in enumerate(zip(self._map_index.tolist(), self.agent_cells.tolist())):
-            grid_map: GridMap = self._slot_maps[env] if self._slot_maps[env] is not None else self.maps[index]
+        for env, agent in enumerate(self.agent_cells.tolist()):
+            grid_map = self._current_map(env)
             if self.render_mode == "ansi":
                 frames.append(render_ansi(grid_map, agent))
             else:
