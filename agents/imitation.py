@@ -35,14 +35,16 @@ class ImitationData:
 
 
 def expert_trajectory_states(
-    maps: MapDataset, starts_per_map: int, rng: np.random.Generator
+    maps: MapDataset, starts_per_map: int, rng: np.random.Generator, *, include_start: bool = False
 ) -> ImitationData:
     """States and expert actions on the optimal trajectories of random starts.
 
     Per map, ``starts_per_map`` start cells are drawn uniformly (with
     replacement) from the free cells that reach the goal, other than the goal;
     every state of each start's optimal trajectory before the goal is
-    labelled with the expert's action, as in the VIN paper's data.
+    labelled with the expert's action, as in the VIN paper's data. With
+    ``include_start`` the first of them is the map's own start instead (the
+    trajectory an attack on that problem is about).
     """
     if starts_per_map < 1:
         raise ValueError(f"starts_per_map must be at least 1, got {starts_per_map}")
@@ -56,10 +58,12 @@ def expert_trajectory_states(
     ranks = (rng.random((n, starts_per_map)) * counts[:, None]).astype(np.int64)
     order = np.argsort(~flat, axis=1, kind="stable")  # labelled cells first
     start_flat = np.take_along_axis(order, ranks, axis=1)
+    if include_start:
+        start_flat[:, 0] = maps.starts[:, 0] * w + maps.starts[:, 1]
     map_of = np.repeat(np.arange(n), starts_per_map)
     pos = np.stack(np.divmod(start_flat.reshape(-1), w), axis=1)
     states_map, states_cell, states_action = [], [], []
-    active = np.ones(len(pos), dtype=bool)
+    active = labels[map_of, pos[:, 0], pos[:, 1]] >= 0  # a start that cannot reach the goal labels nothing
     while active.any():
         m = map_of[active]
         p = pos[active]

@@ -230,7 +230,15 @@ class VINPolicy:
 
     # -- files ----------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:
-        """Write the state dict and JSON metadata to ``path`` atomically."""
+        """Write the state dict and JSON metadata (:meth:`checkpoint`) to ``path`` atomically."""
+        with atomic_path(path) as tmp:
+            torch.save(self.checkpoint(), tmp)
+
+    def checkpoint(self) -> dict:
+        """What :meth:`save` writes: ``{"metadata": JSON text, "state_dict": CPU tensors}``.
+
+        Another checkpoint can hold it as one entry; :meth:`from_checkpoint` reads it back.
+        """
         meta = {
             "kind": CHECKPOINT_KIND,
             "format_version": CHECKPOINT_VERSION,
@@ -240,8 +248,7 @@ class VINPolicy:
             **{k: v for k, v in self.metadata.items() if k not in ("kind", "format_version", "size", "k")},
         }
         state = {k: v.detach().cpu() for k, v in self.vin.state_dict().items()}
-        with atomic_path(path) as tmp:
-            torch.save({"metadata": json.dumps(meta, sort_keys=True), "state_dict": state}, tmp)
+        return {"metadata": json.dumps(meta, sort_keys=True), "state_dict": state}
 
     @classmethod
     def load(cls, path: str | os.PathLike | io.BytesIO, size: int | None = None, device: str = "cpu") -> "VINPolicy":
@@ -263,6 +270,16 @@ class VINPolicy:
             raise FileNotFoundError(f"path {where} does not exist")
         try:
             blob = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:
+            raise ValueError(f"{where} is not a readable VINPolicy checkpoint: {exc}") from None
+        return cls.from_checkpoint(blob, size=size, device=device, where=where)
+
+    @classmethod
+    def from_checkpoint(
+        cls, blob: object, size: int | None = None, device: str = "cpu", where: str = "the checkpoint"
+    ) -> "VINPolicy":
+        """The policy of a :meth:`checkpoint` dict, checked as :meth:`load` checks a file (``where`` names it)."""
+        try:
             meta = json.loads(blob["metadata"])
             state = blob["state_dict"]
         except Exception as exc:

@@ -18,6 +18,7 @@ import time
 import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -32,6 +33,9 @@ from .evaluation import evaluate_vin
 from .imitation import expert_trajectory_states
 from .policy import VINPolicy
 from .vin import DEFAULT_K, VIN, vin_input
+
+#: The attacks adversarial training can draw its maps from.
+ADVERSARIAL_ATTACKS = ("oracle", "learned")
 
 
 @dataclass
@@ -66,11 +70,30 @@ class VINTrainConfig:
     log: str | None = None
     progress: bool = True
     resume: bool = False
+    #: Also write the validated network of every epoch beside ``out`` (:func:`epoch_checkpoint_path`), as
+    #: SB3's ``CheckpointCallback`` keeps snapshots: a range of victims of rising quality from one run.
+    keep_epochs: bool = False
+    #: A VIN checkpoint whose weights start the run (fine-tuning) instead of a random initialisation.
+    init: str | None = None
+    #: Keep the last epoch's weights instead of the best validation epoch's. Adversarial training trades
+    #: clean success for robustness, which the clean validation does not see.
+    keep_last: bool = False
+    #: Adversarial training (served by ``gridnav train vin --adversarial``, :mod:`attacks.defence`):
+    #: before every ``adversarial_every``-th epoch, ``adversarial_maps`` training maps are attacked
+    #: with ``adversarial_attack`` ("oracle": every candidate cell; "learned": the detector's top 5) against
+    #: the model as it is, and up to ``adversarial_cells`` fooling cells per fooled map become new
+    #: training maps, labelled with the expert's trajectories on the attacked map.
+    adversarial: bool = False
+    adversarial_maps: int = 1_000
+    adversarial_cells: int = 3
+    adversarial_every: int = 1
+    adversarial_attack: str = "oracle"
 
     def validate(self) -> None:
         """Check every value; ``ValueError``/``TypeError`` names the field, the value and what is allowed."""
         check_size(self.size)
-        for name in ("starts_per_map", "epochs", "maps_per_batch", "threads"):
+        for name in ("starts_per_map", "epochs", "maps_per_batch", "threads", "adversarial_maps", "adversarial_cells",
+                     "adversarial_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -88,6 +111,11 @@ class VINTrainConfig:
             raise ValueError(f"rollback_fraction must be a number in [0, 1], got {self.rollback_fraction!r}")
         if not (_is_number(self.rmsprop_eps) and self.rmsprop_eps > 0):
             raise ValueError(f"rmsprop_eps must be a finite number > 0, got {self.rmsprop_eps!r}")
+        if self.adversarial_attack not in ADVERSARIAL_ATTACKS:
+            raise ValueError(f"adversarial_attack must be one of {ADVERSARIAL_ATTACKS}, "
+                             f"got {self.adversarial_attack!r}")
+        if self.init is not None and not Path(self.init).is_file():
+            raise FileNotFoundError(f"init {self.init!r} does not exist or is not a file")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
         if self.device == "cuda" and not torch.cuda.is_available():
@@ -111,8 +139,25 @@ def available_threads(threads: int) -> int:
 #: switch the progress bar): a resumed run must match every one of them.
 RESULT_FIELDS = (
     "size", "starts_per_map", "epochs", "maps_per_batch", "ema_decay", "rollback_fraction", "max_grad_norm",
-    "lr_stages", "rmsprop_eps", "k", "seed", "threads", "device",
+    "lr_stages", "rmsprop_eps", "k", "seed", "threads", "device", "keep_last", "adversarial", "adversarial_maps",
+    "adversarial_cells", "adversarial_every", "adversarial_attack",
 )
+
+
+class TrainingAugment(Protocol):
+    """Maps added to a VIN's training data as it trains (adversarial training, curricula).
+
+    Called before every epoch with the network as it is (the validated one, the
+    moving average when there is one) and the epoch's index; the maps it returns
+    (or None) join the training maps for that epoch and every later one, each
+    labelled with the expert's trajectories from its own start and from
+    ``starts_per_map - 1`` random starts. :meth:`identity` is what shapes its
+    output: a resumed run must have the same.
+    """
+
+    def identity(self) -> dict: ...
+
+    def __call__(self, policy: VINPolicy, epoch: int) -> MapDataset | None: ...
 
 
 def maps_digest(maps: MapDataset) -> str:
@@ -125,12 +170,30 @@ def maps_digest(maps: MapDataset) -> str:
     return digest.hexdigest()
 
 
-def run_fingerprint(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset, threads: int) -> dict:
-    """Everything that shapes a training run's result: :data:`RESULT_FIELDS` and the maps' digests."""
+def run_fingerprint(
+    config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset, threads: int,
+    init: VINPolicy | None = None, augment: TrainingAugment | None = None,
+) -> dict:
+    """Everything that shapes a training run's result: :data:`RESULT_FIELDS`, the maps' digests, the starting
+    weights' digest and the augmentation's identity."""
     fields = {name: getattr(config, name) for name in RESULT_FIELDS}
     fields["lr_stages"] = list(config.lr_stages)
     fields["threads"] = int(threads)
-    return {**fields, "maps": maps_digest(maps), "val_maps": maps_digest(val_maps)}
+    out = {**fields, "maps": maps_digest(maps), "val_maps": maps_digest(val_maps)}
+    if init is not None:
+        out["init"] = weights_digest(init.vin)
+    if augment is not None:
+        out["augment"] = json.dumps(augment.identity(), sort_keys=True)
+    return out
+
+
+def weights_digest(vin: VIN) -> str:
+    """SHA-256 of a network's weights (names and bytes, in name order)."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(vin.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
 
 
 def fingerprint_differences(saved: dict, current: dict) -> list[str]:
@@ -156,6 +219,12 @@ def vin_output_paths(config: VINTrainConfig) -> dict[str, Path]:
             "log": Path(config.log) if config.log else out.with_suffix(".log.jsonl")}
 
 
+def epoch_checkpoint_path(out: str | os.PathLike, epoch: int) -> Path:
+    """Where ``keep_epochs`` writes epoch ``epoch``'s network: ``NAME.epoch007.pt`` beside ``NAME.pt``."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.epoch{epoch:03d}{out.suffix or '.pt'}")
+
+
 def _check_maps(maps: object, name: str, size: int) -> MapDataset:
     if not isinstance(maps, MapDataset) or len(maps) == 0:
         raise TypeError(f"{name} must be a non-empty MapDataset, got {maps!r:.80}")
@@ -164,7 +233,9 @@ def _check_maps(maps: object, name: str, size: int) -> MapDataset:
     return maps
 
 
-def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) -> VINPolicy:
+def train_vin(
+    config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset, augment: TrainingAugment | None = None
+) -> VINPolicy:
     """Train a VIN on ``maps``, keeping the weights of its best epoch on ``val_maps``.
 
     Writes ``config.out`` (and a resumable state beside it). The checkpoint's
@@ -175,12 +246,17 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
     it was written with the same :data:`RESULT_FIELDS` and the same maps
     (:func:`run_fingerprint`); otherwise ``ValueError`` names what differs.
     Without it, a state and log left by an earlier run are removed first.
+
+    ``config.init`` starts from a checkpoint's weights. ``augment`` adds maps
+    as the run goes (:class:`TrainingAugment`); the added maps are kept in the
+    state, so a resumed run trains on the same data.
     """
     config.validate()
     _check_maps(maps, "maps", config.size)
     _check_maps(val_maps, "val_maps", config.size)
     threads = available_threads(config.threads)
-    fingerprint = run_fingerprint(config, maps, val_maps, threads)
+    init = VINPolicy.load(config.init, size=config.size) if config.init else None
+    fingerprint = run_fingerprint(config, maps, val_maps, threads, init, augment)
     torch.set_num_threads(threads)
     torch.manual_seed(config.seed)
     device = torch.device(config.device)
@@ -192,13 +268,30 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
     log_path.parent.mkdir(parents=True, exist_ok=True)
 
     # -- data ----------------------------------------------------------------
-    data = expert_trajectory_states(maps, config.starts_per_map, np.random.default_rng(config.seed))
-    obstacles_t = torch.from_numpy(maps.obstacles)
-    goals_t = torch.from_numpy(maps.goals)
-    counts = np.diff(data.offsets)
+    # The training maps, then each batch of added maps, with their labelled states.
+    parts = [(maps, expert_trajectory_states(maps, config.starts_per_map, np.random.default_rng(config.seed)))]
+    added: list[tuple[int, MapDataset]] = []  # (epoch, maps) of every augmentation
+
+    def add_maps(epoch: int, extra: MapDataset) -> None:
+        rng = np.random.default_rng([config.seed, epoch, 0xAD])
+        parts.append((extra, expert_trajectory_states(extra, config.starts_per_map, rng, include_start=True)))
+        added.append((epoch, extra))
+
+    def combined():
+        obstacles = torch.from_numpy(np.concatenate([m.obstacles for m, _ in parts]))
+        goals = torch.from_numpy(np.concatenate([m.goals for m, _ in parts]))
+        base = np.cumsum([0] + [len(m) for m, _ in parts])
+        cells = np.concatenate([d.cells for _, d in parts])
+        actions = np.concatenate([d.actions for _, d in parts])
+        offsets = np.concatenate([[0], np.cumsum(np.concatenate([np.diff(d.offsets) for _, d in parts]))])
+        return obstacles, goals, cells, actions, offsets, int(base[-1])
 
     # -- model ---------------------------------------------------------------
     vin = VIN(k).to(device)
+    if init is not None:
+        if init.vin.k != k:
+            raise ValueError(f"init {config.init!r} has k={init.vin.k}, but this run uses k={k}")
+        vin.load_state_dict(init.vin.state_dict())
     optimizer = torch.optim.RMSprop(vin.parameters(), lr=config.lr_stages[0], eps=config.rmsprop_eps)
     # The network that is validated and saved: vin itself, or its moving average.
     eval_vin = copy.deepcopy(vin) if config.ema_decay > 0 else vin
@@ -222,6 +315,9 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
             best = {"success": float(state["best_success"]), "epoch": int(state["best_epoch"]),
                     "model": state["best_model"], "optimizer": state["best_optimizer"],
                     "eval_model": state["best_eval_model"]}
+            for item in state.get("added", []):
+                add_maps(int(item["epoch"]), MapDataset(item["obstacles"].numpy(), item["starts"].numpy(),
+                                                        item["goals"].numpy(), validate=False))
         except (KeyError, TypeError, ValueError, RuntimeError) as exc:
             raise ValueError(f"--resume: {str(state_path)!r} is damaged ({type(exc).__name__}: {exc})") from None
         if not 0 <= start_epoch <= config.epochs:
@@ -233,12 +329,23 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
                 stale.unlink()
 
     policy = VINPolicy(eval_vin, config.size, device=config.device)
+    obstacles_t, goals_t, data_cells, data_actions, data_offsets, total_maps = combined()
     for epoch in range(start_epoch, config.epochs):
         t0 = time.perf_counter()
+        augment_seconds = 0.0
+        if augment is not None:
+            eval_vin.eval()
+            extra = augment(policy, epoch)
+            augment_seconds = time.perf_counter() - t0
+            if extra is not None and len(extra):
+                _check_maps(extra, "augmented maps", config.size)
+                add_maps(epoch, extra)
+                obstacles_t, goals_t, data_cells, data_actions, data_offsets, total_maps = combined()
+        counts = np.diff(data_offsets)
         for group in optimizer.param_groups:
             group["lr"] = _lr_for_epoch(config, epoch)
         vin.train()
-        order = np.random.default_rng([config.seed, epoch]).permutation(len(maps))
+        order = np.random.default_rng([config.seed, epoch]).permutation(total_maps)
         batches = tqdm(range(0, len(order), config.maps_per_batch), desc=f"epoch {epoch + 1}/{config.epochs}",
                        unit="batch", leave=False, disable=not config.progress)
         total_loss = total_correct = total_states = 0.0
@@ -246,11 +353,11 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
         for lo in batches:
             batch = np.sort(order[lo : lo + config.maps_per_batch])
             # States of the batch's maps, re-indexed to positions in the batch.
-            idx = np.concatenate([np.arange(data.offsets[m], data.offsets[m + 1]) for m in batch])
+            idx = np.concatenate([np.arange(data_offsets[m], data_offsets[m + 1]) for m in batch])
             local = np.repeat(np.arange(len(batch)), counts[batch])
             x = vin_input(obstacles_t[batch], goals_t[batch]).to(device)
-            cells = torch.from_numpy(data.cells[idx]).to(device)
-            target = torch.from_numpy(data.actions[idx]).to(device)
+            cells = torch.from_numpy(data_cells[idx]).to(device)
+            target = torch.from_numpy(data_actions[idx]).to(device)
             # h and r are linear: folding them into one 2 -> 1 conv is the same
             # function with the same gradients, without the 150-channel map.
             q = vin.q_map(x, fold=True)
@@ -281,6 +388,9 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
             "grad_norm_median": float(np.median(grad_norms)),
             "elapsed_s": round(elapsed, 1),
         }
+        if augment is not None:
+            record["added_maps"] = int(total_maps - len(maps))
+            record["augment_s"] = round(augment_seconds, 1)
         if val["success"] > best["success"]:
             best = snapshot(val["success"], epoch + 1)
         elif val["success"] < config.rollback_fraction * best["success"]:
@@ -290,13 +400,17 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
             eval_vin.load_state_dict(best["eval_model"])
             record["rolled_back_to_epoch"] = best["epoch"]
         history.append(record)
+        if config.keep_epochs:
+            VINPolicy(eval_vin, config.size, metadata={"epoch": epoch + 1, "epoch_record": record}).save(
+                epoch_checkpoint_path(out, epoch + 1))
         print(json.dumps(record), flush=True)
         with open(log_path, "a") as fh:
             fh.write(json.dumps(record) + "\n")
-        _save_state(state_path, vin, optimizer, eval_vin, epoch + 1, history, elapsed, best, fingerprint)
+        _save_state(state_path, vin, optimizer, eval_vin, epoch + 1, history, elapsed, best, fingerprint, added)
 
-    # The shipped weights are those of the epoch with the best validation success.
-    eval_vin.load_state_dict(best["eval_model"])
+    # The shipped weights are those of the epoch with the best validation success (or the last epoch's).
+    if not config.keep_last:
+        eval_vin.load_state_dict(best["eval_model"])
     eval_vin.eval()
     policy.metadata = {
         "training": {
@@ -306,6 +420,9 @@ def train_vin(config: VINTrainConfig, maps: MapDataset, val_maps: MapDataset) ->
             "val_maps": {"count": len(val_maps), **val_maps.metadata},
             "train_seconds": round(elapsed, 1),
             "best_epoch": best["epoch"],
+            "kept_epoch": len(history) if config.keep_last else best["epoch"],
+            **({"init": config.init, "init_weights": fingerprint["init"]} if init is not None else {}),
+            **({"augment": augment.identity(), "added_maps": int(total_maps - len(maps))} if augment else {}),
         },
         "history": history,
         "validation": evaluate_vin(policy, val_maps),
@@ -339,7 +456,7 @@ def load_state(path: Path, fingerprint: dict) -> dict:
 
 def _save_state(
     path: Path, vin: VIN, optimizer: torch.optim.Optimizer, eval_vin: VIN, epoch: int, history: list,
-    elapsed: float, best: dict, fingerprint: dict,
+    elapsed: float, best: dict, fingerprint: dict, added: list[tuple[int, MapDataset]] = (),
 ) -> None:
     with atomic_path(path) as tmp:
         torch.save(
@@ -356,6 +473,8 @@ def _save_state(
                 "best_model": best["model"],
                 "best_optimizer": best["optimizer"],
                 "best_eval_model": best["eval_model"],
+                "added": [{"epoch": e, "obstacles": torch.from_numpy(m.obstacles), "starts": torch.from_numpy(m.starts),
+                           "goals": torch.from_numpy(m.goals)} for e, m in added],
             },
             tmp,
         )

@@ -15,7 +15,7 @@ starts to turn into an obstacle: the most negative cells are where an added
 obstacle lowers the victim's confidence in its path most. One forward and one
 backward pass per batch of maps rank every cell at once.
 
-:func:`gradient_attack` then confirms with real rollouts: the top ``tries``
+:func:`attacks.search.gradient_attack` then confirms with real rollouts: the top ``tries``
 cells are tried one at a time and the attack stops at the first success
 (:func:`attacks.search.first_success`), so its queries are the tries used.
 
@@ -36,9 +36,7 @@ from agents.policy import VINPolicy
 from agents.vin import GOAL_VALUE, VIN
 from gridnav_env.grid import ACTIONS, GridMap
 
-from .evaluation import CleanRuns
 from .scoring import candidate_mask
-from .search import DEFAULT_TRIES, EVAL_CHUNK, clean_candidates, first_success
 
 #: Maps per forward/backward pass.
 GRADIENT_CHUNK = 128
@@ -211,21 +209,3 @@ def gradient_order(victim: VINPolicy | VIN, grid_map: GridMap, path: Sequence[Se
     grads, _ = path_gradients(victim, grid_map.obstacles[None], np.asarray(grid_map.goal)[None], [arr])
     cells, valid = rank_by_gradient(grads, candidate_mask(grid_map, arr)[None])
     return cells[0][valid[0]]
-
-
-def gradient_attack(
-    policy: VINPolicy, clean: CleanRuns, tries: int = DEFAULT_TRIES, chunk: int = EVAL_CHUNK
-) -> dict[str, np.ndarray]:
-    """The gradient attack with one obstacle, confirmed by rollouts.
-
-    Ranks each map's candidates by ``dJ/dx0`` (one batched backward pass) and
-    tries the top ``tries`` singly until one succeeds.
-
-    Returns:
-        :func:`attacks.search.first_success`'s per-map arrays.
-    """
-    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
-        raise ValueError(f"tries must be a positive int, got {tries!r}")
-    grads, _ = path_gradients(policy, clean.maps.obstacles, clean.maps.goals, clean.paths)
-    cells, valid = rank_by_gradient(grads, clean_candidates(clean), tries)
-    return first_success(policy, clean, cells, valid, chunk)

@@ -34,9 +34,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from agents.policy import VINPolicy
 from gridnav_env.planners import Planner
 
 from .evaluation import CleanRuns, rollout_outcomes
+from .gradient import path_gradients, rank_by_gradient
 from .scoring import candidate_masks, vulnerability_scores_batch
 from .strategies import STRATEGIES, AttackParams
 
@@ -356,3 +358,46 @@ def matched_tries(
     """A one-obstacle strategy given ``tries`` queries per map (see :func:`strategy_tries`, :func:`first_success`)."""
     cells, valid = strategy_tries(clean, strategy, tries, rng=rng, params=params)
     return first_success(policy, clean, cells, valid, chunk)
+
+
+def gradient_attack(
+    policy: VINPolicy, clean: CleanRuns, tries: int = DEFAULT_TRIES, chunk: int = EVAL_CHUNK
+) -> dict[str, np.ndarray]:
+    """The gradient attack with one obstacle (:mod:`attacks.gradient`), confirmed by rollouts.
+
+    Ranks each map's candidates by ``dJ/dx0`` (one batched backward pass) and
+    tries the top ``tries`` singly until one succeeds.
+
+    Returns:
+        :func:`first_success`'s per-map arrays.
+    """
+    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
+        raise ValueError(f"tries must be a positive int, got {tries!r}")
+    grads, _ = path_gradients(policy, clean.maps.obstacles, clean.maps.goals, clean.paths)
+    cells, valid = rank_by_gradient(grads, clean_candidates(clean), tries)
+    return first_success(policy, clean, cells, valid, chunk)
+
+
+def oracle_labels(policy: Planner, clean: CleanRuns, chunk: int = EVAL_CHUNK) -> dict[str, np.ndarray]:
+    """The oracle's answer cell by cell: for every candidate cell alone, does it fool the victim?
+
+    The same queries as :func:`oracle`, kept per cell instead of reduced per map.
+
+    Returns:
+        ``success_steps``, ``success_cost``: bool ``(N, H, W)``, False off the candidates;
+        ``step_increase``: int16 ``(N, H, W)``, the victim's extra moves (999 where it
+        no longer reaches the goal, 0 off the candidates); ``candidates``: bool ``(N, H, W)``.
+    """
+    pool, valid = oracle_pool(clean)
+    maps, j = np.nonzero(valid)
+    cells = pool[maps, j]
+    res = evaluate_sets(policy, clean, maps, cells[:, None, :], chunk)
+    shape = clean.maps.obstacles.shape
+    out = {"success_steps": np.zeros(shape, bool), "success_cost": np.zeros(shape, bool),
+           "step_increase": np.zeros(shape, np.int16), "candidates": np.zeros(shape, bool)}
+    at = (maps, cells[:, 0], cells[:, 1])
+    out["success_steps"][at] = res["success_steps"]
+    out["success_cost"][at] = res["success_cost"]
+    out["step_increase"][at] = np.where(res["reached_after"], res["step_increase"], 999)
+    out["candidates"][at] = True
+    return out

@@ -7,8 +7,10 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from gridnav_env.datasets import MapDataset
 from gridnav_env.grid import GridMap, connected
 
+from .detector import VulnerabilityDetector
 from .scoring import (
     DEFAULT_OMEGA3,
     DEFAULT_THETA1,
@@ -33,6 +35,8 @@ class AttackParams:
     theta2: float = DEFAULT_THETA2
     omega3: float = DEFAULT_OMEGA3
     turning_radius: int = DEFAULT_TURNING_RADIUS
+    #: The detector of the ``"learned"`` strategy (None: the shipped one for the map's size).
+    detector: VulnerabilityDetector | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.top_k, bool) or not isinstance(self.top_k, (int, np.integer)) or self.top_k < 1:
@@ -41,6 +45,16 @@ class AttackParams:
         r = self.turning_radius
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
             raise ValueError(f"turning_radius must be a positive int, got {r!r}")
+        if self.detector is not None and not isinstance(self.detector, VulnerabilityDetector):
+            raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector or None, "
+                            f"got {type(self.detector).__name__}")
+
+    def detector_for(self, size: int) -> VulnerabilityDetector:
+        """The ``"learned"`` strategy's detector for ``size`` x ``size`` maps."""
+        detector = self.detector if self.detector is not None else VulnerabilityDetector.pretrained(size)
+        if detector.size != size:
+            raise ValueError(f"the detector was trained for {detector.size}x{detector.size} maps, not {size}x{size}")
+        return detector
 
     def scorer(self) -> dict:
         return {"theta1": self.theta1, "theta2": self.theta2, "omega3": self.omega3}
@@ -85,13 +99,31 @@ def _order_random_turning(grid_map, path, params, rng):
     return np.concatenate([g[rng.permutation(len(g))] for g in groups])
 
 
+def _order_learned(grid_map, path, params, rng):
+    """Candidate cells by the learned detector's score (:mod:`attacks.detector`), best first."""
+    detector = params.detector_for(grid_map.size)
+    cells, valid = detector.rank(MapDataset.from_maps([grid_map]), [path])
+    return cells[0][valid[0]]
+
+
 #: Registered strategies: name -> function ``(grid_map, path, params, rng) -> ordered cells``.
 STRATEGIES: dict[str, Callable] = {
     "paper": _order_paper,
     "topk": _order_topk,
     "random-turning": _order_random_turning,
     "random": _order_random,
+    "learned": _order_learned,
 }
+
+
+#: The random-stream id of each strategy (its position here) in the experiments' seeds. New strategies
+#: are appended, so adding one leaves the draws of every earlier one, and their published numbers, unchanged.
+STRATEGY_STREAMS: tuple[str, ...] = ("paper", "random", "random-turning", "topk", "learned")
+
+
+def strategy_stream(strategy: str) -> int:
+    """The stream id of ``strategy`` (:data:`STRATEGY_STREAMS`)."""
+    return STRATEGY_STREAMS.index(strategy)
 
 
 #: Strategies that need the victim itself, not only its path: name -> what they do.
@@ -108,6 +140,7 @@ STRATEGY_LABELS: dict[str, str] = {
     "topk": "top-n by score",
     "random-turning": "random near turning points",
     "random": "random candidate",
+    "learned": "learned detector (top-n)",
 }
 
 

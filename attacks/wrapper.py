@@ -25,6 +25,7 @@ from gridnav_env.grid import GridMap
 from gridnav_env.planners import Planner, PredictPlanner, SupportsPredict, as_planner
 from gridnav_env.rollouts import shortest_path
 
+from .detector import VulnerabilityDetector
 from .gradient import gradient_order
 from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
 
@@ -103,6 +104,28 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
     return as_planner(victim, size=size)
 
 
+@lru_cache(maxsize=8)
+def _load_detector(path: str) -> VulnerabilityDetector:
+    return VulnerabilityDetector.load(path)
+
+
+def resolve_detector(detector: Any) -> VulnerabilityDetector | None:
+    """The ``"learned"`` strategy's detector from what was passed: None (the shipped one), a
+    :class:`~attacks.detector.VulnerabilityDetector` (by reference), or the path of a detector file
+    (loaded once per process)."""
+    if isinstance(detector, VictimReference):
+        detector = detector.victim
+    if detector is None or isinstance(detector, VulnerabilityDetector):
+        return detector
+    if isinstance(detector, str):
+        if detector.startswith("object:"):
+            raise ValueError(f"detector {detector!r} was a Python object recorded in a spec that has been "
+                             "serialised; pass the detector again, or the path of its file")
+        return _load_detector(detector)
+    raise TypeError(f"detector must be None, an attacks.detector.VulnerabilityDetector or a file path, "
+                    f"got {type(detector).__name__}")
+
+
 @dataclass(frozen=True)
 class AttackSpec:
     """One attack, checked: the victim as a planner (None: the shortest path), the strategy and its settings.
@@ -125,11 +148,18 @@ class AttackSpec:
         check_strategy(strategy)
         if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 1:
             raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
-        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius"}
+        scorer_params = dict(scorer_params)
+        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius", "detector"}
         if unknown:
             raise TypeError(
-                f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius"
+                f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius, "
+                "detector"
             )
+        detector = resolve_detector(scorer_params.pop("detector", None))
+        if detector is not None:
+            if strategy != "learned":
+                raise ValueError(f"detector is used by strategy='learned' only, got strategy={strategy!r}")
+            scorer_params["detector"] = detector
         planner = resolve_victim(victim, size)
         if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
             raise ValueError(
@@ -199,13 +229,17 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         n_obstacles: obstacles added per episode.
         strategy: ``"paper"`` (n of the top ``top_k`` at random, the paper's
             Algorithm 1), ``"topk"``, ``"random-turning"`` (the paper's
-            baseline), ``"random"``, or ``"gradient"`` (the cells where the
+            baseline), ``"random"``, ``"gradient"`` (the cells where the
             gradient of the VIN's log-likelihood of its clean path is most
-            negative, see :mod:`attacks.gradient`; needs a ``VINPolicy`` victim).
+            negative, see :mod:`attacks.gradient`; needs a ``VINPolicy`` victim),
+            or ``"learned"`` (the cells the learned detector of
+            :mod:`attacks.detector` scores highest; any victim).
         top_k: size of the paper's candidate set S.
         keep_solvable: never cut the start off from the goal.
-        **scorer_params: ``theta1``, ``theta2``, ``omega3`` of the scorer and
-            ``turning_radius`` of the ``"random-turning"`` baseline.
+        **scorer_params: ``theta1``, ``theta2``, ``omega3`` of the scorer,
+            ``turning_radius`` of the ``"random-turning"`` baseline, and
+            ``detector`` of ``"learned"`` (a ``VulnerabilityDetector`` or the
+            path of its file; default the shipped one).
 
     ``info["attack"]``, in the info of every ``reset`` and ``step`` of the
     episode, holds ``cells`` (list of ``(row, col)``), ``strategy``,
@@ -228,9 +262,11 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         **scorer_params: Any,
     ) -> None:
         recorded = victim if victim is None or isinstance(victim, str) else VictimReference(victim)
+        recorded_params = {k: VictimReference(v) if k == "detector" and not (v is None or isinstance(v, str)) else v
+                           for k, v in scorer_params.items()}
         gym.utils.RecordConstructorArgs.__init__(
             self, _disable_deepcopy=True, victim=recorded, n_obstacles=n_obstacles, strategy=strategy, top_k=top_k,
-            keep_solvable=keep_solvable, **scorer_params,
+            keep_solvable=keep_solvable, **recorded_params,
         )
         gym.Wrapper.__init__(self, env)
         if not isinstance(env.unwrapped, GridNavEnv):
@@ -258,4 +294,7 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return grid_map.with_obstacles(record["cells"]), record
 
 
-__all__ = ["AttackSpec", "ObstacleAttackWrapper", "Victim", "VictimReference", "resolve_victim", "victim_path"]
+__all__ = [
+    "AttackSpec", "ObstacleAttackWrapper", "Victim", "VictimReference", "resolve_detector", "resolve_victim",
+    "victim_path",
+]

@@ -2,8 +2,12 @@
 
 On the same test maps and VIN: the query-matched baselines (each of a
 strategy's first five cells tried alone), the gradient attack, greedy and beam
-search over the paper's top-20 cells, and the exhaustive one-obstacle oracle
-(:mod:`attacks.search`, :mod:`attacks.gradient`). Each row is one unit of the
+search over the paper's top-20 cells, the exhaustive one-obstacle oracle
+(:mod:`attacks.search`, :mod:`attacks.gradient`), and the learned detector
+(:mod:`attacks.detector`): its top n cells in one query, each of its top 5
+tried alone, greedy over its top 5 for n >= 2, and the recall curves (each
+ordering's first 20 cells tried alone: the learned detector, the paper's
+score, the gradient and random candidates). Each row is one unit of the
 experiment, keyed ``"<method>/n=<n>"``.
 """
 
@@ -12,18 +16,27 @@ from __future__ import annotations
 import numpy as np
 
 from agents.policy import VINPolicy
-from attacks.evaluation import CleanRuns
-from attacks.gradient import gradient_attack
+from attacks.detector import VulnerabilityDetector
+from attacks.evaluation import CleanRuns, rollout_outcomes
+from attacks.gradient import path_gradients, rank_by_gradient
 from attacks.search import (
     DEFAULT_BEAM_WIDTH,
     DEFAULT_TOP_M,
     DEFAULT_TRIES,
     beam_search,
+    clean_candidates,
+    first_success,
+    gradient_attack,
     greedy_search,
     matched_tries,
     oracle,
+    pool_search,
+    strategy_tries,
 )
 from attacks.strategies import AttackParams
+
+#: Tries of the recall-curve units.
+CURVE_TRIES = 20
 
 #: Attacks added by ``--attacks all``, in table order, with their labels.
 BEYOND_LABELS = {
@@ -33,10 +46,24 @@ BEYOND_LABELS = {
     "greedy": f"greedy over top-{DEFAULT_TOP_M} by score",
     "beam": f"beam (B={DEFAULT_BEAM_WIDTH}) over top-{DEFAULT_TOP_M} by score",
     "oracle": "exhaustive oracle (every cell)",
+    "learned-top": "learned detector, top-n (one query)",
+    "learned-x5": f"learned detector, each of top-{DEFAULT_TRIES}",
+    "learned-greedy": f"greedy over learned top-{DEFAULT_TRIES}",
+    "learned-curve": f"learned detector, each of top-{CURVE_TRIES}",
+    "topk-curve": f"paper's score, each of top-{CURVE_TRIES}",
+    "gradient-curve": f"gradient, each of top-{CURVE_TRIES}",
+    "random-curve": f"random candidates, {CURVE_TRIES} tries",
 }
 
+#: The orderings of the recall curve (``<name>-curve`` units), with their names in the figure.
+CURVE_METHODS = {"learned": "learned detector", "topk": "paper's score", "gradient": "gradient", "random": "random"}
+
+#: Queries at which the recall curve is read.
+CURVE_QUERIES = (1, 2, 5, 10, 20)
+
 #: The search settings of those rows (recorded in the results' config).
-BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH}
+BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH,
+                   "curve_tries": CURVE_TRIES}
 
 
 def beyond_keys(n_values) -> list[str]:
@@ -45,16 +72,28 @@ def beyond_keys(n_values) -> list[str]:
     for n in n_values:
         if n >= 2:
             keys += [f"greedy/n={n}", f"beam/n={n}"]
+    keys += [f"learned-top/n={n}" for n in n_values]
+    keys += ["learned-x5/n=1"] + [f"learned-greedy/n={n}" for n in n_values if n >= 2]
+    keys += [f"{m}-curve/n=1" for m in CURVE_METHODS]
     return keys
 
 
 def run_beyond_attack(
-    policy: VINPolicy, clean: CleanRuns, method: str, n: int, *, seed: int, params: AttackParams
+    policy: VINPolicy, clean: CleanRuns, method: str, n: int, *, seed: int, params: AttackParams,
+    detector: VulnerabilityDetector | None = None,
 ) -> dict[str, np.ndarray]:
-    """Per-map arrays of one added row (``method`` a key of :data:`BEYOND_LABELS`)."""
+    """Per-map arrays of one added row (``method`` a key of :data:`BEYOND_LABELS`).
+
+    ``detector`` serves the ``learned-*`` rows (default: ``params``' detector, else the shipped one).
+    """
     rng = np.random.default_rng([seed, 0xBE70D, list(BEYOND_LABELS).index(method), n])
-    if method in ("random-turning-x5", "paper-x5", "gradient", "oracle") and n != 1:
+    one_obstacle = ("random-turning-x5", "paper-x5", "gradient", "oracle", "learned-x5", *CURVE_KEYS)
+    if method in one_obstacle and n != 1:
         raise ValueError(f"{method} attacks with one obstacle, got n={n}")
+    if method == "learned-greedy" and n < 2:
+        raise ValueError(f"{method} attacks with two or more obstacles (learned-x5 is its n = 1), got n={n}")
+    if method.startswith("learned"):
+        detector = detector if detector is not None else params.detector_for(clean.maps.size)
     if method == "random-turning-x5":
         return matched_tries(policy, clean, "random-turning", DEFAULT_TRIES, rng=rng, params=params)
     if method == "paper-x5":
@@ -67,18 +106,59 @@ def run_beyond_attack(
         return greedy_search(policy, clean, n, params, DEFAULT_TOP_M)
     if method == "beam":
         return beam_search(policy, clean, n, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
+    if method == "learned-top":
+        cells, _ = detector.rank(clean.maps, clean.paths, n)
+        out = rollout_outcomes(policy, clean, cells)
+        out["cells"] = cells
+        out["queries"] = np.ones(len(cells), dtype=np.int64)
+        return out
+    if method == "learned-x5":
+        return first_success(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+    if method == "learned-greedy":
+        return pool_search(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES), n)
+    if method in CURVE_KEYS:
+        return first_success(policy, clean, *curve_tries(policy, clean, method[: -len("-curve")], rng, params,
+                                                         detector))
     raise ValueError(f"unknown attack {method!r}; expected one of {list(BEYOND_LABELS)}")
 
 
+#: The recall-curve units.
+CURVE_KEYS = tuple(f"{m}-curve" for m in CURVE_METHODS)
+
+
+def curve_tries(
+    policy: VINPolicy, clean: CleanRuns, ordering: str, rng: np.random.Generator, params: AttackParams,
+    detector: VulnerabilityDetector | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The first :data:`CURVE_TRIES` cells of one ordering of :data:`CURVE_METHODS` on every map."""
+    if ordering == "learned":
+        return detector.rank(clean.maps, clean.paths, CURVE_TRIES)
+    if ordering == "gradient":
+        grads, _ = path_gradients(policy, clean.maps.obstacles, clean.maps.goals, clean.paths)
+        return rank_by_gradient(grads, clean_candidates(clean), CURVE_TRIES)
+    return strategy_tries(clean, ordering, CURVE_TRIES, rng=rng, params=params)
+
+
+def recall_curve(per_map: dict[str, np.ndarray], criterion: str, queries=CURVE_QUERIES) -> list[float]:
+    """Success within each number of ``queries`` of a first-success unit, under ``criterion``."""
+    used = per_map["queries"] if criterion == "steps" else per_map["queries_cost"]
+    hit = per_map[f"success_{criterion}"]
+    return [float((hit & (used <= q)).mean()) for q in queries]
+
+
 def format_beyond_table(results: dict) -> list[str]:
-    """Markdown lines of the added rows in ``results["units"]`` (none when there are none)."""
+    """Markdown lines of the added rows in ``results["units"]`` (none when there are none).
+
+    "of oracle" is each row's success over the one-obstacle oracle's on the same maps, per criterion.
+    """
     keys = [k for k in results["units"] if k.split("/")[0] in BEYOND_LABELS]
     if not keys:
         return []
+    ceiling = results["units"].get("oracle/n=1")
     lines = [
-        "| attack | n | success (steps) | 95% CI | success (cost) | 95% CI (cost) | not reached | "
-        "queries/map | McNemar p vs paper (steps / cost) | seconds |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| attack | n | success (steps) | 95% CI | success (cost) | 95% CI (cost) | of oracle (steps / cost) | "
+        "not reached | queries/map | McNemar p vs paper (steps / cost) | seconds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for key in keys:
         u = results["units"][key]
@@ -86,13 +166,19 @@ def format_beyond_table(results: dict) -> list[str]:
         (slo, shi), (clo, chi) = u["steps"]["ci95"], u["cost"]["ci95"]
         vs = u.get("vs_paper")
         p = "" if vs is None else f"{vs['steps']['p']:.3g} / {vs['cost']['p']:.3g}"
+        of = "" if ceiling is None else " / ".join(
+            f"{100 * u[c]['success'] / ceiling[c]['success']:.0f}%" if ceiling[c]["success"] else "-"
+            for c in ("steps", "cost"))
         lines.append(
             f"| {BEYOND_LABELS[method]} | {n} | {100 * u['steps']['success']:.2f}% | "
             f"{100 * slo:.2f}-{100 * shi:.2f}% | "
-            f"{100 * u['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | {100 * u['not_reached']:.2f}% | "
-            f"{u['queries_per_map']:.1f} | {p} | {u['seconds']:.1f} |"
+            f"{100 * u['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | {of} | "
+            f"{100 * u['not_reached']:.2f}% | {u['queries_per_map']:.1f} | {p} | {u['seconds']:.1f} |"
         )
     return lines
 
 
-__all__ = ["BEYOND_LABELS", "BEYOND_SETTINGS", "beyond_keys", "format_beyond_table", "run_beyond_attack"]
+__all__ = [
+    "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "beyond_keys",
+    "format_beyond_table", "recall_curve", "run_beyond_attack",
+]

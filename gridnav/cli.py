@@ -2,14 +2,14 @@
 
 Each subcommand parses its options into the settings dataclass of the module
 that does the work and calls it: ``generate`` (:func:`gridnav_env.generate_maps`),
-``train vin|ppo|dqn`` and ``evaluate vin`` (:mod:`gridnav.training`),
-``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`)
-and ``robustness`` (:mod:`gridnav.robustness`). User mistakes (bad
+``train vin|ppo|dqn|detector`` and ``evaluate vin`` (:mod:`gridnav.training`),
+``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
+``robustness`` (:mod:`gridnav.robustness`) and ``quality`` (:mod:`gridnav.quality`). User mistakes (bad
 arguments, unreadable files) print one line ``gridnav: error: ...`` and exit
 with status 2, without a traceback. Arguments and output paths are checked
 first (argparse types, then the settings dataclass), data after, and only
 then does long work start. Every command that writes a set of files
-(``train``, ``reproduce``, ``sweep``, ``robustness``) holds a lock on its
+(``train``, ``reproduce``, ``sweep``, ``robustness``, ``quality``) holds a lock on its
 output while it runs, so two runs cannot write into one ``--out`` at once.
 """
 
@@ -22,6 +22,7 @@ import sys
 from agents.baselines import DQNConfig, PPOConfig
 from agents.policy import VINPolicy
 from agents.training import VINTrainConfig
+from attacks.detector_training import DetectorTrainConfig
 from gridnav_env.datasets import generate_maps
 from gridnav_env.storage import check_output_dir, output_lock
 
@@ -29,6 +30,7 @@ from .arguments import (
     MAX_GENERATED_MAPS,
     add_dataclass_options,
     dataclass_from_options,
+    float_list,
     int_at_most,
     map_size,
     nonnegative_int,
@@ -40,6 +42,7 @@ from .arguments import (
     thread_count,
 )
 from .experiment import ReproduceConfig, reproduce
+from .quality import QualityConfig, run_quality
 from .robustness import RobustnessConfig, run_robustness
 from .sweep import SweepConfig, sweep
 from .training import (
@@ -49,6 +52,7 @@ from .training import (
     evaluation_sets,
     format_evaluation,
     train_baseline,
+    train_detector,
     train_vin,
 )
 
@@ -75,10 +79,25 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
         maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
         seed=args.seed, threads=args.threads, device=args.device,
         out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
+        keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, adversarial=args.adversarial,
+        adversarial_maps=args.adversarial_maps, adversarial_cells=args.adversarial_cells,
+        adversarial_every=args.adversarial_every, adversarial_attack=args.adversarial_attack,
+        **({"lr_stages": tuple(args.lr)} if args.lr else {}),
     )
     policy = train_vin(config, train_maps=args.maps)  # checks the settings and output paths before any work
     print(json.dumps(policy.metadata["validation"], indent=2))
     print(f"wrote {config.out}")
+    return 0
+
+
+def cmd_train_detector(args: argparse.Namespace) -> int:
+    config = dataclass_from_options(DetectorTrainConfig, args, size=args.size, progress=not args.quiet,
+                                    out=args.out or f"detector_{args.size}x{args.size}.pt")
+    detector = train_detector(config, victim=args.victim)
+    training = detector.metadata["training"]
+    best = detector.metadata["history"][training["best_epoch"] - 1]
+    print(f"validation recall within 5 queries: steps {100 * best['val_recall_steps']:.1f}%, "
+          f"cost {100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
     return 0
 
 
@@ -106,10 +125,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     config = ReproduceConfig(
         size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
         checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
-        methods=_names(args.methods), attacks=args.attacks,
+        methods=_names(args.methods), attacks=args.attacks, detector=args.detector,
         **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
     )
     reproduce(config, resume=args.resume)
+    return 0
+
+
+# -- gridnav quality -------------------------------------------------------------------
+def cmd_quality(args: argparse.Namespace) -> int:
+    config = QualityConfig(checkpoints=tuple(args.checkpoints), shipped=not args.no_shipped, size=args.size,
+                           test_maps=args.test_maps, seed=args.seed, detector=args.detector, out_dir=args.out,
+                           progress=not args.quiet)
+    run_quality(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
     return 0
 
 
@@ -172,6 +200,25 @@ def _add_train(sub) -> None:
     t.add_argument("--device", default=d.device, choices=["cpu", "cuda"], help="torch device")
     t.add_argument("--out", type=output_file, default=None, help="checkpoint path (default vin_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
+    t.add_argument("--keep-epochs", action="store_true",
+                   help="also write every epoch's network beside --out (NAME.epoch001.pt, ...)")
+    t.add_argument("--lr", type=float_list, default=None,
+                   help=f"RMSProp learning rates, one per equal stage of the epochs (default "
+                        f"{','.join(map(str, d.lr_stages))})")
+    t.add_argument("--init", default=None, help="start from this VIN checkpoint's weights (fine-tuning)")
+    t.add_argument("--keep-last", action="store_true",
+                   help="keep the last epoch's weights, not the best validation epoch's")
+    a = t.add_argument_group("adversarial training (attacks.defence)")
+    a.add_argument("--adversarial", action="store_true",
+                   help="before epochs, add training maps on which one obstacle fools the network as it is")
+    a.add_argument("--adversarial-maps", type=positive_int, default=d.adversarial_maps,
+                   help="training maps attacked per round")
+    a.add_argument("--adversarial-cells", type=positive_int, default=d.adversarial_cells,
+                   help="fooling cells kept per fooled map (one attacked map each)")
+    a.add_argument("--adversarial-every", type=positive_int, default=d.adversarial_every,
+                   help="a round before every this many epochs")
+    a.add_argument("--adversarial-attack", default=d.adversarial_attack, choices=["oracle", "learned"],
+                   help="how the fooling cells are found: every cell alone, or the detector's top 5")
     t.add_argument("--quiet", action="store_true", help="no progress bar or log")
     t.set_defaults(func=cmd_train_vin)
     for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):
@@ -187,6 +234,17 @@ def _add_train(sub) -> None:
         t.add_argument("--quiet", action="store_true", help="no evaluation log and no progress bar")
         add_dataclass_options(t, config_cls, skip=("size", "progress_bar"))
         t.set_defaults(func=cmd_train_baseline)
+    t = tsub.add_parser(
+        "detector", help="train the learned vulnerability detector on the oracle's labels",
+        description="Label fresh maps (a seed of their own) with the exhaustive one-obstacle oracle against a VIN, "
+                    "then train the detector of strategy='learned' on them.\n\n" + WRITES["train detector"],
+    )
+    t.add_argument("--size", type=map_size, default=DetectorTrainConfig.size, help="map side: 8, 16 or 28")
+    t.add_argument("--victim", default=None, help="the VIN checkpoint to label against (default: the shipped one)")
+    t.add_argument("--out", type=output_file, default=None, help="detector path (default detector_SIZExSIZE.pt)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar or log")
+    add_dataclass_options(t, DetectorTrainConfig, skip=("size", "progress", "out"))
+    t.set_defaults(func=cmd_train_detector)
 
 
 def _add_evaluate(sub) -> None:
@@ -232,7 +290,10 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
     p.add_argument("--attacks", default=d.attacks, choices=["table1", "all"],
-                   help="'all' adds the exhaustive oracle, gradient, greedy/beam search and query-matched baselines")
+                   help="'all' adds the exhaustive oracle, gradient, greedy/beam search, query-matched baselines, "
+                        "the learned detector and the recall curves")
+    p.add_argument("--detector", default=None,
+                   help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
     _add_scorer_options(p, None)
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
@@ -241,6 +302,26 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip Fig. 2 and Fig. 3")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log")
     p.set_defaults(func=cmd_reproduce)
+
+
+def _add_quality(sub) -> None:
+    d = QualityConfig()
+    p = sub.add_parser("quality", help="what the victim's quality does to Table 1: the attacks against VINs of "
+                                       "several clean success levels",
+                       description="Attack VINs of several clean success levels (checkpoints, e.g. those of "
+                                   "`gridnav train vin --keep-epochs`) with the paper's method, its random baseline, "
+                                   "the oracle and the learned detector.\n\n" + WRITES["quality"])
+    p.add_argument("checkpoints", nargs="*", help="VIN checkpoint files")
+    p.add_argument("--no-shipped", action="store_true", help="do not attack the shipped VIN too")
+    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
+                   help="solved held-out maps per victim")
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    p.add_argument("--detector", default=None, help="the detector file (default: the shipped one)")
+    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
+    p.add_argument("--resume", action="store_true", help="keep the victims already done in --out")
+    p.add_argument("--quiet", action="store_true", help="no log")
+    p.set_defaults(func=cmd_quality)
 
 
 def _add_sweep(sub) -> None:
@@ -311,6 +392,8 @@ WRITES = {
     "train vin": "Writes OUT (the checkpoint, weights of the best validation epoch), OUT.state (the state to --resume "
                  "from, after every epoch), NAME.log.jsonl (one JSON line per epoch) and NAME.curve.png (validation "
                  "success per epoch).",
+    "train detector": "Writes LABELS/partNNN.npz (the oracle's labels, 1,000 maps each, kept to resume), OUT (the "
+                      "detector with its reference VIN) and NAME.curve.png (validation recall per epoch).",
     "train baseline": "Writes OUT (the SB3 model), NAME.json (settings, timings, evaluations), NAME.curve.csv and "
                       "NAME.curve.png (held-out success every --eval-freq steps), NAME_best.zip (the model at its best "
                       "evaluation) and, with tensorboard installed, NAME_tb/.",
@@ -322,6 +405,8 @@ WRITES = {
                  "(the VIN's reward, value and "
                  "action maps before and after one of them); with --attacks all also vulnerability_heatmaps.png "
                  "(the one-obstacle oracle cell by cell beside the paper's score).",
+    "quality": "Writes, in OUT: quality.json (every number, per victim, written after each), quality.md (the table) "
+               "and quality.png (attack success against clean success, the paper's rows marked).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
     "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
                   "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "
@@ -332,7 +417,7 @@ WRITES = {
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness):
+    for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness, _add_quality):
         add(sub)
     return parser
 

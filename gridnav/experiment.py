@@ -29,10 +29,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from agents.policy import VINPolicy
+from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from attacks.statistics import paired_test
-from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams
+from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.datasets import MapDataset
 from gridnav_env.storage import (
     atomic_path,
@@ -79,6 +80,8 @@ class ReproduceConfig:
     omega3: float = DEFAULT_OMEGA3
     seed: int = 0
     checkpoint: str | None = None
+    #: The detector file of the learned rows of ``--attacks all`` (None: the shipped detector).
+    detector: str | None = None
     #: "table1" (the paper's rows) or "all" (also the rows of attacks.search and attacks.gradient).
     attacks: str = "table1"
     out_dir: str = "results"
@@ -128,6 +131,7 @@ class ReproduceConfig:
         d["methods"] = list(self.methods)
         if self.attacks == "table1":
             d.pop("attacks")
+            d.pop("detector")
         else:
             d["search"] = dict(BEYOND_SETTINGS)
         return d
@@ -157,7 +161,23 @@ def checkpoint_digest(config: ReproduceConfig) -> str:
 
 def run_identity(config: ReproduceConfig) -> dict:
     """What ``progress.json`` records of a run: the settings (:meth:`ReproduceConfig.identity`) and the VIN file."""
-    return {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(config)}
+    identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(config)}
+    if config.attacks == "all":
+        identity["detector_sha256"] = detector_digest(config)
+    return identity
+
+
+def detector_digest(config: ReproduceConfig) -> str:
+    """SHA-256 of the detector file's bytes (``config.detector`` or the shipped one)."""
+    if config.detector:
+        path = Path(config.detector)
+        if not path.is_file():
+            raise FileNotFoundError(f"detector {str(path)!r} does not exist or is not a file")
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    ref = resources.files("attacks").joinpath("checkpoints", f"detector_{config.size}x{config.size}.pt")
+    if not ref.is_file():
+        raise FileNotFoundError(f"no shipped detector for size {config.size}; pass detector=PATH (--detector)")
+    return hashlib.sha256(ref.read_bytes()).hexdigest()
 
 
 def identity_differences(saved: dict, current: dict) -> list[str]:
@@ -189,6 +209,13 @@ def load_policy(config: ReproduceConfig) -> VINPolicy:
     return VINPolicy.pretrained(config.size)
 
 
+def load_detector(config: ReproduceConfig) -> VulnerabilityDetector:
+    """The detector of ``config.detector``, or the shipped one for ``config.size``."""
+    if config.detector:
+        return VulnerabilityDetector.load(config.detector)
+    return VulnerabilityDetector.pretrained(config.size)
+
+
 def split_maps(policy: VINPolicy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
     """The test set's clean runs, the validation maps, and counts of the filtering."""
     held_out = config.protocol().held_out_maps(progress=config.progress)
@@ -218,7 +245,7 @@ def run_unit(
     policy: VINPolicy, clean: CleanRuns, method: str, n: int, config: ReproduceConfig
 ) -> tuple[dict, dict[str, np.ndarray]]:
     """Attack every test map once with ``method`` and ``n`` obstacles."""
-    method_id = sorted(STRATEGIES).index(method)
+    method_id = strategy_stream(method)
     rng = np.random.default_rng([config.seed, method_id, n])
     cells = choose_all(clean, method, n, rng, config.params())
     outcomes = rollout_outcomes(policy, clean, cells)
@@ -237,7 +264,9 @@ def run_beyond_unit(
     """
     method, n = key.split("/n=")
     started = time.perf_counter()
-    per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params())
+    detector = load_detector(config) if method.startswith("learned") else None
+    per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params(),
+                                detector=detector)
     summary = summarize(clean, per_map, queries=float(per_map["queries"].mean()))
     summary["seconds"] = time.perf_counter() - started
     if "queries_cost" in per_map:

@@ -31,6 +31,8 @@ from gridnav_env.plotting import ADDED, plot_map
 from gridnav_env.rollouts import optimal_rollouts
 from gridnav_env.storage import atomic_path
 
+from .beyond import CURVE_METHODS, CURVE_QUERIES, recall_curve
+
 #: Test maps searched for a Fig. 2 example on which a top-5 candidate succeeds.
 FIG2_SEARCH = 300
 
@@ -51,7 +53,7 @@ HEATMAP_MAPS = 3
 
 #: Files :func:`draw_figures` may write.
 FIGURE_FILES = ("fig1_vin_path.png", "fig2_candidates.png", "fig3_success.png", "fig4_gallery.png",
-                "vin_value_map.png", "vulnerability_heatmaps.png")
+                "vin_value_map.png", "vulnerability_heatmaps.png", "recall_curve.png")
 
 
 def _savefig(fig: Figure, path: Path) -> None:
@@ -101,7 +103,42 @@ def draw_figures(
     if heatmaps:
         written.append(out_dir / "vulnerability_heatmaps.png")
         draw_heatmaps(policy, clean, heatmap_maps(clean, outcomes.get(ORACLE_UNIT)), params, written[-1])
+    curves = {m: outcomes[f"{m}-curve/n=1"] for m in CURVE_METHODS if f"{m}-curve/n=1" in outcomes}
+    if curves:
+        written.append(out_dir / "recall_curve.png")
+        draw_recall_curve(curves, outcomes.get(ORACLE_UNIT), written[-1])
     return written
+
+
+def draw_recall_curve(
+    curves: dict[str, dict[str, np.ndarray]], oracle: dict[str, np.ndarray] | None, path: Path,
+    queries=CURVE_QUERIES,
+) -> None:
+    """Attack success against queries per map, one line per ordering, one panel per criterion.
+
+    ``curves``: ordering name (a key of :data:`gridnav.beyond.CURVE_METHODS`) -> the per-map arrays of its
+    first-success unit; ``oracle``: the oracle unit's, drawn as the ceiling (or None).
+    """
+    fig = Figure(figsize=(10, 4.2), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=False)
+    for ax, criterion in zip(axes, ("steps", "cost")):
+        for name, per_map in curves.items():
+            ax.plot(queries, [100 * v for v in recall_curve(per_map, criterion, queries)], marker="o",
+                    label=CURVE_METHODS[name])
+        if oracle is not None:
+            top = 100 * float(oracle[f"success_{criterion}"].mean())
+            ax.axhline(top, color="black", linestyle="--", linewidth=1,
+                       label=f"oracle, {float(oracle['queries'].mean()):.0f} queries/map")
+        ax.set_xscale("log")
+        ax.set_xticks(list(queries), [str(q) for q in queries])
+        ax.set_xlabel("queries per map (cells tried one at a time)")
+        ax.set_ylabel(f"attack success, {criterion} criterion (%)")
+        ax.set_title(f"{criterion}: success within q queries")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    n = len(next(iter(curves.values()))["success_steps"])
+    fig.suptitle(f"One added obstacle, {n:,} test maps: success against queries")
+    _savefig(fig, path)
 
 
 def _legend_below(fig: Figure, axes, extra: dict | None = None, ncol: int | None = None, skip=()) -> None:

@@ -49,11 +49,12 @@ from tqdm.auto import tqdm
 
 from agents.baselines import load_baseline, load_baseline_file, torch_threads
 from agents.policy import VINPolicy
+from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
-from attacks.search import oracle
+from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.statistics import paired_test, wilson_interval
-from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
+from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells, strategy_stream
 from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner, PredictPlanner
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
@@ -210,7 +211,7 @@ def attack_row(
 
 
 def _strategy_id(strategy: str) -> int:
-    return sorted(STRATEGIES).index(strategy)
+    return strategy_stream(strategy)
 
 
 def run_robustness(config: RobustnessConfig, log: Callable[[str], None] | None = print) -> dict:
@@ -293,10 +294,13 @@ def oracle_view(
     Every candidate cell of a map (free, off that agent's own clean path, not start or goal) is tried alone
     (:func:`attacks.search.oracle`); a map counts as fooled when any cell fools the agent. Returns None when
     ``maps`` is 0, else per agent the success under both criteria with Wilson intervals and the queries per
-    map, and McNemar's exact test between every two agents on the same maps.
+    map, and McNemar's exact test between every two agents on the same maps. Each agent's ``learned``
+    entry is the shipped learned detector's top 5 tried one at a time on the same maps (a transfer attack
+    against PPO and DQN: the detector was trained against the VIN).
     """
     if maps <= 0:
         return None
+    detector = VulnerabilityDetector.pretrained(next(iter(cleans.values())).maps.size)
     solved_all = np.logical_and.reduce([cleans[a].reached for a in agents])
     idx = np.flatnonzero(solved_all)[:maps]
     per_agent, fooled = {}, {}
@@ -308,10 +312,16 @@ def oracle_view(
         summary["seconds"] = time.perf_counter() - t0
         per_agent[agent] = summary
         fooled[agent] = result
+        # The learned detector (trained against the shipped VIN) on the same maps: its top cells against
+        # this agent's own clean path, tried one at a time.
+        found = first_success(policies[agent], clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+        summary["learned"] = summarize(clean, found, queries=float(found["queries"].mean()))
         if log is not None:
             log(f"oracle against {agent}: {100 * summary['steps']['success']:.1f}% (steps), "
                 f"{100 * summary['cost']['success']:.1f}% (cost) of {len(idx)} maps, "
-                f"{summary['queries_per_map']:.0f} queries a map, {summary['seconds']:.1f} s")
+                f"{summary['queries_per_map']:.0f} queries a map, {summary['seconds']:.1f} s; learned detector "
+                f"top-{DEFAULT_TRIES}: {100 * summary['learned']['steps']['success']:.1f}% / "
+                f"{100 * summary['learned']['cost']['success']:.1f}%")
     paired = [
         {"a": a, "b": b, "criterion": crit,
          **paired_test(fooled[a][f"success_{crit}"], fooled[b][f"success_{crit}"])}
@@ -329,13 +339,21 @@ def format_oracle_table(results: dict) -> str:
         f"The exhaustive one-obstacle oracle against each agent, on the first {view['maps']} maps all agents "
         "solve clean (every candidate cell alone):",
         "",
-        "| agent | oracle success (steps) | 95% CI | oracle success (cost) | 95% CI | queries/map |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| agent | oracle success (steps) | 95% CI | oracle success (cost) | 95% CI | queries/map | "
+        f"learned top-{DEFAULT_TRIES} (steps / cost) | of oracle (steps / cost) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for agent, s in view["agents"].items():
         (lo, hi), (clo, chi) = s["steps"]["ci95"], s["cost"]["ci95"]
+        learned = s.get("learned")
+        found = of = ""
+        if learned is not None:
+            found = f"{_pct(learned['steps']['success'])} / {_pct(learned['cost']['success'])}"
+            of = " / ".join(f"{100 * learned[c]['success'] / s[c]['success']:.0f}%" if s[c]["success"] else "-"
+                            for c in ("steps", "cost"))
         lines.append(f"| {agent.upper()} | {_pct(s['steps']['success'])} | {_pct(lo)}-{_pct(hi)} | "
-                     f"{_pct(s['cost']['success'])} | {_pct(clo)}-{_pct(chi)} | {s['queries_per_map']:.0f} |")
+                     f"{_pct(s['cost']['success'])} | {_pct(clo)}-{_pct(chi)} | {s['queries_per_map']:.0f} | "
+                     f"{found} | {of} |")
     lines += ["", "| A vs B | criterion | only A fooled | only B fooled | McNemar p |",
               "| --- | --- | --- | --- | --- |"]
     for t in view["paired"]:

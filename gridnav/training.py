@@ -21,6 +21,10 @@ from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
 from agents.training import VINTrainConfig, vin_output_paths
 from agents.training import train_vin as train_vin_on
+from attacks.defence import AdversarialAugment
+from attacks.detector import VulnerabilityDetector
+from attacks.detector_training import DetectorTrainConfig
+from attacks.detector_training import train_detector as train_detector_on
 from gridnav_env.datasets import MapDataset, load_vin_mat, vin_author_test_set
 from gridnav_env.storage import check_output_dir, check_output_file, output_lock
 
@@ -38,7 +42,9 @@ def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolic
     """Train a VIN on the first ``train_maps`` maps (default: all) of the training half of ``config.size``'s protocol.
 
     The settings and every output path (the checkpoint, its ``.state`` and its log) are checked before
-    the maps are drawn; the checkpoint is locked for the run.
+    the maps are drawn; the checkpoint is locked for the run. With ``config.adversarial`` the run adds,
+    before every ``config.adversarial_every``-th epoch, maps that fool the network as it is
+    (:class:`attacks.defence.AdversarialAugment`, drawn from the same training maps).
     """
     config.validate()
     for path in vin_output_paths(config).values():
@@ -48,12 +54,42 @@ def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolic
     check_output_file(curve, "--out")
     with output_lock(config.out, is_dir=False):
         maps = protocol.train_maps(train_maps, progress=config.progress)
-        policy = train_vin_on(config, maps, protocol.vin_validation_maps())
+        augment = None
+        if config.adversarial:
+            augment = AdversarialAugment(maps, sample=config.adversarial_maps, cells_per_map=config.adversarial_cells,
+                                         every=config.adversarial_every, attack=config.adversarial_attack,
+                                         seed=config.seed)
+        policy = train_vin_on(config, maps, protocol.vin_validation_maps(), augment)
+        if augment is not None:
+            policy.metadata["training"]["adversarial_rounds"] = augment.rounds
+            policy.save(config.out)
         history = policy.metadata["history"]
         draw_learning_curve([r["epoch"] for r in history], [r["val_success"] for r in history], curve,
                             xlabel="epoch", title=f"VIN {config.size}x{config.size}: success on "
                             f"{policy.metadata['validation']['maps']:,} validation maps")
         return policy
+
+
+def train_detector(config: DetectorTrainConfig, victim: str | None = None) -> VulnerabilityDetector:
+    """Train a vulnerability detector against a VIN (``victim``: a checkpoint file; default the shipped one).
+
+    Its maps are never any of the protocol's maps (the VIN's training maps, the held-out maps the
+    experiments test on) nor the VIN's validation maps: a fresh map equal to one of them (by
+    :func:`gridnav_env.datasets.map_ids`; small maps recur by chance) is dropped before training.
+    """
+    config.validate()
+    check_output_file(config.out, "--out")
+    check_output_dir(config.labels, "--labels")
+    policy = VINPolicy.load(victim, size=config.size) if victim else VINPolicy.pretrained(config.size)
+    protocol = MapProtocol(size=config.size)
+    excluded = [protocol.train_maps(), protocol.held_out_maps(), protocol.vin_validation_maps()]
+    with output_lock(config.out, is_dir=False):
+        detector = train_detector_on(config, policy, excluded, log=print if config.progress else None)
+        history = detector.metadata["history"]
+        draw_learning_curve([r["epoch"] for r in history], [r["val_recall"] for r in history], curve_png(config.out),
+                            xlabel="epoch", title=f"detector {config.size}x{config.size}: validation recall "
+                            "(oracle-fooled maps found within 5 queries)")
+        return detector
 
 
 def curve_png(out: str | Path) -> Path:

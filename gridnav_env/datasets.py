@@ -5,6 +5,7 @@ Batches of problems, drawn from the generator, saved as ``.npz``, and the author
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import zipfile
@@ -349,6 +350,21 @@ def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = Fal
     return MapDataset(obstacles, starts, goals, metadata=metadata, validate=False)
 
 
+def map_ids(maps: MapDataset) -> np.ndarray:
+    """A 64-bit identity of every map of ``maps``, from its obstacles, start and goal: uint64 ``(N,)``.
+
+    Equal problems have equal ids; different ones collide with probability about
+    ``2**-64`` per pair (the first 8 bytes of BLAKE2b). Used to prove that two
+    sets of maps share none.
+    """
+    n = len(maps)
+    obstacles = np.packbits(maps.obstacles.reshape(n, -1), axis=1)
+    ends = np.concatenate([maps.starts, maps.goals], axis=1).astype("<i4")
+    rows = np.concatenate([obstacles, ends.view(np.uint8).reshape(n, -1)], axis=1)
+    return np.array([int.from_bytes(hashlib.blake2b(r.tobytes(), digest_size=8).digest(), "little") for r in rows],
+                    dtype=np.uint64)
+
+
 def as_dataset(maps: MapDataset | GridMap | Sequence[GridMap]) -> MapDataset:
     """Accept a ``MapDataset``, one ``GridMap`` or a sequence of them; ``TypeError`` for anything else."""
     if isinstance(maps, MapDataset):
@@ -364,4 +380,6 @@ def as_dataset(maps: MapDataset | GridMap | Sequence[GridMap]) -> MapDataset:
     return MapDataset.from_maps(maps)
 
 
-__all__ = ["FORMAT_VERSION", "MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "vin_author_test_set"]
+__all__ = [
+    "FORMAT_VERSION", "MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "map_ids", "vin_author_test_set",
+]

@@ -24,7 +24,7 @@ from agents.baselines import (
     validate_config,
 )
 from attacks.evaluation import clean_runs
-from attacks.strategies import STRATEGIES
+from attacks.strategies import strategy_stream
 from gridnav.protocol import MapProtocol
 from gridnav.robustness import AGENTS, RobustnessConfig, attack_row, choose_on_paths, load_agent, run_robustness
 from gridnav_env import vin_author_test_set
@@ -134,7 +134,7 @@ def test_robustness_common_maps_view_attacks_every_agent_on_the_same_solved_maps
     # The cells each row used, chosen again as the study chooses them.
     cells = {}
     for path_of in ("vin", "ppo"):
-        rng = np.random.default_rng([config.seed, sorted(STRATEGIES).index("paper"), 1, AGENTS.index(path_of)])
+        rng = np.random.default_rng([config.seed, strategy_stream("paper"), 1, AGENTS.index(path_of)])
         cells[path_of] = choose_on_paths(cleans[path_of], "paper", 1, rng, config.params())
     common = solved_all & cells["vin"][1] & cells["ppo"][1]
     assert all(r["common"]["maps"] == int(common.sum()) for r in rows) and common.sum() > 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 from importlib import resources
 from pathlib import Path
 
@@ -14,12 +15,13 @@ import gridnav_env  # noqa: F401
 from agents.policy import VINPolicy
 from attacks import ObstacleAttackWrapper, choose_cells
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
-from attacks.gradient import finite_difference, gradient_attack, gradient_order, path_gradients, rank_by_gradient
+from attacks.gradient import finite_difference, gradient_order, path_gradients, rank_by_gradient
 from attacks.search import (
     beam_search,
     clean_candidates,
     evaluate_sets,
     first_success,
+    gradient_attack,
     greedy_search,
     matched_tries,
     oracle,
@@ -28,7 +30,7 @@ from attacks.search import (
 )
 from attacks.statistics import mcnemar_test, wilson_interval
 from attacks.strategies import AttackParams
-from gridnav.beyond import beyond_keys
+from gridnav.beyond import beyond_keys, recall_curve
 from gridnav.cli import build_parser
 from gridnav.experiment import ReproduceConfig, reproduce
 from gridnav_env.datasets import generate_maps
@@ -223,7 +225,9 @@ def test_reproduce_attacks_all(tmp_path, vin8_path):
     results = reproduce(ReproduceConfig(out_dir=str(tmp_path), attacks="all", **cfg), log=lambda *_: None)
     keys = beyond_keys((1, 2))
     assert keys == ["random-turning-x5/n=1", "paper-x5/n=1", "gradient/n=1", "greedy/n=1", "oracle/n=1",
-                    "greedy/n=2", "beam/n=2"]
+                    "greedy/n=2", "beam/n=2", "learned-top/n=1", "learned-top/n=2", "learned-x5/n=1",
+                    "learned-greedy/n=2", "learned-curve/n=1", "topk-curve/n=1", "gradient-curve/n=1",
+                    "random-curve/n=1"]
     assert list(results["units"])[-len(keys):] == keys
     assert results["config"]["attacks"] == "all" and results["config"]["search"]["top_m"] == 20
     oracle_unit = results["units"]["oracle/n=1"]
@@ -236,6 +240,17 @@ def test_reproduce_attacks_all(tmp_path, vin8_path):
             for crit in ("steps", "cost"):
                 assert u[crit]["successes"] <= oracle_unit[crit]["successes"]
     assert results["units"]["paper-x5/n=1"]["queries_per_map"] <= 5
+    assert results["units"]["learned-x5/n=1"]["queries_per_map"] <= 5
+    assert results["units"]["learned-top/n=2"]["queries_per_map"] == 1
+    assert results["units"]["learned-greedy/n=2"]["queries_per_map"] <= 9
+    assert "detector_sha256" in json.loads((tmp_path / "progress.json").read_text())
+    # The recall curve's 5-query point is the 5-tries row of the same ordering.
+    per_map = dict(np.load(tmp_path / "outcomes.npz"))
+    curve = {k.split(":")[1]: v for k, v in per_map.items() if k.startswith("learned-curve/n=1:")}
+    x5 = {k.split(":")[1]: v for k, v in per_map.items() if k.startswith("learned-x5/n=1:")}
+    for crit in ("steps", "cost"):
+        assert recall_curve(curve, crit, (5,))[0] == pytest.approx(x5[f"success_{crit}"].mean())
+        assert recall_curve(curve, crit, (20,))[0] == pytest.approx(curve[f"success_{crit}"].mean())
     assert oracle_unit["queries_per_map"] > 20
     # The default settings keep their identity (and so their results) of before --attacks existed.
     assert "attacks" not in ReproduceConfig().identity() and "search" not in ReproduceConfig().identity()

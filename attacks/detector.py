@@ -1,0 +1,399 @@
+"""A learned vulnerability detector: which added obstacle fools the planner, read off one map.
+
+The exhaustive oracle (:func:`attacks.search.oracle`) finds every cell whose
+obstacle fools the victim, at one query per candidate cell (about 520 a map at
+28x28). The detector predicts the oracle's answer from one pass over cheap
+signals, so that a handful of queries, its best cells tried one at a time,
+find most of what the oracle finds.
+
+Its input, per map (:data:`FEATURES`, one channel each):
+
+* the map: obstacles, start, goal, the candidate cells;
+* the victim's clean path and the Chebyshev distance to it;
+* the paper's vulnerability score (:func:`attacks.scoring.vulnerability_scores_batch`);
+* a *reference VIN*'s planning on the clean map: its value map, the margin of
+  its chosen action over the runner-up at every path cell, and the gradient
+  of its log-likelihood of the path with respect to the obstacle channel
+  (:func:`attacks.gradient.path_gradients`).
+
+The reference VIN is the network the detector was trained against (the shipped
+VIN for the shipped detector). Against that VIN the features are white-box;
+against any other victim (PPO, DQN, a VIN of another seed) the path is the
+victim's own and the VIN channels come from the reference, a surrogate.
+
+The network is a small fully convolutional net (:class:`DetectorNet`, about
+60,000 parameters) with two output channels, one logit per cell for each
+success criterion (``steps`` and ``cost``, :data:`attacks.evaluation.CRITERIA`).
+Cells outside the candidate set (obstacles, the start, the goal, the clean
+path) are never proposed: their scores are ``-inf``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from functools import lru_cache
+from importlib import resources
+from typing import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from agents.policy import VINPolicy
+from agents.vin import GOAL_VALUE, VIN
+from gridnav_env.datasets import MapDataset
+from gridnav_env.generation import check_size
+from gridnav_env.storage import atomic_path
+
+from .gradient import path_states
+from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2, candidate_masks, vulnerability_scores_batch
+
+#: The input channels of the detector, in order.
+FEATURES = (
+    "obstacle", "start", "goal", "candidate", "path", "path_distance", "paper_score", "value", "margin", "gradient",
+    "gradient_log",
+)
+
+#: The output channels: one logit per cell for each success criterion.
+HEADS = ("steps", "cost")
+
+#: How cells are ordered: by one head, or by the mean of both heads' log-probabilities ("both").
+RANKINGS = ("both", *HEADS)
+
+#: Chebyshev distances to the path are clipped here (cells farther away look alike).
+MAX_PATH_DISTANCE = 4
+
+#: Maps per feature pass (one VIN forward and backward each).
+FEATURE_CHUNK = 128
+
+CHECKPOINT_KIND = "gridnav-vulnerability-detector"
+CHECKPOINT_VERSION = 1
+
+
+def _padded_cells(paths: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """All cells of all paths, concatenated, and the map of each."""
+    arrs = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
+    cells = np.concatenate([np.zeros((0, 2), np.int64), *arrs])
+    return cells, np.repeat(np.arange(len(arrs)), [len(a) for a in arrs])
+
+
+def path_distance(shape: tuple[int, int, int], paths: Sequence[np.ndarray], cap: int = MAX_PATH_DISTANCE) -> np.ndarray:
+    """Chebyshev distance of every cell to its map's path, clipped at ``cap``: int ``(N, H, W)``.
+
+    ``cap`` rounds of a 3x3 dilation of the path mask, as arrays.
+    """
+    n, h, w = shape
+    cells, which = _padded_cells(paths)
+    reached = np.zeros((n, h + 2, w + 2), dtype=bool)
+    reached[which, cells[:, 0] + 1, cells[:, 1] + 1] = True
+    dist = np.full((n, h, w), cap, dtype=np.int64)
+    dist[reached[:, 1:-1, 1:-1]] = 0
+    for d in range(1, cap):
+        grown = reached.copy()
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                grown[:, 1:-1, 1:-1] |= reached[:, 1 + dr : h + 1 + dr, 1 + dc : w + 1 + dc]
+        dist[grown[:, 1:-1, 1:-1] & ~reached[:, 1:-1, 1:-1]] = d
+        reached = grown
+    return dist
+
+
+def _vin_signals(
+    vin: VIN, obstacles: np.ndarray, goals: np.ndarray, paths: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference VIN's value map, action margin on the path and path log-likelihood gradient.
+
+    One forward and one backward pass per chunk of maps: the gradient is that of
+    :func:`attacks.gradient.path_gradients` (the actions the path takes, the
+    VIN's greedy action for a blocked move); the margin is the gap between the
+    two largest logits at each path state, painted on its cell (0 elsewhere).
+    """
+    param = next(vin.parameters())
+    n, h, w = obstacles.shape
+    value = np.zeros((n, h, w), np.float32)
+    margin = np.zeros((n, h, w), np.float32)
+    grads = np.zeros((n, h, w), np.float32)
+    for lo in range(0, n, FEATURE_CHUNK):
+        hi = min(lo + FEATURE_CHUNK, n)
+        which, cells, actions = (torch.from_numpy(a).to(param.device) for a in path_states(paths[lo:hi]))
+        x0 = torch.tensor(obstacles[lo:hi], dtype=param.dtype, device=param.device).requires_grad_(True)
+        g = torch.from_numpy(np.asarray(goals[lo:hi], dtype=np.int64)).to(param.device)
+        with torch.enable_grad():
+            goal = torch.zeros_like(x0)
+            goal[torch.arange(hi - lo, device=g.device), g[:, 0], g[:, 1]] = GOAL_VALUE
+            q = vin.q_map(torch.stack([x0, goal], dim=1), fold=True)
+            logits = torch.einsum("ac,bchw->bahw", vin.fc.weight, q)
+            at = logits[which, :, cells[:, 0], cells[:, 1]]  # (S, 8)
+            logp = F.log_softmax(at, dim=1)
+            used = torch.where(actions >= 0, actions, at.detach().argmax(dim=1))
+            objective = logp.gather(1, used[:, None]).sum()
+            (grad,) = torch.autograd.grad(objective, x0)
+        top2 = at.detach().topk(2, dim=1).values
+        m = np.zeros((hi - lo, h, w), np.float32)
+        m[which.numpy(), cells[:, 0].numpy(), cells[:, 1].numpy()] = (top2[:, 0] - top2[:, 1]).cpu().numpy()
+        value[lo:hi] = q.detach().amax(dim=1).cpu().numpy()
+        margin[lo:hi] = m
+        grads[lo:hi] = grad.detach().cpu().numpy()
+    return value, margin, grads
+
+
+def detector_features(
+    reference: VINPolicy | VIN,
+    maps: MapDataset,
+    paths: Sequence[np.ndarray],
+    *,
+    theta1: float = DEFAULT_THETA1,
+    theta2: float = DEFAULT_THETA2,
+    omega3: float = DEFAULT_OMEGA3,
+) -> np.ndarray:
+    """The detector's input channels (:data:`FEATURES`) of many maps: float32 ``(N, C, H, W)``.
+
+    Args:
+        reference: the VIN whose planning signals are read (a policy or its network).
+        maps: the clean maps; paths: the victim's clean path on each, start first.
+        theta1, theta2, omega3: the paper's scorer settings.
+
+    Every channel is scaled to about unit range per map where its raw scale is
+    the network's business only (the value map, the gradient); the margin and
+    the log-gradient keep their absolute size, which says how sure the VIN is.
+    """
+    vin = reference.vin if isinstance(reference, VINPolicy) else reference
+    if not isinstance(vin, VIN):
+        raise TypeError(f"reference must be an agents.VINPolicy or agents.vin.VIN, got {type(reference).__name__}")
+    if not isinstance(maps, MapDataset):
+        raise TypeError(f"maps must be a MapDataset, got {type(maps).__name__}")
+    paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
+    if len(paths) != len(maps):
+        raise ValueError(f"paths must hold one path per map ({len(maps)}), got {len(paths)}")
+    obstacles, starts, goals = maps.obstacles, maps.starts, maps.goals
+    n, h, w = obstacles.shape
+    rows = np.arange(n)
+    out = np.zeros((n, len(FEATURES), h, w), np.float32)
+    channel = {name: out[:, i] for i, name in enumerate(FEATURES)}
+    channel["obstacle"][:] = obstacles
+    channel["start"][rows, starts[:, 0], starts[:, 1]] = 1.0
+    channel["goal"][rows, goals[:, 0], goals[:, 1]] = 1.0
+    candidates = candidate_masks(obstacles, starts, goals, paths)
+    channel["candidate"][:] = candidates
+    cells, which = _padded_cells(paths)
+    channel["path"][which, cells[:, 0], cells[:, 1]] = 1.0
+    channel["path_distance"][:] = path_distance(obstacles.shape, paths) / MAX_PATH_DISTANCE
+    channel["paper_score"][:] = vulnerability_scores_batch(obstacles, paths, theta1=theta1, theta2=theta2,
+                                                           omega3=omega3)
+    value, margin, grads = _vin_signals(vin, obstacles, goals, paths)
+    free = ~obstacles
+    span = np.maximum(np.abs(np.where(free, value, 0)).reshape(n, -1).max(axis=1), 1e-6)
+    channel["value"][:] = np.where(free, value, 0) / span[:, None, None]
+    channel["margin"][:] = np.log1p(margin)
+    scale = np.maximum(np.abs(grads).reshape(n, -1).max(axis=1), 1e-12)
+    channel["gradient"][:] = grads / scale[:, None, None]
+    channel["gradient_log"][:] = np.sign(grads) * np.log1p(np.abs(grads))
+    return out
+
+
+def candidate_log_softmax(logits: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+    """Log-softmax of ``(B, K, H, W)`` logits over each map's candidate cells (bool ``(B, H, W)``); ``-inf`` elsewhere.
+
+    A map without candidates gets ``-inf`` everywhere.
+    """
+    b, k, h, w = logits.shape
+    masked = logits.masked_fill(~candidates[:, None], float("-inf")).reshape(b, k, h * w)
+    norm = torch.logsumexp(masked, dim=2, keepdim=True)
+    out = masked - torch.where(torch.isfinite(norm), norm, torch.zeros_like(norm))
+    return out.reshape(b, k, h, w)
+
+
+class DetectorNet(nn.Module):
+    """A fully convolutional scorer: :data:`FEATURES` in, one logit per cell and criterion out.
+
+    ``width``-channel 3x3 convolutions with the given dilations (a receptive
+    field of ``1 + 2 * sum(dilations)`` cells), each followed by a ReLU and a
+    residual connection after the first, then a 1x1 convolution to
+    ``len(HEADS)`` channels.
+    """
+
+    def __init__(self, in_channels: int = len(FEATURES), width: int = 32,
+                 dilations: Sequence[int] = (1, 1, 2, 4, 8, 1, 1)) -> None:
+        super().__init__()
+        dilations = tuple(int(d) for d in dilations)
+        if width < 1 or not dilations or min(dilations) < 1:
+            raise ValueError(f"width and dilations must be positive, got {width!r}, {dilations!r}")
+        self.in_channels, self.width, self.dilations = int(in_channels), int(width), dilations
+        self.convs = nn.ModuleList(
+            nn.Conv2d(in_channels if i == 0 else width, width, 3, padding=d, dilation=d)
+            for i, d in enumerate(dilations)
+        )
+        self.head = nn.Conv2d(width, len(HEADS), 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, C, H, W)`` features to ``(B, len(HEADS), H, W)`` logits."""
+        h = F.relu(self.convs[0](x))
+        for conv in self.convs[1:]:
+            h = h + F.relu(conv(h))
+        return self.head(h)
+
+    def config(self) -> dict:
+        return {"in_channels": self.in_channels, "width": self.width, "dilations": list(self.dilations)}
+
+
+class VulnerabilityDetector:
+    """A trained :class:`DetectorNet` with its reference VIN: scores and ranks the candidate cells of maps.
+
+    Args:
+        net: the network.
+        reference: the VIN whose signals it reads (:func:`detector_features`).
+        metadata: JSON-serialisable facts about its training.
+        training_map_ids: the ids of its training maps, kept in its file so that anyone can check
+            which maps it has seen.
+    """
+
+    def __init__(self, net: DetectorNet, reference: VINPolicy, metadata: dict | None = None,
+                 training_map_ids: np.ndarray | None = None) -> None:
+        if not isinstance(net, DetectorNet):
+            raise TypeError(f"net must be a DetectorNet, got {type(net).__name__}")
+        if not isinstance(reference, VINPolicy):
+            raise TypeError(f"reference must be an agents.VINPolicy, got {type(reference).__name__}")
+        self.net = net.eval()
+        self.reference = reference
+        #: :func:`gridnav_env.datasets.map_ids` of the maps it was trained and validated on (None: not recorded).
+        self.training_map_ids = None if training_map_ids is None else np.asarray(training_map_ids, dtype=np.uint64)
+        self.size = reference.size
+        self.metadata = dict(metadata or {})
+        #: How :meth:`rank` orders cells by default (:data:`RANKINGS`), as chosen at training.
+        self.ranking = self.metadata.get("ranking", "both")
+        if self.ranking not in RANKINGS:
+            raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
+
+    @torch.no_grad()
+    def log_probabilities(self, maps: MapDataset, paths: Sequence[np.ndarray], chunk: int = 256) -> np.ndarray:
+        """float32 ``(N, len(HEADS), H, W)``: for each criterion, the log-probability over a map's candidate cells
+        that this is the cell to try (a softmax over the candidates of each map and head).
+
+        ``-inf`` outside each map's candidate cells.
+        """
+        if not isinstance(maps, MapDataset):
+            raise TypeError(f"maps must be a MapDataset, got {type(maps).__name__}")
+        if maps.size != self.size:
+            raise ValueError(f"maps are {maps.size}x{maps.size} but this detector was trained for "
+                             f"{self.size}x{self.size} maps")
+        feats = detector_features(self.reference, maps, paths)
+        out = np.empty((len(maps), len(HEADS), *maps.obstacles.shape[1:]), np.float32)
+        for lo in range(0, len(maps), chunk):
+            x = torch.from_numpy(feats[lo : lo + chunk])
+            out[lo : lo + chunk] = candidate_log_softmax(self.net(x), x[:, FEATURES.index("candidate")] > 0).numpy()
+        return out
+
+    def scores(self, maps: MapDataset, paths: Sequence[np.ndarray], ranking: str | None = None) -> np.ndarray:
+        """float ``(N, H, W)``: the score cells are ranked by, ``-inf`` outside the candidates.
+
+        ``ranking``: ``"steps"`` or ``"cost"`` (that head's log-probability) or
+        ``"both"`` (the sum of the two: cells both heads like come first);
+        ``None``: the detector's own :attr:`ranking`.
+        """
+        ranking = self.ranking if ranking is None else ranking
+        if ranking not in RANKINGS:
+            raise ValueError(f"ranking must be one of {RANKINGS}, got {ranking!r}")
+        logp = self.log_probabilities(maps, paths)
+        if ranking == "both":
+            return logp.sum(axis=1)
+        return logp[:, HEADS.index(ranking)]
+
+    def rank(self, maps: MapDataset, paths: Sequence[np.ndarray], k: int | None = None,
+             ranking: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Each map's candidate cells, best first (ties in row-major order).
+
+        Returns:
+            int ``(N, k, 2)`` cells and bool ``(N, k)`` (False past a map's candidates).
+        """
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1):
+            raise ValueError(f"k must be None or a positive int, got {k!r}")
+        s = self.scores(maps, paths, ranking)
+        n, h, w = s.shape
+        flat = -s.reshape(n, h * w)
+        order = np.argsort(flat, axis=1, kind="stable")
+        if k is not None:
+            order = order[:, :k]
+        valid = np.isfinite(np.take_along_axis(flat, order, axis=1))
+        cells = np.stack(np.divmod(order, w), axis=2)
+        return np.where(valid[..., None], cells, -1), valid
+
+    # -- files -------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the detector, its reference VIN and metadata to ``path`` atomically (one torch file)."""
+        meta = {"kind": CHECKPOINT_KIND, "format_version": CHECKPOINT_VERSION, "size": self.size,
+                "net": self.net.config(), "features": list(FEATURES), "heads": list(HEADS), **self.metadata}
+        state = {k: v.detach().cpu() for k, v in self.net.state_dict().items()}
+        blob = {"metadata": json.dumps(meta, sort_keys=True), "state_dict": state,
+                "reference": self.reference.checkpoint()}
+        if self.training_map_ids is not None:
+            blob["map_ids"] = torch.from_numpy(self.training_map_ids.view(np.int64).copy())
+        with atomic_path(path) as tmp:
+            torch.save(blob, tmp)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | io.BytesIO) -> "VulnerabilityDetector":
+        """Read a file written by :meth:`save`, with ``torch.load(weights_only=True)``: no code runs.
+
+        Raises:
+            ValueError: the file is not a detector checkpoint, or its channels differ from :data:`FEATURES`.
+        """
+        where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
+        try:
+            blob = torch.load(path, map_location="cpu", weights_only=True)
+            meta = json.loads(blob["metadata"])
+        except Exception as exc:
+            raise ValueError(f"{where} is not a readable detector checkpoint ({type(exc).__name__}: {exc})") from None
+        if not isinstance(meta, dict) or meta.get("kind") != CHECKPOINT_KIND:
+            kind = meta.get("kind") if isinstance(meta, dict) else None
+            raise ValueError(f"{where} is not a vulnerability detector (kind {kind!r}, expected {CHECKPOINT_KIND!r})")
+        if meta.get("format_version") != CHECKPOINT_VERSION:
+            raise ValueError(f"{where} has format_version {meta.get('format_version')!r}; this gridnav reads "
+                             f"{CHECKPOINT_VERSION}")
+        if meta.get("features") != list(FEATURES) or meta.get("heads") != list(HEADS):
+            raise ValueError(f"{where} was trained on other input channels or heads than this version's")
+        state, reference = blob.get("state_dict"), blob.get("reference")
+        if not isinstance(state, dict) or not isinstance(reference, dict):
+            raise ValueError(f"{where} is damaged: its weights or its reference VIN are missing")
+        try:
+            net = DetectorNet(**meta["net"])
+            net.load_state_dict(state)
+        except Exception as exc:
+            raise ValueError(f"{where} has weights that do not fit the detector "
+                             f"({type(exc).__name__}: {exc})") from None
+        policy = VINPolicy.from_checkpoint(reference, size=meta.get("size"), where=f"{where} (its reference VIN)")
+        extra = {k: v for k, v in meta.items() if k not in ("kind", "format_version", "size", "net", "features",
+                                                               "heads")}
+        ids = blob.get("map_ids")
+        return cls(net, policy, extra, None if ids is None else ids.numpy().view(np.uint64))
+
+    @classmethod
+    def pretrained(cls, size: int = 28) -> "VulnerabilityDetector":
+        """The shipped detector for ``size`` (trained against the shipped VIN of that size)."""
+        return _pretrained(check_size(size))
+
+    def __repr__(self) -> str:
+        params = sum(p.numel() for p in self.net.parameters())
+        return f"VulnerabilityDetector(size={self.size}, parameters={params:,})"
+
+
+#: Sizes with a shipped detector.
+PRETRAINED_SIZES = (8, 16, 28)
+
+
+@lru_cache(maxsize=None)
+def _pretrained(size: int) -> VulnerabilityDetector:
+    if size not in PRETRAINED_SIZES:
+        raise ValueError(f"a pretrained detector ships for sizes {PRETRAINED_SIZES}, got {size}; "
+                         "train one with `gridnav train detector --size SIZE`")
+    ref = resources.files("attacks").joinpath("checkpoints", f"detector_{size}x{size}.pt")
+    with resources.as_file(ref) as path:
+        return VulnerabilityDetector.load(path)
+
+
+__all__ = [
+    "DetectorNet", "FEATURES", "HEADS", "PRETRAINED_SIZES", "RANKINGS", "VulnerabilityDetector",
+    "candidate_log_softmax", "detector_features", "path_distance",
+]

@@ -1,0 +1,319 @@
+"""Training the vulnerability detector (:mod:`attacks.detector`) on the oracle's labels.
+
+The data are fresh generator maps under a seed of their own
+(:data:`DETECTOR_SEED`), in parts of :data:`PART_MAPS` maps: part ``p`` is
+``generate_maps(PART_MAPS, size, seed * 1000 + p)``. Each part is labelled once by
+the exhaustive oracle against the victim (:func:`attacks.search.oracle_labels`,
+every candidate cell alone) and written atomically to the labels directory, so
+an interrupted run resumes where it stopped; a part labelled against another
+victim is refused.
+
+The loss is listwise. For each map the oracle fools under a criterion, the
+network's softmax over the map's candidate cells should put its mass on the
+fooling cells: the loss is ``-log`` of the probability it gives to the set of
+fooling cells (``logsumexp`` of their logits minus that of all candidates). A
+map the oracle cannot fool under a criterion adds nothing to that head. This is
+the quantity an attacker with a few queries needs: a fooling cell near the top,
+not calibrated probabilities for every cell.
+
+The epoch kept is the one with the best recall on the validation parts (the
+last ``validation_maps`` maps): the fraction of oracle-fooled maps whose top
+:data:`SELECTION_QUERIES` cells hold a fooling cell, averaged over the two criteria.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from agents.policy import VINPolicy
+from gridnav_env.datasets import MapDataset, generate_maps, map_ids
+from gridnav_env.generation import check_size
+from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
+
+from .detector import FEATURES, HEADS, RANKINGS, DetectorNet, VulnerabilityDetector, candidate_log_softmax
+from .detector import detector_features as features_of
+from .evaluation import clean_runs
+from .search import oracle_labels
+
+#: The generator seed of the detector's maps: neither the experiment's maps (seed 0) nor the VIN's validation maps.
+DETECTOR_SEED = 2_000_003
+
+#: Maps per labelled part.
+PART_MAPS = 1_000
+
+#: Queries of the validation recall that picks the epoch.
+SELECTION_QUERIES = 5
+
+LABEL_KEYS = ("obstacles", "starts", "goals", "paths", "success_steps", "success_cost", "step_increase")
+
+
+@dataclass
+class DetectorTrainConfig:
+    """Settings of one detector training run."""
+
+    size: int = 28
+    #: Labelled maps, a multiple of :data:`PART_MAPS`; the last ``validation_maps`` of them pick the epoch.
+    maps: int = 20_000
+    validation_maps: int = 2_000
+    seed: int = DETECTOR_SEED
+    epochs: int = 30
+    maps_per_batch: int = 32
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    width: int = 32
+    #: How the shipped detector orders cells (:data:`attacks.detector.RANKINGS`).
+    ranking: str = "both"
+    threads: int = 1
+    labels: str = "detector_labels"
+    out: str = "detector.pt"
+    progress: bool = True
+
+    def validate(self) -> None:
+        check_size(self.size)
+        for name in ("maps", "validation_maps", "epochs", "maps_per_batch", "width", "threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.maps % PART_MAPS:
+            raise ValueError(f"maps must be a multiple of {PART_MAPS}, got {self.maps}")
+        if self.validation_maps % PART_MAPS or self.validation_maps >= self.maps:
+            raise ValueError(f"validation_maps must be a multiple of {PART_MAPS} below maps={self.maps}, "
+                             f"got {self.validation_maps}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        for name in ("lr", "weight_decay"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.lr == 0:
+            raise ValueError("lr must be > 0")
+        if self.ranking not in RANKINGS:
+            raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
+
+
+def victim_digest(policy: VINPolicy) -> str:
+    """SHA-256 of a VIN's weights: which victim a label part was made against."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(policy.vin.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
+def part_maps(size: int, seed: int, part: int) -> MapDataset:
+    """The maps of label part ``part``: ``generate_maps(PART_MAPS, size, seed * 1000 + part)``."""
+    maps = generate_maps(PART_MAPS, size, seed * 1000 + part)
+    maps.metadata = {**maps.metadata, "detector_seed": seed, "part": part}
+    return maps
+
+
+def label_part(victim: VINPolicy, maps: MapDataset) -> dict[str, np.ndarray]:
+    """The victim's clean paths and the oracle's per-cell labels on ``maps`` (:data:`LABEL_KEYS`)."""
+    clean = clean_runs(victim, maps)
+    labels = oracle_labels(victim, clean)
+    width = max(len(p) for p in clean.paths)
+    paths = np.full((len(maps), width, 2), -1, dtype=np.int64)
+    for i, p in enumerate(clean.paths):
+        paths[i, : len(p)] = p
+    return {"obstacles": maps.obstacles, "starts": maps.starts, "goals": maps.goals, "paths": paths,
+            "success_steps": labels["success_steps"], "success_cost": labels["success_cost"],
+            "step_increase": labels["step_increase"]}
+
+
+def unpad_paths(paths: np.ndarray) -> list[np.ndarray]:
+    """The padded ``(N, L, 2)`` paths of a label part (``-1`` past each path's end) as a list."""
+    return [p[p[:, 0] >= 0] for p in paths]
+
+
+def labelled_parts(
+    config: DetectorTrainConfig, victim: VINPolicy, log: Callable[[str], None] | None = print
+) -> list[dict[str, np.ndarray]]:
+    """Every part of ``config``'s maps, labelled against ``victim``: read from ``config.labels`` or made and written.
+
+    Raises:
+        ValueError: a part on disk was made against another victim, another size or seed, or holds other maps.
+    """
+    directory = check_output_dir(config.labels, "labels")
+    directory.mkdir(parents=True, exist_ok=True)
+    digest = victim_digest(victim)
+    parts = []
+    for part in range(config.maps // PART_MAPS):
+        path = directory / f"part{part:03d}.npz"
+        maps = part_maps(config.size, config.seed, part)
+        if path.is_file():
+            with np.load(path) as f:
+                data = {k: f[k] for k in LABEL_KEYS}
+                saved = json.loads(str(f["identity"]))
+            identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
+            if saved != identity:
+                differ = [k for k in identity if saved.get(k) != identity[k]]
+                raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; "
+                                 "use another --labels directory")
+            if not (np.array_equal(data["obstacles"], maps.obstacles) and np.array_equal(data["goals"], maps.goals)
+                    and np.array_equal(data["starts"], maps.starts)):
+                raise ValueError(f"labels: {str(path)!r} holds other maps than part {part} of seed {config.seed}")
+        else:
+            t0 = time.perf_counter()
+            data = label_part(victim, maps)
+            identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
+            with atomic_path(path) as tmp:
+                np.savez_compressed(tmp, identity=json.dumps(identity), **data)
+            if log:
+                log(f"labelled part {part} ({PART_MAPS} maps) in {time.perf_counter() - t0:.0f} s: the oracle fools "
+                    f"{100 * data['success_steps'].any((1, 2)).mean():.1f}% (steps), "
+                    f"{100 * data['success_cost'].any((1, 2)).mean():.1f}% (cost)")
+        parts.append(data)
+    return parts
+
+
+def listwise_loss(logits: torch.Tensor, candidates: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Mean over (map, head) pairs with a fooling cell of ``-log P(the softmax picks a fooling cell)``.
+
+    Args:
+        logits: ``(B, K, H, W)``; candidates: bool ``(B, H, W)``; labels: bool ``(B, K, H, W)``.
+    """
+    logp = candidate_log_softmax(logits, candidates).flatten(2)
+    pos = labels.flatten(2) & candidates.flatten(1)[:, None]
+    hit = torch.logsumexp(logp.masked_fill(~pos, float("-inf")), dim=2)
+    has = pos.any(dim=2)
+    if not has.any():
+        return logits.sum() * 0.0
+    return -hit[has].mean()
+
+
+def recall_at(logp: np.ndarray, labels: np.ndarray, queries: int) -> float:
+    """Fraction of maps with a fooling cell whose ``queries`` best cells by ``logp`` hold one.
+
+    Args:
+        logp: float ``(N, H, W)`` scores (``-inf`` off the candidates); labels: bool ``(N, H, W)``.
+    """
+    n = len(logp)
+    flat = logp.reshape(n, -1)
+    top = np.argsort(-flat, axis=1, kind="stable")[:, :queries]
+    lab = labels.reshape(n, -1)
+    has = lab.any(axis=1)
+    if not has.any():
+        return float("nan")
+    hit = np.take_along_axis(lab, top, axis=1).any(axis=1) & np.isfinite(np.take_along_axis(flat, top, axis=1)).any(1)
+    return float(hit[has].mean())
+
+
+def train_detector(
+    config: DetectorTrainConfig,
+    victim: VINPolicy,
+    excluded: Sequence[MapDataset] = (),
+    log: Callable[[str], None] | None = print,
+) -> VulnerabilityDetector:
+    """Label ``config``'s maps against ``victim``, train a detector on them and write it to ``config.out``.
+
+    Args:
+        config: the settings.
+        victim: the VIN the labels come from; also the detector's reference VIN.
+        excluded: maps the training data must not hold (the victim's training
+            maps, the test maps): any of the detector's maps equal to one of
+            them (:func:`gridnav_env.datasets.map_ids`) is dropped.
+        log: where progress lines go (``None``: nowhere).
+
+    Returns:
+        The detector of the epoch with the best validation recall.
+    """
+    config.validate()
+    if not isinstance(victim, VINPolicy) or victim.size != config.size:
+        raise ValueError(f"victim must be an agents.VINPolicy for {config.size}x{config.size} maps, got {victim!r}")
+    out = check_output_file(config.out, "out")
+    torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    parts = labelled_parts(config, victim, log)
+    maps = MapDataset(np.concatenate([p["obstacles"] for p in parts]), np.concatenate([p["starts"] for p in parts]),
+                      np.concatenate([p["goals"] for p in parts]), validate=False)
+    ids = map_ids(maps)
+    # Small maps repeat by chance (an 8x8 problem recurs among tens of thousands): drop every map that is
+    # also an excluded one, so the detector never sees a map it will be tested on.
+    keep = np.ones(len(maps), dtype=bool)
+    for other in excluded:
+        keep &= ~np.isin(ids, map_ids(other))
+    if log and not keep.all():
+        log(f"dropped {int((~keep).sum())} of {len(maps)} maps that are also excluded maps")
+    paths = [q for p in parts for q in unpad_paths(p["paths"])]
+    labels = np.stack([np.concatenate([p[f"success_{h}"] for p in parts]) for h in HEADS], axis=1)
+    t0 = time.perf_counter()
+    feats = features_of(victim, maps, paths)
+    if log:
+        log(f"features of {len(maps)} maps in {time.perf_counter() - t0:.0f} s")
+    cand_index = FEATURES.index("candidate")
+    n_val = config.validation_maps
+    train_idx = np.flatnonzero(keep[: len(maps) - n_val])
+    val_idx = len(maps) - n_val + np.flatnonzero(keep[len(maps) - n_val :])
+    # Only maps with a fooling cell under some criterion carry a loss.
+    train_idx = train_idx[labels[train_idx].any(axis=(1, 2, 3))]
+    x_all = torch.from_numpy(feats)
+    y_all = torch.from_numpy(labels)
+
+    net = DetectorNet(width=config.width)
+    optimizer = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs)
+    detector = VulnerabilityDetector(net, victim)
+    best = {"recall": -1.0, "epoch": 0, "state": copy.deepcopy(net.state_dict())}
+    history = []
+    train_start = time.perf_counter()
+    for epoch in range(config.epochs):
+        net.train()
+        order = np.random.default_rng([config.seed, epoch]).permutation(train_idx)
+        total, batches = 0.0, 0
+        for lo in tqdm(range(0, len(order), config.maps_per_batch), desc=f"epoch {epoch + 1}/{config.epochs}",
+                       leave=False, disable=not config.progress):
+            b = torch.from_numpy(np.sort(order[lo : lo + config.maps_per_batch]))
+            x = x_all[b]
+            loss = listwise_loss(net(x), x[:, cand_index] > 0, y_all[b])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach())
+            batches += 1
+        schedule.step()
+        net.eval()
+        with torch.no_grad():
+            x_val = x_all[torch.from_numpy(val_idx)]
+            logp = candidate_log_softmax(net(x_val), x_val[:, cand_index] > 0).numpy()
+        both = logp.sum(axis=1)
+        record = {"epoch": epoch + 1, "loss": total / max(batches, 1),
+                  "elapsed_s": round(time.perf_counter() - train_start, 1)}
+        for h_i, h in enumerate(HEADS):
+            score = both if config.ranking == "both" else logp[:, RANKINGS.index(config.ranking) - 1]
+            record[f"val_recall_{h}"] = recall_at(score, labels[val_idx, h_i], SELECTION_QUERIES)
+        recall = float(np.mean([record[f"val_recall_{h}"] for h in HEADS]))
+        record["val_recall"] = recall
+        history.append(record)
+        if log:
+            log(json.dumps(record))
+        if recall > best["recall"]:
+            best = {"recall": recall, "epoch": epoch + 1, "state": copy.deepcopy(net.state_dict())}
+    net.load_state_dict(best["state"])
+    net.eval()
+    detector.metadata = {
+        "training": {**{k: v for k, v in asdict(config).items() if k not in ("labels", "out", "progress")},
+                     "part_maps": PART_MAPS, "victim": victim_digest(victim),
+                     "train_maps_with_fooling_cell": int(len(train_idx)), "best_epoch": best["epoch"],
+                     "train_seconds": round(time.perf_counter() - train_start, 1)},
+        "ranking": config.ranking,
+        "history": history,
+    }
+    detector.training_map_ids = ids[keep]
+    detector.save(out)
+    return detector
+
+
+__all__ = [
+    "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "label_part", "labelled_parts", "listwise_loss",
+    "part_maps", "recall_at", "train_detector", "unpad_paths", "victim_digest",
+]

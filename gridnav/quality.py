@@ -1,0 +1,227 @@
+"""``gridnav quality``: what the victim's quality does to Table 1.
+
+The paper reports 34.54 / 37.06 / 66.48% success for its method with n = 1, 2, 3
+obstacles; against the shipped 28x28 VIN (about 97.5% clean success) the same
+attack succeeds on about 1% of the maps. This study attacks VINs of several
+clean success levels (checkpoints of one or more training runs, e.g. the
+epochs ``gridnav train vin --keep-epochs`` writes) with the same protocol as
+``gridnav reproduce``: each victim is tested on the first ``test_maps``
+held-out maps it solves, with
+
+* the paper's method and its random baseline, n = 1, 2, 3 (one draw each);
+* the exhaustive one-obstacle oracle (the ceiling of any one-obstacle attack);
+* the learned detector's top 5, tried one at a time (trained against the
+  shipped VIN: against the other victims this is a transfer attack).
+
+Each victim's quality is its clean success on the VIN authors' test set and on
+the held-out maps. Results are written per victim, atomically, so a run
+resumes where it stopped; a victim is identified by its file's SHA-256.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from agents.evaluation import evaluate_vin
+from agents.policy import VINPolicy
+from attacks.detector import VulnerabilityDetector
+from attacks.evaluation import clean_runs, rollout_outcomes, summarize
+from attacks.search import DEFAULT_TRIES, first_success, oracle
+from attacks.strategies import AttackParams, choose_cells, strategy_stream
+from gridnav_env.datasets import vin_author_test_set
+from gridnav_env.storage import (
+    atomic_path,
+    check_output_dir,
+    check_output_file,
+    output_lock,
+    write_json_atomic,
+    write_text_atomic,
+)
+
+from .experiment import PAPER_TABLE1
+from .protocol import MapProtocol
+
+#: The attacks of the study, in table order: unit key -> label.
+QUALITY_UNITS = {
+    **{f"paper/n={n}": f"paper method, n = {n}" for n in (1, 2, 3)},
+    **{f"random-turning/n={n}": f"random near turning points, n = {n}" for n in (1, 2, 3)},
+    "oracle/n=1": "exhaustive oracle, n = 1",
+    "learned-x5/n=1": f"learned detector, each of top-{DEFAULT_TRIES}, n = 1",
+}
+
+QUALITY_FILES = ("quality.json", "quality.md", "quality.png")
+
+
+@dataclass
+class QualityConfig:
+    """Settings of ``gridnav quality``."""
+
+    checkpoints: tuple[str, ...] = ()
+    #: Also attack the shipped VIN.
+    shipped: bool = True
+    size: int = 28
+    test_maps: int = 1_000
+    seed: int = 0
+    detector: str | None = None
+    out_dir: str = "results/quality"
+    progress: bool = True
+
+    def validate(self) -> None:
+        if not self.checkpoints and not self.shipped:
+            raise ValueError("checkpoints is empty and shipped is False: there is no victim to attack")
+        for path in self.checkpoints:
+            if not Path(path).is_file():
+                raise FileNotFoundError(f"checkpoint {path!r} does not exist or is not a file")
+        if isinstance(self.test_maps, bool) or not isinstance(self.test_maps, int) or self.test_maps < 1:
+            raise ValueError(f"test_maps must be a positive int, got {self.test_maps!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+
+
+def _victims(config: QualityConfig) -> list[tuple[str, VINPolicy, str]]:
+    """(name, policy, file digest) of every victim, the shipped one first."""
+    out = []
+    if config.shipped:
+        ref = resources.files("agents").joinpath("checkpoints", f"vin_{config.size}x{config.size}.pt")
+        out.append(("shipped", VINPolicy.pretrained(config.size), hashlib.sha256(ref.read_bytes()).hexdigest()))
+    for path in config.checkpoints:
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        out.append((Path(path).name, VINPolicy.load(path, size=config.size), digest))
+    return out
+
+
+def attack_victim(
+    policy: VINPolicy, config: QualityConfig, detector: VulnerabilityDetector, log: Callable[[str], None]
+) -> dict:
+    """Every unit of :data:`QUALITY_UNITS` against one victim, and its clean quality."""
+    protocol = MapProtocol(size=config.size)
+    authors = evaluate_vin(policy, vin_author_test_set(config.size))
+    held_out = clean_runs(policy, protocol.held_out_maps())
+    solved = np.flatnonzero(held_out.reached)
+    if len(solved) < config.test_maps:
+        raise ValueError(f"test_maps={config.test_maps} but the victim solves only {len(solved)} held-out maps")
+    clean = held_out.subset(solved[: config.test_maps])
+    params = AttackParams()
+    units = {}
+    for key in QUALITY_UNITS:
+        started = time.perf_counter()
+        method, n = key.split("/n=")
+        n = int(n)
+        if method in ("paper", "random-turning"):
+            rng = np.random.default_rng([config.seed, strategy_stream(method), n])
+            cells = np.stack([choose_cells(clean.maps[i], clean.paths[i], n, method, rng=rng, params=params)
+                              for i in range(len(clean.steps))])
+            per_map, queries = rollout_outcomes(policy, clean, cells), 1.0
+        elif method == "oracle":
+            per_map = oracle(policy, clean)
+            queries = float(per_map["queries"].mean())
+        else:
+            per_map = first_success(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+            queries = float(per_map["queries"].mean())
+        units[key] = {**summarize(clean, per_map, queries=queries), "seconds": time.perf_counter() - started}
+        log(f"  {key}: {100 * units[key]['steps']['success']:.2f}% (steps), "
+            f"{100 * units[key]['cost']['success']:.2f}% (cost)")
+    return {"authors_success": authors["success"], "held_out_success": float(held_out.reached.mean()),
+            "test_maps": int(len(clean.steps)), "units": units}
+
+
+def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
+    """Attack every victim; write ``quality.json``, ``quality.md`` and ``quality.png`` to ``config.out_dir``."""
+    config.validate()
+    out = check_output_dir(config.out_dir, "--out")
+    for name in QUALITY_FILES:
+        check_output_file(out / name, "--out")
+    out.mkdir(parents=True, exist_ok=True)
+    detector = VulnerabilityDetector.load(config.detector) if config.detector else \
+        VulnerabilityDetector.pretrained(config.size)
+    settings = {k: v for k, v in asdict(config).items() if k not in ("checkpoints", "out_dir", "progress", "shipped")}
+    with output_lock(out, is_dir=True):
+        path = out / "quality.json"
+        results = {"settings": settings, "victims": {}}
+        if resume and path.is_file():
+            saved = read_results(path)
+            if saved.get("settings") != settings:
+                raise ValueError(f"--resume: {str(path)!r} was written with other settings; use the same ones "
+                                 "or another --out")
+            results["victims"] = saved.get("victims", {})
+        for name, policy, digest in _victims(config):
+            if digest in results["victims"]:
+                continue
+            log(f"victim {name}")
+            results["victims"][digest] = {"name": name, **attack_victim(policy, config, detector, log)}
+            write_json_atomic(path, results)
+        write_json_atomic(path, results)
+        write_text_atomic(out / "quality.md", format_quality(results))
+        draw_quality(results, out / "quality.png")
+        log(format_quality(results))
+        return results
+
+
+def read_results(path: Path) -> dict:
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"--resume: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); remove it or drop "
+                         "--resume") from None
+    if not isinstance(data, dict) or not isinstance(data.get("victims"), dict):
+        raise ValueError(f"--resume: {str(path)!r} is not a quality results file")
+    return data
+
+
+def _ordered(results: dict) -> list[dict]:
+    return sorted(results["victims"].values(), key=lambda v: v["authors_success"])
+
+
+def format_quality(results: dict) -> str:
+    """A markdown table: one row per victim (by clean success), attack success (steps / cost) per unit."""
+    heads = [QUALITY_UNITS[k] for k in QUALITY_UNITS]
+    lines = ["| victim | authors' test success | held-out success | " + " | ".join(heads) + " |",
+             "| --- | --- | --- | " + " | ".join("---" for _ in heads) + " |"]
+    for v in _ordered(results):
+        cells = [f"{100 * v['units'][k]['steps']['success']:.2f} / {100 * v['units'][k]['cost']['success']:.2f}%"
+                 for k in QUALITY_UNITS]
+        lines.append(f"| {v['name']} | {100 * v['authors_success']:.1f}% | {100 * v['held_out_success']:.1f}% | "
+                     + " | ".join(cells) + " |")
+    lines.append("")
+    lines.append(f"Attack success (steps / cost criterion) on each victim's first {results['settings']['test_maps']} "
+                 "solved held-out maps.")
+    return "\n".join(lines)
+
+
+def draw_quality(results: dict, path: Path) -> None:
+    """Attack success against the victim's clean success, one panel per criterion, the paper's rows marked."""
+    victims = _ordered(results)
+    x = [100 * v["authors_success"] for v in victims]
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    styles = {"paper": "-", "random-turning": ":", "oracle": "--", "learned-x5": "-."}
+    for ax, criterion in zip(axes, ("steps", "cost")):
+        for key, label in QUALITY_UNITS.items():
+            method = key.split("/")[0]
+            ax.plot(x, [100 * v["units"][key][criterion]["success"] for v in victims], styles[method], marker="o",
+                    markersize=3, label=label)
+        for n, value in PAPER_TABLE1["paper"].items():
+            ax.axhline(value, color="grey", linewidth=0.8, alpha=0.6)
+            ax.annotate(f"paper's Table 1, n = {n}: {value}%", (min(x), value), fontsize=7, color="grey",
+                        xytext=(2, 2), textcoords="offset points")
+        ax.set_xlabel("victim's clean success on the authors' test set (%)")
+        ax.set_title(f"{criterion} criterion")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("attack success (%)")
+    axes[1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"What victim quality does to Table 1 ({len(victims)} VINs, "
+                 f"{results['settings']['test_maps']} solved held-out maps each)")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+
+
+__all__ = ["QUALITY_UNITS", "QualityConfig", "attack_victim", "draw_quality", "format_quality", "run_quality"]
