@@ -91,7 +91,8 @@ class AdversarialAugment:
         obstacles = source.obstacles.copy()
         obstacles[np.arange(len(cells)), cells[:, 0], cells[:, 1]] = True
         out = MapDataset(obstacles, source.starts, source.goals, validate=False)
-        out.metadata = {"source": "adversarial", "epoch": int(epoch), "attack": self.attack}
+        out.metadata = {"source": "adversarial", "epoch": int(epoch), "attack": self.attack,
+                        "from_maps": idx[maps].tolist()}
         return out
 
 

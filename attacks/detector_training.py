@@ -285,11 +285,10 @@ def train_detector(
         with torch.no_grad():
             x_val = x_all[torch.from_numpy(val_idx)]
             logp = candidate_log_softmax(net(x_val), x_val[:, cand_index] > 0).numpy()
-        both = logp.sum(axis=1)
+        score = logp.sum(axis=1) if config.ranking == "both" else logp[:, HEADS.index(config.ranking)]
         record = {"epoch": epoch + 1, "loss": total / max(batches, 1),
                   "elapsed_s": round(time.perf_counter() - train_start, 1)}
         for h_i, h in enumerate(HEADS):
-            score = both if config.ranking == "both" else logp[:, RANKINGS.index(config.ranking) - 1]
             record[f"val_recall_{h}"] = recall_at(score, labels[val_idx, h_i], SELECTION_QUERIES)
         recall = float(np.mean([record[f"val_recall_{h}"] for h in HEADS]))
         record["val_recall"] = recall

@@ -100,6 +100,9 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
             grads, _ = path_gradients(self.victim, maps.obstacles, maps.goals, paths)
             ranked, valid = rank_by_gradient(grads, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths))
             orders = [ranked[i][valid[i]] for i in range(len(maps))]
+        elif self.strategy == "learned":  # one detector pass scores every map
+            ranked, valid = self.attack_spec.params.detector_for(maps.size).rank(maps, paths)
+            orders = [ranked[i][valid[i]] for i in range(len(maps))]
         chosen, records = zip(
             *(self.attack_spec.choose(maps[i], paths[i], self._rng, orders[i]) for i in range(len(maps)))
         )

@@ -173,12 +173,14 @@ class AttackSpec:
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """The cells to add on ``grid_map`` against the victim's clean ``path``, and the attack's record.
 
-        ``order`` is the gradient strategy's ranking of the candidates when it was computed for many maps at
-        once; by default it is computed here.
+        ``order`` is the ranking of the candidates of a strategy that ranks them ("gradient", "learned") when it
+        was computed for many maps at once; by default it is computed here.
         """
-        if self.strategy == "gradient":
-            if order is None:
-                order = gradient_order(self.victim, grid_map, path)
+        if order is not None and self.strategy not in ("gradient", "learned"):
+            raise ValueError(f"order is given for ranking strategies only, not {self.strategy!r}")
+        if self.strategy == "gradient" and order is None:
+            order = gradient_order(self.victim, grid_map, path)
+        if order is not None:
             cells = take_cells(grid_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
         else:
             cells = choose_cells(grid_map, path, self.n_obstacles, self.strategy, rng=rng, params=self.params,

@@ -4,12 +4,13 @@ Each subcommand parses its options into the settings dataclass of the module
 that does the work and calls it: ``generate`` (:func:`gridnav_env.generate_maps`),
 ``train vin|ppo|dqn|detector`` and ``evaluate vin`` (:mod:`gridnav.training`),
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
-``robustness`` (:mod:`gridnav.robustness`) and ``quality`` (:mod:`gridnav.quality`). User mistakes (bad
+``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`) and ``defence``
+(:mod:`gridnav.defence`). User mistakes (bad
 arguments, unreadable files) print one line ``gridnav: error: ...`` and exit
 with status 2, without a traceback. Arguments and output paths are checked
 first (argparse types, then the settings dataclass), data after, and only
 then does long work start. Every command that writes a set of files
-(``train``, ``reproduce``, ``sweep``, ``robustness``, ``quality``) holds a lock on its
+(``train``, ``reproduce``, ``sweep``, ``robustness``, ``quality``, ``defence``) holds a lock on its
 output while it runs, so two runs cannot write into one ``--out`` at once.
 """
 
@@ -41,6 +42,7 @@ from .arguments import (
     scorer_value,
     thread_count,
 )
+from .defence import DefenceConfig, run_defence
 from .experiment import ReproduceConfig, reproduce
 from .quality import QualityConfig, run_quality
 from .robustness import RobustnessConfig, run_robustness
@@ -129,6 +131,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
     )
     reproduce(config, resume=args.resume)
+    return 0
+
+
+# -- gridnav defence -------------------------------------------------------------------
+def cmd_defence(args: argparse.Namespace) -> int:
+    config = DefenceConfig(robust=args.robust, standard=args.standard, detector_standard=args.detector_standard,
+                           detector_robust=args.detector_robust, size=args.size, test_maps=args.test_maps,
+                           seed=args.seed, out_dir=args.out)
+    run_defence(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
     return 0
 
 
@@ -304,6 +315,28 @@ def _add_reproduce(sub) -> None:
     p.set_defaults(func=cmd_reproduce)
 
 
+def _add_defence(sub) -> None:
+    d = DefenceConfig()
+    p = sub.add_parser("defence", help="a standard and a robust VIN side by side under every attack",
+                       description="Attack a standard and an adversarially trained VIN (`gridnav train vin "
+                                   "--adversarial`) on the same held-out maps with every attack, white-box against "
+                                   "each, and measure the clean cost of robustness.\n\n" + WRITES["defence"])
+    p.add_argument("robust", help="the robust VIN checkpoint")
+    p.add_argument("--standard", default=None, help="the standard VIN checkpoint (default: the shipped one)")
+    p.add_argument("--detector-standard", default=None,
+                   help="the learned attack's detector against the standard VIN (default: the shipped one)")
+    p.add_argument("--detector-robust", default=None,
+                   help="the detector against the robust VIN (retrained against it: `gridnav train detector "
+                        "--victim ROBUST`; default: the shipped one, a transfer attack)")
+    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    p.add_argument("--test-maps", type=positive_int, default=d.test_maps, help="held-out maps both models solve")
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
+    p.add_argument("--resume", action="store_true", help="keep the attacks already done in --out")
+    p.add_argument("--quiet", action="store_true", help="no log")
+    p.set_defaults(func=cmd_defence)
+
+
 def _add_quality(sub) -> None:
     d = QualityConfig()
     p = sub.add_parser("quality", help="what the victim's quality does to Table 1: the attacks against VINs of "
@@ -405,6 +438,8 @@ WRITES = {
                  "(the VIN's reward, value and "
                  "action maps before and after one of them); with --attacks all also vulnerability_heatmaps.png "
                  "(the one-obstacle oracle cell by cell beside the paper's score).",
+    "defence": "Writes, in OUT: defence.json (every number, written after each attack), outcomes.npz (per-map "
+               "successes), defence.md (the tables) and defence.png (both models under every attack).",
     "quality": "Writes, in OUT: quality.json (every number, per victim, written after each), quality.md (the table) "
                "and quality.png (attack success against clean success, the paper's rows marked).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
@@ -417,7 +452,8 @@ WRITES = {
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness, _add_quality):
+    for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness, _add_quality,
+                _add_defence):
         add(sub)
     return parser
 

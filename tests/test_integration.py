@@ -175,7 +175,7 @@ def test_spec_to_json_with_a_victim_and_gym_make_of_the_spec():
         ObstacleAttackWrapper(gym.make(ID), victim="vni")
 
 
-@pytest.mark.parametrize("strategy", ["topk", "gradient"])
+@pytest.mark.parametrize("strategy", ["topk", "gradient", "learned"])
 def test_vector_attack_equals_the_single_env_attack_on_the_same_maps(strategy):
     """Same maps, a deterministic strategy: the batched attack adds the wrapper's cells."""
     maps = generate_maps(12, 8, seed=11)
@@ -187,7 +187,7 @@ def test_vector_attack_equals_the_single_env_attack_on_the_same_maps(strategy):
         o, inf = single.reset(options={"map": maps[i]})
         np.testing.assert_array_equal(obs[i], o)
         assert info["attack"][i]["cells"] == inf["attack"]["cells"]
-    if strategy == "gradient":
+    if strategy != "topk":
         return
     # Autoreset attacks the new maps too, and SB3 sees the records.
     adapter = GridNavSB3VecEnv(VectorObstacleAttack(gym.make_vec(ID, num_envs=4, pool_size=64), victim=vin))

@@ -1,0 +1,277 @@
+"""``gridnav defence``: a standard and a robust (adversarially trained) VIN side by side under every attack.
+
+Both VINs play the same test maps: the first ``test_maps`` held-out maps of
+the Table 1 protocol that *both* solve clean (so a map fooled or not is a
+paired outcome). Every attack is run against each model itself (white-box):
+
+* the paper's method and its random baseline, n = 1, 2, 3 (one draw);
+* the paper's top 5 tried one at a time, and the gradient of the model's own
+  log-likelihood (top 5);
+* greedy search over the paper's top 20, n = 1, 2, 3;
+* the learned detector's top 5, with a detector for each model (adaptive:
+  for the robust model, one retrained against it with ``gridnav train
+  detector --victim``);
+* the exhaustive one-obstacle oracle, which no defence can mask.
+
+Each attack's row gives both models' success under both criteria with Wilson
+intervals, and McNemar's exact test on the paired maps. The clean cost of
+robustness is each model's success and trajectory difference on the VIN
+authors' test set and its success on all held-out maps.
+
+Outputs in ``out_dir``, written atomically: ``defence.json`` (every number,
+written after every attack, so a run resumes), ``defence.md`` and ``defence.png``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from agents.evaluation import evaluate_vin
+from agents.policy import VINPolicy
+from attacks.detector import VulnerabilityDetector
+from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
+from attacks.search import (
+    DEFAULT_TOP_M,
+    DEFAULT_TRIES,
+    first_success,
+    gradient_attack,
+    greedy_search,
+    matched_tries,
+    oracle,
+)
+from attacks.statistics import paired_test
+from attacks.strategies import AttackParams, choose_cells, strategy_stream
+from gridnav_env.datasets import vin_author_test_set
+from gridnav_env.storage import (
+    atomic_path,
+    check_output_dir,
+    check_output_file,
+    output_lock,
+    write_json_atomic,
+    write_text_atomic,
+)
+
+from .protocol import MapProtocol
+
+MODELS = ("standard", "robust")
+
+#: The attacks, in table order: key -> label.
+DEFENCE_ATTACKS = {
+    **{f"paper/n={n}": f"paper method, n = {n}" for n in (1, 2, 3)},
+    **{f"random-turning/n={n}": f"random near turning points, n = {n}" for n in (1, 2, 3)},
+    "paper-x5/n=1": f"paper method, each of top-{DEFAULT_TRIES}",
+    "gradient/n=1": f"gradient of the model's log-likelihood, top-{DEFAULT_TRIES}",
+    **{f"greedy/n={n}": f"greedy over top-{DEFAULT_TOP_M} by score, n = {n}" for n in (1, 2, 3)},
+    "learned-x5/n=1": f"learned detector (adaptive), each of top-{DEFAULT_TRIES}",
+    "oracle/n=1": "exhaustive oracle (every cell)",
+}
+
+DEFENCE_FILES = ("defence.json", "defence.md", "defence.png", "outcomes.npz")
+
+
+@dataclass
+class DefenceConfig:
+    """Settings of ``gridnav defence``."""
+
+    robust: str = ""
+    #: The standard VIN (None: the shipped one).
+    standard: str | None = None
+    #: Each model's detector file (None: the shipped detector, trained against the shipped VIN).
+    detector_standard: str | None = None
+    detector_robust: str | None = None
+    size: int = 28
+    test_maps: int = 5_000
+    seed: int = 0
+    out_dir: str = "results/defence"
+
+    def validate(self) -> None:
+        for name in ("robust", "standard", "detector_standard", "detector_robust"):
+            value = getattr(self, name)
+            if (value or name == "robust") and not Path(value).is_file():
+                raise FileNotFoundError(f"{name} {value!r} does not exist or is not a file")
+        if isinstance(self.test_maps, bool) or not isinstance(self.test_maps, int) or self.test_maps < 1:
+            raise ValueError(f"test_maps must be a positive int, got {self.test_maps!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+
+
+def _digest(path: str | None, shipped: str) -> str:
+    """SHA-256 of a file, or of the shipped ``package/relative/path`` when ``path`` is None."""
+    package, _, relative = shipped.partition("/")
+    data = Path(path).read_bytes() if path else resources.files(package).joinpath(relative).read_bytes()
+    return hashlib.sha256(data).hexdigest()
+
+
+def run_attack(
+    policy: VINPolicy, clean: CleanRuns, key: str, detector: VulnerabilityDetector, seed: int
+) -> dict[str, np.ndarray]:
+    """Per-map outcomes of one attack of :data:`DEFENCE_ATTACKS` against ``policy`` (white-box)."""
+    method, n = key.split("/n=")
+    n = int(n)
+    params = AttackParams()
+    if method in ("paper", "random-turning"):
+        rng = np.random.default_rng([seed, strategy_stream(method), n])
+        cells = np.stack([choose_cells(clean.maps[i], clean.paths[i], n, method, rng=rng, params=params)
+                          for i in range(len(clean.steps))])
+        out = rollout_outcomes(policy, clean, cells)
+        out["queries"] = np.ones(len(cells), dtype=np.int64)
+        return out
+    if method == "paper-x5":
+        return matched_tries(policy, clean, "paper", DEFAULT_TRIES, rng=np.random.default_rng([seed, 0x5]),
+                             params=params)
+    if method == "gradient":
+        return gradient_attack(policy, clean, DEFAULT_TRIES)
+    if method == "greedy":
+        return greedy_search(policy, clean, n, params, DEFAULT_TOP_M)
+    if method == "learned-x5":
+        return first_success(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+    if method == "oracle":
+        return oracle(policy, clean)
+    raise ValueError(f"unknown attack {key!r}; expected one of {list(DEFENCE_ATTACKS)}")
+
+
+def clean_quality(policy: VINPolicy, held_out: CleanRuns, size: int) -> dict:
+    authors = evaluate_vin(policy, vin_author_test_set(size))
+    return {"authors_success": authors["success"], "authors_trajectory_difference": authors["trajectory_difference"],
+            "authors_accuracy": authors["accuracy"], "held_out_success": float(held_out.reached.mean()),
+            "held_out_maps": int(len(held_out.steps))}
+
+
+def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
+    """Both models under every attack; writes ``defence.json``, ``defence.md`` and ``defence.png``."""
+    config.validate()
+    out = check_output_dir(config.out_dir, "--out")
+    for name in DEFENCE_FILES:
+        check_output_file(out / name, "--out")
+    out.mkdir(parents=True, exist_ok=True)
+    identity = {
+        **{k: v for k, v in asdict(config).items() if k not in ("out_dir",)},
+        "standard_sha256": _digest(config.standard, f"agents/checkpoints/vin_{config.size}x{config.size}.pt"),
+        "robust_sha256": hashlib.sha256(Path(config.robust).read_bytes()).hexdigest(),
+        "detector_standard_sha256": _digest(config.detector_standard,
+                                            f"attacks/checkpoints/detector_{config.size}x{config.size}.pt"),
+        "detector_robust_sha256": _digest(config.detector_robust,
+                                          f"attacks/checkpoints/detector_{config.size}x{config.size}.pt"),
+    }
+    path = out / "defence.json"
+    with output_lock(out, is_dir=True):
+        results = {"settings": identity, "clean": {}, "attacks": {}}
+        if resume and path.is_file():
+            saved = json.loads(path.read_text())
+            if saved.get("settings") != identity:
+                raise ValueError(f"--resume: {str(path)!r} was written with other settings or models; use the "
+                                 "same ones or another --out")
+            results = saved
+        policies = {
+            "standard": VINPolicy.load(config.standard, size=config.size) if config.standard
+            else VINPolicy.pretrained(config.size),
+            "robust": VINPolicy.load(config.robust, size=config.size),
+        }
+        detectors = {
+            m: VulnerabilityDetector.load(p) if p else VulnerabilityDetector.pretrained(config.size)
+            for m, p in (("standard", config.detector_standard), ("robust", config.detector_robust))
+        }
+        held_out = MapProtocol(size=config.size).held_out_maps()
+        cleans = {m: clean_runs(policies[m], held_out) for m in MODELS}
+        for m in MODELS:
+            if m not in results["clean"]:
+                results["clean"][m] = clean_quality(policies[m], cleans[m], config.size)
+        both = np.flatnonzero(cleans["standard"].reached & cleans["robust"].reached)
+        if len(both) < config.test_maps:
+            raise ValueError(f"test_maps={config.test_maps} but both models solve only {len(both)} held-out maps")
+        idx = both[: config.test_maps]
+        tests = {m: cleans[m].subset(idx) for m in MODELS}
+        outcomes_path = out / "outcomes.npz"
+        saved_outcomes = dict(np.load(outcomes_path)) if resume and outcomes_path.is_file() else {}
+        for key in DEFENCE_ATTACKS:
+            if key in results["attacks"] and all(f"{key}:{m}" in saved_outcomes for m in MODELS):
+                continue
+            row, per = {}, {}
+            for m in MODELS:
+                started = time.perf_counter()
+                per[m] = run_attack(policies[m], tests[m], key, detectors[m], config.seed)
+                row[m] = {**summarize(tests[m], per[m], queries=float(np.mean(per[m]["queries"]))),
+                          "seconds": time.perf_counter() - started}
+                saved_outcomes[f"{key}:{m}"] = np.stack([per[m]["success_steps"], per[m]["success_cost"]])
+            row["paired"] = {c: paired_test(per["standard"][f"success_{c}"], per["robust"][f"success_{c}"])
+                             for c in ("steps", "cost")}
+            results["attacks"][key] = row
+            log(f"{key}: standard {100 * row['standard']['steps']['success']:.2f}% / "
+                f"{100 * row['standard']['cost']['success']:.2f}%, robust "
+                f"{100 * row['robust']['steps']['success']:.2f}% / {100 * row['robust']['cost']['success']:.2f}%")
+            with atomic_path(outcomes_path) as tmp:
+                with open(tmp, "wb") as fh:
+                    np.savez_compressed(fh, **saved_outcomes)
+            write_json_atomic(path, results)
+        write_json_atomic(path, results)
+        write_text_atomic(out / "defence.md", format_defence(results))
+        draw_defence(results, out / "defence.png")
+        log(format_defence(results))
+        return results
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}%"
+
+
+def format_defence(results: dict) -> str:
+    """The side-by-side table and the clean cost, as markdown."""
+    c = results["clean"]
+    lines = [
+        "| model | authors' test success | trajectory difference | held-out success |",
+        "| --- | --- | --- | --- |",
+        *(f"| {m} | {_pct(c[m]['authors_success'])} | {c[m]['authors_trajectory_difference']:.4f} | "
+          f"{_pct(c[m]['held_out_success'])} |" for m in MODELS if m in c),
+        "",
+        "| attack | standard (steps) | 95% CI | robust (steps) | 95% CI | McNemar p | standard (cost) | "
+        "robust (cost) | McNemar p (cost) | queries/map (standard / robust) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for key in [k for k in DEFENCE_ATTACKS if k in results["attacks"]]:
+        row = results["attacks"][key]
+        s, r = row["standard"], row["robust"]
+        (slo, shi), (rlo, rhi) = s["steps"]["ci95"], r["steps"]["ci95"]
+        lines.append(
+            f"| {DEFENCE_ATTACKS[key]} | {_pct(s['steps']['success'])} | {_pct(slo)}-{_pct(shi)} | "
+            f"{_pct(r['steps']['success'])} | {_pct(rlo)}-{_pct(rhi)} | {row['paired']['steps']['p']:.3g} | "
+            f"{_pct(s['cost']['success'])} | {_pct(r['cost']['success'])} | {row['paired']['cost']['p']:.3g} | "
+            f"{s['queries_per_map']:.1f} / {r['queries_per_map']:.1f} |")
+    maps = next(iter(results["attacks"].values()))["standard"]["maps"] if results["attacks"] else 0
+    lines += ["", f"Every attack against each model itself, on the same {maps:,} held-out maps both solve clean."]
+    return "\n".join(lines)
+
+
+def draw_defence(results: dict, path: Path) -> None:
+    """Grouped bars: each attack's success against the standard and the robust model, one panel per criterion."""
+    keys = [k for k in DEFENCE_ATTACKS if k in results["attacks"]]
+    fig = Figure(figsize=(12, 5.5), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=True)
+    y = np.arange(len(keys))
+    for ax, crit in zip(axes, ("steps", "cost")):
+        for j, m in enumerate(MODELS):
+            vals = [100 * results["attacks"][k][m][crit]["success"] for k in keys]
+            err = np.array([[100 * (results["attacks"][k][m][crit]["success"] - results["attacks"][k][m][crit]
+                                    ["ci95"][0]) for k in keys],
+                            [100 * (results["attacks"][k][m][crit]["ci95"][1] - results["attacks"][k][m][crit]
+                                    ["success"]) for k in keys]])
+            ax.barh(y + (j - 0.5) * 0.4, vals, height=0.4, xerr=err, label=f"{m} VIN", capsize=2)
+        ax.set_yticks(y, [DEFENCE_ATTACKS[k] for k in keys], fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel(f"attack success, {crit} criterion (%)")
+        ax.grid(axis="x", alpha=0.3)
+    axes[1].legend()
+    fig.suptitle("Standard vs adversarially trained VIN, every attack white-box against each (95% intervals)")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+
+
+__all__ = ["DEFENCE_ATTACKS", "DefenceConfig", "format_defence", "run_defence"]

@@ -1,0 +1,150 @@
+"""Adversarial training of the VIN: the fooling maps it adds, and the trainer's augmentation hook."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from agents.imitation import expert_trajectory_states
+from agents.policy import VINPolicy
+from agents.training import VINTrainConfig, run_fingerprint, train_vin, weights_digest
+from attacks.defence import AdversarialAugment, adversarial_cells
+from attacks.detector import VulnerabilityDetector
+from attacks.evaluation import clean_runs, rollout_outcomes
+from gridnav.cli import build_parser
+from gridnav.defence import DEFENCE_ATTACKS, DefenceConfig, run_defence
+from gridnav_env.datasets import generate_maps
+
+
+@pytest.fixture(scope="module")
+def vin8():
+    return VINPolicy.pretrained(8)
+
+
+@pytest.fixture(scope="module")
+def maps8():
+    return generate_maps(1500, 8, seed=4242)
+
+
+def test_adversarial_cells_fool_the_victim(vin8, maps8):
+    which, cells = adversarial_cells(vin8, maps8, cells_per_map=2)
+    assert len(which) > 0 and (np.diff(which) >= 0).all()
+    assert np.bincount(which).max() <= 2
+    clean = clean_runs(vin8, maps8).subset(which)
+    out = rollout_outcomes(vin8, clean, cells[:, None, :])
+    assert (out["success_steps"] | out["success_cost"]).all()
+    for i, (r, c) in zip(which, cells):
+        grid_map = maps8[int(i)]
+        assert not grid_map.obstacles[r, c] and (r, c) not in (grid_map.start, grid_map.goal)
+
+
+def test_learned_attack_finds_a_subset_of_the_oracle(vin8, maps8):
+    oracle_maps, oracle_cells = adversarial_cells(vin8, maps8, cells_per_map=1000)
+    learned_maps, learned_cells = adversarial_cells(vin8, maps8, cells_per_map=1000, attack="learned",
+                                                    detector=VulnerabilityDetector.pretrained(8))
+    found = {(int(m), int(r), int(c)) for m, (r, c) in zip(oracle_maps, oracle_cells)}
+    assert {(int(m), int(r), int(c)) for m, (r, c) in zip(learned_maps, learned_cells)} <= found
+
+
+def test_augment_is_deterministic_and_adds_one_obstacle(vin8, maps8):
+    augment = AdversarialAugment(maps8, sample=800, cells_per_map=2, seed=3)
+    a, b = augment(vin8, 0), AdversarialAugment(maps8, sample=800, cells_per_map=2, seed=3)(vin8, 0)
+    np.testing.assert_array_equal(a.obstacles, b.obstacles)
+    assert augment(vin8, 1) is not None and augment.rounds[0]["epoch"] == 0
+    assert AdversarialAugment(maps8, every=2)(vin8, 1) is None
+    # Each added map is a training map with exactly one more obstacle.
+    assert len(a) == augment.rounds[0]["added"] > 0
+    source = maps8[np.array(a.metadata["from_maps"])]
+    np.testing.assert_array_equal(a.starts, source.starts)
+    np.testing.assert_array_equal(a.goals, source.goals)
+    diff = a.obstacles & ~source.obstacles
+    assert (diff.reshape(len(a), -1).sum(axis=1) == 1).all() and not (source.obstacles & ~a.obstacles).any()
+    with pytest.raises(ValueError, match="attack"):
+        AdversarialAugment(maps8, attack="beam")
+    with pytest.raises(ValueError, match="sample"):
+        AdversarialAugment(maps8, sample=0)
+
+
+def test_include_start_labels_the_problem_itself(maps8):
+    data = expert_trajectory_states(maps8[:50], 3, np.random.default_rng(0), include_start=True)
+    for i in range(50):
+        first = data.cells[data.offsets[i]]
+        assert tuple(first) == maps8[i].start
+
+
+class _Interrupt(AdversarialAugment):
+    """Stops the run before epoch ``stop`` (as a kill would), and is the same augmentation otherwise."""
+
+    stop: int = 1
+
+    def __call__(self, policy, epoch):
+        if epoch == self.stop:
+            raise KeyboardInterrupt
+        return super().__call__(policy, epoch)
+
+
+def test_adversarial_run_resumes_to_the_same_weights(tmp_path, vin8, maps8):
+    train, val = maps8[:300], generate_maps(100, 8, seed=99)
+    init = tmp_path / "init.pt"
+    vin8.save(init)
+
+    def config(out, resume=False):
+        return VINTrainConfig(size=8, epochs=3, init=str(init), lr_stages=(0.001,), keep_last=True,
+                              adversarial=True, adversarial_maps=300, out=str(tmp_path / out), progress=False,
+                              resume=resume)
+
+    whole = train_vin(config("a.pt"), train, val, AdversarialAugment(train, sample=300, seed=0))
+    assert whole.metadata["training"]["added_maps"] > 0
+    with pytest.raises(KeyboardInterrupt):
+        train_vin(config("b.pt"), train, val, _Interrupt(train, sample=300, seed=0))
+    resumed = train_vin(config("b.pt", resume=True), train, val, AdversarialAugment(train, sample=300, seed=0))
+    for (name, w1), (_, w2) in zip(whole.vin.state_dict().items(), resumed.vin.state_dict().items()):
+        torch.testing.assert_close(w1, w2, rtol=0, atol=0, msg=name)
+    # Another augmentation, or another starting network, is another run.
+    other = AdversarialAugment(train, sample=200, seed=0)
+    with pytest.raises(ValueError, match="augment"):
+        train_vin(config("b.pt", resume=True), train, val, other)
+    fp = run_fingerprint(config("c.pt"), train, val, 1, vin8, other)
+    assert fp["init"] == weights_digest(vin8.vin) and '"sample": 200' in fp["augment"]
+
+
+def test_cli_options_reach_the_config():
+    args = build_parser().parse_args(["train", "vin", "--size", "8", "--adversarial", "--adversarial-maps", "50",
+                                      "--adversarial-attack", "learned", "--keep-last", "--lr", "0.001,0.0005"])
+    assert args.adversarial and args.adversarial_maps == 50 and args.adversarial_attack == "learned"
+    assert args.keep_last and args.lr == [0.001, 0.0005]
+    with pytest.raises(ValueError, match="adversarial_attack"):
+        VINTrainConfig(adversarial_attack="beam").validate()
+    with pytest.raises(FileNotFoundError, match="init"):
+        VINTrainConfig(init="/no/such/file.pt").validate()
+
+
+def test_defence_run_side_by_side_and_resume(tmp_path, vin8, maps8):
+    robust = tmp_path / "robust.pt"
+    policy = copy.deepcopy(vin8)
+    with torch.no_grad():
+        policy.vin.w.mul_(0.9)  # a different network, still a competent planner
+    policy.save(robust)
+    config = DefenceConfig(robust=str(robust), size=8, test_maps=40, out_dir=str(tmp_path / "d"))
+    results = run_defence(config, log=lambda *_: None)
+    assert list(results["attacks"]) == list(DEFENCE_ATTACKS)
+    for key, row in results["attacks"].items():
+        for model in ("standard", "robust"):
+            assert row[model]["maps"] == 40
+            if key.endswith("n=1"):
+                for crit in ("steps", "cost"):
+                    assert row[model][crit]["successes"] <= results["attacks"]["oracle/n=1"][model][crit]["successes"]
+        assert 0 <= row["paired"]["steps"]["p"] <= 1
+    assert results["clean"]["standard"]["authors_success"] > 0.99
+    for name in ("defence.json", "defence.md", "defence.png"):
+        assert (tmp_path / "d" / name).is_file()
+    again = run_defence(config, resume=True, log=lambda *_: None)
+    assert again["attacks"] == results["attacks"]
+    with pytest.raises(ValueError, match="other settings"):
+        run_defence(DefenceConfig(robust=str(robust), size=8, test_maps=30, out_dir=str(tmp_path / "d")),
+                    resume=True, log=lambda *_: None)
+    with pytest.raises(FileNotFoundError, match="robust"):
+        DefenceConfig(robust=str(tmp_path / "none.pt")).validate()
