@@ -210,18 +210,21 @@ class DetectorNet(nn.Module):
     """A fully convolutional scorer: :data:`FEATURES` in, one logit per cell and criterion out.
 
     ``width``-channel 3x3 convolutions with the given dilations (a receptive
-    field of ``1 + 2 * sum(dilations)`` cells), each followed by a ReLU and a
-    residual connection after the first, then a 1x1 convolution to
-    ``len(HEADS)`` channels.
+    field of ``1 + 2 * sum(dilations)`` cells), each followed by a ReLU and,
+    after the first, channel dropout (training only) and a residual
+    connection; then a 1x1 convolution to ``len(HEADS)`` channels.
     """
 
     def __init__(self, in_channels: int = len(FEATURES), width: int = 32,
-                 dilations: Sequence[int] = (1, 1, 2, 4, 8, 1, 1)) -> None:
+                 dilations: Sequence[int] = (1, 1, 2, 4, 8, 1, 1), dropout: float = 0.0) -> None:
         super().__init__()
         dilations = tuple(int(d) for d in dilations)
         if width < 1 or not dilations or min(dilations) < 1:
             raise ValueError(f"width and dilations must be positive, got {width!r}, {dilations!r}")
-        self.in_channels, self.width, self.dilations = int(in_channels), int(width), dilations
+        if not 0 <= dropout < 1:
+            raise ValueError(f"dropout must be in [0, 1), got {dropout!r}")
+        self.in_channels, self.width, self.dilations, self.dropout = int(in_channels), int(width), dilations, dropout
+        self.drop = nn.Dropout2d(dropout)
         self.convs = nn.ModuleList(
             nn.Conv2d(in_channels if i == 0 else width, width, 3, padding=d, dilation=d)
             for i, d in enumerate(dilations)
@@ -232,11 +235,12 @@ class DetectorNet(nn.Module):
         """``(B, C, H, W)`` features to ``(B, len(HEADS), H, W)`` logits."""
         h = F.relu(self.convs[0](x))
         for conv in self.convs[1:]:
-            h = h + F.relu(conv(h))
+            h = h + self.drop(F.relu(conv(h)))
         return self.head(h)
 
     def config(self) -> dict:
-        return {"in_channels": self.in_channels, "width": self.width, "dilations": list(self.dilations)}
+        return {"in_channels": self.in_channels, "width": self.width, "dilations": list(self.dilations),
+                "dropout": self.dropout}
 
 
 class VulnerabilityDetector:

@@ -19,6 +19,8 @@ not calibrated probabilities for every cell.
 The epoch kept is the one with the best recall on the validation parts (the
 last ``validation_maps`` maps): the fraction of oracle-fooled maps whose top
 :data:`SELECTION_QUERIES` cells hold a fooling cell, averaged over the two criteria.
+Maps the victim does not solve clean are left out of both (the attack is
+defined on solved maps, and on the others every cell counts as fooling).
 """
 
 from __future__ import annotations
@@ -71,6 +73,8 @@ class DetectorTrainConfig:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     width: int = 32
+    #: Channel dropout in the network's residual blocks (training only).
+    dropout: float = 0.0
     #: How the shipped detector orders cells (:data:`attacks.detector.RANKINGS`).
     ranking: str = "both"
     threads: int = 1
@@ -97,6 +101,8 @@ class DetectorTrainConfig:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.lr == 0:
             raise ValueError("lr must be > 0")
+        if not isinstance(self.dropout, (int, float)) or isinstance(self.dropout, bool) or not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
         if self.ranking not in RANKINGS:
             raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
 
@@ -245,6 +251,12 @@ def train_detector(
     if log and not keep.all():
         log(f"dropped {int((~keep).sum())} of {len(maps)} maps that are also excluded maps")
     paths = [q for p in parts for q in unpad_paths(p["paths"])]
+    # The attack is defined on the maps the victim solves clean: on the others every cell "fools" it, which says
+    # nothing about where its planning breaks. They are neither trained nor validated on.
+    solved = np.array([len(q) > 0 and tuple(q[-1]) == tuple(g) for q, g in zip(paths, maps.goals)])
+    if log and not solved.all():
+        log(f"left out {int((~solved).sum())} of {len(maps)} maps the victim does not solve clean")
+    keep &= solved
     labels = np.stack([np.concatenate([p[f"success_{h}"] for p in parts]) for h in HEADS], axis=1)
     t0 = time.perf_counter()
     feats = features_of(victim, maps, paths)
@@ -259,7 +271,7 @@ def train_detector(
     x_all = torch.from_numpy(feats)
     y_all = torch.from_numpy(labels)
 
-    net = DetectorNet(width=config.width)
+    net = DetectorNet(width=config.width, dropout=config.dropout)
     optimizer = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs)
     detector = VulnerabilityDetector(net, victim)

@@ -80,11 +80,13 @@ def beyond_keys(n_values) -> list[str]:
 
 def run_beyond_attack(
     policy: VINPolicy, clean: CleanRuns, method: str, n: int, *, seed: int, params: AttackParams,
-    detector: VulnerabilityDetector | None = None,
+    detector: VulnerabilityDetector | None = None, ranked: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-map arrays of one added row (``method`` a key of :data:`BEYOND_LABELS`).
 
-    ``detector`` serves the ``learned-*`` rows (default: ``params``' detector, else the shipped one).
+    ``detector`` serves the ``learned-*`` rows (default: ``params``' detector, else the shipped one);
+    ``ranked``, its :meth:`~attacks.detector.VulnerabilityDetector.rank` of ``clean`` with ``k`` at least
+    :data:`CURVE_TRIES`, spares recomputing it for every row.
     """
     rng = np.random.default_rng([seed, 0xBE70D, list(BEYOND_LABELS).index(method), n])
     one_obstacle = ("random-turning-x5", "paper-x5", "gradient", "oracle", "learned-x5", *CURVE_KEYS)
@@ -93,7 +95,12 @@ def run_beyond_attack(
     if method == "learned-greedy" and n < 2:
         raise ValueError(f"{method} attacks with two or more obstacles (learned-x5 is its n = 1), got n={n}")
     if method.startswith("learned"):
-        detector = detector if detector is not None else params.detector_for(clean.maps.size)
+        if ranked is None:
+            detector = detector if detector is not None else params.detector_for(clean.maps.size)
+            ranked = detector.rank(clean.maps, clean.paths, CURVE_TRIES)
+
+        def best(k: int) -> tuple[np.ndarray, np.ndarray]:
+            return ranked[0][:, :k], ranked[1][:, :k]
     if method == "random-turning-x5":
         return matched_tries(policy, clean, "random-turning", DEFAULT_TRIES, rng=rng, params=params)
     if method == "paper-x5":
@@ -107,18 +114,19 @@ def run_beyond_attack(
     if method == "beam":
         return beam_search(policy, clean, n, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
     if method == "learned-top":
-        cells, _ = detector.rank(clean.maps, clean.paths, n)
+        cells, _ = best(n)
         out = rollout_outcomes(policy, clean, cells)
         out["cells"] = cells
         out["queries"] = np.ones(len(cells), dtype=np.int64)
         return out
     if method == "learned-x5":
-        return first_success(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+        return first_success(policy, clean, *best(DEFAULT_TRIES))
     if method == "learned-greedy":
-        return pool_search(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES), n)
+        return pool_search(policy, clean, *best(DEFAULT_TRIES), n)
+    if method == "learned-curve":
+        return first_success(policy, clean, *best(CURVE_TRIES))
     if method in CURVE_KEYS:
-        return first_success(policy, clean, *curve_tries(policy, clean, method[: -len("-curve")], rng, params,
-                                                         detector))
+        return first_success(policy, clean, *curve_tries(policy, clean, method[: -len("-curve")], rng, params))
     raise ValueError(f"unknown attack {method!r}; expected one of {list(BEYOND_LABELS)}")
 
 
@@ -128,11 +136,8 @@ CURVE_KEYS = tuple(f"{m}-curve" for m in CURVE_METHODS)
 
 def curve_tries(
     policy: VINPolicy, clean: CleanRuns, ordering: str, rng: np.random.Generator, params: AttackParams,
-    detector: VulnerabilityDetector | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The first :data:`CURVE_TRIES` cells of one ordering of :data:`CURVE_METHODS` on every map."""
-    if ordering == "learned":
-        return detector.rank(clean.maps, clean.paths, CURVE_TRIES)
+    """The first :data:`CURVE_TRIES` cells of one ordering of :data:`CURVE_METHODS` but ``learned`` on every map."""
     if ordering == "gradient":
         grads, _ = path_gradients(policy, clean.maps.obstacles, clean.maps.goals, clean.paths)
         return rank_by_gradient(grads, clean_candidates(clean), CURVE_TRIES)

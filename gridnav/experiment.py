@@ -44,7 +44,7 @@ from gridnav_env.storage import (
     write_text_atomic,
 )
 
-from .beyond import BEYOND_SETTINGS, beyond_keys, format_beyond_table, run_beyond_attack
+from .beyond import BEYOND_SETTINGS, CURVE_TRIES, beyond_keys, format_beyond_table, run_beyond_attack
 from .figures import FIGURE_FILES, draw_figures
 from .protocol import MapProtocol
 
@@ -216,6 +216,11 @@ def load_detector(config: ReproduceConfig) -> VulnerabilityDetector:
     return VulnerabilityDetector.pretrained(config.size)
 
 
+def detector_ranking(config: ReproduceConfig, clean: CleanRuns) -> tuple[np.ndarray, np.ndarray]:
+    """The detector's best :data:`gridnav.beyond.CURVE_TRIES` cells of every test map (every learned row's)."""
+    return load_detector(config).rank(clean.maps, clean.paths, CURVE_TRIES)
+
+
 def split_maps(policy: VINPolicy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
     """The test set's clean runs, the validation maps, and counts of the filtering."""
     held_out = config.protocol().held_out_maps(progress=config.progress)
@@ -254,19 +259,22 @@ def run_unit(
 
 
 def run_beyond_unit(
-    policy: VINPolicy, clean: CleanRuns, key: str, config: ReproduceConfig, outcomes: dict[str, dict[str, np.ndarray]]
+    policy: VINPolicy, clean: CleanRuns, key: str, config: ReproduceConfig, outcomes: dict[str, dict[str, np.ndarray]],
+    ranked: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[dict, dict[str, np.ndarray]]:
     """One added row of ``--attacks all`` (``key`` from :func:`gridnav.beyond.beyond_keys`), timed.
 
     Its summary adds ``seconds``, and ``vs_paper``: McNemar's exact test
     against the paper's method with the same ``n`` on the same maps, per
-    criterion (None when that unit was not run).
+    criterion (None when that unit was not run). ``ranked`` is the detector's ranking of ``clean``
+    (:func:`detector_ranking`) for the learned rows, computed here when not given.
     """
     method, n = key.split("/n=")
     started = time.perf_counter()
-    detector = load_detector(config) if method.startswith("learned") else None
+    if method.startswith("learned") and ranked is None:
+        ranked = detector_ranking(config, clean)
     per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params(),
-                                detector=detector)
+                                ranked=ranked)
     summary = summarize(clean, per_map, queries=float(per_map["queries"].mean()))
     summary["seconds"] = time.perf_counter() - started
     if "queries_cost" in per_map:
@@ -371,9 +379,12 @@ def _reproduce(
         _save_outcomes(outcomes_path, outcomes)
         write_json_atomic(progress_path, {**identity, "units": done})
     extra_keys = beyond_keys(config.n_values) if config.attacks == "all" else []
+    ranked = None
     for key in extra_keys:
         if key not in done:
-            done[key], outcomes[key] = run_beyond_unit(policy, clean, key, config, outcomes)
+            if key.startswith("learned") and ranked is None:  # one detector pass for all the learned rows
+                ranked = detector_ranking(config, clean)
+            done[key], outcomes[key] = run_beyond_unit(policy, clean, key, config, outcomes, ranked)
             _save_outcomes(outcomes_path, outcomes)
             write_json_atomic(progress_path, {**identity, "units": done})
 
