@@ -64,15 +64,15 @@ from .protocol import MapProtocol
 
 MODELS = ("standard", "robust")
 
-#: The attacks, in table order: key -> label.
+#: The attacks, in table (and run) order, the ceiling first: key -> label.
 DEFENCE_ATTACKS = {
+    "oracle/n=1": "exhaustive oracle (every cell)",
+    "learned-x5/n=1": f"learned detector (adaptive), each of top-{DEFAULT_TRIES}",
     **{f"paper/n={n}": f"paper method, n = {n}" for n in (1, 2, 3)},
-    **{f"random-turning/n={n}": f"random near turning points, n = {n}" for n in (1, 2, 3)},
     "paper-x5/n=1": f"paper method, each of top-{DEFAULT_TRIES}",
     "gradient/n=1": f"gradient of the model's log-likelihood, top-{DEFAULT_TRIES}",
     **{f"greedy/n={n}": f"greedy over top-{DEFAULT_TOP_M} by score, n = {n}" for n in (1, 2, 3)},
-    "learned-x5/n=1": f"learned detector (adaptive), each of top-{DEFAULT_TRIES}",
-    "oracle/n=1": "exhaustive oracle (every cell)",
+    **{f"random-turning/n={n}": f"random near turning points, n = {n}" for n in (1, 2, 3)},
 }
 
 DEFENCE_FILES = ("defence.json", "defence.md", "defence.png", "outcomes.npz")
