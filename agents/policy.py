@@ -60,6 +60,10 @@ def _check_observations(obs: np.ndarray) -> None:
             raise ValueError(f"observation {int(np.argmax(on_obstacle))} has its {name} on an obstacle")
 
 
+#: The shipped VIN variants and the sizes each ships for.
+PRETRAINED_VARIANTS = {"standard": (8, 16, 28), "robust": (28,)}
+
+
 class VINPolicy:
     """A trained VIN as a GridNav policy: a :class:`gridnav_env.planners.Planner` with SB3's ``predict``.
 
@@ -314,10 +318,20 @@ class VINPolicy:
         return cls(vin, meta["size"], meta, device=device)
 
     @classmethod
-    def pretrained(cls, size: int = 28, device: str = "cpu") -> "VINPolicy":
-        """The VIN shipped with the package for ``size`` in (8, 16, 28)."""
+    def pretrained(cls, size: int = 28, device: str = "cpu", variant: str = "standard") -> "VINPolicy":
+        """The VIN shipped with the package for ``size`` in (8, 16, 28).
+
+        ``variant``: ``"standard"`` (trained by imitation, the paper's protocol) or ``"robust"``
+        (28x28 only: the standard VIN fine-tuned by adversarial training, ``gridnav train vin
+        --adversarial``; see the README).
+        """
         size = check_size(size)
-        ref = resources.files("agents") / "checkpoints" / f"vin_{size}x{size}.pt"
+        if variant not in PRETRAINED_VARIANTS:
+            raise ValueError(f"variant must be one of {tuple(PRETRAINED_VARIANTS)}, got {variant!r}")
+        if size not in PRETRAINED_VARIANTS[variant]:
+            raise ValueError(f"variant {variant!r} ships for sizes {PRETRAINED_VARIANTS[variant]}, got {size}")
+        suffix = "" if variant == "standard" else f"_{variant}"
+        ref = resources.files("agents") / "checkpoints" / f"vin_{size}x{size}{suffix}.pt"
         if not ref.is_file():
             raise FileNotFoundError(f"no shipped VIN for size {size}: {ref} is missing")
         with resources.as_file(ref) as p:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from agents.evaluation import evaluate_vin
 from agents.imitation import expert_trajectory_states
 from agents.policy import VINPolicy
 from agents.training import VINTrainConfig, run_fingerprint, train_vin, weights_digest
@@ -16,7 +17,7 @@ from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import clean_runs, rollout_outcomes
 from gridnav.cli import build_parser
 from gridnav.defence import DEFENCE_ATTACKS, DefenceConfig, run_defence
-from gridnav_env.datasets import generate_maps
+from gridnav_env.datasets import generate_maps, vin_author_test_set
 
 
 @pytest.fixture(scope="module")
@@ -148,3 +149,15 @@ def test_defence_run_side_by_side_and_resume(tmp_path, vin8, maps8):
                     resume=True, log=lambda *_: None)
     with pytest.raises(FileNotFoundError, match="robust"):
         DefenceConfig(robust=str(tmp_path / "none.pt")).validate()
+
+
+def test_shipped_robust_vin():
+    robust = VINPolicy.pretrained(28, variant="robust")
+    training = robust.metadata["training"]
+    assert training["adversarial"] and training["init"] and training["added_maps"] > 0
+    assert len(training["adversarial_rounds"]) == training["epochs"]
+    assert evaluate_vin(robust, vin_author_test_set(28))["success"] >= 0.97
+    with pytest.raises(ValueError, match="variant"):
+        VINPolicy.pretrained(28, variant="hardened")
+    with pytest.raises(ValueError, match="sizes"):
+        VINPolicy.pretrained(16, variant="robust")
