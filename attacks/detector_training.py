@@ -56,6 +56,9 @@ PART_MAPS = 1_000
 #: Queries of the validation recall that picks the epoch.
 SELECTION_QUERIES = 5
 
+#: Settings that name files or switch output, and so do not shape the detector.
+_NOT_RESULT_FIELDS = ("labels", "out", "progress", "resume")
+
 LABEL_KEYS = ("obstacles", "starts", "goals", "paths", "success_steps", "success_cost", "step_increase")
 
 
@@ -81,6 +84,9 @@ class DetectorTrainConfig:
     labels: str = "detector_labels"
     out: str = "detector.pt"
     progress: bool = True
+    #: Continue from the state written beside ``out`` after every epoch (``NAME.pt.state``), if it was
+    #: written with the same settings against the same victim; labels always resume.
+    resume: bool = False
 
     def validate(self) -> None:
         check_size(self.size)
@@ -276,9 +282,32 @@ def train_detector(
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs)
     detector = VulnerabilityDetector(net, victim)
     best = {"recall": -1.0, "epoch": 0, "state": copy.deepcopy(net.state_dict())}
-    history = []
-    train_start = time.perf_counter()
-    for epoch in range(config.epochs):
+    history: list[dict] = []
+    start_epoch, elapsed = 0, 0.0
+    state_path = out.with_name(out.name + ".state")
+    check_output_file(state_path, "out")
+    fingerprint = json.dumps({**{k: v for k, v in asdict(config).items() if k not in _NOT_RESULT_FIELDS},
+                              "victim": victim_digest(victim)}, sort_keys=True)
+    if config.resume and state_path.is_file():
+        try:
+            state = torch.load(state_path, map_location="cpu", weights_only=True)
+            saved = state["fingerprint"]
+        except Exception as exc:
+            raise ValueError(f"resume: {str(state_path)!r} is not a readable training state "
+                             f"({type(exc).__name__}: {exc}); remove it or drop resume") from None
+        if saved != fingerprint:
+            raise ValueError(f"resume: {str(state_path)!r} was written with other settings or another victim; "
+                             "use the same ones, or drop resume to start again")
+        net.load_state_dict(state["net"])
+        optimizer.load_state_dict(state["optimizer"])
+        schedule.load_state_dict(state["schedule"])
+        torch.set_rng_state(state["rng"])
+        best = {"recall": float(state["best_recall"]), "epoch": int(state["best_epoch"]), "state": state["best_net"]}
+        history, start_epoch, elapsed = json.loads(state["history"]), int(state["epoch"]), float(state["elapsed"])
+    elif state_path.exists():
+        state_path.unlink()  # a fresh run: no state of an earlier one survives
+    train_start = time.perf_counter() - elapsed
+    for epoch in range(start_epoch, config.epochs):
         net.train()
         order = np.random.default_rng([config.seed, epoch]).permutation(train_idx)
         total, batches = 0.0, 0
@@ -305,14 +334,20 @@ def train_detector(
         recall = float(np.mean([record[f"val_recall_{h}"] for h in HEADS]))
         record["val_recall"] = recall
         history.append(record)
-        if log:
-            log(json.dumps(record))
         if recall > best["recall"]:
             best = {"recall": recall, "epoch": epoch + 1, "state": copy.deepcopy(net.state_dict())}
+        with atomic_path(state_path) as tmp:
+            torch.save({"fingerprint": fingerprint, "net": net.state_dict(), "optimizer": optimizer.state_dict(),
+                        "schedule": schedule.state_dict(), "rng": torch.get_rng_state(),
+                        "best_recall": best["recall"], "best_epoch": best["epoch"], "best_net": best["state"],
+                        "history": json.dumps(history), "epoch": epoch + 1,
+                        "elapsed": time.perf_counter() - train_start}, tmp)
+        if log:
+            log(json.dumps(record))
     net.load_state_dict(best["state"])
     net.eval()
     detector.metadata = {
-        "training": {**{k: v for k, v in asdict(config).items() if k not in ("labels", "out", "progress")},
+        "training": {**{k: v for k, v in asdict(config).items() if k not in _NOT_RESULT_FIELDS},
                      "part_maps": PART_MAPS, "victim": victim_digest(victim),
                      "train_maps_with_fooling_cell": int(len(train_idx)), "best_epoch": best["epoch"],
                      "train_seconds": round(time.perf_counter() - train_start, 1)},

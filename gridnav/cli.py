@@ -94,7 +94,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
 
 def cmd_train_detector(args: argparse.Namespace) -> int:
     config = dataclass_from_options(DetectorTrainConfig, args, size=args.size, progress=not args.quiet,
-                                    out=args.out or f"detector_{args.size}x{args.size}.pt")
+                                    out=args.out or f"detector_{args.size}x{args.size}.pt", resume=args.resume)
     detector = train_detector(config, victim=args.victim)
     training = detector.metadata["training"]
     best = detector.metadata["history"][training["best_epoch"] - 1]
@@ -253,8 +253,9 @@ def _add_train(sub) -> None:
     t.add_argument("--size", type=map_size, default=DetectorTrainConfig.size, help="map side: 8, 16 or 28")
     t.add_argument("--victim", default=None, help="the VIN checkpoint to label against (default: the shipped one)")
     t.add_argument("--out", type=output_file, default=None, help="detector path (default detector_SIZExSIZE.pt)")
+    t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
     t.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    add_dataclass_options(t, DetectorTrainConfig, skip=("size", "progress", "out"))
+    add_dataclass_options(t, DetectorTrainConfig, skip=("size", "progress", "out", "resume"))
     t.set_defaults(func=cmd_train_detector)
 
 
@@ -426,7 +427,8 @@ WRITES = {
                  "from, after every epoch), NAME.log.jsonl (one JSON line per epoch) and NAME.curve.png (validation "
                  "success per epoch).",
     "train detector": "Writes LABELS/partNNN.npz (the oracle's labels, 1,000 maps each, kept to resume), OUT (the "
-                      "detector with its reference VIN) and NAME.curve.png (validation recall per epoch).",
+                      "detector with its reference VIN), OUT.state (the state to --resume from, after every epoch) "
+                      "and NAME.curve.png (validation recall per epoch).",
     "train baseline": "Writes OUT (the SB3 model), NAME.json (settings, timings, evaluations), NAME.curve.csv and "
                       "NAME.curve.png (held-out success every --eval-freq steps), NAME_best.zip (the model at its best "
                       "evaluation) and, with tensorboard installed, NAME_tb/.",

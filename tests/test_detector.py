@@ -288,3 +288,27 @@ def test_wrapper_learned_strategy_with_sb3_and_gymnasium(vin8, detector8, tmp_pa
     assert held.params.detector is detector8
     with pytest.raises(ValueError, match="strategy='learned' only"):
         ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), strategy="paper", detector=detector8)
+
+
+def test_interrupted_training_resumes_to_the_same_detector(tmp_path, vin8):
+    def config(out, resume=False):
+        return DetectorTrainConfig(size=8, maps=2 * PART_MAPS, validation_maps=PART_MAPS, epochs=3, dropout=0.1,
+                                   labels=str(tmp_path / "labels"), out=str(tmp_path / out), progress=False,
+                                   resume=resume)
+
+    whole = train_detector(config("a.pt"), vin8, log=None)
+
+    def stop_after_first_epoch(line: str) -> None:
+        if line.startswith("{") and json.loads(line)["epoch"] == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_detector(config("b.pt"), vin8, log=stop_after_first_epoch)
+    assert (tmp_path / "b.pt.state").is_file() and not (tmp_path / "b.pt").exists()
+    resumed = train_detector(config("b.pt", resume=True), vin8, log=None)
+    for (name, w1), (_, w2) in zip(whole.net.state_dict().items(), resumed.net.state_dict().items()):
+        torch.testing.assert_close(w1, w2, rtol=0, atol=0, msg=name)
+    assert resumed.metadata["history"] == [{**r, "elapsed_s": resumed.metadata["history"][i]["elapsed_s"]}
+                                           for i, r in enumerate(whole.metadata["history"])]
+    with pytest.raises(ValueError, match="other settings"):
+        train_detector(DetectorTrainConfig(**{**config("b.pt", resume=True).__dict__, "epochs": 4}), vin8, log=None)
