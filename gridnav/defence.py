@@ -25,7 +25,6 @@ written after every attack, so a run resumes), ``defence.md`` and ``defence.png`
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from dataclasses import asdict, dataclass
 from importlib import resources
@@ -38,7 +37,7 @@ from matplotlib.figure import Figure
 from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
-from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
+from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.search import (
     DEFAULT_TOP_M,
     DEFAULT_TRIES,
@@ -49,7 +48,7 @@ from attacks.search import (
     oracle,
 )
 from attacks.statistics import paired_test
-from attacks.strategies import AttackParams, choose_cells, strategy_stream
+from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.storage import (
     atomic_path,
@@ -60,6 +59,7 @@ from gridnav_env.storage import (
     write_text_atomic,
 )
 
+from .experiment import read_json_file
 from .protocol import MapProtocol
 
 MODELS = ("standard", "robust")
@@ -120,8 +120,7 @@ def run_attack(
     params = AttackParams()
     if method in ("paper", "random-turning"):
         rng = np.random.default_rng([seed, strategy_stream(method), n])
-        cells = np.stack([choose_cells(clean.maps[i], clean.paths[i], n, method, rng=rng, params=params)
-                          for i in range(len(clean.steps))])
+        cells = choose_all(clean, method, n, rng, params)
         out = rollout_outcomes(policy, clean, cells)
         out["queries"] = np.ones(len(cells), dtype=np.int64)
         return out
@@ -166,7 +165,7 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
     with output_lock(out, is_dir=True):
         results = {"settings": identity, "clean": {}, "attacks": {}}
         if resume and path.is_file():
-            saved = json.loads(path.read_text())
+            saved = read_json_file(path, "--resume:")
             if saved.get("settings") != identity:
                 raise ValueError(f"--resume: {str(path)!r} was written with other settings or models; use the "
                                  "same ones or another --out")

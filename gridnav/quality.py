@@ -21,7 +21,6 @@ resumes where it stopped; a victim is identified by its file's SHA-256.
 from __future__ import annotations
 
 import hashlib
-import json
 import time
 from dataclasses import asdict, dataclass
 from importlib import resources
@@ -34,9 +33,9 @@ from matplotlib.figure import Figure
 from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
-from attacks.evaluation import clean_runs, rollout_outcomes, summarize
+from attacks.evaluation import choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
-from attacks.strategies import AttackParams, choose_cells, strategy_stream
+from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.storage import (
     atomic_path,
@@ -47,7 +46,7 @@ from gridnav_env.storage import (
     write_text_atomic,
 )
 
-from .experiment import PAPER_TABLE1
+from .experiment import PAPER_TABLE1, read_json_file
 from .protocol import MapProtocol
 
 #: The attacks of the study, in table order: unit key -> label.
@@ -118,8 +117,7 @@ def attack_victim(
         n = int(n)
         if method in ("paper", "random-turning"):
             rng = np.random.default_rng([config.seed, strategy_stream(method), n])
-            cells = np.stack([choose_cells(clean.maps[i], clean.paths[i], n, method, rng=rng, params=params)
-                              for i in range(len(clean.steps))])
+            cells = choose_all(clean, method, n, rng, params)
             per_map, queries = rollout_outcomes(policy, clean, cells), 1.0
         elif method == "oracle":
             per_map = oracle(policy, clean)
@@ -148,7 +146,7 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
         path = out / "quality.json"
         results = {"settings": settings, "victims": {}}
         if resume and path.is_file():
-            saved = read_results(path)
+            saved = read_json_file(path, "--resume:")
             if saved.get("settings") != settings:
                 raise ValueError(f"--resume: {str(path)!r} was written with other settings; use the same ones "
                                  "or another --out")
@@ -164,17 +162,6 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
         draw_quality(results, out / "quality.png")
         log(format_quality(results))
         return results
-
-
-def read_results(path: Path) -> dict:
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"--resume: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); remove it or drop "
-                         "--resume") from None
-    if not isinstance(data, dict) or not isinstance(data.get("victims"), dict):
-        raise ValueError(f"--resume: {str(path)!r} is not a quality results file")
-    return data
 
 
 def _ordered(results: dict) -> list[dict]:
