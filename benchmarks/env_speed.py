@@ -6,7 +6,10 @@ sampling costs nothing; when an episode ends the environment is reset and the
 reset is timed with the steps. GridNav's episodes are short (the budget is
 2 x the optimal trajectory's states) and each reset draws a new map and runs
 Dijkstra on it, so its numbers include many resets; MiniGrid's Empty room is
-reset rarely (its budget is 1,024 steps at 16x16).
+reset rarely (its budget is 1,024 steps at 16x16). Each row also splits the
+time into its resets and its steps (``reset_us``, ``step_us``), and the
+versions say whether GridNav's reset ran on the compiled kernels of
+:mod:`gridnav_env.kernels` (numba installed) or on numpy and scipy.
 
 Usage::
 
@@ -28,6 +31,7 @@ import scipy
 
 import gridnav_env
 from gridnav.arguments import positive_int
+from gridnav_env import kernels
 from gridnav_env.storage import write_json_atomic
 
 GRIDNAV_IDS = ("GridNav-16x16-v0", "GridNav-28x28-v0")
@@ -36,9 +40,14 @@ WARMUP_STEPS = 200
 
 
 def _drive(env: gym.Env, actions: np.ndarray, render: bool = False) -> dict[str, float]:
-    """Step ``env`` through ``actions`` (resetting when episodes end); return the timings."""
+    """Step ``env`` through ``actions`` (resetting when episodes end); return the timings.
+
+    ``reset_seconds`` is the part of ``seconds`` spent in the resets (two clock
+    reads per episode, against thousands of steps).
+    """
     episodes = 0
     render_seconds = 0.0
+    reset_seconds = 0.0
     start = time.perf_counter()
     for a in actions:
         _, _, terminated, truncated, _ = env.step(int(a))
@@ -47,10 +56,13 @@ def _drive(env: gym.Env, actions: np.ndarray, render: bool = False) -> dict[str,
             env.render()
             render_seconds += time.perf_counter() - t
         if terminated or truncated:
+            t = time.perf_counter()
             env.reset()
+            reset_seconds += time.perf_counter() - t
             episodes += 1
     seconds = time.perf_counter() - start
-    return {"seconds": seconds, "episodes": episodes, "render_seconds": render_seconds}
+    return {"seconds": seconds, "episodes": episodes, "render_seconds": render_seconds,
+            "reset_seconds": reset_seconds}
 
 
 def measure_steps(env_id: str, steps: int, seed: int = 0) -> dict[str, Any]:
@@ -63,12 +75,15 @@ def measure_steps(env_id: str, steps: int, seed: int = 0) -> dict[str, Any]:
     env.reset(seed=seed + 1)
     timing = _drive(env, rng.integers(0, n_actions, size=steps))
     env.close()
+    episodes = timing["episodes"]
     return {
         "env_id": env_id,
         "steps": steps,
         "seconds": timing["seconds"],
         "steps_per_s": steps / timing["seconds"],
-        "episodes": timing["episodes"],
+        "episodes": episodes,
+        "reset_us": timing["reset_seconds"] / episodes * 1e6 if episodes else float("nan"),
+        "step_us": (timing["seconds"] - timing["reset_seconds"]) / steps * 1e6,
     }
 
 
@@ -100,18 +115,20 @@ def _versions() -> dict[str, str]:
         "gymnasium": gym.__version__,
         "minigrid": getattr(minigrid, "__version__", "unknown"),
         "gridnav_env": gridnav_env.__version__,
+        "numba": getattr(kernels.numba, "__version__", "not installed"),  # kernels.numba is None without numba
+        "gridnav_reset_kernels": "numba" if kernels.USE_NUMBA else "numpy and scipy",
     }
 
 
 def markdown_table(results: dict[str, Any]) -> str:
     lines = [
-        "| environment | steps | seconds | steps/s | episodes |",
-        "| --- | ---: | ---: | ---: | ---: |",
+        "| environment | steps | seconds | steps/s | episodes | us/reset | us/step, resets excluded |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for row in results["steps"]:
         lines.append(
             f"| {row['env_id']} | {row['steps']} | {row['seconds']:.2f} | "
-            f"{row['steps_per_s']:,.0f} | {row['episodes']} |"
+            f"{row['steps_per_s']:,.0f} | {row['episodes']} | {row['reset_us']:.1f} | {row['step_us']:.2f} |"
         )
     lines.append("")
     for name, value in results["ratios"].items():
@@ -122,6 +139,7 @@ def markdown_table(results: dict[str, Any]) -> str:
         f"{r['render_frames_per_s']:,.0f} frames/s for render() alone, "
         f"{r['step_and_render_per_s']:,.0f} steps/s with a render every step"
     )
+    lines.append(f"- GridNav resets on: {results['versions']['gridnav_reset_kernels']}")
     return "\n".join(lines)
 
 

@@ -258,7 +258,10 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     def step(self, action):
         if self.grid_map is None:
             raise RuntimeError("call reset() before step()")
-        if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
+        # A plain int in range is what Discrete.contains accepts first; it alone costs about 2 us a step.
+        if not (type(action) is int and 0 <= action < NUM_ACTIONS) and (
+            isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action)
+        ):
             raise ValueError(f"action must be an int in 0..{NUM_ACTIONS - 1}, got {action!r}")
         r, c = self.agent
         self.agent, blocked = move_one(self._blocked, self.agent, int(action))

@@ -27,6 +27,7 @@ import numpy as np
 from scipy import ndimage
 from tqdm.auto import tqdm
 
+from . import kernels
 from .grid import EIGHT_CONNECTED, with_border
 
 
@@ -72,35 +73,71 @@ def settings_for(size: int) -> GeneratorSettings:
 
 
 def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> tuple[np.ndarray, tuple[int, int]]:
-    """Draw one obstacle map and goal; returns bool ``(size, size)`` and ``(row, col)``."""
+    """Draw one obstacle map and goal; returns bool ``(size, size)`` and ``(row, col)``.
+
+    The obstacles are painted by :func:`gridnav_env.kernels.paint_obstacles`
+    where numba is available, else as a stack of numpy masks; the two give the
+    same map from the same draws.
+    """
     n = settings.size
-    rows = np.arange(n)[:, None]
-    cols = np.arange(n)[None, :]
     while True:
         goal = (int(rng.integers(1, n - 1)), int(rng.integers(1, n - 1)))
         count = int(rng.integers(1, settings.max_obstacles + 1))
         is_circle = rng.random(count) < 0.5
         anchor = rng.integers(0, n, size=(count, 2))
         extent = np.ceil(rng.random((count, 2)) * settings.max_obstacle_size).astype(np.int64)
-        ar = anchor[:, 0, None, None]
-        ac = anchor[:, 1, None, None]
-        circle = (rows - ar) ** 2 + (cols - ac) ** 2 <= extent[:, 0, None, None] ** 2
-        sides = extent + int(settings.inclusive_rectangles)
-        rect = (
-            (rows >= ar)
-            & (rows < ar + sides[:, 0, None, None])
-            & (cols >= ac)
-            & (cols < ac + sides[:, 1, None, None])
-        )
-        masks = np.where(is_circle[:, None, None], circle, rect)
-        kept = masks.any(axis=(1, 2)) & ~masks[:, goal[0], goal[1]]
-        if not kept.any():
+        if kernels.USE_NUMBA:
+            obstacles = np.empty((n, n), dtype=bool)
+            if kernels.paint_obstacles(is_circle, anchor, extent, int(settings.inclusive_rectangles),
+                                       goal[0], goal[1], obstacles):
+                return obstacles, goal
             continue
-        return with_border(masks[kept].any(axis=0)), goal
+        obstacles = _paint_with_masks(n, is_circle, anchor, extent, int(settings.inclusive_rectangles), goal)
+        if obstacles is not None:
+            return obstacles, goal
+
+
+def _paint_with_masks(
+    n: int, is_circle: np.ndarray, anchor: np.ndarray, extent: np.ndarray, rect_extra: int, goal: tuple[int, int]
+) -> np.ndarray | None:
+    """The obstacles that spare ``goal``, with the border, as numpy masks; None if every obstacle was dropped.
+
+    The numpy form of :func:`gridnav_env.kernels.paint_obstacles` (the same arguments).
+    """
+    rows = np.arange(n)[:, None]
+    cols = np.arange(n)[None, :]
+    ar = anchor[:, 0, None, None]
+    ac = anchor[:, 1, None, None]
+    circle = (rows - ar) ** 2 + (cols - ac) ** 2 <= extent[:, 0, None, None] ** 2
+    sides = extent + rect_extra
+    rect = (
+        (rows >= ar)
+        & (rows < ar + sides[:, 0, None, None])
+        & (cols >= ac)
+        & (cols < ac + sides[:, 1, None, None])
+    )
+    masks = np.where(is_circle[:, None, None], circle, rect)
+    kept = masks.any(axis=(1, 2)) & ~masks[:, goal[0], goal[1]]
+    if not kept.any():
+        return None
+    return with_border(masks[kept].any(axis=0))
 
 
 def sample_start(rng: np.random.Generator, obstacles: np.ndarray, goal: tuple[int, int]) -> tuple[int, int] | None:
-    """A uniform free cell, not the goal, that reaches the goal; None if there is none."""
+    """A uniform free cell, not the goal, that reaches the goal; None if there is none.
+
+    The candidates are the goal's 8-connected component in row-major order,
+    from :func:`gridnav_env.kernels.component_cells` where numba is available
+    and the goal is free, else from ``ndimage.label``; one draw picks among them.
+    """
+    free_goal = obstacles.ndim == 2 and obstacles.dtype == np.bool_ and not obstacles[goal[0], goal[1]]
+    if kernels.USE_NUMBA and free_goal:
+        cells = np.empty((obstacles.size, 2), dtype=np.int64)
+        count = kernels.component_cells(np.ascontiguousarray(obstacles), goal[0], goal[1], cells)
+        if count == 0:
+            return None
+        r, c = cells[rng.integers(count)]
+        return (int(r), int(c))
     labels, _ = ndimage.label(~obstacles, structure=EIGHT_CONNECTED)
     candidates = np.argwhere(labels == labels[goal])
     candidates = candidates[(candidates[:, 0] != goal[0]) | (candidates[:, 1] != goal[1])]

@@ -1,14 +1,18 @@
 """Shortest paths under the move rule: Dijkstra distances, the expert and the step budget.
 
 Costs are 1 for a straight move and sqrt(2) for a diagonal one. Distances are
-computed from the goal for every cell at once with scipy's Dijkstra, for a
-batch of maps at once: the maps form one block-diagonal graph whose edges join
-free neighbours (moves are symmetric between free cells), searched from all
-goals together.
+computed from the goal for every cell at once, for a batch of maps at once:
+with numba, by the compiled Dijkstra of :mod:`gridnav_env.kernels` (about
+10-20 us a 28x28 map, against about 200 us for one map through scipy, most of
+it building the graph); otherwise with scipy's Dijkstra, the maps forming one
+block-diagonal graph whose edges join free neighbours (moves are symmetric
+between free cells), searched from all goals together. The two give the same
+distances in every bit (see :mod:`gridnav_env.kernels`).
 """
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import Sequence
 
@@ -16,6 +20,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from . import kernels
 from .grid import ACTION_COSTS, ACTIONS, COST_TOLERANCE, DIAGONAL_COST, NUM_ACTIONS, GridMap
 
 #: Maps per Dijkstra call; small blocks keep the graph construction cheap.
@@ -38,6 +43,14 @@ def _grid_edges(h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return src[order], dst[order], cost[order]
 
 
+def _check_goals(goals: np.ndarray, h: int, w: int) -> None:
+    """``ValueError`` unless every goal lies inside the ``h`` x ``w`` grid."""
+    outside = (goals[:, 0] < 0) | (goals[:, 0] >= h) | (goals[:, 1] < 0) | (goals[:, 1] >= w)
+    if outside.any():
+        bad = goals[np.argmax(outside)]
+        raise ValueError(f"goals must lie inside the {h}x{w} grid, got ({int(bad[0])}, {int(bad[1])})")
+
+
 def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
     """Shortest-path cost from every cell to the goal, for many maps.
 
@@ -48,6 +61,9 @@ def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndar
     Returns:
         float64 ``(B, H, W)``: the cost of the cheapest path to the goal,
         ``inf`` on obstacles and on cells that cannot reach it.
+
+    Raises:
+        ValueError: the shapes do not match, or a goal lies outside the grid.
     """
     obstacles = np.asarray(obstacles, dtype=bool)
     goals = np.asarray(goals, dtype=np.int64).reshape(-1, 2)
@@ -56,8 +72,12 @@ def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndar
             f"obstacles must be (B, H, W) and goals (B, 2); got {obstacles.shape} and {goals.shape}"
         )
     b, h, w = obstacles.shape
-    src, dst, cost = _grid_edges(h, w)
+    _check_goals(goals, h, w)
     out = np.empty(obstacles.shape, dtype=np.float64)
+    if kernels.USE_NUMBA:
+        kernels.dijkstra_grids(np.ascontiguousarray(obstacles), np.ascontiguousarray(goals), out)
+        return out
+    src, dst, cost = _grid_edges(h, w)
     for lo in range(0, b, _CHUNK):
         free = ~obstacles[lo : lo + _CHUNK].reshape(-1, h * w)
         m = len(free)
@@ -77,7 +97,19 @@ def distances_to_goal_batch(obstacles: np.ndarray, goals: np.ndarray) -> np.ndar
 
 def distances_to_goal(obstacles: np.ndarray, goal: Sequence[int]) -> np.ndarray:
     """Shortest-path cost from every cell of one map to ``goal``; see the batch form."""
-    return distances_to_goal_batch(np.asarray(obstacles, dtype=bool)[None], np.asarray(goal)[None])[0]
+    obstacles = np.asarray(obstacles, dtype=bool)
+    if np.shape(goal) != (2,):
+        raise ValueError(f"goal must be a (row, col) pair, got {goal!r}")
+    if kernels.USE_NUMBA and obstacles.ndim == 2:
+        # The batch form for one map, without its stacking: the single environment's reset calls this.
+        h, w = obstacles.shape
+        r, c = int(goal[0]), int(goal[1])
+        if not (0 <= r < h and 0 <= c < w):
+            raise ValueError(f"goal must lie inside the {h}x{w} grid, got ({r}, {c})")
+        out = np.empty((h, w), dtype=np.float64)
+        kernels.dijkstra_grid(np.ascontiguousarray(obstacles), r, c, out)
+        return out
+    return distances_to_goal_batch(obstacles[None], np.asarray(goal)[None])[0]
 
 
 def action_values_batch(obstacles: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -127,6 +159,8 @@ def steps_of_cost(cost: np.ndarray) -> np.ndarray:
     cheapest path has the same number of moves). ``-1`` where ``cost`` is
     ``inf``.
     """
+    if isinstance(cost, float):  # Python floats and numpy float64 scalars
+        return np.array(_steps_of_one_cost(cost), dtype=np.int64)
     cost = np.asarray(cost, dtype=np.float64)
     finite = np.isfinite(cost)
     c = np.where(finite, cost, 0.0)
@@ -137,6 +171,22 @@ def steps_of_cost(cost: np.ndarray) -> np.ndarray:
     diag = np.argmax(fits, axis=-1)
     straight = np.round(np.take_along_axis(a, diag[..., None], axis=-1)[..., 0]).astype(np.int64)
     return np.where(finite, straight + diag, -1)
+
+
+def _steps_of_one_cost(cost: float) -> int:
+    """:func:`steps_of_cost` of one Python float, with the same float operations in plain Python.
+
+    The array form builds a ``(..., max diagonals + 1)`` table even for one
+    cost; the single environment's reset calls this instead (a test checks the
+    two agree).
+    """
+    if not math.isfinite(cost):
+        return -1
+    for diag in range(int(math.floor(max(cost, 0.0) / DIAGONAL_COST)) + 2):
+        straight = cost - diag * DIAGONAL_COST
+        if abs(straight - round(straight)) < 1e-6 and straight > -1e-6:
+            return round(straight) + diag
+    return round(cost)  # no decomposition: the array form's argmax then takes 0 diagonals
 
 
 def default_budgets(optimal_step_counts: np.ndarray | int) -> np.ndarray:

@@ -334,10 +334,12 @@ def test_step_argument_checks():
     with pytest.raises(RuntimeError):
         env.step(0)
     env.reset(seed=0)
-    for bad in (8, -1, 2.5, "N"):
-        with pytest.raises(ValueError):
+    for bad in (8, -1, 2.5, "N", True, np.bool_(False), np.int32(8), np.array([3])):
+        with pytest.raises(ValueError, match=r"action must be an int in 0\.\.7"):
             env.step(bad)
-    env.step(np.int64(3))
+    # Plain ints take a fast path past Discrete.contains; numpy integers and 0-d arrays still go through it.
+    for good in (3, np.int64(3), np.int8(0), np.array(7)):
+        env.step(good)
 
 
 # -- add_obstacles -------------------------------------------------------------------
