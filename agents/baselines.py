@@ -102,6 +102,9 @@ class PPOConfig:
         vec_env: ``"dummy"`` (fresh generator maps) or ``"native"`` (a pool, see the module docstring).
         pool_size, pool_seed: the ``"native"`` pool, ``generate_maps(pool_size, size, pool_seed)``.
         eval_freq: environment steps between evaluations.
+        save_freq: environment steps between checkpoints kept beside the model,
+            ``<stem>_<steps>_steps.zip`` (SB3's ``CheckpointCallback`` naming), for
+            studies across training; 0 keeps none.
         device: ``"cpu"`` or ``"cuda"``.
         threads: torch threads during the run (``None`` leaves torch's default). One is
             the fastest for these small networks on a busy 2-core machine: 1,390 env
@@ -133,6 +136,7 @@ class PPOConfig:
     pool_size: int = 10_000
     pool_seed: int = 0
     eval_freq: int = 50_000
+    save_freq: int = 0
     device: str = "cpu"
     threads: int | None = 1
     out: str | None = None
@@ -158,7 +162,7 @@ class DQNConfig:
     Attributes:
         size, total_timesteps, n_envs, learning_rate, gamma, max_grad_norm,
         features_dim, net_arch, shaping_scale, step_penalty, seed, vec_env, pool_size, pool_seed,
-        eval_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
+        eval_freq, save_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
         buffer_size: transitions in the replay buffer (uint8 observations:
             about 4.7 KB each at 28x28, observation and next observation).
         learning_starts: transitions collected before the first update.
@@ -205,6 +209,7 @@ class DQNConfig:
     pool_size: int = 10_000
     pool_seed: int = 0
     eval_freq: int = 50_000
+    save_freq: int = 0
     device: str = "cpu"
     threads: int | None = 1
     out: str | None = None
@@ -215,7 +220,7 @@ class DQNConfig:
 #: Fields of both configs that are the run's, not the algorithm's.
 _RUN_FIELDS = (
     "size", "total_timesteps", "n_envs", "features_dim", "net_arch", "shaping_scale", "seed", "vec_env",
-    "pool_size", "pool_seed", "eval_freq", "device", "threads", "out", "verbose", "progress_bar",
+    "pool_size", "pool_seed", "eval_freq", "save_freq", "device", "threads", "out", "verbose", "progress_bar",
     "learning_rate_final", "diagnostics_freq", "step_penalty",
 )
 
@@ -239,6 +244,9 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
+    save_freq = config.save_freq
+    if isinstance(save_freq, bool) or not isinstance(save_freq, (int, np.integer)) or save_freq < 0:
+        raise ValueError(f"save_freq must be a non-negative int (0 keeps no checkpoints), got {save_freq!r}")
     if isinstance(config, DQNConfig) and (isinstance(config.learning_starts, bool) or config.learning_starts < 0):
         raise ValueError(f"learning_starts must be a non-negative int, got {config.learning_starts!r}")
     if isinstance(config.seed, bool) or not isinstance(config.seed, (int, np.integer)) or config.seed < 0:
@@ -485,6 +493,37 @@ class DQNDiagnosticsCallback(BaseCallback):
         return row
 
 
+class CheckpointEveryCallback(BaseCallback):
+    """Keep the model every ``save_freq`` env steps as ``<stem>_<steps>_steps.zip``, atomically.
+
+    The names are those of SB3's ``CheckpointCallback``; unlike it, the
+    interval counts environment steps (all sub-envs together, as ``eval_freq``
+    does) and every file appears complete or not at all. The files load with
+    :func:`load_baseline_file` like the final model.
+    """
+
+    def __init__(self, save_freq: int, stem: str | Path) -> None:
+        super().__init__()
+        if isinstance(save_freq, bool) or not isinstance(save_freq, (int, np.integer)) or save_freq < 1:
+            raise ValueError(f"save_freq must be a positive int, got {save_freq!r}")
+        self.save_freq = int(save_freq)
+        self.stem = Path(stem)
+        self.saved: list[Path] = []
+        self._last = 0
+
+    def checkpoint_path(self, timesteps: int) -> Path:
+        """The file of the checkpoint taken after ``timesteps`` env steps."""
+        return self.stem.with_name(f"{self.stem.name}_{int(timesteps)}_steps.zip")
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps - self._last >= self.save_freq:
+            self._last = self.num_timesteps
+            path = self.checkpoint_path(self.num_timesteps)
+            save_model(self.model, path)
+            self.saved.append(path)
+        return True
+
+
 def save_model(model: BaseAlgorithm, path: str | Path) -> None:
     """``model.save(path)``, atomically (the zip appears complete or not at all)."""
     path = Path(path)
@@ -584,7 +623,8 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
             f"evaluating on {len(eval_maps)} held-out maps every {config.eval_freq} steps"
             + ("" if tensorboard_log else " (tensorboard not installed: no TensorBoard logs)"))
     started = time.perf_counter()
-    callbacks = callback if diagnostics is None else CallbackList([callback, diagnostics])
+    checkpoints = CheckpointEveryCallback(config.save_freq, out.with_suffix("")) if config.save_freq else None
+    callbacks = CallbackList([c for c in (callback, diagnostics, checkpoints) if c is not None])
     model.learn(total_timesteps=config.total_timesteps, callback=callbacks, tb_log_name=kind,
                 progress_bar=config.progress_bar)
     seconds = time.perf_counter() - started
@@ -600,6 +640,7 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
         "curve": callback.curve,
         "best_eval": callback.best,
         "diagnostics": None if diagnostics is None else diagnostics.rows,
+        "checkpoints": [] if checkpoints is None else [p.name for p in checkpoints.saved],
         "eval_maps": {"count": len(eval_maps), **eval_maps.metadata},
         "training_maps": (
             f"fresh generator maps, sub-env i seeded {train_env_seed(config.seed)} + i"
@@ -841,7 +882,7 @@ def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorit
 
 
 __all__ = [
-    "ALGORITHMS", "DQNConfig", "DQNDiagnosticsCallback", "HeldOutEvalCallback", "PPOConfig", "build_model",
+    "ALGORITHMS", "CheckpointEveryCallback", "DQNConfig", "DQNDiagnosticsCallback", "HeldOutEvalCallback", "PPOConfig", "build_model",
     "evaluate_baseline", "optimal_start_values", "start_observations",
     "SERIALIZED_FIELDS", "UnsafeModelError", "load_baseline", "load_baseline_file", "make_training_env", "save_model",
     "shipped_path", "torch_threads", "train_dqn", "train_env_seed", "train_ppo", "validate_config",

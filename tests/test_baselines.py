@@ -61,7 +61,8 @@ def models(tmp_path_factory):
         ppo = train_ppo(PPOConfig(size=8, total_timesteps=256, n_envs=2, n_steps=64, batch_size=64, n_epochs=1,
                                   eval_freq=128, out=str(root / "ppo_8x8.zip")), held_out_maps(8, 4), log=None)
         dqn = train_dqn(DQNConfig(size=8, total_timesteps=256, n_envs=2, learning_starts=64, buffer_size=1_000,
-                                  eval_freq=128, out=str(root / "dqn_8x8.zip")), held_out_maps(8, 4), log=None)
+                                  eval_freq=128, save_freq=128, out=str(root / "dqn_8x8.zip")),
+                        held_out_maps(8, 4), log=None)
     return {"ppo": ppo, "dqn": dqn, "root": root}
 
 
@@ -123,6 +124,20 @@ def test_tiny_training_saves_and_loads(models, kind):
     assert result["maps"] == 4 and 0.0 <= result["success"] <= 1.0
 
 
+def test_checkpoints_every_save_freq_steps_load_like_the_model(models):
+    root = models["root"]
+    meta = json.loads((root / "dqn_8x8.json").read_text())
+    assert meta["checkpoints"] == ["dqn_8x8_128_steps.zip", "dqn_8x8_256_steps.zip"]
+    first = load_baseline_file("dqn", root / "dqn_8x8_128_steps.zip", size=8)
+    last = load_baseline_file("dqn", root / "dqn_8x8_256_steps.zip", size=8)
+    assert (first.num_timesteps, last.num_timesteps) == (128, 256)
+    obs = np.stack([GridNavEnv(size=8).reset(seed=s)[0] for s in range(5)])
+    assert last.predict(obs, deterministic=True)[0].shape == (5,)
+    # No save_freq, no checkpoints.
+    assert json.loads((root / "ppo_8x8.json").read_text())["checkpoints"] == []
+    assert not list(root.glob("ppo_8x8_*_steps.zip"))
+
+
 def test_load_errors_name_the_file(models, tmp_path, monkeypatch):
     with pytest.raises(FileNotFoundError, match="nope.zip"):
         load_baseline_file("ppo", tmp_path / "nope.zip")
@@ -151,6 +166,8 @@ def test_config_validation():
         baselines.validate_config(PPOConfig(n_envs=1, n_steps=16, batch_size=64))
     with pytest.raises(ValueError, match="pool_seed"):
         baselines.validate_config(DQNConfig(pool_seed=-1))
+    with pytest.raises(ValueError, match="save_freq must be a non-negative int"):
+        baselines.validate_config(PPOConfig(save_freq=-5))
     with pytest.raises(TypeError, match="PPOConfig"):
         train_ppo(DQNConfig(size=8), held_out_maps(8, 2), log=None)
     with pytest.raises(ValueError, match="eval_maps are 8x8"):
