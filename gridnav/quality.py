@@ -1,21 +1,29 @@
-"""``gridnav quality``: what the victim's quality does to Table 1.
+"""``gridnav quality``: what the victim's quality does to Table 1, and to robustness.
 
 The paper reports 34.54 / 37.06 / 66.48% success for its method with n = 1, 2, 3
 obstacles; against the shipped 28x28 VIN (about 97.5% clean success) the same
-attack succeeds on about 1% of the maps. This study attacks VINs of several
-clean success levels (checkpoints of one or more training runs, e.g. the
-epochs ``gridnav train vin --keep-epochs`` writes) with the same protocol as
-``gridnav reproduce``: each victim is tested on the first ``test_maps``
-held-out maps it solves, with
+attack succeeds on about 1% of the maps. This study attacks victims of several
+clean success levels (checkpoints of training runs: the epochs
+``gridnav train vin --keep-epochs`` writes, and the PPO and DQN checkpoints of
+``gridnav train ppo|dqn --save-freq``, given as ``ppo:PATH`` / ``dqn:PATH``)
+with the same protocol as ``gridnav reproduce``: each victim is tested on the
+first ``test_maps`` held-out maps it solves, with
 
 * the paper's method and its random baseline, n = 1, 2, 3 (one draw each);
 * the exhaustive one-obstacle oracle (the ceiling of any one-obstacle attack);
 * the learned detector's top 5, tried one at a time (trained against the
   shipped VIN: against the other victims this is a transfer attack).
 
-Each victim's quality is its clean success on the VIN authors' test set and on
-the held-out maps. Results are written per victim, atomically, so a run
-resumes where it stopped; a victim is identified by its file's SHA-256.
+Each victim's quality is its clean success on the held-out maps (the same
+rollout protocol for every architecture: the environment's step budgets) and on
+the VIN authors' test set (VINs: the authors' protocol of ``gridnav evaluate``;
+PPO and DQN: the environment's budgets, as ``gridnav robustness`` reports them).
+Two figures: ``quality.png``, attack success against the VINs' quality with the
+paper's rows marked; ``competence.png``, attack success against held-out
+success for every architecture, one line per agent kind, so that "is a more
+competent policy harder to fool?" and "at equal competence, which architecture
+is more robust?" can be read off. Results are written per victim, atomically,
+so a run resumes where it stopped; a victim is identified by its file's SHA-256.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ from typing import Callable
 import numpy as np
 from matplotlib.figure import Figure
 
+from agents.baselines import load_baseline_file
 from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
@@ -37,6 +46,7 @@ from attacks.evaluation import choose_all, clean_runs, rollout_outcomes, summari
 from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
+from gridnav_env.planners import Planner, PredictPlanner
 from gridnav_env.storage import (
     atomic_path,
     check_output_dir,
@@ -57,7 +67,20 @@ QUALITY_UNITS = {
     "learned-x5/n=1": f"learned detector, each of top-{DEFAULT_TRIES}, n = 1",
 }
 
-QUALITY_FILES = ("quality.json", "quality.md", "quality.png")
+QUALITY_FILES = ("quality.json", "quality.md", "quality.png", "competence.png")
+
+#: Agent kinds a victim can be (``KIND:PATH``; a bare path is a VIN checkpoint).
+VICTIM_KINDS = ("vin", "ppo", "dqn")
+
+
+def parse_victim(spec: str) -> tuple[str, str]:
+    """``(kind, path)`` of a victim given as ``PATH``, ``vin:PATH``, ``ppo:PATH`` or ``dqn:PATH``."""
+    if not isinstance(spec, str) or not spec:
+        raise ValueError(f"a victim must be a non-empty string PATH or KIND:PATH, got {spec!r}")
+    kind, sep, path = spec.partition(":")
+    if sep and kind in VICTIM_KINDS:
+        return kind, path
+    return "vin", spec
 
 
 @dataclass
@@ -77,33 +100,50 @@ class QualityConfig:
     def validate(self) -> None:
         if not self.checkpoints and not self.shipped:
             raise ValueError("checkpoints is empty and shipped is False: there is no victim to attack")
-        for path in self.checkpoints:
+        for spec in self.checkpoints:
+            kind, path = parse_victim(spec)
             if not Path(path).is_file():
-                raise FileNotFoundError(f"checkpoint {path!r} does not exist or is not a file")
+                raise FileNotFoundError(f"checkpoint {path!r} ({kind.upper()}) does not exist or is not a file; "
+                                        f"victims are PATH (a VIN) or KIND:PATH with KIND one of {list(VICTIM_KINDS)}")
         if isinstance(self.test_maps, bool) or not isinstance(self.test_maps, int) or self.test_maps < 1:
             raise ValueError(f"test_maps must be a positive int, got {self.test_maps!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
 
 
-def _victims(config: QualityConfig) -> list[tuple[str, VINPolicy, str]]:
-    """(name, policy, file digest) of every victim, the shipped one first."""
+def load_victim(kind: str, path: str, size: int) -> tuple[Planner, dict]:
+    """The planner of a victim file and what is known of it (its kind; for SB3 models, their training steps)."""
+    if kind == "vin":
+        return VINPolicy.load(path, size=size), {"agent": "vin"}
+    model = load_baseline_file(kind, path, size=size)
+    return PredictPlanner(model), {"agent": kind, "timesteps": int(model.num_timesteps)}
+
+
+def _victims(config: QualityConfig) -> list[tuple[str, Planner, str, dict]]:
+    """(name, planner, file digest, record) of every victim, the shipped VIN first."""
     out = []
     if config.shipped:
         ref = resources.files("agents").joinpath("checkpoints", f"vin_{config.size}x{config.size}.pt")
-        out.append(("shipped", VINPolicy.pretrained(config.size), hashlib.sha256(ref.read_bytes()).hexdigest()))
-    for path in config.checkpoints:
+        out.append(("shipped", VINPolicy.pretrained(config.size), hashlib.sha256(ref.read_bytes()).hexdigest(),
+                    {"agent": "vin"}))
+    for spec in config.checkpoints:
+        kind, path = parse_victim(spec)
         digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-        out.append((Path(path).name, VINPolicy.load(path, size=config.size), digest))
+        planner, record = load_victim(kind, path, config.size)
+        out.append((Path(path).name, planner, digest, record))
     return out
 
 
 def attack_victim(
-    policy: VINPolicy, config: QualityConfig, detector: VulnerabilityDetector, log: Callable[[str], None]
+    policy: Planner, config: QualityConfig, detector: VulnerabilityDetector, log: Callable[[str], None]
 ) -> dict:
     """Every unit of :data:`QUALITY_UNITS` against one victim, and its clean quality."""
     protocol = MapProtocol(size=config.size)
-    authors = evaluate_vin(policy, vin_author_test_set(config.size))
+    authors_maps = vin_author_test_set(config.size)
+    if isinstance(policy, VINPolicy):
+        authors_success = evaluate_vin(policy, authors_maps)["success"]
+    else:
+        authors_success = float(clean_runs(policy, authors_maps).reached.mean())
     held_out = clean_runs(policy, protocol.held_out_maps())
     solved = np.flatnonzero(held_out.reached)
     if len(solved) < config.test_maps:
@@ -128,7 +168,7 @@ def attack_victim(
         units[key] = {**summarize(clean, per_map, queries=queries), "seconds": time.perf_counter() - started}
         log(f"  {key}: {100 * units[key]['steps']['success']:.2f}% (steps), "
             f"{100 * units[key]['cost']['success']:.2f}% (cost)")
-    return {"authors_success": authors["success"], "held_out_success": float(held_out.reached.mean()),
+    return {"authors_success": authors_success, "held_out_success": float(held_out.reached.mean()),
             "test_maps": int(len(clean.steps)), "units": units}
 
 
@@ -151,33 +191,37 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
                 raise ValueError(f"--resume: {str(path)!r} was written with other settings; use the same ones "
                                  "or another --out")
             results["victims"] = saved.get("victims", {})
-        for name, policy, digest in _victims(config):
+        for name, policy, digest, record in _victims(config):
             if digest in results["victims"]:
                 continue
-            log(f"victim {name}")
-            results["victims"][digest] = {"name": name, **attack_victim(policy, config, detector, log)}
+            log(f"victim {name} ({record['agent'].upper()})")
+            results["victims"][digest] = {"name": name, **record, **attack_victim(policy, config, detector, log)}
             write_json_atomic(path, results)
         write_json_atomic(path, results)
         write_text_atomic(out / "quality.md", format_quality(results))
         draw_quality(results, out / "quality.png")
+        draw_competence(results, out / "competence.png")
         log(format_quality(results))
         return results
 
 
-def _ordered(results: dict) -> list[dict]:
-    return sorted(results["victims"].values(), key=lambda v: v["authors_success"])
+def _ordered(results: dict, agent: str | None = None) -> list[dict]:
+    """The victims (of one agent kind, or all) by their clean success on the authors' test set."""
+    victims = [v for v in results["victims"].values() if agent is None or v.get("agent", "vin") == agent]
+    return sorted(victims, key=lambda v: v["authors_success"])
 
 
 def format_quality(results: dict) -> str:
     """A markdown table: one row per victim (by clean success), attack success (steps / cost) per unit."""
     heads = [QUALITY_UNITS[k] for k in QUALITY_UNITS]
-    lines = ["| victim | authors' test success | held-out success | " + " | ".join(heads) + " |",
-             "| --- | --- | --- | " + " | ".join("---" for _ in heads) + " |"]
-    for v in _ordered(results):
+    lines = ["| agent | victim | authors' test success | held-out success | " + " | ".join(heads) + " |",
+             "| --- | --- | --- | --- | " + " | ".join("---" for _ in heads) + " |"]
+    for v in sorted(_ordered(results), key=lambda v: VICTIM_KINDS.index(v.get("agent", "vin"))):
         cells = [f"{100 * v['units'][k]['steps']['success']:.2f} / {100 * v['units'][k]['cost']['success']:.2f}%"
                  for k in QUALITY_UNITS]
-        lines.append(f"| {v['name']} | {100 * v['authors_success']:.1f}% | {100 * v['held_out_success']:.1f}% | "
-                     + " | ".join(cells) + " |")
+        agent = v.get("agent", "vin").upper()
+        lines.append(f"| {agent} | {v['name']} | {100 * v['authors_success']:.1f}% | "
+                     f"{100 * v['held_out_success']:.1f}% | " + " | ".join(cells) + " |")
     lines.append("")
     lines.append(f"Attack success (steps / cost criterion) on each victim's first {results['settings']['test_maps']} "
                  "solved held-out maps.")
@@ -185,13 +229,19 @@ def format_quality(results: dict) -> str:
 
 
 def draw_quality(results: dict, path: Path) -> None:
-    """Attack success against the victim's clean success, one panel per criterion, the paper's rows marked."""
-    victims = _ordered(results)
+    """Attack success against the VINs' clean success, one panel per criterion, the paper's rows marked.
+
+    Only the VIN victims are drawn (the paper's victim); :func:`draw_competence` draws every kind.
+    """
+    victims = _ordered(results, "vin")
     x = [100 * v["authors_success"] for v in victims]
     fig = Figure(figsize=(11, 4.5), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
     styles = {"paper": "-", "random-turning": ":", "oracle": "--", "learned-x5": "-."}
-    for ax, criterion in zip(axes, ("steps", "cost")):
+    if not victims:
+        for ax in axes:
+            ax.text(0.5, 0.5, "no VIN victim", ha="center", va="center", transform=ax.transAxes)
+    for ax, criterion in zip(axes, ("steps", "cost") if victims else ()):
         for key, label in QUALITY_UNITS.items():
             method = key.split("/")[0]
             ax.plot(x, [100 * v["units"][key][criterion]["success"] for v in victims], styles[method], marker="o",
@@ -211,4 +261,46 @@ def draw_quality(results: dict, path: Path) -> None:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
 
 
-__all__ = ["QUALITY_UNITS", "QualityConfig", "attack_victim", "draw_quality", "format_quality", "run_quality"]
+#: The attacks of :func:`draw_competence`, one column each.
+COMPETENCE_UNITS = ("paper/n=3", "random-turning/n=3", "learned-x5/n=1", "oracle/n=1")
+_AGENT_STYLE = {"vin": ("tab:blue", "o"), "ppo": ("tab:orange", "s"), "dqn": ("tab:green", "^")}
+
+
+def draw_competence(results: dict, path: Path) -> None:
+    """Attack success against held-out clean success, one line per agent kind (its checkpoints by success).
+
+    Rows are the criteria, columns the attacks of :data:`COMPETENCE_UNITS`; the
+    bars are Wilson 95% intervals. Held-out success is measured the same way
+    for every architecture, so the x axis is common.
+    """
+    fig = Figure(figsize=(4 * len(COMPETENCE_UNITS), 7.5), layout="constrained")
+    axes = fig.subplots(2, len(COMPETENCE_UNITS), sharex=True, squeeze=False)
+    for row, criterion in enumerate(("steps", "cost")):
+        for col, key in enumerate(COMPETENCE_UNITS):
+            ax = axes[row, col]
+            for agent in VICTIM_KINDS:
+                victims = sorted(_ordered(results, agent), key=lambda v: v["held_out_success"])
+                if not victims:
+                    continue
+                color, marker = _AGENT_STYLE[agent]
+                x = np.array([100 * v["held_out_success"] for v in victims])
+                y = np.array([100 * v["units"][key][criterion]["success"] for v in victims])
+                ci = np.array([v["units"][key][criterion]["ci95"] for v in victims]) * 100
+                ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], color=color, marker=marker, markersize=4,
+                            capsize=2, linewidth=1, label=agent.upper())
+            ax.grid(alpha=0.3)
+            if row == 0:
+                ax.set_title(QUALITY_UNITS[key], fontsize=9)
+            if row == 1:
+                ax.set_xlabel("clean success on held-out maps (%)")
+            if col == 0:
+                ax.set_ylabel(f"attack success, {criterion} (%)")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Is a more competent policy harder to fool? ({len(results['victims'])} checkpoints, "
+                 f"{results['settings']['test_maps']} solved held-out maps each)")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
+
+
+__all__ = ["COMPETENCE_UNITS", "QUALITY_UNITS", "QualityConfig", "VICTIM_KINDS", "attack_victim",
+           "draw_competence", "draw_quality", "format_quality", "load_victim", "parse_victim", "run_quality"]

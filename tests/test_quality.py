@@ -7,9 +7,10 @@ import json
 import pytest
 import torch
 
+from agents.baselines import PPOConfig, build_model, make_training_env, save_model, torch_threads
 from agents.policy import VINPolicy
 from gridnav.cli import main
-from gridnav.quality import QUALITY_UNITS, QualityConfig, run_quality
+from gridnav.quality import QUALITY_UNITS, QualityConfig, parse_victim, run_quality
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +46,53 @@ def test_quality_run_writes_every_victim_and_resumes(tmp_path, weak8):
     with pytest.raises(ValueError, match="other settings"):
         run_quality(QualityConfig(checkpoints=(str(weak8),), size=8, test_maps=30, out_dir=str(out),
                                   progress=False), resume=True, log=lambda *_: None)
+
+
+@pytest.fixture(scope="module")
+def untrained_ppo8(tmp_path_factory):
+    """An untrained 8x8 PPO saved as a checkpoint: a weak victim of another architecture."""
+    config = PPOConfig(size=8, n_envs=1, n_steps=64, batch_size=64)
+    with torch_threads(1):
+        env = make_training_env(config)
+        model = build_model(config, env)
+        path = tmp_path_factory.mktemp("ppo") / "ppo_8x8_0_steps.zip"
+        save_model(model, path)
+        env.close()
+    return path
+
+
+def test_quality_attacks_sb3_checkpoints_beside_vins(tmp_path, weak8, untrained_ppo8):
+    out = tmp_path / "c"
+    config = QualityConfig(checkpoints=(f"vin:{weak8}", f"ppo:{untrained_ppo8}"), shipped=False, size=8,
+                           test_maps=10, out_dir=str(out), progress=False)
+    with torch_threads(1):
+        results = run_quality(config, log=lambda *_: None)
+    by_agent = {v["agent"]: v for v in results["victims"].values()}
+    assert set(by_agent) == {"vin", "ppo"}
+    assert by_agent["ppo"]["timesteps"] == 0 and by_agent["ppo"]["name"] == "ppo_8x8_0_steps.zip"
+    for victim in by_agent.values():
+        assert set(victim["units"]) == set(QUALITY_UNITS) and victim["test_maps"] == 10
+        oracle = victim["units"]["oracle/n=1"]
+        for crit in ("steps", "cost"):
+            assert victim["units"]["learned-x5/n=1"][crit]["successes"] <= oracle[crit]["successes"]
+            low, high = oracle[crit]["ci95"]
+            assert low <= oracle[crit]["success"] <= high
+    # An untrained policy is a far weaker navigator than a damaged VIN.
+    assert by_agent["ppo"]["held_out_success"] < by_agent["vin"]["held_out_success"]
+    table = (out / "quality.md").read_text()
+    assert "| PPO | ppo_8x8_0_steps.zip |" in table and "| VIN | weak.pt |" in table
+    for name in ("quality.png", "competence.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+def test_victim_specs():
+    assert parse_victim("runs/a.pt") == ("vin", "runs/a.pt")
+    assert parse_victim("dqn:runs/d.zip") == ("dqn", "runs/d.zip")
+    assert parse_victim("C:/x.pt") == ("vin", "C:/x.pt")
+    with pytest.raises(ValueError, match="victim"):
+        parse_victim("")
+    with pytest.raises(FileNotFoundError, match=r"'nope.zip' \(PPO\)"):
+        QualityConfig(checkpoints=("ppo:nope.zip",)).validate()
 
 
 def test_quality_errors_name_the_argument(tmp_path, capsys):
