@@ -11,6 +11,10 @@ many (map, cell set) pairs become one attacked :class:`MapDataset` per chunk.
 * :func:`oracle` tries every candidate cell (free, not on the victim's clean
   path, not start or goal) alone. Its success rate is the ceiling of every
   one-obstacle attack on the same maps and victim.
+* :func:`oracle_pairs` tries every unordered pair of candidate cells, both
+  added at once: the ceiling of every two-obstacle attack, at about
+  ``C * (C - 1) / 2`` queries a map (C the candidate cells; about 136,000 on a
+  28x28 test map), so it runs on a sample of maps unless a cluster is at hand.
 * :func:`greedy_search` and :func:`beam_search` build sets of ``n`` cells one
   cell at a time. To stay cheap, each map's candidates are restricted to its
   ``top_m`` cells by the paper's score (:func:`attacks.scoring.vulnerability_scores_batch`);
@@ -53,6 +57,10 @@ DEFAULT_TRIES = 5
 
 #: Attacked maps per batched victim call.
 EVAL_CHUNK = 4096
+
+#: Queries evaluated together by :func:`oracle_pairs` (maps are grouped until their pairs fill it; a map with more
+#: pairs is evaluated alone): about 30 MB of query arrays, and one ranking per group.
+PAIR_BATCH = 1 << 18
 
 #: Keys of :func:`attacks.evaluation.rollout_outcomes` kept per map.
 OUTCOME_KEYS = ("steps_after", "cost_after", "reached_after", "optimal_steps_after", "success_steps", "success_cost")
@@ -258,6 +266,78 @@ def oracle(policy: Planner, clean: CleanRuns, chunk: int = EVAL_CHUNK) -> dict[s
     """
     pool, valid = oracle_pool(clean)
     return pool_search(policy, clean, pool, valid, 1, 1, chunk)
+
+
+def pair_counts(clean: CleanRuns) -> np.ndarray:
+    """int ``(N,)``: the queries of :func:`oracle_pairs` on each map, ``C * (C - 1) / 2`` for its ``C`` candidates."""
+    counts = clean_candidates(clean).reshape(len(clean.steps), -1).sum(axis=1).astype(np.int64)
+    return counts * (counts - 1) // 2
+
+
+def oracle_pairs(
+    policy: Planner, clean: CleanRuns, chunk: int = EVAL_CHUNK, batch: int = PAIR_BATCH
+) -> dict[str, np.ndarray]:
+    """The exhaustive two-obstacle attack: every unordered pair of candidate cells of every map, both added at once.
+
+    The candidates are :func:`oracle`'s (free, off the victim's clean path, not start or goal). Two cells off an
+    intact clean path never cut the start off from the goal, so no pair is skipped. Maps are evaluated in groups
+    whose pairs number at most ``batch`` (a map with more forms a group of its own), ``chunk`` attacked maps per
+    victim call; the outcome of a map depends on that map alone, so any grouping gives the same arrays.
+
+    Returns:
+        :func:`pool_search`'s per-map arrays with ``n = 2``, as a beam search that kept every pair would give:
+        :data:`OUTCOME_KEYS` of the best pair (ranked as in the module docstring; the clean run where a map has
+        fewer than two candidates), ``success_*`` True where any pair succeeds, ``cells`` int ``(N, 2, 2)`` the
+        best pair in row-major order (-1 where none), ``queries`` int ``(N,)`` the pairs tried
+        (:func:`pair_counts`).
+    """
+    for name, v in (("chunk", chunk), ("batch", batch)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name} must be a positive int, got {v!r}")
+    pool, valid = oracle_pool(clean)
+    counts = valid.sum(axis=1)
+    pairs = counts * (counts - 1) // 2
+    num_maps = len(clean.steps)
+    parts: list[dict[str, np.ndarray]] = []
+    lo = 0
+    while lo < num_maps:
+        hi, total = lo + 1, int(pairs[lo])
+        while hi < num_maps and total + pairs[hi] <= batch:
+            total += int(pairs[hi])
+            hi += 1
+        parts.append(_pairs_of_group(policy, clean.subset(np.arange(lo, hi)), pool[lo:hi], counts[lo:hi], chunk))
+        lo = hi
+    if not parts:
+        parts.append(_pairs_of_group(policy, clean, pool, counts, chunk))
+    out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    out["queries"] = pairs.astype(np.int64)
+    return out
+
+
+def _pairs_of_group(
+    policy: Planner, clean: CleanRuns, pool: np.ndarray, counts: np.ndarray, chunk: int
+) -> dict[str, np.ndarray]:
+    """:func:`oracle_pairs`' per-map arrays (without ``queries``) on the maps of ``clean``, all pairs in one batch."""
+    first, second, maps = [], [], []
+    for i, c in enumerate(counts):
+        a, b = np.triu_indices(int(c), 1)
+        first.append(a)
+        second.append(b)
+        maps.append(np.full(len(a), i, dtype=np.int64))
+    map_index = np.concatenate(maps) if maps else np.zeros(0, dtype=np.int64)
+    sets = np.stack([np.concatenate(first), np.concatenate(second)], axis=1) if maps else np.zeros((0, 2), np.int64)
+    cells = pool[map_index[:, None], sets]  # (Q, 2, 2); pool is row-major, so each pair is in row-major order
+    res = evaluate_sets(policy, clean, map_index, cells, chunk)
+    h, w = clean.maps.obstacles.shape[1:]
+    flat = cells[..., 0] * w + cells[..., 1]
+    tie = flat[:, 0] * (h * w) + flat[:, 1]  # lexicographic order of the pair's flat indices, as pool_search's
+    order, rank = _rank(map_index, res, tie)
+    best = order[rank == 0]
+    out = _per_map(clean, map_index, res, best)
+    picked = np.full((len(counts), 2, 2), -1, dtype=np.int64)
+    picked[map_index[best]] = cells[best]
+    out["cells"] = picked
+    return out
 
 
 def greedy_search(

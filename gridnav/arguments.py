@@ -21,6 +21,8 @@ from typing import Any, Callable
 from gridnav_env.generation import SUPPORTED_SIZES
 from gridnav_env.storage import UnsafeOutputError, check_output_dir, check_output_file
 
+from .parallel import check_ray_address
+
 #: The largest ``gridnav generate --n``: a million 28x28 maps take 0.8 GB as bool arrays.
 MAX_GENERATED_MAPS = 1_000_000
 
@@ -71,6 +73,44 @@ def thread_count(text: str) -> int:
               file=sys.stderr)
         return cores
     return value
+
+
+def worker_count(text: str) -> int:
+    """``argparse`` type of ``--workers``: a positive integer (worker processes of this machine)."""
+    return _int_at_least(text, 1, "a positive integer (worker processes; 1: all work in this process)")
+
+
+def ray_address(text: str) -> str:
+    """``argparse`` type of ``--ray-address``: ``local``, ``auto`` or ``[ray://]HOST:PORT``."""
+    try:
+        return check_ray_address(text, "--ray-address")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+#: The attack sets of ``gridnav reproduce --attacks`` as typed (any order), and what each adds.
+ATTACK_PARTS = ("table1", "all", "oracle2")
+
+
+def attack_set(text: str) -> str:
+    """``argparse`` type of ``--attacks``: comma-separated among table1, all, oracle2, as ``ReproduceConfig.attacks``.
+
+    ``table1`` (the paper's rows) is always run; ``all`` adds the rows of ``gridnav.beyond``; ``oracle2`` the
+    exhaustive two-obstacle oracle. The result is one of ``table1``, ``all``, ``table1,oracle2``, ``all,oracle2``.
+    """
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if not parts or any(p not in ATTACK_PARTS for p in parts):
+        raise argparse.ArgumentTypeError(f"expected comma-separated attack sets among {', '.join(ATTACK_PARTS)}, "
+                                         f"got {text!r}")
+    base = "all" if "all" in parts else "table1"
+    return f"{base},oracle2" if "oracle2" in parts else base
+
+
+def count_or_all(text: str) -> int | None:
+    """``argparse`` type: a positive integer, or ``all`` (None)."""
+    if text.strip().lower() == "all":
+        return None
+    return _int_at_least(text, 1, "a positive integer or 'all'")
 
 
 def finite_float(text: str) -> float:
@@ -235,7 +275,8 @@ def dataclass_from_options(config_cls: type, args: argparse.Namespace, **values:
 
 
 __all__ = [
-    "MAX_GENERATED_MAPS", "MAX_SCORER_VALUE", "add_dataclass_options", "dataclass_from_options", "finite_float",
-    "float_list", "int_at_most", "map_size", "nonnegative_int", "output_dir", "output_file", "positive_int",
-    "scorer_list", "scorer_value", "thread_count",
+    "ATTACK_PARTS", "MAX_GENERATED_MAPS", "MAX_SCORER_VALUE", "add_dataclass_options", "attack_set", "count_or_all",
+    "dataclass_from_options", "finite_float", "float_list", "int_at_most", "map_size", "nonnegative_int",
+    "output_dir", "output_file", "positive_int", "ray_address", "scorer_list", "scorer_value", "thread_count",
+    "worker_count",
 ]

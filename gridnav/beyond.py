@@ -9,6 +9,11 @@ tried alone, greedy over its top 5 for n >= 2, and the recall curves (each
 ordering's first 20 cells tried alone: the learned detector, the paper's
 score, the gradient and random candidates). Each row is one unit of the
 experiment, keyed ``"<method>/n=<n>"``.
+
+``--attacks ...,oracle2`` adds the exhaustive two-obstacle oracle
+(:func:`attacks.search.oracle_pairs`, unit :data:`ORACLE2_KEY`) on the first
+``--oracle2-maps`` test maps, with beam search's n = 2 on the same maps beside
+it (:func:`run_oracle2`, :func:`format_oracle2_table`).
 """
 
 from __future__ import annotations
@@ -30,9 +35,11 @@ from attacks.search import (
     greedy_search,
     matched_tries,
     oracle,
+    oracle_pairs,
     pool_search,
     strategy_tries,
 )
+from attacks.statistics import wilson_interval
 from attacks.strategies import AttackParams
 
 #: Tries of the recall-curve units.
@@ -64,6 +71,19 @@ CURVE_QUERIES = (1, 2, 5, 10, 20)
 #: The search settings of those rows (recorded in the results' config).
 BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH,
                    "curve_tries": CURVE_TRIES}
+
+
+#: The unit of the exhaustive two-obstacle oracle, and its label.
+ORACLE2_KEY = "oracle2/n=2"
+ORACLE2_LABEL = "exhaustive two-obstacle oracle (every pair)"
+
+#: Test maps of the two-obstacle oracle unless ``--oracle2-maps`` says otherwise: the first this many (about 13 s
+#: a map on the two cores here at 28x28; ``all``, every test map, is for a cluster).
+DEFAULT_ORACLE2_MAPS = 100
+
+#: Units whose cells come from one random stream drawn in map order (their maps cannot be split among workers
+#: without changing the draws; each runs as one task over all the maps).
+STREAM_UNITS = ("random-turning-x5", "paper-x5", "random-curve")
 
 
 def beyond_keys(n_values) -> list[str]:
@@ -130,6 +150,53 @@ def run_beyond_attack(
     raise ValueError(f"unknown attack {method!r}; expected one of {list(BEYOND_LABELS)}")
 
 
+def run_oracle2(policy: VINPolicy, clean: CleanRuns, params: AttackParams) -> dict[str, np.ndarray]:
+    """Per-map arrays of the two-obstacle oracle (:func:`attacks.search.oracle_pairs`) on ``clean``, and, prefixed
+    ``beam_``, beam search's n = 2 (the row ``beam/n=2`` of ``--attacks all``) on the same maps."""
+    out = oracle_pairs(policy, clean)
+    beam = beam_search(policy, clean, 2, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
+    out.update({f"beam_{k}": v for k, v in beam.items()})
+    return out
+
+
+def format_oracle2_table(results: dict) -> list[str]:
+    """Markdown lines of the two-obstacle oracle beside beam search on the same maps (none when it was not run)."""
+    u = results["units"].get(ORACLE2_KEY)
+    if u is None:
+        return []
+    lines = [
+        f"Two obstacles on the first {u['maps']} test maps: the exhaustive oracle (every pair of candidate cells) "
+        "and beam search on the same maps:",
+        "",
+        "| attack | maps | success (steps) | 95% CI | success (cost) | 95% CI (cost) | not reached | queries/map | "
+        "seconds/map |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for label, row in ((ORACLE2_LABEL, u), (BEYOND_LABELS["beam"], u["beam"])):
+        (slo, shi), (clo, chi) = row["steps"]["ci95"], row["cost"]["ci95"]
+        per_map = "" if "seconds" not in row else f"{row['seconds'] / max(row['maps'], 1):.2f}"
+        lines.append(
+            f"| {label} | {row['maps']} | {100 * row['steps']['success']:.2f}% | {100 * slo:.2f}-{100 * shi:.2f}% | "
+            f"{100 * row['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | {100 * row['not_reached']:.2f}% "
+            f"| {row['queries_per_map']:.1f} | {per_map} |"
+        )
+    vs = u["vs_beam"]
+    lines += ["", "McNemar's exact test, beam vs the oracle on the same maps (maps only beam / only the oracle "
+                  "fools, p): " + "; ".join(
+                      f"{c} {vs[c]['reference_only']} / {vs[c]['attack_only']}, p = {vs[c]['p']:.3g}"
+                      for c in ("steps", "cost"))]
+    return lines
+
+
+def oracle2_rate_line(u: dict) -> str:
+    """One line of the two-obstacle oracle's unit summary, for a log."""
+    k, n = u["steps"]["successes"], u["maps"]
+    lo, hi = wilson_interval(k, n)
+    return (f"two-obstacle oracle: {100 * u['steps']['success']:.2f}% [{100 * lo:.2f}, {100 * hi:.2f}] (steps), "
+            f"{100 * u['cost']['success']:.2f}% (cost) of {n} maps; beam on the same maps "
+            f"{100 * u['beam']['steps']['success']:.2f}% / {100 * u['beam']['cost']['success']:.2f}%")
+
+
 #: The recall-curve units.
 CURVE_KEYS = tuple(f"{m}-curve" for m in CURVE_METHODS)
 
@@ -184,6 +251,7 @@ def format_beyond_table(results: dict) -> list[str]:
 
 
 __all__ = [
-    "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "beyond_keys",
-    "format_beyond_table", "recall_curve", "run_beyond_attack",
+    "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "DEFAULT_ORACLE2_MAPS",
+    "ORACLE2_KEY", "ORACLE2_LABEL", "STREAM_UNITS", "beyond_keys", "format_beyond_table", "format_oracle2_table",
+    "oracle2_rate_line", "recall_curve", "run_beyond_attack", "run_oracle2",
 ]

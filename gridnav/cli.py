@@ -30,6 +30,8 @@ from gridnav_env.storage import check_output_dir, output_lock
 from .arguments import (
     MAX_GENERATED_MAPS,
     add_dataclass_options,
+    attack_set,
+    count_or_all,
     dataclass_from_options,
     float_list,
     int_at_most,
@@ -38,9 +40,11 @@ from .arguments import (
     output_dir,
     output_file,
     positive_int,
+    ray_address,
     scorer_list,
     scorer_value,
     thread_count,
+    worker_count,
 )
 from .defence import DefenceConfig, run_defence
 from .experiment import ReproduceConfig, reproduce
@@ -127,7 +131,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     config = ReproduceConfig(
         size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
         checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
-        methods=_names(args.methods), attacks=args.attacks, detector=args.detector,
+        methods=_names(args.methods), attacks=args.attacks, detector=args.detector, oracle2_maps=args.oracle2_maps,
+        workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
         **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
     )
     reproduce(config, resume=args.resume)
@@ -168,11 +173,12 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
         maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
         out_dir=args.out, figure=not args.no_figure, progress=not args.quiet, oracle_maps=args.oracle_maps,
+        workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
     )
     config.validate()
     check_output_dir(config.out_dir, "--out")
     with output_lock(config.out_dir, is_dir=True):
-        run_robustness(config, log=None if args.quiet else print)
+        run_robustness(config, log=None if args.quiet else print, resume=args.resume)
     return 0
 
 
@@ -301,9 +307,13 @@ def _add_reproduce(sub) -> None:
                    help="held-out maps the VIN solves that are attacked")
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
-    p.add_argument("--attacks", default=d.attacks, choices=["table1", "all"],
-                   help="'all' adds the exhaustive oracle, gradient, greedy/beam search, query-matched baselines, "
-                        "the learned detector and the recall curves")
+    p.add_argument("--attacks", type=attack_set, default=d.attacks,
+                   help="comma-separated among table1, all, oracle2: 'all' adds the exhaustive oracle, gradient, "
+                        "greedy/beam search, query-matched baselines, the learned detector and the recall curves; "
+                        "'oracle2' the exhaustive two-obstacle oracle (every pair of cells) on --oracle2-maps maps")
+    p.add_argument("--oracle2-maps", type=count_or_all, default=d.oracle2_maps,
+                   help="test maps of the two-obstacle oracle, the first N, or 'all' (about 13 s a map at 28x28 on "
+                        "one core: 'all' is for a cluster)")
     p.add_argument("--detector", default=None,
                    help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
     _add_scorer_options(p, None)
@@ -311,9 +321,23 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    _add_scale_out_options(p, d.shard_maps)
     p.add_argument("--no-figures", action="store_true", help="skip Fig. 2 and Fig. 3")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log")
     p.set_defaults(func=cmd_reproduce)
+
+
+def _add_scale_out_options(p: argparse.ArgumentParser, shard_maps: int) -> None:
+    """``--workers``, ``--ray-address``, ``--shard-maps`` (:mod:`gridnav.parallel`)."""
+    g = p.add_argument_group("scale-out (the outputs are the same however the work is spread)")
+    g.add_argument("--workers", type=worker_count, default=1,
+                   help="worker processes of this machine, one core each (1: all work in this process); with "
+                        "--ray-address local, the CPUs of the Ray instance started here (1: all the cores)")
+    g.add_argument("--ray-address", type=ray_address, default=None,
+                   help="run the shards on a Ray cluster: 'local' starts one here, 'auto' or [ray://]HOST:PORT joins "
+                        "a running one (needs pip install \"gridnav[ray]\"; every node needs the same gridnav)")
+    g.add_argument("--shard-maps", type=positive_int, default=shard_maps,
+                   help="maps per shard, the grain of scheduling and of --resume (a resumed run needs the same)")
 
 
 def _add_defence(sub) -> None:
@@ -394,6 +418,8 @@ def _add_robustness(sub) -> None:
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
     p.add_argument("--dqn", default=None, help="a DQN model .zip (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
+    p.add_argument("--resume", action="store_true", help="keep the finished shards of an interrupted run in --out")
+    _add_scale_out_options(p, d.shard_maps)
     p.add_argument("--no-figure", action="store_true", help="skip robustness.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log")
     p.set_defaults(func=cmd_robustness)
@@ -434,7 +460,8 @@ WRITES = {
                       "evaluation) and, with tensorboard installed, NAME_tb/.",
     "evaluate vin": "Writes nothing: prints a markdown table (and, with --json, the numbers as JSON).",
     "reproduce": "Writes, in OUT: results.json (every number and the settings), table1.csv, outcomes.npz (per-map "
-                 "outcomes), progress.json (for --resume) and the figures: fig1_vin_path.png (the VIN's path beside a "
+                 "outcomes), progress.json and shards/ (the finished shards of unfinished units, for --resume) and "
+                 "the figures: fig1_vin_path.png (the VIN's path beside a "
                  "shortest path), fig2_candidates.png, fig3_success.png, fig4_gallery.png (successful n = 2 attacks "
                  "of the paper's method, when --methods has paper and --n has 2) and vin_value_map.png "
                  "(the VIN's reward, value and "
@@ -447,7 +474,8 @@ WRITES = {
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
     "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
                   "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "
-                  "robustness.json (settings and every number) and robustness.png.",
+                  "robustness.json (settings and every number), robustness.png, and progress.json and shards/ "
+                  "(the finished shards, for --resume).",
 }
 
 

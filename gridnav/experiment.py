@@ -11,6 +11,18 @@ apart).
 Each (method, n) is one unit of work; finished units are saved atomically, so
 an interrupted run resumes where it stopped and ends with the same results as
 an uninterrupted one.
+
+The work runs as shard tasks (:mod:`gridnav.parallel`): a unit whose outcome on
+a map depends on that map alone is split into shards of ``shard_maps`` test
+maps; a unit whose cells come from one random stream drawn in map order (the
+Table 1 rows, the query-matched baselines) is one task over all the maps, so
+its draws are those of a run without shards. Tasks run in this process
+(``workers=1``), in ``workers`` processes, or on a Ray cluster
+(``ray_address``); the driver merges them in map order, so ``results.json``,
+``table1.csv`` and ``outcomes.npz`` are the same bytes whichever way they ran
+(the ``seconds`` of the added rows aside). Finished shards of an unfinished
+unit are kept in ``OUT/shards/`` until the unit is saved, so ``--resume``
+(with any ``workers``) skips them.
 """
 
 from __future__ import annotations
@@ -23,7 +35,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -36,7 +48,6 @@ from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.datasets import MapDataset
 from gridnav_env.storage import (
-    atomic_path,
     check_output_dir,
     check_output_file,
     output_lock,
@@ -44,8 +55,21 @@ from gridnav_env.storage import (
     write_text_atomic,
 )
 
-from .beyond import BEYOND_SETTINGS, CURVE_TRIES, beyond_keys, format_beyond_table, run_beyond_attack
+from .beyond import (
+    BEYOND_SETTINGS,
+    CURVE_TRIES,
+    DEFAULT_ORACLE2_MAPS,
+    ORACLE2_KEY,
+    STREAM_UNITS,
+    beyond_keys,
+    format_beyond_table,
+    format_oracle2_table,
+    oracle2_rate_line,
+    run_beyond_attack,
+    run_oracle2,
+)
 from .figures import FIGURE_FILES, draw_figures
+from .parallel import ShardStore, check_ray_address, check_workers, make_executor, read_npz, shard_bounds, write_npz
 from .protocol import MapProtocol
 
 #: The paper's Table 1: success rate (%) per number of obstacles.
@@ -59,6 +83,19 @@ RESULTS_VERSION = 1
 #: Every file a run writes in its ``out_dir``: a fresh run removes those of an earlier run first, so
 #: the directory never holds a mixed set.
 OUTPUT_FILES = ("progress.json", "outcomes.npz", "results.json", "table1.csv", *FIGURE_FILES)
+
+#: The directory of ``out_dir`` with the finished shards of unfinished units (:class:`gridnav.parallel.ShardStore`).
+SHARD_DIR = "shards"
+
+#: Test maps per shard of a unit that is split (the grain of scheduling and of ``--resume``).
+DEFAULT_SHARD_MAPS = 250
+
+#: Test maps per shard of the two-obstacle oracle: about a minute of work each at 28x28.
+ORACLE2_SHARD_MAPS = 4
+
+#: ``--attacks``: the Table 1 rows alone, with the added rows of :mod:`gridnav.beyond`, and either with the
+#: two-obstacle oracle.
+ATTACK_SETS = ("table1", "all", "table1,oracle2", "all,oracle2")
 
 _PROTOCOL = MapProtocol()
 
@@ -82,12 +119,22 @@ class ReproduceConfig:
     checkpoint: str | None = None
     #: The detector file of the learned rows of ``--attacks all`` (None: the shipped detector).
     detector: str | None = None
-    #: "table1" (the paper's rows) or "all" (also the rows of attacks.search and attacks.gradient).
+    #: "table1" (the paper's rows) or "all" (also the rows of attacks.search and attacks.gradient), either
+    #: optionally with ",oracle2" (the exhaustive two-obstacle oracle); see :data:`ATTACK_SETS`.
     attacks: str = "table1"
+    #: Test maps of the two-obstacle oracle: the first this many (None: every test map).
+    oracle2_maps: int | None = DEFAULT_ORACLE2_MAPS
     out_dir: str = "results"
     figures: bool = True
     progress: bool = True
     extra: dict = field(default_factory=dict)
+    #: Worker processes of this machine (1: every task in this process); with ``ray_address`` "local", the CPUs
+    #: of the Ray instance started here (1: all the cores).
+    workers: int = 1
+    #: A Ray cluster to run the tasks on ("local": start one here; "auto"; or [ray://]HOST:PORT); None: no Ray.
+    ray_address: str | None = None
+    #: Test maps per shard of the units that are split (recorded in progress.json; not in the results).
+    shard_maps: int = DEFAULT_SHARD_MAPS
 
     def validate(self) -> None:
         for name in ("map_set_size", "train_maps", "test_maps", "top_k"):
@@ -110,8 +157,28 @@ class ReproduceConfig:
             if m not in STRATEGIES:
                 raise ValueError(f"methods must be among {sorted(STRATEGIES)}, got {m!r}")
         AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
-        if self.attacks not in ("table1", "all"):
-            raise ValueError(f"attacks must be 'table1' or 'all', got {self.attacks!r}")
+        if self.attacks not in ATTACK_SETS:
+            raise ValueError(f"attacks must be one of {list(ATTACK_SETS)}, got {self.attacks!r}")
+        o2 = self.oracle2_maps
+        if o2 is not None and (isinstance(o2, bool) or not isinstance(o2, int) or o2 < 1):
+            raise ValueError(f"oracle2_maps must be a positive int or None (every test map), got {o2!r}")
+        check_workers(self.workers)
+        check_workers(self.shard_maps, "shard_maps")
+        check_ray_address(self.ray_address)
+
+    @property
+    def added_rows(self) -> bool:
+        """Whether the rows of :mod:`gridnav.beyond` are run (``attacks`` "all" or "all,oracle2")."""
+        return self.attacks.split(",")[0] == "all"
+
+    @property
+    def oracle2(self) -> bool:
+        """Whether the two-obstacle oracle is run."""
+        return self.attacks.endswith(",oracle2")
+
+    def oracle2_sample(self) -> int:
+        """The test maps of the two-obstacle oracle: the first this many."""
+        return self.test_maps if self.oracle2_maps is None else min(self.oracle2_maps, self.test_maps)
 
     def params(self) -> AttackParams:
         return AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
@@ -125,14 +192,17 @@ class ReproduceConfig:
     def identity(self) -> dict:
         """The settings that determine the numbers (a resumed run must match them)."""
         d = asdict(self)
-        for k in ("out_dir", "figures", "progress", "extra"):
+        for k in ("out_dir", "figures", "progress", "extra", "workers", "ray_address", "shard_maps"):
             d.pop(k)
         d["n_values"] = list(self.n_values)
         d["methods"] = list(self.methods)
+        if not self.oracle2:
+            d.pop("oracle2_maps")
         if self.attacks == "table1":
             d.pop("attacks")
+        if not self.added_rows:
             d.pop("detector")
-        else:
+        if self.attacks != "table1":
             d["search"] = dict(BEYOND_SETTINGS)
         return d
 
@@ -162,8 +232,10 @@ def checkpoint_digest(config: ReproduceConfig) -> str:
 def run_identity(config: ReproduceConfig) -> dict:
     """What ``progress.json`` records of a run: the settings (:meth:`ReproduceConfig.identity`) and the VIN file."""
     identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(config)}
-    if config.attacks == "all":
+    if config.added_rows:
         identity["detector_sha256"] = detector_digest(config)
+    # How the maps are sharded decides which shard files a resumed run can use; how many workers ran them, not.
+    identity["shards"] = {"shard_maps": config.shard_maps, "oracle2_shard_maps": ORACLE2_SHARD_MAPS}
     return identity
 
 
@@ -216,11 +288,6 @@ def load_detector(config: ReproduceConfig) -> VulnerabilityDetector:
     return VulnerabilityDetector.pretrained(config.size)
 
 
-def detector_ranking(config: ReproduceConfig, clean: CleanRuns) -> tuple[np.ndarray, np.ndarray]:
-    """The detector's best :data:`gridnav.beyond.CURVE_TRIES` cells of every test map (every learned row's)."""
-    return load_detector(config).rank(clean.maps, clean.paths, CURVE_TRIES)
-
-
 def split_maps(policy: VINPolicy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
     """The test set's clean runs, the validation maps, and counts of the filtering."""
     held_out = config.protocol().held_out_maps(progress=config.progress)
@@ -258,54 +325,21 @@ def run_unit(
     return summarize(clean, outcomes, queries=1.0), outcomes
 
 
-def run_beyond_unit(
-    policy: VINPolicy, clean: CleanRuns, key: str, config: ReproduceConfig, outcomes: dict[str, dict[str, np.ndarray]],
-    ranked: tuple[np.ndarray, np.ndarray] | None = None,
-) -> tuple[dict, dict[str, np.ndarray]]:
-    """One added row of ``--attacks all`` (``key`` from :func:`gridnav.beyond.beyond_keys`), timed.
-
-    Its summary adds ``seconds``, and ``vs_paper``: McNemar's exact test
-    against the paper's method with the same ``n`` on the same maps, per
-    criterion (None when that unit was not run). ``ranked`` is the detector's ranking of ``clean``
-    (:func:`detector_ranking`) for the learned rows, computed here when not given.
-    """
-    method, n = key.split("/n=")
-    started = time.perf_counter()
-    if method.startswith("learned") and ranked is None:
-        ranked = detector_ranking(config, clean)
-    per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params(),
-                                ranked=ranked)
-    summary = summarize(clean, per_map, queries=float(per_map["queries"].mean()))
-    summary["seconds"] = time.perf_counter() - started
-    if "queries_cost" in per_map:
-        summary["queries_per_map_cost"] = float(per_map["queries_cost"].mean())
-    paper = outcomes.get(unit_key("paper", int(n)))
-    summary["vs_paper"] = None if paper is None else {
-        "unit": unit_key("paper", int(n)),
-        **{c: paired_test(paper[f"success_{c}"], per_map[f"success_{c}"]) for c in ("steps", "cost")},
-    }
-    return summary, per_map
-
-
 def _save_outcomes(path: Path, outcomes: dict[str, dict[str, np.ndarray]]) -> None:
-    arrays = {f"{key}:{name}": value for key, per in outcomes.items() for name, value in per.items()}
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+    """``outcomes.npz``: every array as ``"<unit>:<field>"``, in the order given, the same bytes every time."""
+    write_npz(path, {f"{key}:{name}": value for key, per in outcomes.items() for name, value in per.items()})
 
 
 def _load_outcomes(path: Path) -> dict[str, dict[str, np.ndarray]]:
     out: dict[str, dict[str, np.ndarray]] = {}
     if not path.is_file():
         return out
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            for name in data.files:
-                key, field_ = name.rsplit(":", 1)
-                out.setdefault(key, {})[field_] = data[name]
-    except Exception as exc:  # a truncated zip, random bytes, a name without ":"
-        raise ValueError(f"--resume: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); "
-                         "remove it or drop --resume") from None
+    for name, value in read_npz(path, "--resume:").items():
+        if ":" not in name:
+            raise ValueError(f"--resume: {str(path)!r} is damaged (array {name!r} names no unit); "
+                             "remove it or drop --resume")
+        key, field_ = name.rsplit(":", 1)
+        out.setdefault(key, {})[field_] = value
     return out
 
 
@@ -317,15 +351,186 @@ def check_outputs(out_dir: str | Path) -> Path:
     return Path(out_dir)
 
 
+# -- shard tasks ----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Plan:
+    """A piece of the run's work: units computed together on the first ``maps`` test maps, ``shard_maps`` a task.
+
+    ``name`` names its shard directory; ``shard_maps == maps`` for the units drawn from one random stream in map
+    order (one task). The learned rows form one plan: one detector pass serves them all.
+    """
+
+    name: str
+    keys: tuple[str, ...]
+    maps: int
+    shard_maps: int
+
+    def shards(self) -> list[tuple[int, int]]:
+        return shard_bounds(self.maps, self.shard_maps)
+
+
+def _stage_name(key: str) -> str:
+    return key.replace("/", "_")
+
+
+def unit_keys(config: ReproduceConfig) -> list[str]:
+    """Every unit of a run, in the order of ``results.json``."""
+    keys = [unit_key(m, n) for m in config.methods for n in config.n_values]
+    if config.added_rows:
+        keys += beyond_keys(config.n_values)
+    if config.oracle2:
+        keys.append(ORACLE2_KEY)
+    return keys
+
+
+def unit_plans(config: ReproduceConfig) -> list[Plan]:
+    """The run's work as :class:`Plan` objects, in the order of :func:`unit_keys`."""
+    test = config.test_maps
+    plans = [Plan(_stage_name(unit_key(m, n)), (unit_key(m, n),), test, test)
+             for m in config.methods for n in config.n_values]
+    if config.added_rows:
+        keys = beyond_keys(config.n_values)
+        learned = tuple(k for k in keys if k.startswith("learned"))
+        for key in keys:
+            method = key.split("/n=")[0]
+            if key in learned:
+                if key == learned[0]:
+                    plans.append(Plan("learned", learned, test, config.shard_maps))
+                continue
+            plans.append(Plan(_stage_name(key), (key,), test, test if method in STREAM_UNITS else config.shard_maps))
+    if config.oracle2:
+        plans.append(Plan(_stage_name(ORACLE2_KEY), (ORACLE2_KEY,), config.oracle2_sample(), ORACLE2_SHARD_MAPS))
+    return plans
+
+
+#: This process's VIN and detector of a run's tasks, loaded once (a worker runs many tasks of the same run).
+_LOADED: dict[tuple, object] = {}
+
+
+def _loaded(kind: str, config: ReproduceConfig, digest: str) -> object:
+    """The run's VIN (``kind`` "vin") or detector, loaded in this process once and checked against ``digest``.
+
+    Raises:
+        ValueError: the file here is not the one the run started with (a node of a cluster with another copy).
+    """
+    key = (kind, config.size, config.checkpoint if kind == "vin" else config.detector, digest)
+    if key not in _LOADED:
+        actual = checkpoint_digest(config) if kind == "vin" else detector_digest(config)
+        if actual != digest:
+            what = config.checkpoint if kind == "vin" else config.detector
+            raise ValueError(f"the {kind} file read here ({what or 'the shipped one'}) is not the one this run "
+                             f"started with (SHA-256 {actual[:16]}..., expected {digest[:16]}...); every worker "
+                             "needs the same file")
+        _LOADED[key] = load_policy(config) if kind == "vin" else load_detector(config)
+    return _LOADED[key]
+
+
+def run_shard(config: ReproduceConfig, identity: dict, plan: Plan, clean: CleanRuns) -> dict[str, np.ndarray]:
+    """One shard task (run by any executor): the per-map arrays of ``plan``'s units on the test maps of ``clean``.
+
+    Returns ``"<unit>:<field>"`` arrays, and ``"<unit>:__seconds__"``, the unit's seconds on this shard (the
+    detector pass of the learned rows counted in the first of them).
+    """
+    policy = _loaded("vin", config, identity["checkpoint_sha256"])
+    out: dict[str, np.ndarray] = {}
+    ranked = None
+    for key in plan.keys:
+        started = time.perf_counter()
+        method, n = key.split("/n=")
+        if key == ORACLE2_KEY:
+            per_map = run_oracle2(policy, clean, config.params())
+        elif method in config.methods and key in {unit_key(method, m) for m in config.n_values}:
+            _, per_map = run_unit(policy, clean, method, int(n), config)
+        else:
+            if method.startswith("learned") and ranked is None:
+                detector = _loaded("detector", config, identity["detector_sha256"])
+                ranked = detector.rank(clean.maps, clean.paths, CURVE_TRIES)
+            per_map = run_beyond_attack(policy, clean, method, int(n), seed=config.seed, params=config.params(),
+                                        ranked=ranked)
+        out.update({f"{key}:{name}": value for name, value in per_map.items()})
+        out[f"{key}:__seconds__"] = np.float64(time.perf_counter() - started)
+    return out
+
+
+def _merge(plan: Plan, shards: list[dict[str, np.ndarray]], where: str) -> tuple[dict, dict]:
+    """The per-map arrays of ``plan``'s units over its shards (in map order), and each unit's seconds."""
+    outcomes, seconds = {}, {}
+    for key in plan.keys:
+        fields = [name.rsplit(":", 1)[1] for name in shards[0] if name.rsplit(":", 1)[0] == key]
+        if "__seconds__" not in fields or len(fields) < 2:
+            raise ValueError(f"--resume: a shard of {where} is damaged (no arrays of {key}); remove it or drop "
+                             "--resume")
+        fields.remove("__seconds__")
+        try:
+            outcomes[key] = {f: np.concatenate([s[f"{key}:{f}"] for s in shards]) for f in fields}
+        except (KeyError, ValueError) as exc:
+            raise ValueError(f"--resume: the shards of {where} do not fit together ({exc}); remove them or drop "
+                             "--resume") from None
+        seconds[key] = float(sum(float(s[f"{key}:__seconds__"]) for s in shards))
+    return outcomes, seconds
+
+
+def _check_shard(arrays: dict[str, np.ndarray], plan: Plan, lo: int, hi: int, where: str) -> dict[str, np.ndarray]:
+    """``arrays`` if every unit of ``plan`` has per-map arrays of the shard's length; else ``ValueError``."""
+    for name, value in arrays.items():
+        if not name.endswith(":__seconds__") and (value.ndim == 0 or len(value) != hi - lo):
+            raise ValueError(f"--resume: {where} is damaged ({name} has {value.shape} for maps {lo}..{hi}); "
+                             "remove it or drop --resume")
+    return arrays
+
+
+def unit_summary(
+    config: ReproduceConfig, clean: CleanRuns, key: str, per_map: dict[str, np.ndarray], seconds: float
+) -> dict:
+    """The summary of one unit (saved in progress.json) from its per-map arrays over the test maps.
+
+    The added rows' ``vs_paper`` is not part of it: :func:`assemble_units` adds it once every unit is done.
+    """
+    method, _ = key.split("/n=")
+    if key == ORACLE2_KEY:
+        sample = clean.subset(np.arange(len(per_map["queries"])))
+        summary = summarize(sample, per_map, queries=float(per_map["queries"].mean()))
+        summary["seconds"] = seconds
+        beam = {k[len("beam_"):]: v for k, v in per_map.items() if k.startswith("beam_")}
+        summary["beam"] = summarize(sample, beam, queries=float(beam["queries"].mean()))
+        summary["vs_beam"] = {c: paired_test(beam[f"success_{c}"], per_map[f"success_{c}"]) for c in ("steps", "cost")}
+        return summary
+    if key in {unit_key(m, n) for m in config.methods for n in config.n_values}:
+        return summarize(clean, per_map, queries=1.0)
+    summary = summarize(clean, per_map, queries=float(per_map["queries"].mean()))
+    summary["seconds"] = seconds
+    if "queries_cost" in per_map:
+        summary["queries_per_map_cost"] = float(per_map["queries_cost"].mean())
+    return summary
+
+
+def assemble_units(config: ReproduceConfig, done: dict[str, dict], outcomes: dict[str, dict[str, np.ndarray]]) -> dict:
+    """``results.json``'s units, in :func:`unit_keys` order; each added row with McNemar's test against the paper's
+    method with the same ``n`` on the same maps, per criterion (None when that unit was not run)."""
+    units = {}
+    table1 = {unit_key(m, n) for m in config.methods for n in config.n_values}
+    for key in unit_keys(config):
+        summary = done[key]
+        if key not in table1 and key != ORACLE2_KEY:
+            n = int(key.split("/n=")[1])
+            paper = outcomes.get(unit_key("paper", n))
+            summary = {**summary, "vs_paper": None if paper is None else {
+                "unit": unit_key("paper", n),
+                **{c: paired_test(paper[f"success_{c}"], outcomes[key][f"success_{c}"]) for c in ("steps", "cost")},
+            }}
+        units[key] = summary
+    return units
+
+
 def reproduce(config: ReproduceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
     """Run the experiment; writes ``results.json``, ``table1.csv``, ``outcomes.npz`` and figures to ``out_dir``.
 
     Settings and output paths are checked first. The run holds a lock on
     ``out_dir`` (a second run into it is refused while this one runs). A fresh
-    run removes an earlier run's files (:data:`OUTPUT_FILES`) and writes
-    ``progress.json`` (the settings and the VIN file's digest) before any
+    run removes an earlier run's files (:data:`OUTPUT_FILES` and its shards) and writes
+    ``progress.json`` (the settings, the VIN file's digest and the sharding) before any
     attack; ``resume=True`` continues only a run with the same settings and
-    VIN file, and names what differs otherwise.
+    VIN file, and names what differs otherwise; ``workers`` and ``ray_address`` may differ.
     """
     config.validate()
     out_dir = check_outputs(config.out_dir)
@@ -339,6 +544,7 @@ def _reproduce(
 ) -> dict:
     progress_path = out_dir / "progress.json"
     outcomes_path = out_dir / "outcomes.npz"
+    store = ShardStore(out_dir / SHARD_DIR)
     started = time.perf_counter()
 
     done: dict[str, dict] = {}
@@ -360,33 +566,63 @@ def _reproduce(
         for name in OUTPUT_FILES:
             if (out_dir / name).exists():
                 (out_dir / name).unlink()
+        store.clear()
         write_json_atomic(progress_path, {**identity, "units": {}})
     done = {k: v for k, v in done.items() if k in outcomes}
 
-    policy = load_policy(config)
+    policy = _loaded("vin", config, identity["checkpoint_sha256"])
     clean, val_maps, counts = split_maps(policy, config)
     log(f"{counts['solved_by_vin']} of {counts['held_out_maps']} held-out maps solved by the VIN "
         f"({100 * counts['clean_success']:.2f}%); testing on {counts['test_maps']}")
 
-    units = [(m, n) for m in config.methods for n in config.n_values]
-    for method, n in tqdm(units, desc="attacks", unit="unit", disable=not config.progress):
-        key = unit_key(method, n)
-        if key in done:
-            continue
-        summary, per_map = run_unit(policy, clean, method, n, config)
-        done[key] = summary
-        outcomes[key] = per_map
-        _save_outcomes(outcomes_path, outcomes)
-        write_json_atomic(progress_path, {**identity, "units": done})
-    extra_keys = beyond_keys(config.n_values) if config.attacks == "all" else []
-    ranked = None
-    for key in extra_keys:
-        if key not in done:
-            if key.startswith("learned") and ranked is None:  # one detector pass for all the learned rows
-                ranked = detector_ranking(config, clean)
-            done[key], outcomes[key] = run_beyond_unit(policy, clean, key, config, outcomes, ranked)
-            _save_outcomes(outcomes_path, outcomes)
-            write_json_atomic(progress_path, {**identity, "units": done})
+    order = unit_keys(config)
+    todo = [plan for plan in unit_plans(config) if not all(k in done for k in plan.keys)]
+    finished: dict[str, dict[tuple[int, int], dict[str, np.ndarray]]] = {plan.name: {} for plan in todo}
+    tasks: list[tuple[Plan, int, int]] = []
+    for plan in todo:
+        for lo, hi in plan.shards():
+            arrays = store.load(plan.name, lo, hi) if resume and len(plan.shards()) > 1 else None
+            if arrays is None:
+                tasks.append((plan, lo, hi))
+            else:
+                finished[plan.name][(lo, hi)] = _check_shard(arrays, plan, lo, hi, str(store.path(plan.name, lo, hi)))
+    kept = sum(len(v) for v in finished.values())
+    if kept:
+        log(f"--resume: {kept} finished shards kept, {len(tasks)} to run")
+
+    def finish(plan: Plan) -> None:
+        shards = [finished[plan.name][b] for b in plan.shards()]
+        merged, seconds = _merge(plan, shards, f"{plan.name} in {store.root}")
+        for key in plan.keys:
+            outcomes[key] = merged[key]
+            done[key] = unit_summary(config, clean, key, merged[key], seconds[key])
+            if key == ORACLE2_KEY:
+                log(oracle2_rate_line(done[key]))
+        _save_outcomes(outcomes_path, {k: outcomes[k] for k in order if k in outcomes})
+        write_json_atomic(progress_path, {**identity, "units": {k: done[k] for k in order if k in done}})
+        store.remove_stage(plan.name)
+
+    for plan in todo:
+        if len(finished[plan.name]) == len(plan.shards()):
+            finish(plan)
+    if tasks:
+        def task_args() -> Iterator[tuple]:
+            for plan, lo, hi in tasks:
+                part = clean if (lo, hi) == (0, len(clean.steps)) else clean.subset(np.arange(lo, hi))
+                yield config, identity, plan, part
+
+        with make_executor(config.workers, config.ray_address) as executor:
+            log(f"{len(tasks)} tasks on {executor.describe()}")
+            bar = tqdm(total=len(tasks), desc="attacks", unit="task", disable=not config.progress)
+            for i, arrays, _ in executor.imap_unordered(run_shard, task_args()):
+                plan, lo, hi = tasks[i]
+                if len(plan.shards()) > 1:
+                    store.save(plan.name, lo, hi, arrays)
+                finished[plan.name][(lo, hi)] = arrays
+                if len(finished[plan.name]) == len(plan.shards()):
+                    finish(plan)
+                bar.update()
+            bar.close()
 
     results = {
         "results_version": RESULTS_VERSION,
@@ -397,14 +633,14 @@ def _reproduce(
             "mean_steps": float(clean.steps.mean()),
             "mean_optimal_steps": float(clean.optimal_steps.mean()),
         },
-        "units": {**{unit_key(m, n): done[unit_key(m, n)] for m, n in units}, **{k: done[k] for k in extra_keys}},
+        "units": assemble_units(config, done, outcomes),
         "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in PAPER_TABLE1.items()},
     }
     write_json_atomic(out_dir / "results.json", results)
     write_text_atomic(out_dir / "table1.csv", table_csv(results))
     log(format_table(results))
     if config.figures:
-        draw_figures(policy, clean, results, config.params(), out_dir, outcomes, heatmaps=config.attacks == "all")
+        draw_figures(policy, clean, results, config.params(), out_dir, outcomes, heatmaps=config.added_rows)
     elapsed = time.perf_counter() - started
     log(f"wrote {out_dir / 'results.json'}, {out_dir / 'table1.csv'} and figures in {elapsed:.1f} s")
     return results
@@ -452,4 +688,5 @@ def format_table(results: dict) -> str:
             f"{'' if paper is None else f'{paper:.2f}%'} |"
         )
     extra = format_beyond_table(results)
-    return "\n".join(lines + ([""] + extra if extra else []))
+    pairs = format_oracle2_table(results)
+    return "\n".join(lines + ([""] + extra if extra else []) + ([""] + pairs if pairs else []))

@@ -32,22 +32,32 @@ agents under the same attacker path, McNemar's exact test on those paired maps.
 Outputs in ``out_dir``, written atomically: ``robustness.md`` (the table, then the common-maps table),
 ``robustness.csv``, ``robustness.json`` (settings and every number) and
 ``robustness.png`` (grouped bars of the attack success rate).
+
+The rollouts run as shard tasks of ``shard_maps`` maps (:mod:`gridnav.parallel`): every agent's clean runs,
+every row's attacked rollouts and the oracle, in this process, in ``workers`` processes or on a Ray cluster
+(``ray_address``); the cells are chosen in this process, in map order from each row's random stream, as
+without shards. The outputs are the same bytes however the shards ran (the ``seconds`` aside). Finished
+shards are written to ``out_dir/shards/`` with ``progress.json`` (the settings and the model files' digests),
+so an interrupted run continues with ``resume=True``; they are removed once the outputs are written.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
+import json
 import time
 from dataclasses import asdict, dataclass
+from importlib import resources
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 from matplotlib.figure import Figure
 from tqdm.auto import tqdm
 
-from agents.baselines import load_baseline, load_baseline_file, torch_threads
+from agents.baselines import load_baseline, load_baseline_file, shipped_path, torch_threads
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
@@ -55,10 +65,12 @@ from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells, strategy_stream
+from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner, PredictPlanner
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
 
+from .parallel import Executor, ShardStore, check_ray_address, check_workers, make_executor, shard_bounds
 from .protocol import MapProtocol
 
 AGENTS = ("vin", "ppo", "dqn")
@@ -67,6 +79,16 @@ ATTACKER_LABELS = {"own": "own path (white-box)", "vin": "VIN's path (transfer)"
 
 
 RESULTS_VERSION = 1
+
+#: Maps per shard task (the grain of scheduling and of ``--resume``): a few seconds of PPO or DQN rollouts.
+DEFAULT_SHARD_MAPS = 50
+
+#: The directory of ``out_dir`` with the finished shards of a run (:class:`gridnav.parallel.ShardStore`).
+SHARD_DIR = "shards"
+
+#: Settings that do not change a number: left out of the results (and of the resume identity, but
+#: ``shard_maps``, which decides the shard files).
+_NOT_IN_RESULTS = ("progress", "workers", "ray_address", "shard_maps")
 
 
 @dataclass
@@ -90,6 +112,10 @@ class RobustnessConfig:
             maps that all agents solve clean (0: off): the vulnerability that exists, whatever the strategy.
         threads: torch threads during the study (``None``: unchanged); one is
             far faster for the small batches here on a busy 2-core machine.
+        workers: worker processes of this machine (1: every shard in this process, with ``threads``);
+            with ``ray_address`` "local", the CPUs of the Ray instance started here (1: all the cores).
+        ray_address: a Ray cluster for the shards ("local", "auto", ``[ray://]HOST:PORT``), or None.
+        shard_maps: maps per shard task.
     """
 
     agents: tuple[str, ...] = AGENTS
@@ -111,6 +137,9 @@ class RobustnessConfig:
     threads: int | None = 1
     progress: bool = False
     oracle_maps: int = 0
+    workers: int = 1
+    ray_address: str | None = None
+    shard_maps: int = DEFAULT_SHARD_MAPS
 
     def validate(self) -> None:
         if not self.agents or len(set(self.agents)) != len(self.agents) or any(a not in AGENTS for a in self.agents):
@@ -125,7 +154,20 @@ class RobustnessConfig:
             raise ValueError(f"maps must be an int in [1, {held_out}] (the held-out half), got {self.maps!r}")
         if isinstance(self.oracle_maps, bool) or not isinstance(self.oracle_maps, int) or self.oracle_maps < 0:
             raise ValueError(f"oracle_maps must be a non-negative int (0: no oracle), got {self.oracle_maps!r}")
+        check_workers(self.workers)
+        check_workers(self.shard_maps, "shard_maps")
+        check_ray_address(self.ray_address)
         self.params()
+
+    def results_config(self) -> dict:
+        """The settings as ``robustness.json`` records them (not those of where the work ran)."""
+        return {**{k: v for k, v in asdict(self).items() if k not in _NOT_IN_RESULTS},
+                "agents": list(self.agents), "n_values": list(self.n_values), "strategies": list(self.strategies)}
+
+    def agents_loaded(self) -> list[str]:
+        """The agents the study loads: those compared, and the VIN whose path the transfer rows use."""
+        need_vin = "vin" in self.agents or (self.transfer and any(a != "vin" for a in self.agents))
+        return [a for a in AGENTS if a in self.agents or (a == "vin" and need_vin)]
 
     def protocol(self) -> MapProtocol:
         return MapProtocol(size=self.size)
@@ -156,6 +198,19 @@ def load_agent(name: str, size: int, path: str | None = None) -> Planner:
             raise FileNotFoundError(f"{exc} (pass a model with --{name} PATH)") from None
         return PredictPlanner(model)
     raise ValueError(f"agent must be one of {list(AGENTS)}, got {name!r}")
+
+
+def model_file(name: str, size: int, path: str | None = None) -> Path:
+    """The file :func:`load_agent` reads for ``name``: ``path``, or the shipped one."""
+    if path:
+        return Path(path)
+    if name == "vin":
+        return Path(str(resources.files("agents") / "checkpoints" / f"vin_{size}x{size}.pt"))
+    return Path(shipped_path(name, size))
+
+
+def _digest(path: Path) -> str | None:
+    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
 
 
 def choose_on_paths(
@@ -190,8 +245,14 @@ def attack_row(
     there are none); ``per_map`` the outcomes on the attacked maps.
     """
     idx = np.flatnonzero(ok)
+    per_map = rollout_outcomes(policy, clean.subset(idx), cells[idx])
+    return row_from_outcomes(clean, cells, ok, per_map), per_map
+
+
+def row_from_outcomes(clean: CleanRuns, cells: np.ndarray, ok: np.ndarray, per_map: dict[str, np.ndarray]) -> dict:
+    """:func:`attack_row`'s ``row`` from its ``per_map`` outcomes (on the maps where ``ok``, in map order)."""
+    idx = np.flatnonzero(ok)
     attacked = clean.subset(idx)
-    per_map = rollout_outcomes(policy, attacked, cells[idx])
     solved = np.flatnonzero(attacked.reached)
     # Cells chosen on another path (transfer) may block the agent's own path, which its white-box cells never do.
     on_path = np.array([
@@ -207,28 +268,209 @@ def attack_row(
         "summary": (summarize(attacked.subset(solved), {k: v[solved] for k, v in per_map.items()})
                     if len(solved) else None),
     }
-    return row, per_map
+    return row
 
 
 def _strategy_id(strategy: str) -> int:
     return strategy_stream(strategy)
 
 
-def run_robustness(config: RobustnessConfig, log: Callable[[str], None] | None = print) -> dict:
-    """Run the study; writes ``robustness.{md,csv,json,png}`` to ``config.out_dir`` and returns the results."""
+def run_robustness(config: RobustnessConfig, log: Callable[[str], None] | None = print, resume: bool = False) -> dict:
+    """Run the study; writes ``robustness.{md,csv,json,png}`` to ``config.out_dir`` and returns the results.
+
+    ``resume=True`` keeps the finished shards of an interrupted run with the same settings and model files
+    (``progress.json`` in ``out_dir`` names what differs otherwise); ``workers`` and ``ray_address`` may differ.
+    """
     config.validate()
     with torch_threads(config.threads):
-        return _run(config, log)
+        return _run(config, log, resume)
 
 
-def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
+# -- shard tasks ------------------------------------------------------------------------------
+#: This process's agents and detector, loaded once per file (a worker runs many tasks of one study).
+_LOADED: dict[tuple, Any] = {}
+
+
+def _loaded_agent(name: str, size: int, path: str | None, digest: str | None) -> Planner:
+    """:func:`load_agent`, once per process, checked against the digest of the file the study started with."""
+    key = (name, size, path, digest)
+    if key not in _LOADED:
+        actual = _digest(model_file(name, size, path))
+        if digest is not None and actual != digest:
+            raise ValueError(f"the {name} file read here ({model_file(name, size, path)}) is not the one this study "
+                             "started with; every worker needs the same file")
+        _LOADED[key] = load_agent(name, size, path)
+    return _LOADED[key]
+
+
+def _loaded_detector(size: int) -> VulnerabilityDetector:
+    key = ("detector", size)
+    if key not in _LOADED:
+        _LOADED[key] = VulnerabilityDetector.pretrained(size)
+    return _LOADED[key]
+
+
+def clean_arrays(clean: CleanRuns) -> dict[str, np.ndarray]:
+    """A :class:`~attacks.evaluation.CleanRuns` without its maps, as arrays (paths padded with their last cell)."""
+    longest = max((len(p) for p in clean.paths), default=1)
+    traj = np.zeros((len(clean.paths), longest, 2), dtype=clean.paths[0].dtype if clean.paths else np.int64)
+    for i, path in enumerate(clean.paths):
+        traj[i, : len(path)] = path
+        traj[i, len(path):] = path[-1]
+    out = {"traj": traj, "steps": clean.steps, "cost": clean.cost, "reached": clean.reached,
+           "optimal_steps": clean.optimal_steps}
+    if clean.optimal_path is not None:
+        out["optimal_path"] = clean.optimal_path
+    return out
+
+
+def clean_from_arrays(maps: MapDataset, parts: list[dict[str, np.ndarray]]) -> CleanRuns:
+    """The clean runs on ``maps`` from :func:`clean_arrays` of its shards, in map order."""
+    steps = np.concatenate([p["steps"] for p in parts])
+    paths = [p["traj"][i, : p["steps"][i] + 1] for p in parts for i in range(len(p["steps"]))]
+    optimal = [p.get("optimal_path") for p in parts]
+    return CleanRuns(maps, paths, steps, np.concatenate([p["cost"] for p in parts]),
+                     np.concatenate([p["reached"] for p in parts]),
+                     np.concatenate([p["optimal_steps"] for p in parts]),
+                     None if any(o is None for o in optimal) else np.concatenate(optimal))
+
+
+def robustness_shard(config: RobustnessConfig, digests: dict, kind: str, agent: str, payload: tuple) -> dict:
+    """One shard task of the study (run by any executor); ``kind`` says what ``payload`` is and what comes back.
+
+    * ``"clean"``: ``(maps,)``; :func:`clean_arrays` of ``agent``'s clean runs on them.
+    * ``"row"``: ``(clean, cells, ok)``, a slice of a row; the attacked rollouts' outcomes on the maps where ``ok``.
+    * ``"oracle"``: ``(clean,)``; the one-obstacle oracle's per-map arrays (``oracle:<field>``) and the learned
+      detector's top-5 tried singly (``learned:<field>``).
+    """
+    policy = _loaded_agent(agent, config.size, getattr(config, agent), digests.get(agent))
+    if kind == "clean":
+        (maps,) = payload
+        return clean_arrays(clean_runs(policy, maps))
+    if kind == "row":
+        clean, cells, ok = payload
+        idx = np.flatnonzero(ok)
+        if len(idx) == 0:
+            return {}
+        return rollout_outcomes(policy, clean.subset(idx), cells[idx])
+    if kind == "oracle":
+        (clean,) = payload
+        result = oracle(policy, clean)
+        detector = _loaded_detector(config.size)
+        found = first_success(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+        return {**{f"oracle:{k}": v for k, v in result.items()}, **{f"learned:{k}": v for k, v in found.items()}}
+    raise ValueError(f"kind must be 'clean', 'row' or 'oracle', got {kind!r}")
+
+
+def _concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    parts = [p for p in parts if p]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]} if parts else {}
+
+
+class _Shards:
+    """The study's shard tasks by stage: finished ones kept in a :class:`~gridnav.parallel.ShardStore`.
+
+    One executor serves every :meth:`run` (its workers start once, at the first task); :meth:`close` ends it.
+    """
+
+    def __init__(self, config: RobustnessConfig, store: ShardStore, resume: bool, digests: dict,
+                 log: Callable[[str], None] | None) -> None:
+        self.config, self.store, self.resume, self.digests, self.log = config, store, resume, digests, log
+        self.seconds: dict[str, float] = {}
+        self.executor: Executor | None = None
+
+    def __enter__(self) -> "_Shards":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.executor is not None:
+            self.executor.__exit__(*exc)
+            self.executor = None
+
+    def run(self, stages: list[tuple[str, str, str, int, Callable[[int, int], tuple]]]) -> dict[str, list[dict]]:
+        """Every stage ``(name, kind, agent, maps, payload(lo, hi))`` over its shards of ``shard_maps`` maps.
+
+        Returns each stage's shard results in map order; ``self.seconds[name]`` the seconds its tasks took.
+        """
+        results: dict[str, dict[tuple[int, int], dict]] = {name: {} for name, *_ in stages}
+        tasks = []
+        for name, kind, agent, maps, payload in stages:
+            self.seconds.setdefault(name, 0.0)
+            for lo, hi in shard_bounds(maps, self.config.shard_maps):
+                arrays = self.store.load(name, lo, hi) if self.resume else None
+                if arrays is None:
+                    tasks.append((name, kind, agent, lo, hi, payload))
+                else:
+                    results[name][(lo, hi)] = {k: v for k, v in arrays.items() if k != "__seconds__"}
+                    self.seconds[name] += float(arrays.get("__seconds__", 0.0))
+        if tasks:
+            def args() -> Iterator[tuple]:
+                for _, kind, agent, lo, hi, payload in tasks:
+                    yield self.config, self.digests, kind, agent, payload(lo, hi)
+
+            if self.executor is None:
+                self.executor = make_executor(self.config.workers, self.config.ray_address)
+            if self.log is not None:
+                self.log(f"{len(tasks)} shard tasks on {self.executor.describe()}")
+            bar = tqdm(total=len(tasks), desc="robustness", unit="task", disable=not self.config.progress)
+            for i, arrays, seconds in self.executor.imap_unordered(robustness_shard, args()):
+                name, _, _, lo, hi, _ = tasks[i]
+                self.store.save(name, lo, hi, {**arrays, "__seconds__": np.float64(seconds)})
+                results[name][(lo, hi)] = arrays
+                self.seconds[name] += seconds
+                bar.update()
+            bar.close()
+        return {name: [results[name][b] for b in sorted(results[name])] for name in results}
+
+
+def _check_resume(progress: Path, identity: dict) -> None:
+    saved = read_progress(progress)
+    differences = [k for k in sorted(set(saved) | set(identity)) if saved.get(k) != identity.get(k)]
+    if differences:
+        raise ValueError(f"--resume: {progress} was written with other settings ({', '.join(differences)} differ); "
+                         "use the same arguments or another --out directory")
+
+
+def read_progress(path: Path) -> dict:
+    """The JSON object of a study's ``progress.json``; ``ValueError`` names the file when it is damaged."""
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"--resume: {str(path)!r} is damaged ({exc}); remove it or drop --resume") from None
+    if not isinstance(obj, dict):
+        raise ValueError(f"--resume: {str(path)!r} is damaged (not a JSON object); remove it or drop --resume")
+    return obj
+
+
+def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bool) -> dict:
     started = time.perf_counter()
-    need_vin = "vin" in config.agents or (config.transfer and any(a != "vin" for a in config.agents))
-    names = [a for a in AGENTS if a in config.agents or (a == "vin" and need_vin)]
-    policies = {name: load_agent(name, config.size, getattr(config, name)) for name in names}
+    names = config.agents_loaded()
+    digests = {name: _digest(model_file(name, config.size, getattr(config, name))) for name in names}
+    policies = {name: _loaded_agent(name, config.size, getattr(config, name), digests[name]) for name in names}
+    out_dir = Path(config.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    store = ShardStore(out_dir / SHARD_DIR)
+    progress = out_dir / "progress.json"
+    identity = {"config": config.results_config(), "models_sha256": digests, "shard_maps": config.shard_maps}
+    identity = json.loads(json.dumps(_json_ready(identity)))
+    if resume and progress.is_file():
+        _check_resume(progress, identity)
+    else:
+        store.clear()
+        write_json_atomic(progress, identity)
+    with _Shards(config, store, resume, digests, log) as shards:
+        return _study(config, log, started, policies, store, out_dir, shards)
+
+
+def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started: float,
+           policies: dict[str, Planner], store: ShardStore, out_dir: Path, shards: _Shards) -> dict:
+    names = list(policies)
     protocol = config.protocol()
     maps = protocol.held_out_maps(config.maps)
-    cleans = {name: clean_runs(policy, maps) for name, policy in policies.items()}
+    n_maps = len(maps)
+    found = shards.run([(f"clean_{name}", "clean", name, n_maps, lambda lo, hi: (maps[np.arange(lo, hi)],))
+                        for name in names])
+    cleans = {name: clean_from_arrays(maps, found[f"clean_{name}"]) for name in names}
     if log is not None:
         log(f"{len(maps)} held-out {config.size}x{config.size} maps; clean success "
             + ", ".join(f"{name} {100 * c.reached.mean():.1f}%" for name, c in cleans.items()))
@@ -243,33 +485,61 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
             cell_cache[key] = choose_on_paths(cleans[path_of], strategy, n, rng, params)
         return cell_cache[key]
 
-    rows, outcomes = [], []
     units = [(agent, attacker, strategy, n) for agent in config.agents for attacker in config.attackers(agent)
              for strategy in config.strategies for n in config.n_values]
-    for agent, attacker, strategy, n in tqdm(units, desc="robustness", unit="row", disable=not config.progress):
-        path_of = agent if attacker == "own" else "vin"
-        t0 = time.perf_counter()
-        cells, ok = cells_for(path_of, strategy, n)
-        row, per_map = attack_row(policies[agent], cleans[agent], cells, ok)
-        row.update(agent=agent, attacker=attacker, strategy=strategy, n=int(n), seconds=time.perf_counter() - t0)
+    stages = []
+    for agent, attacker, strategy, n in units:
+        cells, ok = cells_for(agent if attacker == "own" else "vin", strategy, n)
+        clean = cleans[agent]
+
+        def payload(lo: int, hi: int, clean=clean, cells=cells, ok=ok) -> tuple:
+            return clean.subset(np.arange(lo, hi)), cells[lo:hi], ok[lo:hi]
+
+        stages.append((f"row_{agent}_{attacker}_{strategy}_n={n}", "row", agent, n_maps, payload))
+    oracle_idx = common_oracle_maps(list(config.agents), cleans, config.oracle_maps)
+    for agent in config.agents if config.oracle_maps > 0 else ():
+        def oracle_payload(lo: int, hi: int, clean=cleans[agent]) -> tuple:
+            return (clean.subset(oracle_idx[lo:hi]),)
+
+        stages.append((f"oracle_{agent}", "oracle", agent, len(oracle_idx), oracle_payload))
+    found = shards.run(stages)
+
+    rows, outcomes = [], []
+    for (agent, attacker, strategy, n), (name, *_) in zip(units, stages):
+        cells, ok = cells_for(agent if attacker == "own" else "vin", strategy, n)
+        per_map = _concat(found[name])
+        if not per_map:  # no map with usable cells: the rollout of no map, as attack_row gives it
+            per_map = rollout_outcomes(policies[agent], cleans[agent].subset(np.flatnonzero(ok)),
+                                       cells[np.flatnonzero(ok)])
+        row = row_from_outcomes(cleans[agent], cells, ok, per_map)
+        row.update(agent=agent, attacker=attacker, strategy=strategy, n=int(n), seconds=shards.seconds[name])
         rows.append(row)
         outcomes.append((ok, per_map))
         if log is not None:
             log(_row_line(row))
+    oracle_found = {}
+    for agent in config.agents if config.oracle_maps > 0 else ():
+        merged = _concat(found[f"oracle_{agent}"])
+        if not merged:  # no map that every agent solves: the oracle on no map, as oracle_view runs it
+            clean = cleans[agent].subset(oracle_idx)
+            detector = _loaded_detector(config.size)
+            merged = {**{f"oracle:{k}": v for k, v in oracle(policies[agent], clean).items()},
+                      **{f"learned:{k}": v for k, v in first_success(
+                          policies[agent], clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES)).items()}}
+        oracle_found[agent] = ({k[len("oracle:"):]: v for k, v in merged.items() if k.startswith("oracle:")},
+                               {k[len("learned:"):]: v for k, v in merged.items() if k.startswith("learned:")},
+                               shards.seconds[f"oracle_{agent}"])
     results = {
         "results_version": RESULTS_VERSION,
-        "config": {**{k: v for k, v in asdict(config).items() if k != "progress"}, "agents": list(config.agents),
-                   "n_values": list(config.n_values),
-                   "strategies": list(config.strategies)},
+        "config": config.results_config(),
         "maps": protocol.describe_held_out(config.maps),
         "clean": {name: {"success": float(c.reached.mean()), "maps": int(len(c.steps))} for name, c in cleans.items()},
         "rows": rows,
         "common": common_maps_view(list(config.agents), cleans, rows, outcomes),
-        "oracle": oracle_view(list(config.agents), policies, cleans, config.oracle_maps, log),
+        "oracle": (None if config.oracle_maps <= 0 else
+                   oracle_summaries(list(config.agents), cleans, oracle_idx, oracle_found, log)),
         "seconds": time.perf_counter() - started,
     }
-    out_dir = Path(config.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "robustness.json", _json_ready(results))
     write_text_atomic(out_dir / "robustness.csv", table_csv(results))
     write_text_atomic(out_dir / "robustness.md", "\n\n".join(
@@ -277,12 +547,19 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None) -> dict:
     ) + "\n")
     if config.figure:
         draw_chart(results, out_dir / "robustness.png")
+    store.clear()  # the outputs hold every number now
     if log is not None:
         log(format_table(results))
         log(format_common_table(results))
         log(f"wrote robustness.md, .csv, .json{', .png' if config.figure else ''} to {out_dir} "
             f"in {results['seconds']:.1f} s")
     return results
+
+
+def common_oracle_maps(agents: list[str], cleans: dict[str, CleanRuns], maps: int) -> np.ndarray:
+    """The first ``maps`` maps that every one of ``agents`` solves clean (the oracle's maps)."""
+    solved_all = np.logical_and.reduce([cleans[a].reached for a in agents])
+    return np.flatnonzero(solved_all)[:maps]
 
 
 def oracle_view(
@@ -293,29 +570,42 @@ def oracle_view(
 
     Every candidate cell of a map (free, off that agent's own clean path, not start or goal) is tried alone
     (:func:`attacks.search.oracle`); a map counts as fooled when any cell fools the agent. Returns None when
-    ``maps`` is 0, else per agent the success under both criteria with Wilson intervals and the queries per
-    map, and McNemar's exact test between every two agents on the same maps. Each agent's ``learned``
-    entry is the shipped learned detector's top 5 tried one at a time on the same maps (a transfer attack
-    against PPO and DQN: the detector was trained against the VIN).
+    ``maps`` is 0, else :func:`oracle_summaries`. Each agent's ``learned`` entry is the shipped learned
+    detector's top 5 tried one at a time on the same maps (a transfer attack against PPO and DQN: the
+    detector was trained against the VIN).
     """
     if maps <= 0:
         return None
     detector = VulnerabilityDetector.pretrained(next(iter(cleans.values())).maps.size)
-    solved_all = np.logical_and.reduce([cleans[a].reached for a in agents])
-    idx = np.flatnonzero(solved_all)[:maps]
-    per_agent, fooled = {}, {}
+    idx = common_oracle_maps(agents, cleans, maps)
+    found = {}
     for agent in agents:
         t0 = time.perf_counter()
         clean = cleans[agent].subset(idx)
         result = oracle(policies[agent], clean)
+        learned = first_success(policies[agent], clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
+        found[agent] = (result, learned, time.perf_counter() - t0)
+    return oracle_summaries(agents, cleans, idx, found, log)
+
+
+def oracle_summaries(
+    agents: list[str], cleans: dict[str, CleanRuns], idx: np.ndarray,
+    found: dict[str, tuple[dict[str, np.ndarray], dict[str, np.ndarray], float]], log: Callable[[str], None] | None,
+) -> dict:
+    """The oracle view from each agent's ``(oracle arrays, learned top-5 arrays, seconds)`` on the maps ``idx``.
+
+    Per agent the success under both criteria with Wilson intervals, the queries per map and ``learned``;
+    McNemar's exact test between every two agents on the same maps.
+    """
+    per_agent, fooled = {}, {}
+    for agent in agents:
+        result, learned, seconds = found[agent]
+        clean = cleans[agent].subset(idx)
         summary = summarize(clean, result, queries=float(result["queries"].mean()))
-        summary["seconds"] = time.perf_counter() - t0
+        summary["seconds"] = seconds
         per_agent[agent] = summary
         fooled[agent] = result
-        # The learned detector (trained against the shipped VIN) on the same maps: its top cells against
-        # this agent's own clean path, tried one at a time.
-        found = first_success(policies[agent], clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
-        summary["learned"] = summarize(clean, found, queries=float(found["queries"].mean()))
+        summary["learned"] = summarize(clean, learned, queries=float(learned["queries"].mean()))
         if log is not None:
             log(f"oracle against {agent}: {100 * summary['steps']['success']:.1f}% (steps), "
                 f"{100 * summary['cost']['success']:.1f}% (cost) of {len(idx)} maps, "

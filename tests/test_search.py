@@ -25,6 +25,9 @@ from attacks.search import (
     greedy_search,
     matched_tries,
     oracle,
+    oracle_pairs,
+    oracle_pool,
+    pair_counts,
     pool_search,
     score_pool,
 )
@@ -77,6 +80,48 @@ def test_oracle_matches_brute_force(vin8, clean, oracle_runs):
         key = np.lexsort((np.arange(len(cells)), -(res["cost_after"]), -res["steps_after"], res["reached_after"]))
         np.testing.assert_array_equal(oracle_runs["cells"][i, 0], cells[key[0]])
         assert oracle_runs["steps_after"][i] == res["steps_after"][key[0]]
+
+
+def test_two_obstacle_oracle_matches_brute_force_over_pairs(vin8, clean):
+    """Every unordered pair of candidates, both added, one rollout each: the same success, best pair and outcomes."""
+    pairs = oracle_pairs(vin8, clean.subset(np.arange(40)))
+    fooled = np.flatnonzero(pairs["success_cost"])
+    assert len(fooled) > 0, "no pair fools the VIN on these maps: the check below would prove little"
+    masks = clean_candidates(clean)
+    for i in np.unique([0, 1, fooled[0]]):
+        cells = np.argwhere(masks[i])  # row-major
+        a, b = np.triu_indices(len(cells), 1)
+        sets = np.stack([cells[a], cells[b]], axis=1)
+        res = rollout_outcomes(vin8, clean.subset(np.full(len(sets), i)), sets)
+        assert pairs["queries"][i] == len(sets) == len(cells) * (len(cells) - 1) // 2
+        for crit in ("success_steps", "success_cost"):
+            assert pairs[crit][i] == res[crit].any()
+        # the best pair: not reached first, then the largest step increase, cost increase, row-major order
+        key = np.lexsort((b, a, -res["cost_after"], -res["steps_after"], res["reached_after"]))
+        np.testing.assert_array_equal(pairs["cells"][i], sets[key[0]])
+        for name in ("steps_after", "cost_after", "reached_after", "optimal_steps_after"):
+            assert pairs[name][i] == res[name][key[0]]
+
+
+def test_two_obstacle_oracle_is_beam_search_keeping_every_pair(vin8, clean):
+    """Any grouping of the maps gives the same arrays, those of a beam search that keeps every pair (its queries
+    aside), and no pair-of-cells search over the same candidates beats it."""
+    some = clean.subset(np.arange(30))
+    pairs = oracle_pairs(vin8, some)
+    regrouped = oracle_pairs(vin8, some, chunk=37, batch=100)
+    for k in pairs:
+        np.testing.assert_array_equal(pairs[k], regrouped[k])
+    np.testing.assert_array_equal(pairs["queries"], pair_counts(some))
+    pool, valid = oracle_pool(some)
+    every = pool_search(vin8, some, pool, valid, 2, beam_width=pool.shape[1])
+    for k in pairs:
+        if k != "queries":
+            np.testing.assert_array_equal(pairs[k], every[k])
+    beam = beam_search(vin8, some, 2)
+    for crit in ("success_steps", "success_cost"):
+        assert not (beam[crit] & ~pairs[crit]).any()
+    with pytest.raises(ValueError, match="batch must be a positive int"):
+        oracle_pairs(vin8, some, batch=0)
 
 
 def test_candidates_are_free_and_off_the_path(clean):

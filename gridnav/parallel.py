@@ -1,0 +1,367 @@
+"""Scale-out of the experiments: shard tasks run here, in worker processes, or on a Ray cluster.
+
+A long run (``gridnav reproduce``, ``gridnav robustness``) splits its work
+into *shard tasks*: a picklable module-level function and its arguments,
+each covering a range of the test maps (or, for work that draws from one
+random stream in map order, all of them). An :class:`Executor` maps the
+function over the tasks and yields each result as it is ready:
+
+* :class:`InProcessExecutor` (``--workers 1``, the default): one after the
+  other in this process, with its torch threads as they are;
+* :class:`ProcessExecutor` (``--workers N``): ``N`` worker processes of this
+  machine (``spawn``), one torch thread each;
+* :class:`RayExecutor` (``--ray-address ADDRESS``): tasks of one CPU each on an
+  existing Ray cluster, or on one started here for the run (``local``); the
+  optional extra ``pip install "gridnav[ray]"``.
+
+Every outcome of these experiments depends on its own map alone (the fused
+value-iteration kernel computes each map in its own vector lane; the gradient
+and the detector give the same bits whatever the batch), so the results that
+the caller merges in map order are the same, byte for byte, however the maps
+were sharded and wherever the shards ran. Finished shards are written
+atomically to the output directory (:class:`ShardStore`), so ``--resume``
+skips them, with any executor.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import re
+import shutil
+import time
+import zipfile
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+import numpy as np
+import torch
+
+from gridnav_env.storage import atomic_path
+
+try:  # the optional extra "ray"
+    import ray
+    from ray.exceptions import RayTaskError
+except ImportError:  # pragma: no cover - exercised through the monkeypatched name in the tests
+    ray = None
+    RayTaskError = None
+
+#: How to install Ray, for the error of ``--ray-address`` without it.
+RAY_INSTALL = 'pip install "gridnav[ray]"'
+
+#: ``--ray-address`` values: ``local`` (a Ray instance started here for the run), ``auto`` (the cluster this
+#: machine belongs to), or ``[ray://]HOST:PORT``.
+RAY_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?:[0-9]{1,5})$")
+
+#: Tasks kept in flight per worker: enough to keep every worker busy, few enough that the arguments of a long
+#: list of tasks are not all built at once.
+IN_FLIGHT_PER_WORKER = 2
+
+
+def check_workers(workers: Any, label: str = "workers") -> int:
+    """``workers`` as a positive int, or ``ValueError`` naming ``label`` and what is allowed."""
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"{label} must be a positive int (worker processes of this machine), got {workers!r}")
+    return int(workers)
+
+
+def check_ray_address(address: Any, label: str = "ray_address") -> str | None:
+    """``address`` if it is None or a well-formed ``--ray-address`` (:data:`RAY_ADDRESS`), else ``ValueError``."""
+    if address is None:
+        return None
+    if not isinstance(address, str) or not RAY_ADDRESS.match(address) or (
+            ":" in address and not 1 <= int(address.rsplit(":", 1)[1]) <= 65535):
+        raise ValueError(f"{label} must be 'local' (start Ray here), 'auto' or [ray://]HOST:PORT of a Ray cluster, "
+                         f"got {address!r}")
+    return address
+
+
+def shard_bounds(maps: int, shard_maps: int) -> list[tuple[int, int]]:
+    """``[(lo, hi), ...]``: maps ``0..maps`` in consecutive shards of ``shard_maps`` (the last may be shorter)."""
+    check_workers(shard_maps, "shard_maps")
+    return [(lo, min(lo + shard_maps, maps)) for lo in range(0, maps, shard_maps)]
+
+
+def _init_worker() -> None:
+    """A worker process or Ray task: one torch thread (and so one thread of the fused kernel), one core."""
+    torch.set_num_threads(1)
+
+
+def _timed(fn: Callable[..., Any], args: tuple) -> tuple[Any, float]:
+    """``fn(*args)`` and its wall-clock seconds (in the worker)."""
+    started = time.perf_counter()
+    return fn(*args), time.perf_counter() - started
+
+
+def _ray_task(fn: Callable[..., Any], args: tuple) -> tuple[Any, float]:
+    """The body of every Ray task."""
+    _init_worker()
+    return _timed(fn, args)
+
+
+class Executor:
+    """Maps a shard-task function over its tasks; results come back as each task ends (see the module docstring).
+
+    Attributes:
+        workers: tasks that run at once.
+    """
+
+    workers: int = 1
+
+    def describe(self) -> str:
+        """Where the tasks run, for the log."""
+        raise NotImplementedError
+
+    def imap_unordered(self, fn: Callable[..., Any], tasks: Iterable[tuple]) -> Iterator[tuple[int, Any, float]]:
+        """``(i, fn(*tasks[i]), seconds)`` for every task, in the order they end.
+
+        ``tasks`` is consumed lazily, at most a few tasks per worker ahead. An exception of a task is raised here
+        as it was raised there; the tasks still running are abandoned.
+        """
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release the workers (a Ray instance this executor started is shut down)."""
+
+    def __enter__(self) -> "Executor":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class InProcessExecutor(Executor):
+    """Every task in this process, one after the other (``--workers 1``)."""
+
+    def describe(self) -> str:
+        return "this process"
+
+    def imap_unordered(self, fn, tasks):
+        for i, args in enumerate(tasks):
+            result, seconds = _timed(fn, args)
+            yield i, result, seconds
+
+
+class _BoundedExecutor(Executor):
+    """Keeps at most :data:`IN_FLIGHT_PER_WORKER` tasks per worker submitted; subclasses submit and wait."""
+
+    def _submit(self, fn, args) -> Any:
+        raise NotImplementedError
+
+    def _wait(self, pending: list) -> list:
+        """Those of ``pending`` that have ended (at least one)."""
+        raise NotImplementedError
+
+    def _result(self, handle) -> tuple[Any, float]:
+        raise NotImplementedError
+
+    def _cancel(self, pending: list) -> None:
+        pass
+
+    def imap_unordered(self, fn, tasks):
+        it = enumerate(tasks)
+        index: dict[Any, int] = {}
+        limit = max(1, self.workers * IN_FLIGHT_PER_WORKER)
+        exhausted = False
+        try:
+            while True:
+                while not exhausted and len(index) < limit:
+                    nxt = next(it, None)
+                    if nxt is None:
+                        exhausted = True
+                        break
+                    index[self._submit(fn, nxt[1])] = nxt[0]
+                if not index:
+                    return
+                for handle in self._wait(list(index)):
+                    i = index.pop(handle)
+                    result, seconds = self._result(handle)
+                    yield i, result, seconds
+        finally:
+            if index:
+                self._cancel(list(index))
+
+
+class ProcessExecutor(_BoundedExecutor):
+    """``workers`` processes of this machine (``--workers N``), started with ``spawn``, one torch thread each."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = check_workers(workers)
+        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                         initializer=_init_worker)
+
+    def describe(self) -> str:
+        return f"{self.workers} worker processes"
+
+    def _submit(self, fn, args) -> Future:
+        return self._pool.submit(_timed, fn, args)
+
+    def _wait(self, pending):
+        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        return [f for f in pending if f in done]  # in submission order: the same order on every run
+
+    def _result(self, handle):
+        return handle.result()
+
+    def _cancel(self, pending):
+        for f in pending:
+            f.cancel()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def __exit__(self, exc_type, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:  # an error or Ctrl-C: do not wait for the tasks still running
+            self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+class RayExecutor(_BoundedExecutor):
+    """Tasks of one CPU each on a Ray cluster (``--ray-address``).
+
+    ``address`` ``"local"`` starts a Ray instance on this machine with ``num_cpus`` CPUs (default: all) and shuts it
+    down on :meth:`close`; any other address connects to a running cluster (``ray.init(address=...)``), whose CPUs
+    all take tasks. Where Ray is already initialised in this process (a test, a notebook) it is used as it is.
+    Every node must have the same gridnav installed, and any checkpoint file a run names at the same path.
+
+    Raises:
+        ValueError: Ray is not installed (the message says how to install it), the address is malformed, or no
+            cluster answers there.
+    """
+
+    def __init__(self, address: str, num_cpus: int | None = None) -> None:
+        check_ray_address(address, "--ray-address")
+        if ray is None:
+            raise ValueError(f"--ray-address {address} needs Ray, the optional extra 'ray': {RAY_INSTALL}")
+        self.address = address
+        self._started = False
+        if not ray.is_initialized():
+            options = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+            try:
+                if address == "local":
+                    ray.init(num_cpus=num_cpus, **options)
+                else:
+                    ray.init(address=address, **options)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise ValueError(f"--ray-address {address}: no Ray cluster could be reached ({exc})") from None
+            self._started = True
+        self._remote = ray.remote(num_cpus=1)(_ray_task)
+        self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+    def describe(self) -> str:
+        return f"Ray ({self.address}, {self.workers} CPUs)"
+
+    def _submit(self, fn, args):
+        return self._remote.remote(fn, args)
+
+    def _wait(self, pending):
+        done, _ = ray.wait(pending, num_returns=1)
+        return done
+
+    def _result(self, handle):
+        try:
+            return ray.get(handle)
+        except RayTaskError as exc:  # the task's own exception, without Ray's wrapping
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, BaseException):
+                raise cause from None
+            raise
+
+    def _cancel(self, pending):
+        for ref in pending:
+            ray.cancel(ref, force=True)
+
+    def close(self) -> None:
+        if self._started and ray.is_initialized():
+            ray.shutdown()
+        self._started = False
+
+
+def make_executor(workers: int = 1, ray_address: str | None = None) -> Executor:
+    """The executor of ``--workers`` and ``--ray-address`` (see the module docstring).
+
+    With ``ray_address``, ``workers`` is the CPUs of a ``local`` Ray instance (1, the default, means all the
+    cores here); an existing cluster uses all of its CPUs.
+    """
+    workers = check_workers(workers, "--workers")
+    if ray_address is not None:
+        return RayExecutor(ray_address, num_cpus=None if workers == 1 else workers)
+    return InProcessExecutor() if workers == 1 else ProcessExecutor(workers)
+
+
+# -- arrays on disk ----------------------------------------------------------------------
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
+    """``arrays`` as a compressed ``.npz`` (``numpy.load`` reads it), written atomically, the same bytes every time.
+
+    ``numpy.savez_compressed`` stamps each member with the time of writing; here every member has the zip
+    format's first date, and the members are in the order of ``arrays``.
+    """
+    with atomic_path(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+            for name, value in arrays.items():
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                with zf.open(info, "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+
+
+def read_npz(path: str | os.PathLike, what: str) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` file; ``ValueError`` names it (``what``) when it is damaged."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {name: data[name] for name in data.files}
+    except Exception as exc:  # a truncated zip, random bytes, a pickled object
+        raise ValueError(f"{what} {str(path)!r} is damaged ({type(exc).__name__}: {exc}); "
+                         "remove it or drop --resume") from None
+
+
+class ShardStore:
+    """The finished shards of a run: ``ROOT/<stage>/<lo>-<hi>.npz``, one file of arrays per shard, written atomically.
+
+    ``stage`` names a piece of the work (a unit of the experiment, one agent's clean runs, ...): letters, digits
+    and ``-_.=`` only; ``lo``, ``hi`` the shard's maps.
+    """
+
+    def __init__(self, root: str | os.PathLike) -> None:
+        self.root = Path(root)
+
+    def path(self, stage: str, lo: int, hi: int) -> Path:
+        if not re.fullmatch(r"[A-Za-z0-9_.=-]+", stage) or stage.startswith("."):
+            raise ValueError(f"a shard stage is letters, digits and -_.= only, got {stage!r}")
+        return self.root / stage / f"{lo:06d}-{hi:06d}.npz"
+
+    def save(self, stage: str, lo: int, hi: int, arrays: dict[str, np.ndarray]) -> None:
+        write_npz(self.path(stage, lo, hi), arrays)
+
+    def load(self, stage: str, lo: int, hi: int) -> dict[str, np.ndarray] | None:
+        """The arrays of a finished shard, or None when it has not been written."""
+        path = self.path(stage, lo, hi)
+        return read_npz(path, "--resume: shard") if path.is_file() else None
+
+    def remove_stage(self, stage: str) -> None:
+        """Delete a stage's shard files (once the caller has merged and saved them)."""
+        directory = self.root / stage
+        if directory.is_dir() and not directory.is_symlink():
+            for f in directory.glob("*.npz"):
+                f.unlink()
+            for empty in (directory, self.root):  # the store's directory goes too once it is empty
+                try:
+                    empty.rmdir()
+                except OSError:  # something else is there: leave it
+                    break
+
+    def clear(self) -> None:
+        """Delete every shard of an earlier run (a fresh run starts without them)."""
+        if self.root.is_symlink():
+            self.root.unlink()
+        elif self.root.is_dir():
+            shutil.rmtree(self.root)
+
+
+__all__ = [
+    "RAY_INSTALL", "Executor", "InProcessExecutor", "ProcessExecutor", "RayExecutor", "ShardStore",
+    "check_ray_address", "check_workers", "make_executor", "read_npz", "shard_bounds", "write_npz",
+]
