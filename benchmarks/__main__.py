@@ -2,7 +2,8 @@
 
 Each ``benchmarks/*_speed.py`` module that defines ``main(argv) -> dict`` is
 run with its default arguments (so each also writes its own JSON), in name
-order. The results are gathered into ``<out-dir>/benchmarks.json`` (one entry
+order, but the opt-in ones of :data:`OPT_IN`, which take minutes and run only
+when ``--only`` names them. The results are gathered into ``<out-dir>/benchmarks.json`` (one entry
 per module: its results, or the error that stopped it) and
 ``<out-dir>/benchmarks.md`` (one table of every number measured, then each
 module's own table where it has a ``markdown_table(results)``), both written
@@ -27,9 +28,16 @@ from gridnav_env.storage import write_json_atomic, write_text_atomic
 _CONTEXT_KEYS = {"machine", "versions", "benchmark"}
 
 
+#: Benchmarks left out of a plain run, with why: ``--only NAME`` runs them.
+OPT_IN = {
+    "parallel_speed": "two runs of `gridnav reproduce --attacks all` (--workers 1 and 2): minutes",
+}
+
+
 def discover() -> list[str]:
-    """Names of the ``*_speed`` modules of the package, sorted."""
-    return sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__) if m.name.endswith("_speed"))
+    """Names of the ``*_speed`` modules of the package that a plain run runs (all but :data:`OPT_IN`), sorted."""
+    return sorted(m.name for m in pkgutil.iter_modules(benchmarks.__path__)
+                  if m.name.endswith("_speed") and m.name not in OPT_IN)
 
 
 def _leaves(value: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -98,7 +106,9 @@ def run_benchmark(name: str, argv: list[str] | None = None) -> tuple[dict[str, A
 def main(argv: list[str] | None = None) -> int:
     available = discover()
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
-    parser.add_argument("--only", nargs="+", choices=available, help="run only these benchmarks")
+    parser.add_argument("--only", nargs="+", choices=available + sorted(OPT_IN),
+                        help="run only these benchmarks (the opt-in ones: "
+                             + "; ".join(f"{k}, {v}" for k, v in OPT_IN.items()) + ")")
     parser.add_argument("--out-dir", default="results", help="where benchmarks.json and .md go (default results)")
     args = parser.parse_args(argv)
     names = args.only or available

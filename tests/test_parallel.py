@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 import ray
 
+import benchmarks.__main__ as benchmarks_main
 import gridnav.experiment as experiment
 import gridnav.parallel as parallel
 import gridnav.robustness as robustness
+from benchmarks import parallel_speed
 from gridnav.cli import build_parser, main
 from gridnav.experiment import ReproduceConfig, reproduce, run_identity
 from gridnav.parallel import RayExecutor, ShardStore, make_executor, read_npz, shard_bounds, write_npz
@@ -258,3 +260,17 @@ def test_shards_and_the_store(tmp_path):
         store.path("../escape", 0, 1)
     store.remove_stage("unit_n=1")
     assert not (tmp_path / "shards").exists()
+
+
+def test_the_parallel_benchmark_is_opt_in_and_reports_what_it_compared(capsys):
+    from_runner = benchmarks_main.discover()
+    assert "parallel_speed" not in from_runner and "parallel_speed" in benchmarks_main.OPT_IN
+    with pytest.raises(SystemExit):
+        parallel_speed.main(["--workers", "1"])
+    assert "--workers must be at least 2" in capsys.readouterr().err
+    table = parallel_speed.markdown_table({
+        "attacks": "all", "size": 28, "test_maps": 500, "machine": {"cpus": 2}, "speed_up": 1.5,
+        "rows": [{"workers": 1, "seconds": 3.0, "load_average_before": 1.0, "load_average_after": 1.2},
+                 {"workers": 2, "seconds": 2.0, "load_average_before": 1.2, "load_average_after": 1.3}],
+        "identical": {"outcomes.npz": True, "results.json (timings aside)": False}})
+    assert "| 2 | 2.0 | 1.20 | 1.30 |" in table and "speed-up: 1.50x" in table and "DIFFERENT" in table
