@@ -56,7 +56,7 @@ from gridnav_env.storage import (
     write_text_atomic,
 )
 
-from .experiment import PAPER_TABLE1, read_json_file
+from .experiment import PAPER_TABLE1, detector_digest, read_json_file
 from .protocol import MapProtocol
 
 #: The attacks of the study, in table order: unit key -> label.
@@ -182,6 +182,8 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
     detector = VulnerabilityDetector.load(config.detector) if config.detector else \
         VulnerabilityDetector.pretrained(config.size)
     settings = {k: v for k, v in asdict(config).items() if k not in ("checkpoints", "out_dir", "progress", "shipped")}
+    # The detector's bytes, not its path, decide the learned unit: a resumed run must use the same ones.
+    settings["detector_sha256"] = detector_digest(config)
     with output_lock(out, is_dir=True):
         path = out / "quality.json"
         results = {"settings": settings, "victims": {}}
