@@ -364,12 +364,15 @@ def _add_defence(sub) -> None:
 
 def _add_quality(sub) -> None:
     d = QualityConfig()
-    p = sub.add_parser("quality", help="what the victim's quality does to Table 1: the attacks against VINs of "
+    p = sub.add_parser("quality", help="what the victim's quality does to Table 1: the attacks against victims of "
                                        "several clean success levels",
-                       description="Attack VINs of several clean success levels (checkpoints, e.g. those of "
-                                   "`gridnav train vin --keep-epochs`) with the paper's method, its random baseline, "
-                                   "the oracle and the learned detector.\n\n" + WRITES["quality"])
-    p.add_argument("checkpoints", nargs="*", help="VIN checkpoint files")
+                       description="Attack victims of several clean success levels (checkpoints: those of "
+                                   "`gridnav train vin --keep-epochs`, and PPO or DQN checkpoints of "
+                                   "`gridnav train ppo|dqn --save-freq` as ppo:PATH / dqn:PATH) with the paper's "
+                                   "method, its random baseline, the oracle and the learned detector.\n\n"
+                                   + WRITES["quality"])
+    p.add_argument("checkpoints", nargs="*", metavar="VICTIM",
+                   help="a VIN checkpoint file (PATH or vin:PATH), or ppo:PATH / dqn:PATH for an SB3 model")
     p.add_argument("--no-shipped", action="store_true", help="do not attack the shipped VIN too")
     p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
     p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
@@ -469,8 +472,9 @@ WRITES = {
                  "(the one-obstacle oracle cell by cell beside the paper's score).",
     "defence": "Writes, in OUT: defence.json (every number, written after each attack), outcomes.npz (per-map "
                "successes), defence.md (the tables) and defence.png (both models under every attack).",
-    "quality": "Writes, in OUT: quality.json (every number, per victim, written after each), quality.md (the table) "
-               "and quality.png (attack success against clean success, the paper's rows marked).",
+    "quality": "Writes, in OUT: quality.json (every number, per victim, written after each), quality.md (the table), "
+               "quality.png (attack success against the VINs' clean success, the paper's rows marked) and "
+               "competence.png (attack success against held-out success, one line per architecture).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
     "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
                   "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "
