@@ -77,8 +77,8 @@ BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width":
 ORACLE2_KEY = "oracle2/n=2"
 ORACLE2_LABEL = "exhaustive two-obstacle oracle (every pair)"
 
-#: Test maps of the two-obstacle oracle unless ``--oracle2-maps`` says otherwise: the first this many (about 13 s
-#: a map on the two cores here at 28x28; ``all``, every test map, is for a cluster).
+#: Test maps of the two-obstacle oracle unless ``--oracle2-maps`` says otherwise: the first this many (20.3 s
+#: a map measured on the two busy cores here at 28x28; ``all``, every test map, is for a cluster).
 DEFAULT_ORACLE2_MAPS = 100
 
 #: Units whose cells come from one random stream drawn in map order (their maps cannot be split among workers

@@ -312,8 +312,8 @@ def _add_reproduce(sub) -> None:
                         "greedy/beam search, query-matched baselines, the learned detector and the recall curves; "
                         "'oracle2' the exhaustive two-obstacle oracle (every pair of cells) on --oracle2-maps maps")
     p.add_argument("--oracle2-maps", type=count_or_all, default=d.oracle2_maps,
-                   help="test maps of the two-obstacle oracle, the first N, or 'all' (about 13 s a map at 28x28 on "
-                        "one core: 'all' is for a cluster)")
+                   help="test maps of the two-obstacle oracle, the first N, or 'all' (about 20 s a map at 28x28 on "
+                        "2 busy cores: 'all' is for a cluster)")
     p.add_argument("--detector", default=None,
                    help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
     _add_scorer_options(p, None)

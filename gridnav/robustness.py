@@ -70,6 +70,7 @@ from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner, PredictPlanner
 from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
 
+from .experiment import read_json_file
 from .parallel import Executor, ShardStore, check_ray_address, check_workers, make_executor, shard_bounds
 from .protocol import MapProtocol
 
@@ -424,22 +425,11 @@ class _Shards:
 
 
 def _check_resume(progress: Path, identity: dict) -> None:
-    saved = read_progress(progress)
+    saved = read_json_file(progress, "--resume:")
     differences = [k for k in sorted(set(saved) | set(identity)) if saved.get(k) != identity.get(k)]
     if differences:
         raise ValueError(f"--resume: {progress} was written with other settings ({', '.join(differences)} differ); "
                          "use the same arguments or another --out directory")
-
-
-def read_progress(path: Path) -> dict:
-    """The JSON object of a study's ``progress.json``; ``ValueError`` names the file when it is damaged."""
-    try:
-        obj = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ValueError(f"--resume: {str(path)!r} is damaged ({exc}); remove it or drop --resume") from None
-    if not isinstance(obj, dict):
-        raise ValueError(f"--resume: {str(path)!r} is damaged (not a JSON object); remove it or drop --resume")
-    return obj
 
 
 def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bool) -> dict:
