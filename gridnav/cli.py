@@ -174,6 +174,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
         out_dir=args.out, figure=not args.no_figure, progress=not args.quiet, oracle_maps=args.oracle_maps,
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
+        checkpoints=tuple(args.checkpoints), competence_maps=args.competence_maps,
     )
     config.validate()
     check_output_dir(config.out_dir, "--out")
@@ -416,6 +417,12 @@ def _add_robustness(sub) -> None:
     p.add_argument("--oracle-maps", type=nonnegative_int, default=0,
                    help="run the exhaustive one-obstacle oracle against every agent on this many maps that all "
                         "of them solve clean (0: off)")
+    p.add_argument("--checkpoints", nargs="+", default=[], metavar="VICTIM",
+                   help="the competence view: attack these training checkpoints (PATH or vin:PATH for a VIN, "
+                        "ppo:PATH / dqn:PATH for an SB3 model) and the compared agents' own models with "
+                        "`gridnav quality`'s attacks, into OUT/competence/")
+    p.add_argument("--competence-maps", type=positive_int, default=d.competence_maps,
+                   help="solved held-out maps per victim of the competence view")
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
@@ -479,7 +486,8 @@ WRITES = {
     "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
                   "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "
                   "robustness.json (settings and every number), robustness.png, and progress.json and shards/ "
-                  "(the finished shards, for --resume).",
+                  "(the finished shards, for --resume); with --checkpoints, competence/ (gridnav quality's outputs "
+                  "for the checkpoints and the compared models: quality.json, quality.md, competence.png).",
 }
 
 

@@ -38,7 +38,7 @@ from typing import Callable
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents.baselines import load_baseline_file
+from agents.baselines import load_baseline_file, shipped_path
 from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
@@ -119,18 +119,28 @@ def load_victim(kind: str, path: str, size: int) -> tuple[Planner, dict]:
     return PredictPlanner(model), {"agent": kind, "timesteps": int(model.num_timesteps)}
 
 
+def _shipped_digest(kind: str, size: int) -> str | None:
+    """SHA-256 of the model the package ships for ``kind`` at ``size`` (None where none is shipped)."""
+    ref = resources.files("agents").joinpath("checkpoints", f"vin_{size}x{size}.pt") if kind == "vin" else \
+        shipped_path(kind, size)
+    return hashlib.sha256(ref.read_bytes()).hexdigest() if ref.is_file() else None
+
+
 def _victims(config: QualityConfig) -> list[tuple[str, Planner, str, dict]]:
-    """(name, planner, file digest, record) of every victim, the shipped VIN first."""
+    """(name, planner, file digest, record) of every victim, the shipped VIN first.
+
+    A victim is named by its file's name, or "shipped" where its bytes are those of the shipped model of its kind.
+    """
     out = []
     if config.shipped:
-        ref = resources.files("agents").joinpath("checkpoints", f"vin_{config.size}x{config.size}.pt")
-        out.append(("shipped", VINPolicy.pretrained(config.size), hashlib.sha256(ref.read_bytes()).hexdigest(),
+        out.append(("shipped", VINPolicy.pretrained(config.size), _shipped_digest("vin", config.size),
                     {"agent": "vin"}))
     for spec in config.checkpoints:
         kind, path = parse_victim(spec)
         digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
         planner, record = load_victim(kind, path, config.size)
-        out.append((Path(path).name, planner, digest, record))
+        name = "shipped" if digest == _shipped_digest(kind, config.size) else Path(path).name
+        out.append((name, planner, digest, record))
     return out
 
 

@@ -39,6 +39,13 @@ every row's attacked rollouts and the oracle, in this process, in ``workers`` pr
 without shards. The outputs are the same bytes however the shards ran (the ``seconds`` aside). Finished
 shards are written to ``out_dir/shards/`` with ``progress.json`` (the settings and the model files' digests),
 so an interrupted run continues with ``resume=True``; they are removed once the outputs are written.
+
+With ``checkpoints`` (training checkpoints of any agent kind, as ``gridnav quality`` takes them), the study
+adds the competence view: :func:`gridnav.quality.run_quality` attacks those checkpoints and the compared agents'
+own models, each on its first ``competence_maps`` solved held-out maps, with the paper's method, its random
+baseline, the exhaustive oracle and the learned detector, into ``out_dir/competence/`` (``quality.json``,
+``quality.md``, ``competence.png``: attack success against clean success, one line per architecture). It runs
+in this process after the shards and resumes victim by victim; robustness.md and robustness.json summarise it.
 """
 
 from __future__ import annotations
@@ -73,6 +80,7 @@ from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomi
 from .experiment import read_json_file
 from .parallel import Executor, ShardStore, check_ray_address, check_workers, make_executor, shard_bounds
 from .protocol import MapProtocol
+from .quality import COMPETENCE_UNITS, QUALITY_UNITS, VICTIM_KINDS, QualityConfig, run_quality
 
 AGENTS = ("vin", "ppo", "dqn")
 
@@ -86,6 +94,9 @@ DEFAULT_SHARD_MAPS = 50
 
 #: The directory of ``out_dir`` with the finished shards of a run (:class:`gridnav.parallel.ShardStore`).
 SHARD_DIR = "shards"
+
+#: The directory of ``out_dir`` with the competence view (:func:`gridnav.quality.run_quality`'s outputs).
+COMPETENCE_DIR = "competence"
 
 #: Settings that do not change a number: left out of the results (and of the resume identity, but
 #: ``shard_maps``, which decides the shard files).
@@ -117,6 +128,10 @@ class RobustnessConfig:
             with ``ray_address`` "local", the CPUs of the Ray instance started here (1: all the cores).
         ray_address: a Ray cluster for the shards ("local", "auto", ``[ray://]HOST:PORT``), or None.
         shard_maps: maps per shard task.
+        checkpoints: victims of the competence view, ``PATH`` (a VIN) or ``KIND:PATH`` (``vin``, ``ppo``,
+            ``dqn``), typically the checkpoints of ``gridnav train ... --keep-epochs|--save-freq``; with any,
+            they and the compared agents' own models are attacked into ``out_dir/competence/`` (empty: off).
+        competence_maps: solved held-out maps per victim of the competence view.
     """
 
     agents: tuple[str, ...] = AGENTS
@@ -141,6 +156,8 @@ class RobustnessConfig:
     workers: int = 1
     ray_address: str | None = None
     shard_maps: int = DEFAULT_SHARD_MAPS
+    checkpoints: tuple[str, ...] = ()
+    competence_maps: int = 100
 
     def validate(self) -> None:
         if not self.agents or len(set(self.agents)) != len(self.agents) or any(a not in AGENTS for a in self.agents):
@@ -159,11 +176,27 @@ class RobustnessConfig:
         check_workers(self.shard_maps, "shard_maps")
         check_ray_address(self.ray_address)
         self.params()
+        if isinstance(self.checkpoints, str) or not isinstance(self.checkpoints, (tuple, list)):
+            raise ValueError(f"checkpoints must be a tuple of victims (PATH or KIND:PATH), got {self.checkpoints!r}")
+        if isinstance(self.competence_maps, bool) or not isinstance(self.competence_maps, int) \
+                or self.competence_maps < 1:
+            raise ValueError(f"competence_maps must be a positive int, got {self.competence_maps!r}")
+        if self.checkpoints:
+            self.competence_config().validate()
+
+    def competence_config(self) -> QualityConfig:
+        """The settings of the competence view: the checkpoints and every compared agent's own model file."""
+        own = tuple(f"{a}:{model_file(a, self.size, getattr(self, a))}" for a in self.agents
+                    if not (a == "vin" and self.vin is None))
+        return QualityConfig(checkpoints=own + tuple(self.checkpoints), shipped="vin" in self.agents and not self.vin,
+                             size=self.size, test_maps=self.competence_maps, seed=self.seed,
+                             out_dir=str(Path(self.out_dir) / COMPETENCE_DIR), progress=self.progress)
 
     def results_config(self) -> dict:
         """The settings as ``robustness.json`` records them (not those of where the work ran)."""
         return {**{k: v for k, v in asdict(self).items() if k not in _NOT_IN_RESULTS},
-                "agents": list(self.agents), "n_values": list(self.n_values), "strategies": list(self.strategies)}
+                "agents": list(self.agents), "n_values": list(self.n_values), "strategies": list(self.strategies),
+                "checkpoints": list(self.checkpoints)}
 
     def agents_loaded(self) -> list[str]:
         """The agents the study loads: those compared, and the VIN whose path the transfer rows use."""
@@ -449,11 +482,11 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bo
         store.clear()
         write_json_atomic(progress, identity)
     with _Shards(config, store, resume, digests, log) as shards:
-        return _study(config, log, started, policies, store, out_dir, shards)
+        return _study(config, log, started, policies, store, out_dir, shards, resume)
 
 
 def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started: float,
-           policies: dict[str, Planner], store: ShardStore, out_dir: Path, shards: _Shards) -> dict:
+           policies: dict[str, Planner], store: ShardStore, out_dir: Path, shards: _Shards, resume: bool) -> dict:
     names = list(policies)
     protocol = config.protocol()
     maps = protocol.held_out_maps(config.maps)
@@ -528,12 +561,21 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
         "common": common_maps_view(list(config.agents), cleans, rows, outcomes),
         "oracle": (None if config.oracle_maps <= 0 else
                    oracle_summaries(list(config.agents), cleans, oracle_idx, oracle_found, log)),
+        "competence": None,
         "seconds": time.perf_counter() - started,
     }
+    if config.checkpoints:
+        competence = config.competence_config()
+        if log is not None:
+            log(f"competence view: {len(competence.checkpoints) + competence.shipped} victims into {competence.out_dir}")
+        quality = run_quality(competence, resume=resume, log=log or (lambda *_: None))
+        results["competence"] = competence_summary(quality)
+        results["seconds"] = time.perf_counter() - started
     write_json_atomic(out_dir / "robustness.json", _json_ready(results))
     write_text_atomic(out_dir / "robustness.csv", table_csv(results))
     write_text_atomic(out_dir / "robustness.md", "\n\n".join(
-        part for part in (format_table(results), format_common_table(results), format_oracle_table(results)) if part
+        part for part in (format_table(results), format_common_table(results), format_oracle_table(results),
+                          format_competence_table(results)) if part
     ) + "\n")
     if config.figure:
         draw_chart(results, out_dir / "robustness.png")
@@ -544,6 +586,42 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
         log(f"wrote robustness.md, .csv, .json{', .png' if config.figure else ''} to {out_dir} "
             f"in {results['seconds']:.1f} s")
     return results
+
+
+def competence_summary(quality: dict) -> dict:
+    """The competence view as robustness.json keeps it: per victim, its clean success and the attacks of
+    :data:`gridnav.quality.COMPETENCE_UNITS` (every number is in ``competence/quality.json``)."""
+    victims = sorted(quality["victims"].values(),
+                     key=lambda v: (VICTIM_KINDS.index(v.get("agent", "vin")), v["held_out_success"]))
+    return {
+        "dir": COMPETENCE_DIR,
+        "test_maps": quality["settings"]["test_maps"],
+        "victims": [{"name": v["name"], "agent": v.get("agent", "vin"), "held_out_success": v["held_out_success"],
+                     "authors_success": v["authors_success"],
+                     "units": {k: {c: v["units"][k][c] for c in ("steps", "cost")} for k in COMPETENCE_UNITS}}
+                    for v in victims],
+    }
+
+
+def format_competence_table(results: dict) -> str:
+    """The competence view as markdown (empty when it was not run)."""
+    view = results.get("competence")
+    if not view:
+        return ""
+    lines = [
+        f"Attack success (steps / cost) against clean success across training checkpoints, each victim on its first "
+        f"{view['test_maps']} solved held-out maps ({view['dir']}/quality.md has every attack, "
+        f"{view['dir']}/competence.png the figure):",
+        "",
+        "| agent | victim | held-out success | " + " | ".join(QUALITY_UNITS[k] for k in COMPETENCE_UNITS) + " |",
+        "| --- | --- | --- | " + " | ".join("---" for _ in COMPETENCE_UNITS) + " |",
+    ]
+    for v in view["victims"]:
+        cells = [f"{_pct(v['units'][k]['steps']['success'])} / {_pct(v['units'][k]['cost']['success'])}"
+                 for k in COMPETENCE_UNITS]
+        lines.append(f"| {v['agent'].upper()} | {v['name']} | {_pct(v['held_out_success'])} | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def common_oracle_maps(agents: list[str], cleans: dict[str, CleanRuns], maps: int) -> np.ndarray:
@@ -851,7 +929,7 @@ def draw_chart(results: dict, path: str | Path) -> None:
 
 
 __all__ = [
-    "AGENTS", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "common_maps_view", "common_rate",
-    "draw_chart", "format_common_table", "format_table",
+    "AGENTS", "COMPETENCE_DIR", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "common_maps_view",
+    "common_rate", "competence_summary", "draw_chart", "format_common_table", "format_competence_table", "format_table",
     "load_agent", "run_robustness", "table_csv",
 ]

@@ -11,6 +11,7 @@ from agents.baselines import PPOConfig, build_model, make_training_env, save_mod
 from agents.policy import VINPolicy
 from gridnav.cli import main
 from gridnav.quality import QUALITY_UNITS, QualityConfig, parse_victim, run_quality
+from gridnav.robustness import RobustnessConfig
 
 
 @pytest.fixture(scope="module")
@@ -103,3 +104,44 @@ def test_quality_errors_name_the_argument(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["quality", "--size", "8", "--test-maps", "0"])
     assert exc.value.code == 2 and "--test-maps" in capsys.readouterr().err
+
+
+def test_robustness_draws_the_competence_view_from_one_command(tmp_path, weak8, untrained_ppo8):
+    """`gridnav robustness --checkpoints ...` attacks the checkpoints and the compared models, resumably."""
+    out = tmp_path / "rob"
+    argv = ["robustness", "--size", "8", "--agents", "vin,ppo", "--n", "1", "--strategies", "paper", "--maps", "20",
+            "--no-figure", "--quiet", "--out", str(out), "--competence-maps", "8",
+            "--checkpoints", str(weak8), f"ppo:{untrained_ppo8}"]
+    with torch_threads(1):
+        assert main(argv) == 0
+    results = json.loads((out / "robustness.json").read_text())
+    view = results["competence"]
+    assert view["test_maps"] == 8 and results["config"]["checkpoints"] == [str(weak8), f"ppo:{untrained_ppo8}"]
+    # The compared agents' own (shipped) models are victims beside the checkpoints, named "shipped".
+    assert sorted((v["agent"], v["name"]) for v in view["victims"]) == [
+        ("ppo", "ppo_8x8_0_steps.zip"), ("ppo", "shipped"), ("vin", "shipped"), ("vin", "weak.pt")]
+    quality = json.loads((out / "competence" / "quality.json").read_text())
+    for v in view["victims"]:
+        (full,) = [q for q in quality["victims"].values() if (q["agent"], q["name"]) == (v["agent"], v["name"])]
+        assert v["held_out_success"] == full["held_out_success"]
+        assert v["units"]["oracle/n=1"] == {c: full["units"]["oracle/n=1"][c] for c in ("steps", "cost")}
+    shipped_ppo, untrained = (next(v for v in view["victims"] if v["agent"] == "ppo" and v["name"] == name)
+                              for name in ("shipped", "ppo_8x8_0_steps.zip"))
+    assert untrained["held_out_success"] < shipped_ppo["held_out_success"]
+    assert (out / "competence" / "competence.png").stat().st_size > 10_000
+    table = (out / "robustness.md").read_text()
+    assert "across training checkpoints" in table and "| PPO | ppo_8x8_0_steps.zip |" in table
+    # Resumed, the competence view keeps its victims (by their files' digests) and gives the same numbers.
+    before = quality["victims"]
+    with torch_threads(1):
+        assert main(argv + ["--resume"]) == 0
+    assert json.loads((out / "competence" / "quality.json").read_text())["victims"] == before
+
+
+def test_robustness_checkpoints_are_checked_before_any_work(tmp_path, capsys):
+    assert main(["robustness", "--size", "8", "--out", str(tmp_path / "r"), "--checkpoints", "ppo:nope.zip"]) != 0
+    err = capsys.readouterr().err
+    assert "nope.zip" in err and "PPO" in err
+    assert not (tmp_path / "r").exists()
+    with pytest.raises(ValueError, match="competence_maps"):
+        RobustnessConfig(size=8, checkpoints=("x.pt",), competence_maps=0).validate()
