@@ -882,8 +882,8 @@ def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorit
 
 
 __all__ = [
-    "ALGORITHMS", "CheckpointEveryCallback", "DQNConfig", "DQNDiagnosticsCallback", "HeldOutEvalCallback", "PPOConfig", "build_model",
-    "evaluate_baseline", "optimal_start_values", "start_observations",
+    "ALGORITHMS", "CheckpointEveryCallback", "DQNConfig", "DQNDiagnosticsCallback", "HeldOutEvalCallback", "PPOConfig",
+    "build_model", "evaluate_baseline", "optimal_start_values", "start_observations",
     "SERIALIZED_FIELDS", "UnsafeModelError", "load_baseline", "load_baseline_file", "make_training_env", "save_model",
     "shipped_path", "torch_threads", "train_dqn", "train_env_seed", "train_ppo", "validate_config",
 ]

@@ -220,6 +220,16 @@ def recall_at(logp: np.ndarray, labels: np.ndarray, queries: int) -> float:
     return float(hit[has].mean())
 
 
+def selection_recall(recalls: Sequence[float]) -> float:
+    """The validation recall an epoch is selected by: the mean over the criteria that have one.
+
+    A criterion under which no validation map is fooled has no recall (NaN) and does not count; NaN when
+    none has one. (A robust victim, the 8x8 VIN, is fooled under ``steps`` on a handful of maps in 10,000.)
+    """
+    finite = [float(r) for r in recalls if np.isfinite(r)]
+    return float(np.mean(finite)) if finite else float("nan")
+
+
 def train_detector(
     config: DetectorTrainConfig,
     victim: VINPolicy,
@@ -331,10 +341,11 @@ def train_detector(
                   "elapsed_s": round(time.perf_counter() - train_start, 1)}
         for h_i, h in enumerate(HEADS):
             record[f"val_recall_{h}"] = recall_at(score, labels[val_idx, h_i], SELECTION_QUERIES)
-        recall = float(np.mean([record[f"val_recall_{h}"] for h in HEADS]))
+        recall = selection_recall([record[f"val_recall_{h}"] for h in HEADS])
         record["val_recall"] = recall
         history.append(record)
-        if recall > best["recall"]:
+        # With no recall at all (nothing fools the victim on the validation maps) the last epoch is kept.
+        if not np.isfinite(recall) or recall > best["recall"]:
             best = {"recall": recall, "epoch": epoch + 1, "state": copy.deepcopy(net.state_dict())}
         with atomic_path(state_path) as tmp:
             torch.save({"fingerprint": fingerprint, "net": net.state_dict(), "optimizer": optimizer.state_dict(),
@@ -361,5 +372,5 @@ def train_detector(
 
 __all__ = [
     "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "label_part", "labelled_parts", "listwise_loss",
-    "part_maps", "recall_at", "train_detector", "unpad_paths", "victim_digest",
+    "part_maps", "recall_at", "selection_recall", "train_detector", "unpad_paths", "victim_digest",
 ]

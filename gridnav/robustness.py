@@ -567,7 +567,8 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
     if config.checkpoints:
         competence = config.competence_config()
         if log is not None:
-            log(f"competence view: {len(competence.checkpoints) + competence.shipped} victims into {competence.out_dir}")
+            victims = len(competence.checkpoints) + competence.shipped
+            log(f"competence view: {victims} victims into {competence.out_dir}")
         quality = run_quality(competence, resume=resume, log=log or (lambda *_: None))
         results["competence"] = competence_summary(quality)
         results["seconds"] = time.perf_counter() - started

@@ -34,6 +34,7 @@ from attacks.detector_training import (
     listwise_loss,
     part_maps,
     recall_at,
+    selection_recall,
     train_detector,
 )
 from attacks.evaluation import clean_runs, rollout_outcomes
@@ -158,6 +159,9 @@ def test_pretrained_sizes_and_errors():
         d = VulnerabilityDetector.pretrained(size)
         assert d.size == size and d.reference.size == size
         assert sum(p.numel() for p in d.net.parameters()) < 300_000
+        # Each shipped detector was trained against the shipped VIN of its size: its signals are white-box.
+        shipped = VINPolicy.pretrained(size).vin.state_dict()
+        assert all(torch.equal(w, shipped[k]) for k, w in d.reference.vin.state_dict().items())
 
 
 def test_load_refuses_other_files(tmp_path, vin8):
@@ -216,6 +220,10 @@ def test_listwise_loss_and_recall():
     lab = np.zeros((2, 3, 3), bool)
     lab[0, 1, 1] = lab[1, 2, 2] = True
     assert recall_at(logp, lab, 1) == 0.5 and recall_at(logp, lab, 9) == 1.0
+    # No map fooled under a criterion: no recall there; the epoch is selected by the others.
+    assert np.isnan(recall_at(logp, np.zeros_like(lab), 5))
+    assert selection_recall([float("nan"), 0.75]) == 0.75 and selection_recall([0.5, 1.0]) == 0.75
+    assert np.isnan(selection_recall([float("nan"), float("nan")]))
 
 
 # -- training ---------------------------------------------------------------------------------------
@@ -308,7 +316,9 @@ def test_interrupted_training_resumes_to_the_same_detector(tmp_path, vin8):
     resumed = train_detector(config("b.pt", resume=True), vin8, log=None)
     for (name, w1), (_, w2) in zip(whole.net.state_dict().items(), resumed.net.state_dict().items()):
         torch.testing.assert_close(w1, w2, rtol=0, atol=0, msg=name)
-    assert resumed.metadata["history"] == [{**r, "elapsed_s": resumed.metadata["history"][i]["elapsed_s"]}
-                                           for i, r in enumerate(whole.metadata["history"])]
+    # As JSON, where NaN (a criterion no validation map is fooled under) equals itself.
+    expected = [{**r, "elapsed_s": resumed.metadata["history"][i]["elapsed_s"]}
+                for i, r in enumerate(whole.metadata["history"])]
+    assert json.dumps(resumed.metadata["history"]) == json.dumps(expected)
     with pytest.raises(ValueError, match="other settings"):
         train_detector(DetectorTrainConfig(**{**config("b.pt", resume=True).__dict__, "epochs": 4}), vin8, log=None)

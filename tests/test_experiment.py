@@ -34,7 +34,8 @@ SMALL_NUMBERS = {
 }
 SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 972, "test_maps": 800, "validation_maps": 172}
 
-#: A small ``--attacks all`` run on the shipped 8x8 VIN (300 test maps, n = 1, 2), measured likewise:
+#: A small ``--attacks all`` run on the previous 8x8 VIN (``tests/conftest.py``; one obstacle almost never
+#: fools the shipped one; 300 test maps, n = 1, 2), measured likewise:
 #: successes under ``steps`` and ``cost``, and queries per map.
 ALL8 = dict(size=8, map_set_size=1_600, train_maps=1_000, test_maps=300, n_values=(1, 2), attacks="all",
             figures=False, **QUIET)
@@ -103,8 +104,8 @@ def test_resume_refuses_other_settings(small_run, tmp_path):
                   log=_silent)
 
 
-def test_beyond_rows_give_the_known_numbers(tmp_path):
-    results = reproduce(ReproduceConfig(out_dir=str(tmp_path), **ALL8), log=_silent)
+def test_beyond_rows_give_the_known_numbers(tmp_path, previous_vin8_path):
+    results = reproduce(ReproduceConfig(out_dir=str(tmp_path), checkpoint=previous_vin8_path, **ALL8), log=_silent)
     got = {k: (u["steps"]["successes"], u["cost"]["successes"], u["queries_per_map"])
            for k, u in results["units"].items() if k in ALL8_NUMBERS}
     assert got == ALL8_NUMBERS
@@ -181,10 +182,10 @@ def test_evaluate_vin_on_a_small_set(tmp_path, capsys):
     assert "8x8" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("size, floor", [(28, 0.97), (16, 0.993)])
+@pytest.mark.parametrize("size, floor", [(28, 0.97), (16, 0.993), (8, 0.996)])
 def test_shipped_vins_keep_their_quality_on_the_authors_test_sets(size, floor):
     """The pinned quality of the shipped VINs on the authors' 1,000 maps: 28x28 >= 97% (97.5% measured),
-    16x16 >= 99.3%, the paper's figure (99.9% measured)."""
+    16x16 and 8x8 at least the paper's figures, 99.3% and 99.6% (99.9% and 99.8% measured)."""
     result = evaluate_vin(VINPolicy.pretrained(size), vin_author_test_set(size))
     assert result["maps"] == 1000 and result["success"] >= floor
 

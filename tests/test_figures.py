@@ -31,13 +31,14 @@ def vin8():
 
 
 @pytest.fixture(scope="module")
-def weak8():
-    """The shipped 8x8 VIN run with K = 4 instead of 10: it still solves most maps, and attacks fool it now and then.
+def weak8(previous_vin8):
+    """The previous 8x8 VIN (``tests/conftest.py``) run with K = 4 instead of 10: it still solves most maps, and
+    attacks fool it now and then.
 
     (The shipped 8x8 VIN itself is fooled by no paper n = 2 attack on a few hundred maps, so a gallery of it
     would be empty.)
     """
-    base = VINPolicy.pretrained(8)
+    base = previous_vin8
     vin = VIN(4)
     vin.load_state_dict(base.vin.state_dict())
     return VINPolicy(vin, 8)

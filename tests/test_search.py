@@ -82,8 +82,14 @@ def test_oracle_matches_brute_force(vin8, clean, oracle_runs):
         assert oracle_runs["steps_after"][i] == res["steps_after"][key[0]]
 
 
-def test_two_obstacle_oracle_matches_brute_force_over_pairs(vin8, clean):
-    """Every unordered pair of candidates, both added, one rollout each: the same success, best pair and outcomes."""
+def test_two_obstacle_oracle_matches_brute_force_over_pairs(previous_vin8):
+    """Every unordered pair of candidates, both added, one rollout each: the same success, best pair and outcomes.
+
+    Against the previous 8x8 VIN (``tests/conftest.py``): no pair fools the shipped one on the first 40 maps.
+    """
+    vin8 = previous_vin8
+    runs = clean_runs(vin8, generate_maps(200, 8, seed=11))
+    clean = runs.subset(np.flatnonzero(runs.reached))
     pairs = oracle_pairs(vin8, clean.subset(np.arange(40)))
     fooled = np.flatnonzero(pairs["success_cost"])
     assert len(fooled) > 0, "no pair fools the VIN on these maps: the check below would prove little"
