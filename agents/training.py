@@ -208,6 +208,19 @@ def _lr_for_epoch(config: VINTrainConfig, epoch: int) -> float:
     return config.lr_stages[stage]
 
 
+def best_epoch_index(history: list[dict]) -> int:
+    """The index in ``history`` (per-epoch records with ``val_success`` and ``val_accuracy``) of the epoch a run
+    keeps: the highest validation success, ties broken by the validation accuracy, then the earliest.
+
+    The accuracy decides where success saturates: every 8x8 validation map is solved from an early epoch on,
+    long before the run has converged.
+    """
+    if not history:
+        raise ValueError("history is empty: no epoch to choose")
+    keys = [(r["val_success"], r["val_accuracy"]) for r in history]
+    return max(range(len(keys)), key=lambda i: (keys[i], -i))
+
+
 def _checkpoint_state_path(out: Path) -> Path:
     return out.with_name(out.name + ".state")
 
@@ -392,9 +405,7 @@ def train_vin(
         if augment is not None:
             record["added_maps"] = int(total_maps - len(maps))
             record["augment_s"] = round(augment_seconds, 1)
-        # The best epoch: the highest validation success, ties broken by the validation accuracy, so that
-        # a run whose success saturates (every 8x8 validation map solved from an early epoch on) keeps a
-        # converged epoch rather than the first to reach the ceiling.
+        # The best epoch so far, as best_epoch_index chooses it: success, then accuracy, then the earliest.
         if (val["success"], val["accuracy"]) > (best["success"], best["accuracy"]):
             best = snapshot(val["success"], val["accuracy"], epoch + 1)
         elif val["success"] < config.rollback_fraction * best["success"]:

@@ -13,7 +13,7 @@ import agents.training as training
 import gridnav_env  # noqa: F401  (registers the envs)
 from agents import VIN, VINPolicy
 from agents.imitation import expert_trajectory_states
-from agents.training import VINTrainConfig, train_vin
+from agents.training import VINTrainConfig, best_epoch_index, train_vin
 from agents.vin import vin_input
 from gridnav_env.datasets import generate_maps
 from gridnav_env.planning import expert_actions_batch
@@ -161,6 +161,8 @@ def test_tiny_training_run_and_resume(tmp_path, monkeypatch):
     full = train_vin(VINTrainConfig(out=str(tmp_path / "full.pt"), **common), maps, val_maps)
     assert (tmp_path / "full.pt").is_file()
     assert [r["epoch"] for r in full.metadata["history"]] == [1, 2]
+    history = full.metadata["history"]
+    assert full.metadata["training"]["best_epoch"] == history[best_epoch_index(history)]["epoch"]
 
     # Interrupt a second run during epoch 2 (its state after epoch 1 is on disk), then resume it.
     real_evaluate, calls = training.evaluate_vin, []
@@ -181,6 +183,25 @@ def test_tiny_training_run_and_resume(tmp_path, monkeypatch):
         assert torch.equal(a, b)
     assert [r["epoch"] for r in resumed.metadata["history"]] == [1, 2]
     assert resumed.metadata["training"]["maps"]["count"] == 40
+
+
+def test_best_epoch_is_the_highest_success_then_accuracy_then_the_earliest():
+    records = [(0.9, 0.99), (1.0, 0.95), (1.0, 0.99), (1.0, 0.99), (0.99, 1.0)]
+    history = [{"val_success": s, "val_accuracy": a} for s, a in records]
+    assert best_epoch_index(history) == 2
+    with pytest.raises(ValueError, match="empty"):
+        best_epoch_index([])
+
+
+def test_shipped_8x8_vin_is_a_converged_epoch_of_its_run():
+    """Its run solves every validation map from epoch 8 on; the epoch kept is the first with the best accuracy."""
+    policy = VINPolicy.pretrained(8)
+    history, training_meta = policy.metadata["history"], policy.metadata["training"]
+    kept = training_meta["best_epoch"]
+    assert kept == history[best_epoch_index(history)]["epoch"]
+    best_success = max(r["val_success"] for r in history)
+    first_at_best = next(r["epoch"] for r in history if r["val_success"] == best_success)
+    assert first_at_best < kept and policy.metadata["validation"]["success"] == best_success
 
 
 def test_training_refuses_maps_of_another_size(tmp_path):
