@@ -64,6 +64,12 @@ def _check_observations(obs: np.ndarray) -> None:
 PRETRAINED_VARIANTS = {"standard": (8, 16, 28), "robust": (28,)}
 
 
+def shipped_vin_path(size: int, variant: str = "standard") -> Path:
+    """Where the package ships its ``variant`` VIN for ``size`` (which may be missing)."""
+    suffix = "" if variant == "standard" else f"_{variant}"
+    return Path(str(resources.files("agents") / "checkpoints" / f"vin_{size}x{size}{suffix}.pt"))
+
+
 class VINPolicy:
     """A trained VIN as a GridNav policy: a :class:`gridnav_env.planners.Planner` with SB3's ``predict``.
 
@@ -330,8 +336,7 @@ class VINPolicy:
             raise ValueError(f"variant must be one of {tuple(PRETRAINED_VARIANTS)}, got {variant!r}")
         if size not in PRETRAINED_VARIANTS[variant]:
             raise ValueError(f"variant {variant!r} ships for sizes {PRETRAINED_VARIANTS[variant]}, got {size}")
-        suffix = "" if variant == "standard" else f"_{variant}"
-        ref = resources.files("agents") / "checkpoints" / f"vin_{size}x{size}{suffix}.pt"
+        ref = shipped_vin_path(size, variant)
         if not ref.is_file():
             raise FileNotFoundError(f"no shipped VIN for size {size}: {ref} is missing")
         with resources.as_file(ref) as p:

@@ -310,11 +310,11 @@ def train_vin(
     eval_vin = copy.deepcopy(vin) if config.ema_decay > 0 else vin
     start_epoch, history, elapsed = 0, [], 0.0
 
-    def snapshot(success: float, accuracy: float, epoch: int) -> dict:
-        return {"success": success, "accuracy": accuracy, "epoch": epoch, "model": copy.deepcopy(vin.state_dict()),
+    def snapshot(success: float, epoch: int) -> dict:
+        return {"success": success, "epoch": epoch, "model": copy.deepcopy(vin.state_dict()),
                 "optimizer": copy.deepcopy(optimizer.state_dict()), "eval_model": copy.deepcopy(eval_vin.state_dict())}
 
-    best = snapshot(-1.0, -1.0, 0)
+    best = snapshot(-1.0, 0)
     state_path = paths["state"]
     if config.resume and state_path.is_file():
         state = load_state(state_path, fingerprint)
@@ -325,8 +325,7 @@ def train_vin(
             start_epoch = int(state["epoch"])
             history = json.loads(state["history"])
             elapsed = float(state["elapsed"])
-            best = {"success": float(state["best_success"]), "accuracy": float(state.get("best_accuracy", -1.0)),
-                    "epoch": int(state["best_epoch"]),
+            best = {"success": float(state["best_success"]), "epoch": int(state["best_epoch"]),
                     "model": state["best_model"], "optimizer": state["best_optimizer"],
                     "eval_model": state["best_eval_model"]}
             for item in state.get("added", []):
@@ -405,9 +404,8 @@ def train_vin(
         if augment is not None:
             record["added_maps"] = int(total_maps - len(maps))
             record["augment_s"] = round(augment_seconds, 1)
-        # The best epoch so far, as best_epoch_index chooses it: success, then accuracy, then the earliest.
-        if (val["success"], val["accuracy"]) > (best["success"], best["accuracy"]):
-            best = snapshot(val["success"], val["accuracy"], epoch + 1)
+        if best_epoch_index([*history, record]) == len(history):  # this epoch is the best so far
+            best = snapshot(val["success"], epoch + 1)
         elif val["success"] < config.rollback_fraction * best["success"]:
             # A diverged epoch: go back to the best weights rather than climb out.
             vin.load_state_dict(best["model"])
@@ -484,7 +482,6 @@ def _save_state(
                 "history": json.dumps(history),
                 "elapsed": elapsed,
                 "best_success": best["success"],
-                "best_accuracy": best["accuracy"],
                 "best_epoch": best["epoch"],
                 "best_model": best["model"],
                 "best_optimizer": best["optimizer"],

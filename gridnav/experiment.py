@@ -40,7 +40,7 @@ from typing import Callable, Iterator
 import numpy as np
 from tqdm.auto import tqdm
 
-from agents.policy import VINPolicy
+from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
@@ -211,7 +211,7 @@ def checkpoint_path(config: ReproduceConfig) -> Path:
     """The VIN file a run reads: ``config.checkpoint``, or the shipped one of ``config.size``."""
     if config.checkpoint:
         return Path(config.checkpoint)
-    return Path(str(resources.files("agents") / "checkpoints" / f"vin_{config.size}x{config.size}.pt"))
+    return shipped_vin_path(config.size)
 
 
 def checkpoint_digest(config: ReproduceConfig) -> str:

@@ -31,7 +31,6 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Callable
 
@@ -40,7 +39,7 @@ from matplotlib.figure import Figure
 
 from agents.baselines import load_baseline_file, shipped_path
 from agents.evaluation import evaluate_vin
-from agents.policy import VINPolicy
+from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
@@ -121,8 +120,7 @@ def load_victim(kind: str, path: str, size: int) -> tuple[Planner, dict]:
 
 def _shipped_digest(kind: str, size: int) -> str | None:
     """SHA-256 of the model the package ships for ``kind`` at ``size`` (None where none is shipped)."""
-    ref = resources.files("agents").joinpath("checkpoints", f"vin_{size}x{size}.pt") if kind == "vin" else \
-        shipped_path(kind, size)
+    ref = shipped_vin_path(size) if kind == "vin" else shipped_path(kind, size)
     return hashlib.sha256(ref.read_bytes()).hexdigest() if ref.is_file() else None
 
 

@@ -56,7 +56,6 @@ import io
 import json
 import time
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -65,7 +64,7 @@ from matplotlib.figure import Figure
 from tqdm.auto import tqdm
 
 from agents.baselines import load_baseline, load_baseline_file, shipped_path, torch_threads
-from agents.policy import VINPolicy
+from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
@@ -239,7 +238,7 @@ def model_file(name: str, size: int, path: str | None = None) -> Path:
     if path:
         return Path(path)
     if name == "vin":
-        return Path(str(resources.files("agents") / "checkpoints" / f"vin_{size}x{size}.pt"))
+        return shipped_vin_path(size)
     return Path(shipped_path(name, size))
 
 
