@@ -1,7 +1,7 @@
 """``gridnav quality``: what the victim's quality does to Table 1, and to robustness.
 
 The paper reports 34.54 / 37.06 / 66.48% success for its method with n = 1, 2, 3
-obstacles; against the shipped 28x28 VIN (about 97.5% clean success) the same
+obstacles; against the shipped 28x28 VIN (98% on the authors' test set) the same
 attack succeeds on about 1% of the maps. This study attacks victims of several
 clean success levels (checkpoints of training runs: the epochs
 ``gridnav train vin --keep-epochs`` writes, and the PPO and DQN checkpoints of

@@ -26,13 +26,13 @@ QUIET = dict(progress=False)
 #: A small Table 1 run on the shipped 28x28 VIN: 2,000 maps, the first 1,000 "training", 800 test maps.
 SMALL = dict(size=28, map_set_size=2_000, train_maps=1_000, test_maps=800, **QUIET)
 
-#: Its numbers, measured with the code before the application layer moved (commit 9c8d997): per unit,
-#: the successes under ``steps``, under ``cost``, and the maps whose goal was no longer reached.
+#: Its numbers against the shipped 28x28 VIN (the fine-tuned one; v1 gave (4, 13, 2), (9, 28, 9), ... here): per
+#: unit, the successes under ``steps``, under ``cost``, and the maps whose goal was no longer reached.
 SMALL_NUMBERS = {
-    "paper/n=1": (4, 13, 2), "paper/n=2": (9, 28, 9), "paper/n=3": (7, 23, 6),
-    "random-turning/n=1": (3, 9, 3), "random-turning/n=2": (2, 6, 1), "random-turning/n=3": (7, 15, 4),
+    "paper/n=1": (3, 10, 2), "paper/n=2": (7, 19, 7), "paper/n=3": (6, 18, 6),
+    "random-turning/n=1": (0, 0, 0), "random-turning/n=2": (2, 6, 1), "random-turning/n=3": (1, 7, 1),
 }
-SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 972, "test_maps": 800, "validation_maps": 172}
+SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 979, "test_maps": 800, "validation_maps": 179}
 
 #: A small ``--attacks all`` run on the previous 8x8 VIN (``tests/conftest.py``; one obstacle almost never
 #: fools the shipped one; 300 test maps, n = 1, 2), measured likewise:
@@ -85,7 +85,7 @@ def test_small_run_writes_table_and_figures(small_run):
         # any path 3 steps longer is also costlier
         assert unit["cost"]["success"] >= s["success"]
     table = format_table(results)
-    assert "| paper method (n of top-5) | 2 | 1.12% |" in table
+    assert "| paper method (n of top-5) | 2 | 0.88% |" in table
 
 
 def test_same_command_gives_identical_results(small_run, tmp_path):
@@ -182,10 +182,10 @@ def test_evaluate_vin_on_a_small_set(tmp_path, capsys):
     assert "8x8" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("size, floor", [(28, 0.97), (16, 0.993), (8, 0.996)])
+@pytest.mark.parametrize("size, floor", [(28, 0.98), (16, 0.993), (8, 0.996)])
 def test_shipped_vins_keep_their_quality_on_the_authors_test_sets(size, floor):
-    """The pinned quality of the shipped VINs on the authors' 1,000 maps: 28x28 >= 97% (97.5% measured),
-    16x16 and 8x8 at least the paper's figures, 99.3% and 99.6% (99.9% and 99.8% measured)."""
+    """The pinned quality of the shipped VINs on the authors' 1,000 maps: 28x28 >= 98% (98.0% measured; the
+    paper 97.0%), 16x16 and 8x8 at least the paper's figures, 99.3% and 99.6% (99.9% and 99.8% measured)."""
     result = evaluate_vin(VINPolicy.pretrained(size), vin_author_test_set(size))
     assert result["maps"] == 1000 and result["success"] >= floor
 
