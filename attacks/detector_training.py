@@ -26,7 +26,6 @@ defined on solved maps, and on the others every cell counts as fooling).
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import math
 import time
@@ -38,6 +37,7 @@ import torch
 from tqdm.auto import tqdm
 
 from agents.policy import VINPolicy
+from agents.training import weights_digest
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
 from gridnav_env.generation import check_size
 from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
@@ -114,12 +114,8 @@ class DetectorTrainConfig:
 
 
 def victim_digest(policy: VINPolicy) -> str:
-    """SHA-256 of a VIN's weights: which victim a label part was made against."""
-    digest = hashlib.sha256()
-    for name, tensor in sorted(policy.vin.state_dict().items()):
-        digest.update(name.encode())
-        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return digest.hexdigest()
+    """Which victim a label part was made against: :func:`agents.training.weights_digest` of its network."""
+    return weights_digest(policy.vin)
 
 
 def part_maps(size: int, seed: int, part: int) -> MapDataset:
