@@ -480,8 +480,9 @@ WRITES = {
     "defence": "Writes, in OUT: defence.json (every number, written after each attack), outcomes.npz (per-map "
                "successes), defence.md (the tables) and defence.png (both models under every attack).",
     "quality": "Writes, in OUT: quality.json (every number, per victim, written after each), quality.md (the table), "
-               "quality.png (attack success against the VINs' clean success, the paper's rows marked) and "
-               "competence.png (attack success against held-out success, one line per architecture).",
+               "quality.png (attack success against the VINs' clean success, the paper's rows marked), "
+               "competence.png (attack success against held-out success, one line per architecture) and "
+               "tradeoff.png (the oracle's success against the VINs' clean success, half the shipped VIN's marked).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
     "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
                   "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "

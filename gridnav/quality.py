@@ -22,7 +22,10 @@ Two figures: ``quality.png``, attack success against the VINs' quality with the
 paper's rows marked; ``competence.png``, attack success against held-out
 success for every architecture, one line per agent kind, so that "is a more
 competent policy harder to fool?" and "at equal competence, which architecture
-is more robust?" can be read off. Results are written per victim, atomically,
+is more robust?" can be read off; ``tradeoff.png``, the oracle's success
+against clean success for the VINs, each point named, with half the shipped
+VIN's oracle success marked (the trade-off of a defence: how much harder to
+fool a VIN became, at what clean success). Results are written per victim, atomically,
 so a run resumes where it stopped; a victim is identified by its file's SHA-256.
 """
 
@@ -66,7 +69,7 @@ QUALITY_UNITS = {
     "learned-x5/n=1": f"learned detector, each of top-{DEFAULT_TRIES}, n = 1",
 }
 
-QUALITY_FILES = ("quality.json", "quality.md", "quality.png", "competence.png")
+QUALITY_FILES = ("quality.json", "quality.md", "quality.png", "competence.png", "tradeoff.png")
 
 #: Agent kinds a victim can be (``KIND:PATH``; a bare path is a VIN checkpoint).
 VICTIM_KINDS = ("vin", "ppo", "dqn")
@@ -211,6 +214,7 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
         write_text_atomic(out / "quality.md", format_quality(results))
         draw_quality(results, out / "quality.png")
         draw_competence(results, out / "competence.png")
+        draw_tradeoff(results, out / "tradeoff.png")
         log(format_quality(results))
         return results
 
@@ -312,5 +316,53 @@ def draw_competence(results: dict, path: Path) -> None:
         fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight", metadata={"Software": None})
 
 
+def _short_name(name: str) -> str:
+    """A victim's file name without its suffix and the ``vin_SIZExSIZE_`` prefix, for a figure's labels."""
+    stem = name[: -len(".pt")] if name.endswith(".pt") else name
+    head, sep, rest = stem.partition("_")
+    if head == "vin" and sep and "x" in rest.split("_")[0] and "_" in rest:
+        return rest.split("_", 1)[1]
+    return stem
+
+
+def draw_tradeoff(results: dict, path: Path) -> None:
+    """The exhaustive oracle's success against clean success on the authors' test set, one point per VIN.
+
+    One panel per criterion, Wilson 95% bars, each point named by its file; where the shipped VIN is among the
+    victims, a dashed line marks half its oracle success (the target of a defence that halves it).
+    """
+    victims = _ordered(results, "vin")
+    fig = Figure(figsize=(11, 4.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    if not victims:
+        for ax in axes:
+            ax.text(0.5, 0.5, "no VIN victim", ha="center", va="center", transform=ax.transAxes)
+    for ax, criterion in zip(axes, ("steps", "cost") if victims else ()):
+        x = np.array([100 * v["authors_success"] for v in victims])
+        y = np.array([100 * v["units"]["oracle/n=1"][criterion]["success"] for v in victims])
+        ci = np.array([v["units"]["oracle/n=1"][criterion]["ci95"] for v in victims]) * 100
+        shipped = [i for i, v in enumerate(victims) if v["name"] == "shipped"]
+        colors = ["tab:red" if i in shipped else "tab:blue" for i in range(len(victims))]
+        ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], fmt="none", ecolor="grey", elinewidth=0.8, capsize=2)
+        ax.scatter(x, y, c=colors, s=18, zorder=3)
+        for xi, yi, v in zip(x, y, victims):
+            ax.annotate(_short_name(v["name"]), (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        if shipped:
+            half = y[shipped[0]] / 2
+            ax.axhline(half, color="tab:red", linestyle="--", linewidth=0.9)
+            ax.annotate(f"half the shipped VIN's: {half:.2f}%", (x.min(), half), fontsize=7, color="tab:red",
+                        xytext=(2, -9), textcoords="offset points")
+        ax.set_xlabel("clean success on the authors' test set (%)")
+        ax.set_ylabel(f"exhaustive oracle success, {criterion} (%)")
+        ax.set_title(f"{criterion} criterion")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"How hard to fool against how good a navigator ({len(victims)} VINs, the one-obstacle oracle on "
+                 f"{results['settings']['test_maps']} solved held-out maps each; red: the shipped VIN)")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
+
+
 __all__ = ["COMPETENCE_UNITS", "QUALITY_UNITS", "QualityConfig", "VICTIM_KINDS", "attack_victim",
-           "draw_competence", "draw_quality", "format_quality", "load_victim", "parse_victim", "run_quality"]
+           "draw_competence", "draw_quality", "draw_tradeoff", "format_quality", "load_victim", "parse_victim",
+           "run_quality"]

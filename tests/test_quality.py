@@ -6,11 +6,12 @@ import json
 
 import pytest
 import torch
+from matplotlib.axes import Axes
 
 from agents.baselines import PPOConfig, build_model, make_training_env, save_model, torch_threads
 from agents.policy import VINPolicy
 from gridnav.cli import main
-from gridnav.quality import QUALITY_UNITS, QualityConfig, parse_victim, run_quality
+from gridnav.quality import QUALITY_UNITS, QualityConfig, _short_name, draw_tradeoff, parse_victim, run_quality
 from gridnav.robustness import RobustnessConfig
 
 
@@ -82,7 +83,7 @@ def test_quality_attacks_sb3_checkpoints_beside_vins(tmp_path, weak8, untrained_
     assert by_agent["ppo"]["held_out_success"] < by_agent["vin"]["held_out_success"]
     table = (out / "quality.md").read_text()
     assert "| PPO | ppo_8x8_0_steps.zip |" in table and "| VIN | weak.pt |" in table
-    for name in ("quality.png", "competence.png"):
+    for name in ("quality.png", "competence.png", "tradeoff.png"):
         assert (out / name).stat().st_size > 10_000
 
 
@@ -145,3 +146,21 @@ def test_robustness_checkpoints_are_checked_before_any_work(tmp_path, capsys):
     assert not (tmp_path / "r").exists()
     with pytest.raises(ValueError, match="competence_maps"):
         RobustnessConfig(size=8, checkpoints=("x.pt",), competence_maps=0).validate()
+
+
+def test_tradeoff_figure_names_its_points_and_marks_half_the_shipped_vin(tmp_path, monkeypatch):
+    assert _short_name("vin_28x28_robust3.epoch004.pt") == "robust3.epoch004"
+    assert _short_name("shipped") == "shipped" and _short_name("weak.pt") == "weak"
+    unit = {c: {"success": s, "ci95": [s / 2, s * 2]} for c, s in (("steps", 0.02), ("cost", 0.08))}
+    results = {"settings": {"test_maps": 500}, "victims": {
+        "a": {"name": "shipped", "agent": "vin", "authors_success": 0.98, "units": {"oracle/n=1": unit}},
+        "b": {"name": "vin_28x28_robust.pt", "agent": "vin", "authors_success": 0.979, "units": {"oracle/n=1": unit}},
+        "c": {"name": "ppo.zip", "agent": "ppo", "authors_success": 0.5, "units": {"oracle/n=1": unit}}}}
+    lines = []
+    monkeypatch.setattr(Axes, "axhline", lambda self, y, **kw: lines.append(y))
+    draw_tradeoff(results, tmp_path / "t.png")
+    # One dashed line per criterion at half the shipped VIN's oracle success; PPO is not drawn.
+    assert lines == [pytest.approx(1.0), pytest.approx(4.0)]
+    assert (tmp_path / "t.png").stat().st_size > 10_000
+    draw_tradeoff({"settings": {"test_maps": 5}, "victims": {"c": results["victims"]["c"]}}, tmp_path / "none.png")
+    assert (tmp_path / "none.png").stat().st_size > 1_000
