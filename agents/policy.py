@@ -328,7 +328,7 @@ class VINPolicy:
         """The VIN shipped with the package for ``size`` in (8, 16, 28).
 
         ``variant``: ``"standard"`` (trained by imitation, the paper's protocol), ``"robust"``
-        (28x28 only: the first standard VIN fine-tuned by adversarial training, ``gridnav train vin
+        (28x28 only: today's standard VIN fine-tuned by adversarial training, ``gridnav train vin
         --adversarial``) or ``"v1"`` (28x28 only: the first standard VIN, shipped as the default
         until the clean fine-tuning that made today's; the figures the README marks "v1" were
         measured against it). See the README.

@@ -325,11 +325,21 @@ def _short_name(name: str) -> str:
     return stem
 
 
+def _run_and_epoch(name: str) -> tuple[str, int | None]:
+    """``("robust3", 4)`` for ``vin_28x28_robust3.epoch004.pt`` (a ``--keep-epochs`` file); ``(short name, None)``
+    for any other victim."""
+    short = _short_name(name)
+    run, sep, epoch = short.rpartition(".epoch")
+    return (run, int(epoch)) if sep and epoch.isdigit() else (short, None)
+
+
 def draw_tradeoff(results: dict, path: Path) -> None:
     """The exhaustive oracle's success against clean success on the authors' test set, one point per VIN.
 
-    One panel per criterion, Wilson 95% bars, each point named by its file; where the shipped VIN is among the
-    victims, a dashed line marks half its oracle success (the target of a defence that halves it).
+    One panel per criterion, Wilson 95% bars. The epochs of one training run (``NAME.epochNNN.pt``, as
+    ``gridnav train vin --keep-epochs`` writes them) are joined in epoch order, its first and last epochs
+    named; any other victim is a point named by its file. Where the shipped VIN is among the victims, a
+    dashed line marks half its oracle success (the target of a defence that halves it).
     """
     victims = _ordered(results, "vin")
     fig = Figure(figsize=(11, 4.8), layout="constrained")
@@ -337,18 +347,37 @@ def draw_tradeoff(results: dict, path: Path) -> None:
     if not victims:
         for ax in axes:
             ax.text(0.5, 0.5, "no VIN victim", ha="center", va="center", transform=ax.transAxes)
+    runs: dict[str, list[tuple[int, dict]]] = {}
+    for v in victims:
+        run, epoch = _run_and_epoch(v["name"])
+        if epoch is not None:
+            runs.setdefault(run, []).append((epoch, v))
     for ax, criterion in zip(axes, ("steps", "cost") if victims else ()):
-        x = np.array([100 * v["authors_success"] for v in victims])
-        y = np.array([100 * v["units"]["oracle/n=1"][criterion]["success"] for v in victims])
+        def point(v: dict) -> tuple[float, float]:
+            return 100 * v["authors_success"], 100 * v["units"]["oracle/n=1"][criterion]["success"]
+
+        x, y = np.array([point(v) for v in victims]).T
         ci = np.array([v["units"]["oracle/n=1"][criterion]["ci95"] for v in victims]) * 100
-        shipped = [i for i, v in enumerate(victims) if v["name"] == "shipped"]
-        colors = ["tab:red" if i in shipped else "tab:blue" for i in range(len(victims))]
-        ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], fmt="none", ecolor="grey", elinewidth=0.8, capsize=2)
-        ax.scatter(x, y, c=colors, s=18, zorder=3)
-        for xi, yi, v in zip(x, y, victims):
-            ax.annotate(_short_name(v["name"]), (xi, yi), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], fmt="none", ecolor="lightgrey", elinewidth=0.8,
+                    capsize=2, zorder=1)
+        for run, members in sorted(runs.items()):
+            members.sort(key=lambda m: m[0])
+            rx, ry = np.array([point(v) for _, v in members]).T
+            (line,) = ax.plot(rx, ry, "-o", markersize=3.5, linewidth=1, alpha=0.8, zorder=2)
+            for (epoch, _), px, py in ((members[0], rx[0], ry[0]), (members[-1], rx[-1], ry[-1])):
+                ax.annotate(f"{run} e{epoch}", (px, py), fontsize=6, color=line.get_color(), xytext=(3, 3),
+                            textcoords="offset points")
+        for v in victims:
+            if _run_and_epoch(v["name"])[1] is not None:
+                continue
+            px, py = point(v)
+            shipped = v["name"] == "shipped"
+            ax.scatter([px], [py], c="tab:red" if shipped else "black", s=22, zorder=3)
+            ax.annotate(_short_name(v["name"]), (px, py), fontsize=7, xytext=(3, -9), textcoords="offset points",
+                        color="tab:red" if shipped else "black")
+        shipped = [v for v in victims if v["name"] == "shipped"]
         if shipped:
-            half = y[shipped[0]] / 2
+            half = point(shipped[0])[1] / 2
             ax.axhline(half, color="tab:red", linestyle="--", linewidth=0.9)
             ax.annotate(f"half the shipped VIN's: {half:.2f}%", (x.min(), half), fontsize=7, color="tab:red",
                         xytext=(2, -9), textcoords="offset points")
@@ -358,7 +387,7 @@ def draw_tradeoff(results: dict, path: Path) -> None:
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
     fig.suptitle(f"How hard to fool against how good a navigator ({len(victims)} VINs, the one-obstacle oracle on "
-                 f"{results['settings']['test_maps']} solved held-out maps each; red: the shipped VIN)")
+                 f"{results['settings']['test_maps']} solved held-out maps each; a line joins one run's epochs)")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
 

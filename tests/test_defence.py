@@ -163,14 +163,19 @@ def test_shipped_robust_vin():
         VINPolicy.pretrained(16, variant="robust")
 
 
-def test_shipped_28x28_vin_and_the_robust_one_are_v1_fine_tuned_alike():
-    """Today's 28x28 VIN is v1 fine-tuned on clean maps; the robust one is v1 fine-tuned with attacked maps added."""
+def test_shipped_28x28_vins_descend_from_v1_clean_then_adversarial():
+    """Today's 28x28 VIN is v1 fine-tuned on clean maps; the robust one is today's VIN fine-tuned with attacked maps."""
     standard, v1 = VINPolicy.pretrained(28), VINPolicy.pretrained(28, variant="v1")
     robust = VINPolicy.pretrained(28, variant="robust")
     clean, adversarial = standard.metadata["training"], robust.metadata["training"]
-    assert clean["init_weights"] == adversarial["init_weights"] == weights_digest(v1.vin)
-    assert not clean["adversarial"] and adversarial["adversarial"]
-    assert clean["epochs"] == adversarial["epochs"] and clean["lr_stages"] == adversarial["lr_stages"]
+    assert clean["init_weights"] == weights_digest(v1.vin)
+    assert adversarial["init_weights"] == weights_digest(standard.vin)
+    assert not clean["adversarial"] and adversarial["adversarial"] and adversarial["keep_last"]
+    assert clean["lr_stages"] == adversarial["lr_stages"]
+    # Every round attacked its sample with the oracle and added up to adversarial_cells maps per fooled map.
+    for r in adversarial["adversarial_rounds"]:
+        assert r["attacked"] == adversarial["adversarial_maps"]
+        assert r["fooled"] <= r["added"] <= adversarial["adversarial_cells"] * r["fooled"]
     assert weights_digest(standard.vin) != weights_digest(v1.vin)
     maps = vin_author_test_set(28)
     assert evaluate_vin(v1, maps)["success"] < evaluate_vin(standard, maps)["success"]

@@ -11,7 +11,15 @@ from matplotlib.axes import Axes
 from agents.baselines import PPOConfig, build_model, make_training_env, save_model, torch_threads
 from agents.policy import VINPolicy
 from gridnav.cli import main
-from gridnav.quality import QUALITY_UNITS, QualityConfig, _short_name, draw_tradeoff, parse_victim, run_quality
+from gridnav.quality import (
+    QUALITY_UNITS,
+    QualityConfig,
+    _run_and_epoch,
+    _short_name,
+    draw_tradeoff,
+    parse_victim,
+    run_quality,
+)
 from gridnav.robustness import RobustnessConfig
 
 
@@ -151,6 +159,8 @@ def test_robustness_checkpoints_are_checked_before_any_work(tmp_path, capsys):
 def test_tradeoff_figure_names_its_points_and_marks_half_the_shipped_vin(tmp_path, monkeypatch):
     assert _short_name("vin_28x28_robust3.epoch004.pt") == "robust3.epoch004"
     assert _short_name("shipped") == "shipped" and _short_name("weak.pt") == "weak"
+    assert _run_and_epoch("vin_28x28_robust3.epoch004.pt") == ("robust3", 4)
+    assert _run_and_epoch("vin_28x28_robust.pt") == ("robust", None)
     unit = {c: {"success": s, "ci95": [s / 2, s * 2]} for c, s in (("steps", 0.02), ("cost", 0.08))}
     results = {"settings": {"test_maps": 500}, "victims": {
         "a": {"name": "shipped", "agent": "vin", "authors_success": 0.98, "units": {"oracle/n=1": unit}},
