@@ -61,7 +61,7 @@ def _check_observations(obs: np.ndarray) -> None:
 
 
 #: The shipped VIN variants and the sizes each ships for.
-PRETRAINED_VARIANTS = {"standard": (8, 16, 28), "robust": (28,), "v1": (28,)}
+PRETRAINED_VARIANTS = {"standard": (8, 16, 28), "robust": (28,), "v1": (28,), "robust_v1": (28,)}
 
 
 def shipped_vin_path(size: int, variant: str = "standard") -> Path:
@@ -329,9 +329,10 @@ class VINPolicy:
 
         ``variant``: ``"standard"`` (trained by imitation, the paper's protocol), ``"robust"``
         (28x28 only: today's standard VIN fine-tuned by adversarial training, ``gridnav train vin
-        --adversarial``) or ``"v1"`` (28x28 only: the first standard VIN, shipped as the default
+        --adversarial``), ``"v1"`` (28x28 only: the first standard VIN, shipped as the default
         until the clean fine-tuning that made today's; the figures the README marks "v1" were
-        measured against it). See the README.
+        measured against it) or ``"robust_v1"`` (28x28 only: the first robust VIN, v1 fine-tuned
+        by adversarial training, shipped as ``"robust"`` until today's). See the README.
         """
         size = check_size(size)
         if variant not in PRETRAINED_VARIANTS:

@@ -177,6 +177,9 @@ def test_shipped_28x28_vins_descend_from_v1_clean_then_adversarial():
         assert r["attacked"] == adversarial["adversarial_maps"]
         assert r["fooled"] <= r["added"] <= adversarial["adversarial_cells"] * r["fooled"]
     assert weights_digest(standard.vin) != weights_digest(v1.vin)
+    # The first robust VIN, shipped until today's, is v1 fine-tuned with attacked maps.
+    first = VINPolicy.pretrained(28, variant="robust_v1").metadata["training"]
+    assert first["adversarial"] and first["init_weights"] == weights_digest(v1.vin)
     maps = vin_author_test_set(28)
     assert evaluate_vin(v1, maps)["success"] < evaluate_vin(standard, maps)["success"]
     with pytest.raises(ValueError, match="sizes"):
