@@ -145,6 +145,14 @@ def clean_quality(policy: VINPolicy, held_out: CleanRuns, size: int) -> dict:
             "held_out_maps": int(len(held_out.steps))}
 
 
+def clean_paths(clean: CleanRuns) -> dict:
+    """How good a model's clean paths are on maps it solves: mean path cost (diagonals sqrt 2), mean steps over
+    the expert's, and the share of paths of the optimal length."""
+    excess = clean.steps - clean.optimal_steps
+    return {"maps": int(len(clean.steps)), "mean_cost": float(np.mean(clean.cost)),
+            "mean_excess_steps": float(np.mean(excess)), "optimal_length_share": float(np.mean(excess == 0))}
+
+
 def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
     """Both models under every attack; writes ``defence.json``, ``defence.md`` and ``defence.png``."""
     config.validate()
@@ -189,6 +197,8 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
             raise ValueError(f"test_maps={config.test_maps} but both models solve only {len(both)} held-out maps")
         idx = both[: config.test_maps]
         tests = {m: cleans[m].subset(idx) for m in MODELS}
+        # The clean cost of robustness in path quality, on the same maps the attacks use (recomputed every run).
+        results["clean_paths"] = {m: clean_paths(tests[m]) for m in MODELS}
         outcomes_path = out / "outcomes.npz"
         saved_outcomes = dict(np.load(outcomes_path)) if resume and outcomes_path.is_file() else {}
         for key in DEFENCE_ATTACKS:
@@ -231,6 +241,18 @@ def format_defence(results: dict) -> str:
         *(f"| {m} | {_pct(c[m]['authors_success'])} | {c[m]['authors_trajectory_difference']:.4f} | "
           f"{_pct(c[m]['held_out_success'])} |" for m in MODELS if m in c),
         "",
+    ]
+    paths = results.get("clean_paths", {})
+    if paths:
+        lines += [
+            "| model (clean paths on the maps both solve) | mean path cost | mean steps over the expert's | "
+            "optimal-length paths |",
+            "| --- | --- | --- | --- |",
+            *(f"| {m} | {paths[m]['mean_cost']:.3f} | {paths[m]['mean_excess_steps']:.4f} | "
+              f"{_pct(paths[m]['optimal_length_share'])} |" for m in MODELS if m in paths),
+            "",
+        ]
+    lines += [
         "| attack | standard (steps) | 95% CI | robust (steps) | 95% CI | McNemar p | standard (cost) | "
         "robust (cost) | McNemar p (cost) | queries/map (standard / robust) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",

@@ -140,6 +140,10 @@ def test_defence_run_side_by_side_and_resume(tmp_path, vin8, maps8):
                     assert row[model][crit]["successes"] <= results["attacks"]["oracle/n=1"][model][crit]["successes"]
         assert 0 <= row["paired"]["steps"]["p"] <= 1
     assert results["clean"]["standard"]["authors_success"] > 0.99
+    for model in ("standard", "robust"):
+        paths = results["clean_paths"][model]
+        assert paths["maps"] == 40 and paths["mean_excess_steps"] >= 0 and 0 <= paths["optimal_length_share"] <= 1
+    assert "mean path cost" in (tmp_path / "d" / "defence.md").read_text()
     for name in ("defence.json", "defence.md", "defence.png"):
         assert (tmp_path / "d" / name).is_file()
     again = run_defence(config, resume=True, log=lambda *_: None)
