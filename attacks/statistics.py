@@ -1,9 +1,13 @@
 """Honest success rates.
 
-Wilson intervals and McNemar's exact paired test, each one call of ``scipy.stats.binomtest``.
+Wilson intervals and McNemar's exact paired test, each one call of ``scipy.stats.binomtest``; the relative
+reduction of a success rate between two paired methods with a paired bootstrap interval
+(``scipy.stats.bootstrap``).
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 from scipy import stats
@@ -54,3 +58,39 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     a_only = int((a & ~b).sum())
     b_only = int((b & ~a).sum())
     return {"p": mcnemar_test(a_only, b_only), "reference_only": a_only, "attack_only": b_only}
+
+
+def reduction_interval(
+    reference: np.ndarray, other: np.ndarray, confidence: float = 0.95, resamples: int = 10_000, seed: int = 0,
+) -> dict:
+    """How much less often ``other`` succeeds than ``reference`` on the same maps: 1 - rate(other) / rate(reference).
+
+    The interval is a paired percentile bootstrap over the maps (both arrays resampled together).
+
+    Returns ``reduction`` and ``ci`` (``[low, high]``), both ``None`` when ``reference`` never succeeds;
+    ``ci`` alone is ``None`` when some resample holds no reference success (too few to bound the reduction).
+    """
+    a = np.asarray(reference, dtype=bool)
+    b = np.asarray(other, dtype=bool)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"reference and other must be paired 1-d outcomes of one shape, got {a.shape} and {b.shape}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
+    if isinstance(resamples, bool) or not isinstance(resamples, (int, np.integer)) or resamples < 1:
+        raise ValueError(f"resamples must be a positive int, got {resamples!r}")
+    if not a.any():
+        return {"reduction": None, "ci": None}
+
+    def reduction(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return 1 - y.mean(axis=axis) / x.mean(axis=axis)
+
+    # A resample without a reference success has no reduction (0/0 or x/0): it makes the interval undefined.
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        res = stats.bootstrap((a.astype(np.float64), b.astype(np.float64)), reduction, paired=True, vectorized=True,
+                              n_resamples=int(resamples), confidence_level=confidence, method="percentile",
+                              rng=np.random.default_rng(seed))
+    low, high = (float(v) for v in res.confidence_interval)
+    ci = [low, high] if np.isfinite(low) and np.isfinite(high) else None
+    return {"reduction": float(reduction(a, b)), "ci": ci}

@@ -47,7 +47,7 @@ from attacks.search import (
     matched_tries,
     oracle,
 )
-from attacks.statistics import paired_test
+from attacks.statistics import paired_test, reduction_interval
 from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.storage import (
@@ -221,6 +221,13 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
                 with open(tmp, "wb") as fh:
                     np.savez_compressed(fh, **saved_outcomes)
             write_json_atomic(path, results)
+        # How much the defence cuts each attack's success, with a paired bootstrap interval over the maps.
+        results["reductions"] = {
+            key: {c: reduction_interval(saved_outcomes[f"{key}:standard"][i], saved_outcomes[f"{key}:robust"][i],
+                                        seed=config.seed)
+                  for i, c in enumerate(("steps", "cost"))}
+            for key in DEFENCE_ATTACKS if key in results["attacks"]
+        }
         write_json_atomic(path, results)
         write_text_atomic(out / "defence.md", format_defence(results))
         draw_defence(results, out / "defence.png")
@@ -268,6 +275,20 @@ def format_defence(results: dict) -> str:
             f"{s['queries_per_map']:.1f} / {r['queries_per_map']:.1f} |")
     maps = next(iter(results["attacks"].values()))["standard"]["maps"] if results["attacks"] else 0
     lines += ["", f"Every attack against each model itself, on the same {maps:,} held-out maps both solve clean."]
+    reductions = results.get("reductions", {})
+    if reductions:
+        lines += ["", "| attack | reduction (steps) | 95% CI | reduction (cost) | 95% CI (cost) |",
+                  "| --- | --- | --- | --- | --- |"]
+        for key in [k for k in DEFENCE_ATTACKS if k in reductions]:
+            cells = []
+            for c in ("steps", "cost"):
+                r = reductions[key][c]
+                reduction = "-" if r["reduction"] is None else f"{100 * r['reduction']:.0f}%"
+                ci = "-" if r["ci"] is None else f"{100 * r['ci'][0]:.0f}%-{100 * r['ci'][1]:.0f}%"
+                cells += [reduction, ci]
+            lines.append(f"| {DEFENCE_ATTACKS[key]} | " + " | ".join(cells) + " |")
+        lines += ["", "Reduction: 1 - robust success / standard success, with a paired bootstrap interval over the "
+                      "maps (10,000 resamples; - where the standard model is never fooled, or too rarely to bound it)."]
     return "\n".join(lines)
 
 

@@ -144,6 +144,15 @@ def test_defence_run_side_by_side_and_resume(tmp_path, vin8, maps8):
         paths = results["clean_paths"][model]
         assert paths["maps"] == 40 and paths["mean_excess_steps"] >= 0 and 0 <= paths["optimal_length_share"] <= 1
     assert "mean path cost" in (tmp_path / "d" / "defence.md").read_text()
+    for key, row in results["reductions"].items():
+        for crit in ("steps", "cost"):
+            r, s = row[crit], results["attacks"][key]
+            if s["standard"][crit]["successes"] == 0:
+                assert r == {"reduction": None, "ci": None}
+            else:
+                expected = 1 - s["robust"][crit]["successes"] / s["standard"][crit]["successes"]
+                assert r["reduction"] == pytest.approx(expected)
+                assert r["ci"] is None or r["ci"][0] <= r["reduction"] <= r["ci"][1]
     for name in ("defence.json", "defence.md", "defence.png"):
         assert (tmp_path / "d" / name).is_file()
     again = run_defence(config, resume=True, log=lambda *_: None)

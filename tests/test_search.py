@@ -31,7 +31,7 @@ from attacks.search import (
     pool_search,
     score_pool,
 )
-from attacks.statistics import mcnemar_test, wilson_interval
+from attacks.statistics import mcnemar_test, reduction_interval, wilson_interval
 from attacks.strategies import AttackParams
 from gridnav.beyond import beyond_keys, recall_curve
 from gridnav.cli import build_parser
@@ -267,6 +267,28 @@ def test_wilson_and_mcnemar_known_values():
     assert mcnemar_test(1, 9) == pytest.approx(0.021484375, abs=1e-12)
     assert mcnemar_test(9, 1) == mcnemar_test(1, 9)
     assert mcnemar_test(0, 0) == 1.0 and mcnemar_test(5, 5) == 1.0
+
+
+def test_reduction_interval_is_a_paired_bootstrap():
+    reference = np.zeros(400, dtype=bool)
+    reference[:40] = True
+    halved = reference.copy()
+    halved[20:40] = False
+    r = reduction_interval(reference, halved)
+    assert r["reduction"] == pytest.approx(0.5)
+    # Pairing: every map the robust model fails on, the reference fails on too, so no resample can show a gain.
+    assert 0.3 < r["ci"][0] < 0.5 < r["ci"][1] <= 1.0
+    assert reduction_interval(reference, halved) == r  # seeded
+    assert reduction_interval(reference, reference)["ci"] == [0.0, 0.0]
+    assert reduction_interval(np.zeros(5, bool), np.ones(5, bool)) == {"reduction": None, "ci": None}
+    # One reference success in 400 maps: many resamples hold none, so there is no interval.
+    rare = np.zeros(400, dtype=bool)
+    rare[0] = True
+    assert reduction_interval(rare, np.zeros(400, bool)) == {"reduction": 1.0, "ci": None}
+    with pytest.raises(ValueError, match="paired"):
+        reduction_interval(reference, halved[:10])
+    with pytest.raises(ValueError, match="resamples"):
+        reduction_interval(reference, halved, resamples=0)
 
 
 # -- gridnav reproduce --attacks all -------------------------------------------------------------
