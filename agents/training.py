@@ -35,7 +35,7 @@ from .policy import VINPolicy
 from .vin import DEFAULT_K, VIN, vin_input
 
 #: The attacks adversarial training can draw its maps from.
-ADVERSARIAL_ATTACKS = ("oracle", "learned")
+ADVERSARIAL_ATTACKS = ("oracle", "learned", "greedy")
 
 
 @dataclass
@@ -80,20 +80,22 @@ class VINTrainConfig:
     keep_last: bool = False
     #: Adversarial training (served by ``gridnav train vin --adversarial``, :mod:`attacks.defence`):
     #: before every ``adversarial_every``-th epoch, ``adversarial_maps`` training maps are attacked
-    #: with ``adversarial_attack`` ("oracle": every candidate cell; "learned": the detector's top 5) against
-    #: the model as it is, and up to ``adversarial_cells`` fooling cells per fooled map become new
-    #: training maps, labelled with the expert's trajectories on the attacked map.
+    #: with ``adversarial_attack`` ("oracle": every candidate cell; "learned": the detector's top 5;
+    #: "greedy": a set of ``adversarial_obstacles`` cells by greedy search over the paper's top 20) against
+    #: the model as it is; up to ``adversarial_cells`` fooling cells per fooled map (greedy: its fooling
+    #: set) become new training maps, labelled with the expert's trajectories on the attacked map.
     adversarial: bool = False
     adversarial_maps: int = 1_000
     adversarial_cells: int = 3
     adversarial_every: int = 1
     adversarial_attack: str = "oracle"
+    adversarial_obstacles: int = 2
 
     def validate(self) -> None:
         """Check every value; ``ValueError``/``TypeError`` names the field, the value and what is allowed."""
         check_size(self.size)
         for name in ("starts_per_map", "epochs", "maps_per_batch", "threads", "adversarial_maps", "adversarial_cells",
-                     "adversarial_every"):
+                     "adversarial_every", "adversarial_obstacles"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -140,7 +142,7 @@ def available_threads(threads: int) -> int:
 RESULT_FIELDS = (
     "size", "starts_per_map", "epochs", "maps_per_batch", "ema_decay", "rollback_fraction", "max_grad_norm",
     "lr_stages", "rmsprop_eps", "k", "seed", "threads", "device", "keep_last", "adversarial", "adversarial_maps",
-    "adversarial_cells", "adversarial_every", "adversarial_attack",
+    "adversarial_cells", "adversarial_every", "adversarial_attack", "adversarial_obstacles",
 )
 
 

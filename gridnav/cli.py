@@ -22,7 +22,7 @@ import sys
 
 from agents.baselines import DQNConfig, PPOConfig
 from agents.policy import VINPolicy
-from agents.training import VINTrainConfig
+from agents.training import ADVERSARIAL_ATTACKS, VINTrainConfig
 from attacks.detector_training import DetectorTrainConfig
 from gridnav_env.datasets import generate_maps
 from gridnav_env.storage import check_output_dir, output_lock
@@ -88,6 +88,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
         keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, adversarial=args.adversarial,
         adversarial_maps=args.adversarial_maps, adversarial_cells=args.adversarial_cells,
         adversarial_every=args.adversarial_every, adversarial_attack=args.adversarial_attack,
+        adversarial_obstacles=args.adversarial_obstacles,
         **({"lr_stages": tuple(args.lr)} if args.lr else {}),
     )
     policy = train_vin(config, train_maps=args.maps)  # checks the settings and output paths before any work
@@ -235,8 +236,11 @@ def _add_train(sub) -> None:
                    help="fooling cells kept per fooled map (one attacked map each)")
     a.add_argument("--adversarial-every", type=positive_int, default=d.adversarial_every,
                    help="a round before every this many epochs")
-    a.add_argument("--adversarial-attack", default=d.adversarial_attack, choices=["oracle", "learned"],
-                   help="how the fooling cells are found: every cell alone, or the detector's top 5")
+    a.add_argument("--adversarial-attack", default=d.adversarial_attack, choices=list(ADVERSARIAL_ATTACKS),
+                   help="how the fooling cells are found: every cell alone, the detector's top 5, or greedy "
+                        "search over the paper's top 20 for a set of --adversarial-obstacles cells")
+    a.add_argument("--adversarial-obstacles", type=positive_int, default=d.adversarial_obstacles,
+                   help="obstacles per attacked map of the greedy attack (the others add one)")
     t.add_argument("--quiet", action="store_true", help="no progress bar or log")
     t.set_defaults(func=cmd_train_vin)
     for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):

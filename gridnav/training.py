@@ -58,7 +58,7 @@ def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolic
         if config.adversarial:
             augment = AdversarialAugment(maps, sample=config.adversarial_maps, cells_per_map=config.adversarial_cells,
                                          every=config.adversarial_every, attack=config.adversarial_attack,
-                                         seed=config.seed)
+                                         obstacles=config.adversarial_obstacles, seed=config.seed)
         policy = train_vin_on(config, maps, protocol.vin_validation_maps(), augment)
         if augment is not None:
             policy.metadata["training"]["adversarial_rounds"] = augment.rounds

@@ -32,22 +32,40 @@ def maps8():
 
 def test_adversarial_cells_fool_the_victim(vin8, maps8):
     which, cells = adversarial_cells(vin8, maps8, cells_per_map=2)
-    assert len(which) > 0 and (np.diff(which) >= 0).all()
+    assert len(which) > 0 and (np.diff(which) >= 0).all() and cells.shape == (len(which), 1, 2)
     assert np.bincount(which).max() <= 2
     clean = clean_runs(vin8, maps8).subset(which)
-    out = rollout_outcomes(vin8, clean, cells[:, None, :])
+    out = rollout_outcomes(vin8, clean, cells)
     assert (out["success_steps"] | out["success_cost"]).all()
-    for i, (r, c) in zip(which, cells):
+    for i, ((r, c),) in zip(which, cells):
         grid_map = maps8[int(i)]
         assert not grid_map.obstacles[r, c] and (r, c) not in (grid_map.start, grid_map.goal)
+
+
+def test_greedy_attack_finds_fooling_sets_of_several_obstacles(vin8, maps8):
+    which, cells = adversarial_cells(vin8, maps8, cells_per_map=1, attack="greedy", obstacles=2)
+    assert len(which) > 0 and (np.diff(which) > 0).all() and cells.shape == (len(which), 2, 2)
+    clean = clean_runs(vin8, maps8).subset(which)
+    out = rollout_outcomes(vin8, clean, cells)
+    assert (out["success_steps"] | out["success_cost"]).all()
+    assert (cells[:, 0] != cells[:, 1]).any(axis=1).all()  # two distinct cells per set
+    augment = AdversarialAugment(maps8, sample=800, attack="greedy", obstacles=2, seed=3)
+    added = augment(vin8, 0)
+    source = maps8[np.array(added.metadata["from_maps"])]
+    diff = added.obstacles & ~source.obstacles
+    assert (diff.reshape(len(added), -1).sum(axis=1) == 2).all() and augment.identity()["obstacles"] == 2
+    with pytest.raises(ValueError, match="obstacles"):
+        AdversarialAugment(maps8, attack="greedy", obstacles=0)
+    with pytest.raises(ValueError, match="adversarial_obstacles"):
+        VINTrainConfig(adversarial=True, adversarial_obstacles=0).validate()
 
 
 def test_learned_attack_finds_a_subset_of_the_oracle(vin8, maps8):
     oracle_maps, oracle_cells = adversarial_cells(vin8, maps8, cells_per_map=1000)
     learned_maps, learned_cells = adversarial_cells(vin8, maps8, cells_per_map=1000, attack="learned",
                                                     detector=VulnerabilityDetector.pretrained(8))
-    found = {(int(m), int(r), int(c)) for m, (r, c) in zip(oracle_maps, oracle_cells)}
-    assert {(int(m), int(r), int(c)) for m, (r, c) in zip(learned_maps, learned_cells)} <= found
+    found = {(int(m), int(r), int(c)) for m, ((r, c),) in zip(oracle_maps, oracle_cells)}
+    assert {(int(m), int(r), int(c)) for m, ((r, c),) in zip(learned_maps, learned_cells)} <= found
 
 
 def test_augment_is_deterministic_and_adds_one_obstacle(vin8, maps8):
@@ -117,6 +135,9 @@ def test_cli_options_reach_the_config():
                                       "--adversarial-attack", "learned", "--keep-last", "--lr", "0.001,0.0005"])
     assert args.adversarial and args.adversarial_maps == 50 and args.adversarial_attack == "learned"
     assert args.keep_last and args.lr == [0.001, 0.0005]
+    args = build_parser().parse_args(["train", "vin", "--adversarial", "--adversarial-attack", "greedy",
+                                      "--adversarial-obstacles", "3"])
+    assert args.adversarial_attack == "greedy" and args.adversarial_obstacles == 3
     with pytest.raises(ValueError, match="adversarial_attack"):
         VINTrainConfig(adversarial_attack="beam").validate()
     with pytest.raises(FileNotFoundError, match="init"):
