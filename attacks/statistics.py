@@ -60,8 +60,13 @@ def paired_test(a: np.ndarray, b: np.ndarray) -> dict:
     return {"p": mcnemar_test(a_only, b_only), "reference_only": a_only, "attack_only": b_only}
 
 
+#: Resamples of :func:`reduction_interval` unless told otherwise.
+BOOTSTRAP_RESAMPLES = 10_000
+
+
 def reduction_interval(
-    reference: np.ndarray, other: np.ndarray, confidence: float = 0.95, resamples: int = 10_000, seed: int = 0,
+    reference: np.ndarray, other: np.ndarray, confidence: float = 0.95, resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = 0,
 ) -> dict:
     """How much less often ``other`` succeeds than ``reference`` on the same maps: 1 - rate(other) / rate(reference).
 

@@ -47,7 +47,7 @@ from attacks.search import (
     matched_tries,
     oracle,
 )
-from attacks.statistics import paired_test, reduction_interval
+from attacks.statistics import BOOTSTRAP_RESAMPLES, paired_test, reduction_interval
 from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.storage import (
@@ -288,7 +288,8 @@ def format_defence(results: dict) -> str:
                 cells += [reduction, ci]
             lines.append(f"| {DEFENCE_ATTACKS[key]} | " + " | ".join(cells) + " |")
         lines += ["", "Reduction: 1 - robust success / standard success, with a paired bootstrap interval over the "
-                      "maps (10,000 resamples; - where the standard model is never fooled, or too rarely to bound it)."]
+                      f"maps ({BOOTSTRAP_RESAMPLES:,} resamples; - where the standard model is never fooled, or too "
+                      "rarely to bound it)."]
     return "\n".join(lines)
 
 

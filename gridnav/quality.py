@@ -23,8 +23,8 @@ paper's rows marked; ``competence.png``, attack success against held-out
 success for every architecture, one line per agent kind, so that "is a more
 competent policy harder to fool?" and "at equal competence, which architecture
 is more robust?" can be read off; ``tradeoff.png``, the oracle's success
-against clean success for the VINs, each point named, with half the shipped
-VIN's oracle success marked (the trade-off of a defence: how much harder to
+against clean success for the VINs, one line per training run's epochs, with
+half the shipped VIN's oracle success marked (the trade-off of a defence: how much harder to
 fool a VIN became, at what clean success). Results are written per victim, atomically,
 so a run resumes where it stopped; a victim is identified by its file's SHA-256.
 """
@@ -348,10 +348,14 @@ def draw_tradeoff(results: dict, path: Path) -> None:
         for ax in axes:
             ax.text(0.5, 0.5, "no VIN victim", ha="center", va="center", transform=ax.transAxes)
     runs: dict[str, list[tuple[int, dict]]] = {}
+    alone = []  # victims that are not an epoch of a run
     for v in victims:
         run, epoch = _run_and_epoch(v["name"])
-        if epoch is not None:
+        if epoch is None:
+            alone.append(v)
+        else:
             runs.setdefault(run, []).append((epoch, v))
+    shipped = next((v for v in victims if v["name"] == "shipped"), None)
     for ax, criterion in zip(axes, ("steps", "cost") if victims else ()):
         def point(v: dict) -> tuple[float, float]:
             return 100 * v["authors_success"], 100 * v["units"]["oracle/n=1"][criterion]["success"]
@@ -367,17 +371,14 @@ def draw_tradeoff(results: dict, path: Path) -> None:
             for (epoch, _), px, py in ((members[0], rx[0], ry[0]), (members[-1], rx[-1], ry[-1])):
                 ax.annotate(f"{run} e{epoch}", (px, py), fontsize=6, color=line.get_color(), xytext=(3, 3),
                             textcoords="offset points")
-        for v in victims:
-            if _run_and_epoch(v["name"])[1] is not None:
-                continue
+        for v in alone:
             px, py = point(v)
-            shipped = v["name"] == "shipped"
-            ax.scatter([px], [py], c="tab:red" if shipped else "black", s=22, zorder=3)
+            color = "tab:red" if v is shipped else "black"
+            ax.scatter([px], [py], c=color, s=22, zorder=3)
             ax.annotate(_short_name(v["name"]), (px, py), fontsize=7, xytext=(3, -9), textcoords="offset points",
-                        color="tab:red" if shipped else "black")
-        shipped = [v for v in victims if v["name"] == "shipped"]
-        if shipped:
-            half = point(shipped[0])[1] / 2
+                        color=color)
+        if shipped is not None:
+            half = point(shipped)[1] / 2
             ax.axhline(half, color="tab:red", linestyle="--", linewidth=0.9)
             ax.annotate(f"half the shipped VIN's: {half:.2f}%", (x.min(), half), fontsize=7, color="tab:red",
                         xytext=(2, -9), textcoords="offset points")
