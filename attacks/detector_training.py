@@ -46,6 +46,7 @@ from .detector import FEATURES, HEADS, RANKINGS, DetectorNet, VulnerabilityDetec
 from .detector import detector_features as features_of
 from .evaluation import clean_runs
 from .search import oracle_labels
+from .statistics import wilson_interval
 
 #: The generator seed of the detector's maps: neither the experiment's maps (seed 0) nor the VIN's validation maps.
 DETECTOR_SEED = 2_000_003
@@ -143,45 +144,48 @@ def unpad_paths(paths: np.ndarray) -> list[np.ndarray]:
     return [p[p[:, 0] >= 0] for p in paths]
 
 
-def labelled_parts(
-    config: DetectorTrainConfig, victim: VINPolicy, log: Callable[[str], None] | None = print
-) -> list[dict[str, np.ndarray]]:
-    """Every part of ``config``'s maps, labelled against ``victim``: read from ``config.labels`` or made and written.
+def labelled_part(
+    config: DetectorTrainConfig, victim: VINPolicy, part: int, log: Callable[[str], None] | None = print
+) -> dict[str, np.ndarray]:
+    """Part ``part`` of ``config``'s maps, labelled against ``victim``: read from ``config.labels`` or made and written.
 
     Raises:
-        ValueError: a part on disk was made against another victim, another size or seed, or holds other maps.
+        ValueError: the part on disk was made against another victim, another size or seed, or holds other maps.
     """
     directory = check_output_dir(config.labels, "labels")
     directory.mkdir(parents=True, exist_ok=True)
     digest = victim_digest(victim)
-    parts = []
-    for part in range(config.maps // PART_MAPS):
-        path = directory / f"part{part:03d}.npz"
-        maps = part_maps(config.size, config.seed, part)
-        if path.is_file():
-            with np.load(path) as f:
-                data = {k: f[k] for k in LABEL_KEYS}
-                saved = json.loads(str(f["identity"]))
-            identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
-            if saved != identity:
-                differ = [k for k in identity if saved.get(k) != identity[k]]
-                raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; "
-                                 "use another --labels directory")
-            if not (np.array_equal(data["obstacles"], maps.obstacles) and np.array_equal(data["goals"], maps.goals)
-                    and np.array_equal(data["starts"], maps.starts)):
-                raise ValueError(f"labels: {str(path)!r} holds other maps than part {part} of seed {config.seed}")
-        else:
-            t0 = time.perf_counter()
-            data = label_part(victim, maps)
-            identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
-            with atomic_path(path) as tmp:
-                np.savez_compressed(tmp, identity=json.dumps(identity), **data)
-            if log:
-                log(f"labelled part {part} ({PART_MAPS} maps) in {time.perf_counter() - t0:.0f} s: the oracle fools "
-                    f"{100 * data['success_steps'].any((1, 2)).mean():.1f}% (steps), "
-                    f"{100 * data['success_cost'].any((1, 2)).mean():.1f}% (cost)")
-        parts.append(data)
-    return parts
+    path = directory / f"part{part:03d}.npz"
+    maps = part_maps(config.size, config.seed, part)
+    identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
+    if path.is_file():
+        with np.load(path) as f:
+            data = {k: f[k] for k in LABEL_KEYS}
+            saved = json.loads(str(f["identity"]))
+        if saved != identity:
+            differ = [k for k in identity if saved.get(k) != identity[k]]
+            raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; "
+                             "use another --labels directory")
+        if not (np.array_equal(data["obstacles"], maps.obstacles) and np.array_equal(data["goals"], maps.goals)
+                and np.array_equal(data["starts"], maps.starts)):
+            raise ValueError(f"labels: {str(path)!r} holds other maps than part {part} of seed {config.seed}")
+        return data
+    t0 = time.perf_counter()
+    data = label_part(victim, maps)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, identity=json.dumps(identity), **data)
+    if log:
+        log(f"labelled part {part} ({PART_MAPS} maps) in {time.perf_counter() - t0:.0f} s: the oracle fools "
+            f"{100 * data['success_steps'].any((1, 2)).mean():.1f}% (steps), "
+            f"{100 * data['success_cost'].any((1, 2)).mean():.1f}% (cost)")
+    return data
+
+
+def labelled_parts(
+    config: DetectorTrainConfig, victim: VINPolicy, log: Callable[[str], None] | None = print
+) -> list[dict[str, np.ndarray]]:
+    """Every part of ``config``'s maps, labelled against ``victim`` (:func:`labelled_part` of each)."""
+    return [labelled_part(config, victim, part, log) for part in range(config.maps // PART_MAPS)]
 
 
 def listwise_loss(logits: torch.Tensor, candidates: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
@@ -214,6 +218,88 @@ def recall_at(logp: np.ndarray, labels: np.ndarray, queries: int) -> float:
         return float("nan")
     hit = np.take_along_axis(lab, top, axis=1).any(axis=1) & np.isfinite(np.take_along_axis(flat, top, axis=1)).any(1)
     return float(hit[has].mean())
+
+
+#: Query budgets of :func:`recall_on_parts` (the recall curve's).
+RECALL_QUERIES = (1, 2, 5, 10, 20)
+
+
+def recall_on_parts(
+    detector: VulnerabilityDetector,
+    labels: str,
+    parts: Sequence[int],
+    *,
+    seed: int = DETECTOR_SEED,
+    queries: Sequence[int] = RECALL_QUERIES,
+    log: Callable[[str], None] | None = print,
+) -> dict:
+    """The detector's recall on label parts it never saw: of the maps the oracle fools, how many its top cells hold.
+
+    A part is read from ``labels`` or labelled there against the detector's reference VIN
+    (:func:`labelled_part`), so the oracle's answers are the victim's own; maps the VIN does not solve clean
+    are left out, as in training. The recall within ``k`` queries is the share of the oracle-fooled maps
+    whose ``k`` best cells hold a fooling cell: the fraction of the oracle's success that ``k`` queries reach
+    (each cell tried alone, as the learned rows of ``gridnav reproduce`` try them).
+
+    Args:
+        detector: the detector; its reference VIN is the victim.
+        labels: the directory of label parts (``gridnav train detector --labels``).
+        parts: which parts of the detector's map seed ``seed`` (part ``p`` is :func:`part_maps` ``(size, seed, p)``).
+        queries: the query budgets.
+
+    Returns:
+        ``maps``, ``seen`` (maps left out as the detector's own), ``solved`` (the unseen maps the VIN solves
+        clean, those measured), ``parts`` and, per criterion (:data:`attacks.detector.HEADS`), ``fooled`` (maps
+        with a fooling cell) and, per budget, ``found``, ``recall`` (None without fooled maps) and its 95%
+        Wilson ``interval``.
+
+    Raises:
+        ValueError: no map of the parts is both new to the detector and solved clean, or an argument is
+            malformed.
+    """
+    if not isinstance(detector, VulnerabilityDetector):
+        raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector, got {type(detector).__name__}")
+    parts = [int(p) for p in parts] if not isinstance(parts, (str, bytes)) else None
+    if not parts or any(p < 0 for p in parts) or len(set(parts)) != len(parts):
+        raise ValueError("parts must be distinct non-negative part numbers, at least one")
+    queries = tuple(queries)
+    if not queries or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1 for k in queries):
+        raise ValueError(f"queries must be positive ints, got {queries!r}")
+    config = DetectorTrainConfig(size=detector.size, seed=seed, labels=labels)
+    data = [labelled_part(config, detector.reference, p, log) for p in parts]
+    maps = MapDataset(np.concatenate([d["obstacles"] for d in data]), np.concatenate([d["starts"] for d in data]),
+                      np.concatenate([d["goals"] for d in data]), validate=False)
+    # Maps the detector was trained or validated on say nothing about maps it never saw: they are left out (at
+    # 28x28 a part of its training range is all such maps; small maps also recur by chance in fresh parts).
+    seen = np.zeros(len(maps), dtype=bool)
+    if detector.training_map_ids is not None:
+        seen = np.isin(map_ids(maps), detector.training_map_ids)
+    paths = [q for d in data for q in unpad_paths(d["paths"])]
+    solved = np.flatnonzero([not s and len(q) > 0 and tuple(q[-1]) == tuple(g)
+                             for s, q, g in zip(seen, paths, maps.goals)])
+    if len(solved) == 0:
+        raise ValueError(f"parts: none of their {len(maps)} maps is both new to the detector ({int(seen.sum())} are "
+                         "maps it was trained or validated on) and solved clean by its VIN; choose parts past its "
+                         f"training maps ({detector.metadata.get('training', {}).get('maps', '?')} maps, parts "
+                         "from 0)")
+    kept = MapDataset(maps.obstacles[solved], maps.starts[solved], maps.goals[solved], validate=False)
+    scores = detector.scores(kept, [paths[i] for i in solved])
+    n = len(solved)
+    order = np.argsort(-scores.reshape(n, -1), axis=1, kind="stable")[:, : max(queries)]
+    usable = np.isfinite(np.take_along_axis(scores.reshape(n, -1), order, axis=1))
+    result: dict = {"parts": parts, "seed": seed, "maps": len(maps), "seen": int(seen.sum()), "solved": n}
+    for h_i, head in enumerate(HEADS):
+        lab = np.concatenate([d[f"success_{head}"] for d in data])[solved].reshape(n, -1)
+        fooled = lab.any(axis=1)
+        hits = np.take_along_axis(lab, order, axis=1) & usable
+        rows = {}
+        for k in queries:
+            found = int(hits[:, :k].any(axis=1)[fooled].sum())
+            total = int(fooled.sum())
+            rows[str(k)] = {"found": found, "recall": found / total if total else None,
+                            "interval": list(wilson_interval(found, total))}
+        result[head] = {"fooled": int(fooled.sum()), "queries": rows}
+    return result
 
 
 def selection_recall(recalls: Sequence[float]) -> float:
@@ -367,6 +453,7 @@ def train_detector(
 
 
 __all__ = [
-    "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "label_part", "labelled_parts", "listwise_loss",
-    "part_maps", "recall_at", "selection_recall", "train_detector", "unpad_paths", "victim_digest",
+    "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "RECALL_QUERIES", "label_part", "labelled_part",
+    "labelled_parts", "listwise_loss", "part_maps", "recall_at", "recall_on_parts", "selection_recall",
+    "train_detector", "unpad_paths", "victim_digest",
 ]

@@ -52,6 +52,20 @@ def nonnegative_int(text: str) -> int:
     return _int_at_least(text, 0, "a non-negative integer")
 
 
+def part_list(text: str) -> list[int]:
+    """``argparse`` type: label part numbers, ``FIRST-LAST`` (both included) or a comma list, e.g. ``50-59`` or
+    ``50,52``; distinct and non-negative."""
+    parts: list[int] = []
+    for piece in text.split(","):
+        first, dash, last = piece.strip().partition("-")
+        lo = _int_at_least(first, 0, "part numbers FIRST-LAST or a comma list of them")
+        hi = _int_at_least(last, lo, f"a last part >= {lo}") if dash else lo
+        parts.extend(range(lo, hi + 1))
+    if len(set(parts)) != len(parts):
+        raise argparse.ArgumentTypeError(f"expected distinct part numbers, got {text!r}")
+    return parts
+
+
 def int_at_most(limit: int, why: str = "") -> Callable[[str], int]:
     """``argparse`` type: a positive integer at most ``limit`` (``why`` says where the limit comes from)."""
     def parse(text: str) -> int:

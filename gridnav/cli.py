@@ -2,7 +2,7 @@
 
 Each subcommand parses its options into the settings dataclass of the module
 that does the work and calls it: ``generate`` (:func:`gridnav_env.generate_maps`),
-``train vin|ppo|dqn|detector`` and ``evaluate vin`` (:mod:`gridnav.training`),
+``train vin|ppo|dqn|detector`` and ``evaluate vin|detector`` (:mod:`gridnav.training`),
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
 ``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`) and ``defence``
 (:mod:`gridnav.defence`). User mistakes (bad
@@ -23,7 +23,8 @@ import sys
 from agents.baselines import DQNConfig, PPOConfig
 from agents.policy import VINPolicy
 from agents.training import ADVERSARIAL_ATTACKS, VINTrainConfig
-from attacks.detector_training import DetectorTrainConfig
+from attacks.detector import VulnerabilityDetector
+from attacks.detector_training import DETECTOR_SEED, DetectorTrainConfig, recall_on_parts
 from gridnav_env.datasets import generate_maps
 from gridnav_env.storage import check_output_dir, output_lock
 
@@ -39,6 +40,7 @@ from .arguments import (
     nonnegative_int,
     output_dir,
     output_file,
+    part_list,
     positive_int,
     ray_address,
     scorer_list,
@@ -56,6 +58,7 @@ from .training import (
     DEFAULT_EVALUATE_MAPS,
     evaluate_vin_sets,
     evaluation_sets,
+    format_detector_recall,
     format_evaluation,
     train_baseline,
     train_detector,
@@ -124,6 +127,21 @@ def cmd_evaluate_vin(args: argparse.Namespace) -> int:
     print(format_evaluation(rows))
     if args.json:
         print(json.dumps(rows, indent=2))
+    return 0
+
+
+# -- gridnav evaluate detector -----------------------------------------------------
+def cmd_evaluate_detector(args: argparse.Namespace) -> int:
+    if args.detector:
+        detector = VulnerabilityDetector.load(args.detector)
+    else:
+        detector = VulnerabilityDetector.pretrained(args.size)
+    if detector.size != args.size:
+        raise ValueError(f"--detector is for {detector.size}x{detector.size} maps, not --size {args.size}")
+    result = recall_on_parts(detector, args.labels, args.parts, seed=args.seed, log=None if args.quiet else print)
+    print(format_detector_recall(result))
+    if args.json:
+        print(json.dumps(result, indent=2))
     return 0
 
 
@@ -284,6 +302,24 @@ def _add_evaluate(sub) -> None:
     e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate_vin)
+    d = esub.add_parser("detector", help="recall of a vulnerability detector on labelled maps it never saw",
+                        description="Of the maps the oracle fools, the share whose top 1, 2, 5, 10 and 20 detector "
+                                    "cells hold a fooling cell (the fraction of the oracle's success those queries "
+                                    "reach), with 95%% Wilson intervals, on label parts of the detector's map seed "
+                                    "past its training maps. Missing parts are labelled against the detector's "
+                                    "reference VIN first (about a minute per 1,000 28x28 maps).\n\n"
+                                    + WRITES["evaluate detector"])
+    d.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+    d.add_argument("--detector", default=None, help="a detector file (default: the shipped one)")
+    d.add_argument("--labels", type=output_dir, default=DetectorTrainConfig.labels,
+                   help="the label parts directory (read, and written for missing parts)")
+    d.add_argument("--parts", type=part_list, required=True,
+                   help="parts of the detector's map seed, FIRST-LAST or a comma list (the shipped 28x28 detector "
+                        "trained on parts 0-49)")
+    d.add_argument("--seed", type=nonnegative_int, default=DETECTOR_SEED, help="the map seed of the parts")
+    d.add_argument("--json", action="store_true", help="also print the numbers as JSON")
+    d.add_argument("--quiet", action="store_true", help="no labelling progress lines")
+    d.set_defaults(func=cmd_evaluate_detector)
 
 
 _SCORER_HELP = {"theta1": "peak distance of v1", "theta2": "peak distance of v2",
@@ -473,6 +509,8 @@ WRITES = {
                       "NAME.curve.png (held-out success every --eval-freq steps), NAME_best.zip (the model at its best "
                       "evaluation) and, with tensorboard installed, NAME_tb/.",
     "evaluate vin": "Writes nothing: prints a markdown table (and, with --json, the numbers as JSON).",
+    "evaluate detector": "Writes LABELS/partNNN.npz for the parts not labelled yet; prints a markdown table (and, "
+                         "with --json, the numbers as JSON).",
     "reproduce": "Writes, in OUT: results.json (every number and the settings), table1.csv, outcomes.npz (per-map "
                  "outcomes), progress.json and shards/ (the finished shards of unfinished units, for --resume) and "
                  "the figures: fig1_vin_path.png (the VIN's path beside a "

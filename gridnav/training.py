@@ -22,7 +22,7 @@ from agents.policy import VINPolicy
 from agents.training import VINTrainConfig, vin_output_paths
 from agents.training import train_vin as train_vin_on
 from attacks.defence import AdversarialAugment
-from attacks.detector import VulnerabilityDetector
+from attacks.detector import HEADS, VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig
 from attacks.detector_training import train_detector as train_detector_on
 from gridnav_env.datasets import MapDataset, load_vin_mat, vin_author_test_set
@@ -167,7 +167,29 @@ def format_evaluation(rows: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+def format_detector_recall(result: dict) -> str:
+    """The markdown table of ``gridnav evaluate detector``: recall (of the oracle) per criterion and query budget."""
+    heads = [h for h in HEADS if h in result]
+    budgets = list(result[heads[0]]["queries"]) if heads else []
+    lines = [f"{result['maps']} maps, {result['seen']} of them the detector's own (left out), {result['solved']} "
+             "others solved clean; oracle-fooled: "
+             + ", ".join(f"{result[h]['fooled']} ({h})" for h in heads), "",
+             "| queries | " + " | ".join(f"of oracle ({h}) | 95% interval" for h in heads) + " |",
+             "| --- |" + " --- | --- |" * len(heads)]
+    for k in budgets:
+        cells = []
+        for h in heads:
+            row = result[h]["queries"][k]
+            lo, hi = row["interval"]
+            if row["recall"] is None:
+                cells.append("no fooled map | -")
+            else:
+                cells.append(f"{100 * row['recall']:.1f}% ({row['found']}) | {100 * lo:.1f}-{100 * hi:.1f}%")
+        lines.append(f"| {k} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 __all__ = [
     "DEFAULT_EVALUATE_MAPS", "DEFAULT_EVAL_MAPS", "check_pool", "evaluate_vin_sets", "evaluation_sets",
-    "format_evaluation", "train_baseline", "train_vin",
+    "format_detector_recall", "format_evaluation", "train_baseline", "train_vin",
 ]

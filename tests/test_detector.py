@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import argparse
 import copy
 import json
 import warnings
+from importlib import resources
 
 import gymnasium as gym
 import numpy as np
@@ -34,13 +36,17 @@ from attacks.detector_training import (
     listwise_loss,
     part_maps,
     recall_at,
+    recall_on_parts,
     selection_recall,
     train_detector,
+    unpad_paths,
 )
 from attacks.evaluation import clean_runs, rollout_outcomes
 from attacks.scoring import candidate_masks
 from attacks.search import oracle, oracle_labels
 from attacks.strategies import AttackParams
+from gridnav.arguments import part_list
+from gridnav.cli import main
 from gridnav.protocol import MapProtocol
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
 
@@ -322,3 +328,76 @@ def test_interrupted_training_resumes_to_the_same_detector(tmp_path, vin8):
     assert json.dumps(resumed.metadata["history"]) == json.dumps(expected)
     with pytest.raises(ValueError, match="other settings"):
         train_detector(DetectorTrainConfig(**{**config("b.pt", resume=True).__dict__, "epochs": 4}), vin8, log=None)
+
+
+def test_recall_on_fresh_parts_counts_what_the_top_cells_hold(tmp_path):
+    """``recall_on_parts`` on a part past the 16x16 detector's training maps: its counts are those of ranking
+    the cells with ``detector.rank`` and looking them up in the oracle's labels."""
+    detector = VulnerabilityDetector.pretrained(16)
+    result = recall_on_parts(detector, str(tmp_path), [300], queries=(1, 5, 20), log=None)
+    data = np.load(tmp_path / "part300.npz")
+    assert result["maps"] == PART_MAPS and result["seen"] == 0 and result["parts"] == [300]
+    paths = unpad_paths(data["paths"])
+    solved = [i for i, (q, g) in enumerate(zip(paths, data["goals"])) if len(q) and tuple(q[-1]) == tuple(g)]
+    assert result["solved"] == len(solved)
+    maps = MapDataset(data["obstacles"][solved], data["starts"][solved], data["goals"][solved], validate=False)
+    cells, valid = detector.rank(maps, [paths[i] for i in solved], k=20)
+    for head in HEADS:
+        lab = data[f"success_{head}"][solved]
+        fooled = lab.any(axis=(1, 2))
+        assert result[head]["fooled"] == int(fooled.sum()) > 0 or head == "steps"
+        held = lab[np.arange(len(solved))[:, None], cells[..., 0], cells[..., 1]] & valid
+        found = [result[head]["queries"][str(k)]["found"] for k in (1, 5, 20)]
+        assert found == [int(held[:, :k].any(axis=1)[fooled].sum()) for k in (1, 5, 20)]
+        assert found == sorted(found)
+    cost = result["cost"]["queries"]["5"]
+    assert cost["recall"] == cost["found"] / result["cost"]["fooled"]
+    assert cost["interval"][0] <= cost["recall"] <= cost["interval"][1]
+    # A second call reads the labels back instead of labelling again.
+    assert recall_on_parts(detector, str(tmp_path), [300], queries=(1, 5, 20), log=None) == result
+
+
+def test_recall_on_parts_leaves_out_the_detectors_own_maps(tmp_path):
+    detector = copy.copy(VulnerabilityDetector.pretrained(16))
+    own = part_maps(16, DETECTOR_SEED, 300)
+    detector.training_map_ids = map_ids(MapDataset(own.obstacles[:10], own.starts[:10], own.goals[:10]))
+    result = recall_on_parts(detector, str(tmp_path), [300], queries=(5,), log=None)
+    assert result["seen"] == 10 and result["solved"] <= PART_MAPS - 10
+    detector.training_map_ids = map_ids(own)
+    with pytest.raises(ValueError, match="parts: none of their 1000 maps is both new to the detector"):
+        recall_on_parts(detector, str(tmp_path), [300], log=None)
+
+
+@pytest.mark.parametrize("parts, queries", [([], (5,)), ([-1], (5,)), ([3, 3], (5,)), ([300], ()), ([300], (0,))])
+def test_recall_on_parts_refuses_bad_arguments(tmp_path, parts, queries):
+    with pytest.raises(ValueError, match="parts must|queries must"):
+        recall_on_parts(VulnerabilityDetector.pretrained(16), str(tmp_path), parts, queries=queries, log=None)
+
+
+def test_gridnav_evaluate_detector_prints_the_recall_table(tmp_path, capsys):
+    labels = str(tmp_path / "labels")
+    assert main(["evaluate", "detector", "--size", "16", "--labels", labels, "--parts", "300", "--json",
+                 "--quiet"]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(out[out.index("{"):])
+    assert result == recall_on_parts(VulnerabilityDetector.pretrained(16), labels, [300], log=None)
+    five = result["cost"]["queries"]["5"]
+    assert "| 5 | " in out and f"{100 * five['recall']:.1f}% ({five['found']})" in out
+    assert main(["evaluate", "detector", "--size", "28", "--detector",
+                 str(resources.files("attacks") / "checkpoints" / "detector_16x16.pt"), "--labels", labels,
+                 "--parts", "300"]) == 2
+    assert "--detector is for 16x16 maps" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evaluate", "detector", "--parts", "9-3"])
+    assert "expected a last part >= 9" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, parts", [("50-52", [50, 51, 52]), ("4", [4]), ("1,3-4", [1, 3, 4])])
+def test_part_list_reads_ranges_and_lists(text, parts):
+    assert part_list(text) == parts
+
+
+@pytest.mark.parametrize("text", ["a", "-1", "3-1", "2,2", "1-"])
+def test_part_list_refuses_malformed_parts(text):
+    with pytest.raises(argparse.ArgumentTypeError):
+        part_list(text)
