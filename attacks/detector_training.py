@@ -259,13 +259,17 @@ def recall_on_parts(
     """
     if not isinstance(detector, VulnerabilityDetector):
         raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector, got {type(detector).__name__}")
-    parts = [int(p) for p in parts] if not isinstance(parts, (str, bytes)) else None
+    if isinstance(parts, (str, bytes)) or not all(isinstance(p, (int, np.integer)) and not isinstance(p, bool)
+                                                  for p in parts):
+        raise ValueError(f"parts must be distinct non-negative part numbers, at least one, got {parts!r}")
+    parts = [int(p) for p in parts]
     if not parts or any(p < 0 for p in parts) or len(set(parts)) != len(parts):
-        raise ValueError("parts must be distinct non-negative part numbers, at least one")
+        raise ValueError(f"parts must be distinct non-negative part numbers, at least one, got {parts!r}")
     queries = tuple(queries)
     if not queries or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1 for k in queries):
         raise ValueError(f"queries must be positive ints, got {queries!r}")
     config = DetectorTrainConfig(size=detector.size, seed=seed, labels=labels)
+    config.validate()
     data = [labelled_part(config, detector.reference, p, log) for p in parts]
     maps = MapDataset(np.concatenate([d["obstacles"] for d in data]), np.concatenate([d["starts"] for d in data]),
                       np.concatenate([d["goals"] for d in data]), validate=False)
@@ -288,7 +292,7 @@ def recall_on_parts(
     order = np.argsort(-scores.reshape(n, -1), axis=1, kind="stable")[:, : max(queries)]
     usable = np.isfinite(np.take_along_axis(scores.reshape(n, -1), order, axis=1))
     result: dict = {"parts": parts, "seed": seed, "maps": len(maps), "seen": int(seen.sum()), "solved": n}
-    for h_i, head in enumerate(HEADS):
+    for head in HEADS:
         lab = np.concatenate([d[f"success_{head}"] for d in data])[solved].reshape(n, -1)
         fooled = lab.any(axis=1)
         hits = np.take_along_axis(lab, order, axis=1) & usable

@@ -368,7 +368,8 @@ def test_recall_on_parts_leaves_out_the_detectors_own_maps(tmp_path):
         recall_on_parts(detector, str(tmp_path), [300], log=None)
 
 
-@pytest.mark.parametrize("parts, queries", [([], (5,)), ([-1], (5,)), ([3, 3], (5,)), ([300], ()), ([300], (0,))])
+@pytest.mark.parametrize("parts, queries", [([], (5,)), ([-1], (5,)), ([3, 3], (5,)), ("300", (5,)), ([True], (5,)),
+                                            ([300], ()), ([300], (0,))])
 def test_recall_on_parts_refuses_bad_arguments(tmp_path, parts, queries):
     with pytest.raises(ValueError, match="parts must|queries must"):
         recall_on_parts(VulnerabilityDetector.pretrained(16), str(tmp_path), parts, queries=queries, log=None)
