@@ -169,6 +169,14 @@ def labelled_part(
         if not (np.array_equal(data["obstacles"], maps.obstacles) and np.array_equal(data["goals"], maps.goals)
                 and np.array_equal(data["starts"], maps.starts)):
             raise ValueError(f"labels: {str(path)!r} holds other maps than part {part} of seed {config.seed}")
+        grid = maps.obstacles.shape
+        paths = data["paths"]
+        if (any(data[k].shape != grid or data[k].dtype != bool for k in ("success_steps", "success_cost"))
+                or data["step_increase"].shape != grid or paths.ndim != 3 or paths.shape[::2] != (grid[0], 2)
+                or not np.issubdtype(paths.dtype, np.integer)
+                or not ((paths == -1).all(axis=2) | ((paths >= 0) & (paths < grid[1])).all(axis=2)).all()):
+            raise ValueError(f"labels: {str(path)!r} is damaged: its labels or paths do not fit its maps "
+                             f"(bool labels {grid}, int paths ({grid[0]}, L, 2) of cells or -1 padding)")
         return data
     t0 = time.perf_counter()
     data = label_part(victim, maps)

@@ -32,6 +32,7 @@ from attacks.detector_training import (
     PART_MAPS,
     DetectorTrainConfig,
     label_part,
+    labelled_part,
     labelled_parts,
     listwise_loss,
     part_maps,
@@ -402,3 +403,31 @@ def test_part_list_reads_ranges_and_lists(text, parts):
 def test_part_list_refuses_malformed_parts(text):
     with pytest.raises(argparse.ArgumentTypeError):
         part_list(text)
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("other_maps", "holds other maps than part 150"),
+    ("label_shape", "is damaged"),
+    ("label_dtype", "is damaged"),
+    ("path_cells", "is damaged"),
+])
+def test_a_label_part_that_does_not_fit_its_maps_is_refused(tmp_path, vin8, damage, message):
+    """A label part from a stranger's --labels directory is read with numpy.load(allow_pickle=False) and checked:
+    the very maps of its part, labels of the maps' shape, paths of cells on the grid (or -1 padding)."""
+    config = DetectorTrainConfig(size=8, labels=str(tmp_path))
+    data = dict(labelled_part(config, vin8, 150, log=None))
+    path = tmp_path / "part150.npz"
+    with np.load(path) as f:
+        identity = str(f["identity"])
+    if damage == "other_maps":
+        data["goals"] = data["goals"][::-1].copy()
+    elif damage == "label_shape":
+        data["success_steps"] = data["success_steps"][:, :4]
+    elif damage == "label_dtype":
+        data["success_cost"] = data["success_cost"].astype(np.int64)
+    else:
+        data["paths"] = data["paths"].copy()
+        data["paths"][0, 0] = (8, 0)
+    np.savez_compressed(path, identity=identity, **data)
+    with pytest.raises(ValueError, match=message):
+        labelled_part(config, vin8, 150, log=None)
