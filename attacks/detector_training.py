@@ -144,6 +144,12 @@ def unpad_paths(paths: np.ndarray) -> list[np.ndarray]:
     return [p[p[:, 0] >= 0] for p in paths]
 
 
+def reaches_goal(paths: Sequence[np.ndarray], goals: np.ndarray) -> np.ndarray:
+    """bool ``(N,)``: which victim paths end on their map's goal (the maps the victim solves clean)."""
+    ends = np.array([p[-1] if len(p) else (-1, -1) for p in paths], dtype=np.int64).reshape(-1, 2)
+    return (ends == np.asarray(goals)).all(axis=1)
+
+
 def labelled_part(
     config: DetectorTrainConfig, victim: VINPolicy, part: int, log: Callable[[str], None] | None = print
 ) -> dict[str, np.ndarray]:
@@ -172,8 +178,8 @@ def labelled_part(
         grid = maps.obstacles.shape
         paths = data["paths"]
         if (any(data[k].shape != grid or data[k].dtype != bool for k in ("success_steps", "success_cost"))
-                or data["step_increase"].shape != grid or paths.ndim != 3 or paths.shape[::2] != (grid[0], 2)
-                or not np.issubdtype(paths.dtype, np.integer)
+                or data["step_increase"].shape != grid or paths.ndim != 3 or len(paths) != grid[0]
+                or paths.shape[2] != 2 or not np.issubdtype(paths.dtype, np.integer)
                 or not ((paths == -1).all(axis=2) | ((paths >= 0) & (paths < grid[1])).all(axis=2)).all()):
             raise ValueError(f"labels: {str(path)!r} is damaged: its labels or paths do not fit its maps "
                              f"(bool labels {grid}, int paths ({grid[0]}, L, 2) of cells or -1 padding)")
@@ -267,12 +273,11 @@ def recall_on_parts(
     """
     if not isinstance(detector, VulnerabilityDetector):
         raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector, got {type(detector).__name__}")
-    if isinstance(parts, (str, bytes)) or not all(isinstance(p, (int, np.integer)) and not isinstance(p, bool)
-                                                  for p in parts):
+    if (isinstance(parts, (str, bytes)) or not parts
+            or any(isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0 for p in parts)
+            or len(set(parts)) != len(parts)):
         raise ValueError(f"parts must be distinct non-negative part numbers, at least one, got {parts!r}")
     parts = [int(p) for p in parts]
-    if not parts or any(p < 0 for p in parts) or len(set(parts)) != len(parts):
-        raise ValueError(f"parts must be distinct non-negative part numbers, at least one, got {parts!r}")
     queries = tuple(queries)
     if not queries or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1 for k in queries):
         raise ValueError(f"queries must be positive ints, got {queries!r}")
@@ -287,23 +292,20 @@ def recall_on_parts(
     if detector.training_map_ids is not None:
         seen = np.isin(map_ids(maps), detector.training_map_ids)
     paths = [q for d in data for q in unpad_paths(d["paths"])]
-    solved = np.flatnonzero([not s and len(q) > 0 and tuple(q[-1]) == tuple(g)
-                             for s, q, g in zip(seen, paths, maps.goals)])
+    solved = np.flatnonzero(~seen & reaches_goal(paths, maps.goals))
     if len(solved) == 0:
         raise ValueError(f"parts: none of their {len(maps)} maps is both new to the detector ({int(seen.sum())} are "
                          "maps it was trained or validated on) and solved clean by its VIN; choose parts past its "
                          f"training maps ({detector.metadata.get('training', {}).get('maps', '?')} maps, parts "
                          "from 0)")
     kept = MapDataset(maps.obstacles[solved], maps.starts[solved], maps.goals[solved], validate=False)
-    scores = detector.scores(kept, [paths[i] for i in solved])
     n = len(solved)
-    order = np.argsort(-scores.reshape(n, -1), axis=1, kind="stable")[:, : max(queries)]
-    usable = np.isfinite(np.take_along_axis(scores.reshape(n, -1), order, axis=1))
+    cells, usable = detector.rank(kept, [paths[i] for i in solved], k=max(queries))
     result: dict = {"parts": parts, "seed": seed, "maps": len(maps), "seen": int(seen.sum()), "solved": n}
     for head in HEADS:
-        lab = np.concatenate([d[f"success_{head}"] for d in data])[solved].reshape(n, -1)
-        fooled = lab.any(axis=1)
-        hits = np.take_along_axis(lab, order, axis=1) & usable
+        lab = np.concatenate([d[f"success_{head}"] for d in data])[solved]
+        fooled = lab.any(axis=(1, 2))
+        hits = lab[np.arange(n)[:, None], cells[..., 0], cells[..., 1]] & usable
         rows = {}
         for k in queries:
             found = int(hits[:, :k].any(axis=1)[fooled].sum())
@@ -363,7 +365,7 @@ def train_detector(
     paths = [q for p in parts for q in unpad_paths(p["paths"])]
     # The attack is defined on the maps the victim solves clean: on the others every cell "fools" it, which says
     # nothing about where its planning breaks. They are neither trained nor validated on.
-    solved = np.array([len(q) > 0 and tuple(q[-1]) == tuple(g) for q, g in zip(paths, maps.goals)])
+    solved = reaches_goal(paths, maps.goals)
     if log and not solved.all():
         log(f"left out {int((~solved).sum())} of {len(maps)} maps the victim does not solve clean")
     keep &= solved
@@ -466,6 +468,7 @@ def train_detector(
 
 __all__ = [
     "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "RECALL_QUERIES", "label_part", "labelled_part",
-    "labelled_parts", "listwise_loss", "part_maps", "recall_at", "recall_on_parts", "selection_recall",
+    "labelled_parts", "listwise_loss", "part_maps", "reaches_goal", "recall_at", "recall_on_parts",
+    "selection_recall",
     "train_detector", "unpad_paths", "victim_digest",
 ]

@@ -22,6 +22,7 @@ import numpy as np
 
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
+from attacks.detector_training import RECALL_QUERIES
 from attacks.evaluation import CleanRuns, rollout_outcomes
 from attacks.gradient import path_gradients, rank_by_gradient
 from attacks.search import (
@@ -66,7 +67,7 @@ BEYOND_LABELS = {
 CURVE_METHODS = {"learned": "learned detector", "topk": "paper's score", "gradient": "gradient", "random": "random"}
 
 #: Queries at which the recall curve is read.
-CURVE_QUERIES = (1, 2, 5, 10, 20)
+CURVE_QUERIES = RECALL_QUERIES
 
 #: The search settings of those rows (recorded in the results' config).
 BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH,
