@@ -315,7 +315,7 @@ def _add_evaluate(sub) -> None:
                    help="the label parts directory (read, and written for missing parts)")
     d.add_argument("--parts", type=part_list, required=True,
                    help="parts of the detector's map seed, FIRST-LAST or a comma list (the shipped 28x28 detector "
-                        "trained on parts 0-119)")
+                        "trained on parts 0-169)")
     d.add_argument("--seed", type=nonnegative_int, default=DETECTOR_SEED, help="the map seed of the parts")
     d.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     d.add_argument("--quiet", action="store_true", help="no labelling progress lines")
