@@ -306,13 +306,13 @@ def recall_on_parts(
         lab = np.concatenate([d[f"success_{head}"] for d in data])[solved]
         fooled = lab.any(axis=(1, 2))
         hits = lab[np.arange(n)[:, None], cells[..., 0], cells[..., 1]] & usable
+        total = int(fooled.sum())
         rows = {}
         for k in queries:
             found = int(hits[:, :k].any(axis=1)[fooled].sum())
-            total = int(fooled.sum())
             rows[str(k)] = {"found": found, "recall": found / total if total else None,
                             "interval": list(wilson_interval(found, total))}
-        result[head] = {"fooled": int(fooled.sum()), "queries": rows}
+        result[head] = {"fooled": total, "queries": rows}
     return result
 
 
@@ -469,6 +469,5 @@ def train_detector(
 __all__ = [
     "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "RECALL_QUERIES", "label_part", "labelled_part",
     "labelled_parts", "listwise_loss", "part_maps", "reaches_goal", "recall_at", "recall_on_parts",
-    "selection_recall",
-    "train_detector", "unpad_paths", "victim_digest",
+    "selection_recall", "train_detector", "unpad_paths", "victim_digest",
 ]
