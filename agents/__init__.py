@@ -1,9 +1,16 @@
-"""agents: things that act in GridNav: the VIN (trained by imitation, shipped pretrained) and SB3 baselines."""
+"""agents: things that act in GridNav: the VIN (trained by imitation, shipped pretrained) and SB3 baselines.
 
-from gridnav_env.rollouts import Rollout
+The names below are imported when first used (:mod:`gridnav_env.exports`), so that ``import agents.settings``
+(the trainers' settings, which the ``gridnav`` parser reads) does not import torch.
+"""
 
-from .inspection import VINMaps, vin_maps
-from .policy import VINPolicy
-from .vin import DEFAULT_K, VIN
+from gridnav_env.exports import lazy_exports
+
+from . import threads as _threads  # noqa: F401  (registers the fork handler)
+
+__getattr__, __dir__ = lazy_exports(__name__, {
+    "DEFAULT_K": ".vin", "Rollout": "gridnav_env.rollouts", "VIN": ".vin", "VINMaps": ".inspection",
+    "VINPolicy": ".policy", "vin_maps": ".inspection",
+})
 
 __all__ = ["DEFAULT_K", "Rollout", "VIN", "VINMaps", "VINPolicy", "vin_maps"]

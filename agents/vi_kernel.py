@@ -10,8 +10,8 @@ autograd and no Q tensor per iteration: each value map is built channel by
 channel as a running maximum, so besides ``q_r`` (10 channels, read by every
 iteration, and overwritten by the final ``q``) only two value maps live.
 
-Layout: maps run in blocks of :data:`LANES`, and the parallel workers
-(``prange``) take blocks in turn. A block's work arrays are ``(padded cell,
+Layout: maps run in blocks of :data:`LANES`; each thread of
+:func:`greedy_action_maps` takes one contiguous range of blocks. A block's work arrays are ``(padded cell,
 lane)`` flattened, the lane (the map within the block) varying fastest, on the
 grid with a one-cell zero border; so each 3x3 convolution of a block is one
 contiguous loop over nine shifted views, which the compiler vectorises (the
@@ -33,6 +33,9 @@ compilation (about 10 s).
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,9 +110,6 @@ def _jit(**options):
     if numba is None:
         return lambda fn: fn
     return numba.njit(**options)
-
-
-_prange = numba.prange if numba is not None else range
 
 
 @_jit(inline="always", cache=True)
@@ -187,13 +187,14 @@ def _max_into(out, src, a, e):
         out[i] = src[i] if src[i] > out[i] else out[i]
 
 
-@_jit(parallel=True, cache=True)
-def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_value, workers, out):
-    """Greedy action maps of all maps into ``out`` (int64 ``(B, H, W)``); see the module docstring.
+@_jit(nogil=True, cache=True)
+def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_value, first_block, stop_block, out):
+    """Greedy action maps of the maps of blocks ``first_block .. stop_block - 1`` into ``out`` (int64 ``(B, H, W)``).
 
     Maps run in blocks of :data:`LANES`; a block's maps are the fastest-varying index of every work array,
-    ``(padded cell, lane)`` flattened, so one contiguous loop covers all cells of all maps of the block.
-    Each of the ``workers`` parallel workers allocates its work arrays once and runs every ``workers``-th block.
+    ``(padded cell, lane)`` flattened, so one contiguous loop covers all cells of all maps of the block. The
+    work arrays are allocated once per call. The function holds no lock (``nogil``): several threads run it
+    on disjoint block ranges of one ``out`` at once (see :func:`greedy_action_maps`).
     """
     b, h, wd = obstacles.shape
     s = wd + 2  # padded row stride, in cells
@@ -203,57 +204,101 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
     e = (h * s + wd + 1) * lanes  # one past cell (h - 1, w - 1)
     bias = np.full(n * lanes, reward_bias[0], dtype=np.float32)
     zero = np.zeros(n * lanes, dtype=np.float32)
-    blocks = (b + lanes - 1) // lanes
-    for worker in _prange(workers):
-        # Padding rows and columns stay zero: only [a, e) is written, and the border columns are zeroed again.
-        x = np.zeros(n * lanes, dtype=np.float32)
-        r = np.zeros(n * lanes, dtype=np.float32)
-        v = np.zeros(n * lanes, dtype=np.float32)
-        vn = np.zeros(n * lanes, dtype=np.float32)
-        q = np.zeros((CHANNELS, n * lanes), dtype=np.float32)
-        logit = np.zeros(n * lanes, dtype=np.float32)
-        best = np.zeros(n * lanes, dtype=np.float32)
-        actions = np.zeros(n * lanes, dtype=np.int32)
-        for block in range(worker, blocks, workers):
-            first = block * lanes
-            # Lanes past the last map repeat it; their results are not written.
-            for lane in range(lanes):
-                m = min(first + lane, b - 1)
-                for i in range(h):
-                    for j in range(wd):
-                        x[((i + 1) * s + j + 1) * lanes + lane] = 1.0 if obstacles[m, i, j] else 0.0
-            # The reward map r: the folded 2 -> 1 conv of the obstacle channel plus its bias, then of the goal
-            # channel (goal_value at the goal, 0 elsewhere), which touches only the goal's 3x3 neighbourhood.
-            _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
-            for lane in range(lanes):
-                m = min(first + lane, b - 1)
-                gp = (goals[m, 0] + 1) * s + goals[m, 1] + 1
-                for t in range(9):
-                    r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
-            _zero_border_columns(r, h, s, lanes)
-            # q_r = conv(r, q.weight), the same in every iteration (kept in q); v = max_c q_r.
+    # Padding rows and columns stay zero: only [a, e) is written, and the border columns are zeroed again.
+    x = np.zeros(n * lanes, dtype=np.float32)
+    r = np.zeros(n * lanes, dtype=np.float32)
+    v = np.zeros(n * lanes, dtype=np.float32)
+    vn = np.zeros(n * lanes, dtype=np.float32)
+    q = np.zeros((CHANNELS, n * lanes), dtype=np.float32)
+    logit = np.zeros(n * lanes, dtype=np.float32)
+    best = np.zeros(n * lanes, dtype=np.float32)
+    actions = np.zeros(n * lanes, dtype=np.int32)
+    for block in range(first_block, stop_block):
+        first = block * lanes
+        # Lanes past the last map repeat it; their results are not written.
+        for lane in range(lanes):
+            m = min(first + lane, b - 1)
+            for i in range(h):
+                for j in range(wd):
+                    x[((i + 1) * s + j + 1) * lanes + lane] = 1.0 if obstacles[m, i, j] else 0.0
+        # The reward map r: the folded 2 -> 1 conv of the obstacle channel plus its bias, then of the goal
+        # channel (goal_value at the goal, 0 elsewhere), which touches only the goal's 3x3 neighbourhood.
+        _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
+        for lane in range(lanes):
+            m = min(first + lane, b - 1)
+            gp = (goals[m, 0] + 1) * s + goals[m, 1] + 1
+            for t in range(9):
+                r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
+        _zero_border_columns(r, h, s, lanes)
+        # q_r = conv(r, q.weight), the same in every iteration (kept in q); v = max_c q_r.
+        for c in range(CHANNELS):
+            _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
+        v[a:e] = q[0, a:e]
+        for c in range(1, CHANNELS):
+            _max_into(v, q[c], a, e)
+        _zero_border_columns(v, h, s, lanes)
+        # K - 1 times v = max_c (q_r + conv(v, w)).
+        for _ in range(k - 1):
             for c in range(CHANNELS):
-                _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
-            v[a:e] = q[0, a:e]
-            for c in range(1, CHANNELS):
-                _max_into(v, q[c], a, e)
-            _zero_border_columns(v, h, s, lanes)
-            # K - 1 times v = max_c (q_r + conv(v, w)).
-            for _ in range(k - 1):
-                for c in range(CHANNELS):
-                    _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, c > 0)
-                _zero_border_columns(vn, h, s, lanes)
-                v, vn = vn, v
-            # The final q = q_r + conv(v, w), in place of q_r (no iteration needs q_r after it), and the
-            # greedy action of fc.weight @ q.
-            for c in range(CHANNELS):
-                _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, False)
-                q[c, a:e] = vn[a:e]  # through vn: an in-place loop would not vectorise
-            _greedy_actions(q, fc, a, e, logit, best, actions)
-            for lane in range(min(lanes, b - first)):
-                for i in range(h):
-                    for j in range(wd):
-                        out[first + lane, i, j] = actions[((i + 1) * s + j + 1) * lanes + lane]
+                _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, c > 0)
+            _zero_border_columns(vn, h, s, lanes)
+            v, vn = vn, v
+        # The final q = q_r + conv(v, w), in place of q_r (no iteration needs q_r after it), and the
+        # greedy action of fc.weight @ q.
+        for c in range(CHANNELS):
+            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, False)
+            q[c, a:e] = vn[a:e]  # through vn: an in-place loop would not vectorise
+        _greedy_actions(q, fc, a, e, logit, best, actions)
+        for lane in range(min(lanes, b - first)):
+            for i in range(h):
+                for j in range(wd):
+                    out[first + lane, i, j] = actions[((i + 1) * s + j + 1) * lanes + lane]
+
+
+def available_cores() -> int:
+    """The CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+class _BlockPool:
+    """The threads that run :func:`_vi_action_maps` on block ranges: plain Python threads, started on demand.
+
+    numba's own parallel layers are not used: its OpenMP layer aborts a process forked after it ran
+    ("fork() called from a process already using GNU OpenMP"), its workqueue layer aborts on concurrent
+    calls from two threads, and TBB is another dependency. The kernel releases the GIL, so threads of
+    this pool run it in parallel; after a fork the child starts a pool of its own (the parent's threads
+    do not exist there), and callers in several threads share the pool safely.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._executor: ThreadPoolExecutor | None = None
+        self._workers = 0
+
+    def map(self, fn, jobs: list[tuple[int, int]]) -> None:
+        with self._lock:
+            if self._executor is None or self._workers < len(jobs):
+                if self._executor is not None:
+                    self._executor.shutdown(wait=False)
+                self._workers = max(len(jobs), self._workers)
+                self._executor = ThreadPoolExecutor(self._workers, thread_name_prefix="gridnav-vi")
+            executor = self._executor
+        for future in [executor.submit(fn, lo, hi) for lo, hi in jobs]:
+            future.result()
+
+    def forget(self) -> None:
+        """Drop the executor without joining it: in a forked child its threads are gone."""
+        self._lock = threading.Lock()
+        self._executor = None
+        self._workers = 0
+
+
+_POOL = _BlockPool()
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_POOL.forget)
 
 
 def greedy_action_maps(
@@ -265,11 +310,14 @@ def greedy_action_maps(
         obstacles: bool ``(B, H, W)``.
         goals: int ``(B, 2)`` goal cells, inside the grid.
         weights: the VIN's weights (:meth:`KernelWeights.from_vin`).
-        threads: threads to run on (at most numba's ``NUMBA_NUM_THREADS``,
-            the cores); default: numba's current setting.
+        threads: threads to run on; default: the cores this process may use
+            (:func:`available_cores`). The maps are split into one contiguous
+            range of blocks per thread; one block (up to :data:`LANES` maps)
+            runs on the calling thread.
 
     Returns:
         int64 ``(B, H, W)``: argmax over the 8 actions of ``fc.weight @ q``.
+        The result does not depend on ``threads`` or on how the maps are batched.
 
     Raises:
         RuntimeError: numba is not installed (``pip install "gridnav[fast]"``).
@@ -278,6 +326,9 @@ def greedy_action_maps(
     if numba is None:
         raise RuntimeError('the numba kernel needs numba; install it with pip install "gridnav[fast]" '
                            'or plan with backend="torch"')
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
+                                or threads < 1):
+        raise ValueError(f"threads must be a positive int, got {threads!r}")
     obstacles = np.ascontiguousarray(obstacles, dtype=bool)
     goals = np.ascontiguousarray(goals, dtype=np.int64)
     if obstacles.ndim != 3:
@@ -292,18 +343,22 @@ def greedy_action_maps(
     out = np.empty((b, h, w), dtype=np.int64)
     if b == 0:
         return out
-    previous = numba.get_num_threads()
-    if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-            raise ValueError(f"threads must be a positive int, got {threads!r}")
-        numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
-    try:
-        workers = min((b + LANES - 1) // LANES, numba.get_num_threads())
+    blocks = (b + LANES - 1) // LANES
+    workers = min(blocks, int(threads) if threads is not None else available_cores())
+
+    def run(first_block: int, stop_block: int) -> None:
         _vi_action_maps(obstacles, goals, weights.reward, weights.reward_bias, weights.q, weights.w, weights.fc,
-                        weights.k, np.float32(GOAL_VALUE), workers, out)
-    finally:
-        numba.set_num_threads(previous)
+                        weights.k, np.float32(GOAL_VALUE), first_block, stop_block, out)
+
+    if workers == 1:
+        run(0, blocks)
+    else:
+        bounds = np.linspace(0, blocks, workers + 1).round().astype(int)
+        _POOL.map(run, [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])])
     return out
 
 
-__all__ = ["ACTIONS", "CHANNELS", "LANES", "NUMBA_AVAILABLE", "KernelWeights", "greedy_action_maps", "kernel_fits"]
+__all__ = [
+    "ACTIONS", "CHANNELS", "LANES", "NUMBA_AVAILABLE", "KernelWeights", "available_cores", "greedy_action_maps",
+    "kernel_fits",
+]

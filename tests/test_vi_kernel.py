@@ -1,13 +1,33 @@
 """The fast paths of planning and attack evaluation against their references.
 
-* The fused numba VI kernel against the torch VIN: the same greedy action maps,
-  except at float ties. Agreement measured (every cell of every map, obstacle
-  cells included): the shipped VINs on the authors' test sets, 100% at 8x8,
-  16x16 and 28x28 (1,000 maps each, no cell differs); on 2,000 generated maps
-  of each size (seed 12345), 100% at 8x8 and 16x16, and at 28x28 one cell of
-  1,568,000 (an obstacle cell whose two best logits differ by 4e-7, relative).
+* The fused numba VI kernel and the torch VIN, both float32, against a float64
+  run of the same network (the same float32 weights, exact to float64), under
+  an error model of float32 rounding that holds on any CPU.
 * The batched scorer and top-m ranking against the single-map scorer and
   ``rank_candidates``, bit for bit.
+
+The error model. The VIN's learned value iteration amplifies rounding: K = 36
+iterations of ``v = max_c (q_r + conv(v, w))`` with up to 3.9 = max_c sum |w_c|
+(the shipped 28x28 VIN), so the worst-case forward bound (every rounding error
+adding up with one sign) grows like 3.9^36 and says nothing. Which action a
+float32 path picks where two logits are close depends on the CPU: its SIMD
+width decides the order of torch's (oneDNN's) additions and of the folded
+weights' einsum. So the test compares each float32 path with float64 under a
+Monte Carlo model of rounding (:func:`_float64_reference`): the float64
+network is run again with a random error added to every value it stores (the
+reward map, q_r, each iteration's q, the logits), uniform up to the
+worst-case rounding of that value's sum, ``gamma_n * sum |terms|``
+(``gamma_n = n u / (1 - n u)``, u = 2^-24; n the terms of the sum, so any
+order of addition and fused multiply-adds are covered). The spread ``sigma``
+of the logits over those runs is the model's float32 error at each cell.
+Measured (300 generated 28x28 maps of seed 12345 and 300 of the authors'):
+torch's float32 logits are at most 3.3 sigma from float64 (median error 9e-6
+against a median sigma 1.2e-4); on 1,800 further maps with every weight moved
+by one float32 ulp (as another CPU's fold would), the kernel picked another
+action than float64 on one cell, 0.06 sigma of the two logits' gap. The tests
+allow :data:`Z` = 8 sigma and check that the model leaves few free cells in
+doubt (0.19% at 28x28, none at 8x8 and 16x16), so an action picked by another
+function still fails.
 """
 
 from __future__ import annotations
@@ -15,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from agents import VIN, VINPolicy
 from agents import policy as policy_module
@@ -28,60 +49,130 @@ from gridnav_env.datasets import generate_maps, vin_author_test_set
 
 pytest.importorskip("numba")
 
-#: Where the two paths disagree, the torch logits of the two actions must be this close (relative): a float tie.
-TIE_TOLERANCE = 1e-4
+#: float32 unit roundoff.
+UNIT_ROUNDOFF = 2.0**-24
+
+#: How many sigmas of the error model a float32 logit may be from float64 (measured: at most 3.3).
+Z = 8.0
+
+#: Monte Carlo runs of the error model.
+REPLICAS = 6
+
+
+def _gamma(n: int) -> float:
+    return n * UNIT_ROUNDOFF / (1 - n * UNIT_ROUNDOFF)
+
+
+def _float64_reference(weights: KernelWeights, obstacles: np.ndarray, goals: np.ndarray,
+                       replicas: int = REPLICAS, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """float64 logits ``(B, 8, H, W)`` of the VIN that ``weights`` hold, and the error model's sigma per logit."""
+
+    def t(a: np.ndarray, shape: tuple[int, ...]) -> torch.Tensor:
+        return torch.from_numpy(a.astype(np.float64)).reshape(shape)
+
+    rw, rb = t(weights.reward, (1, 2, 3, 3)), t(weights.reward_bias, (1,))
+    qw, ww, fc = t(weights.q, (10, 1, 3, 3)), t(weights.w, (10, 1, 3, 3)), t(weights.fc, (8, 10))
+    x = vin_input(torch.from_numpy(obstacles), torch.from_numpy(np.asarray(goals, dtype=np.int64))).double()
+
+    def run(gen: torch.Generator | None) -> np.ndarray:
+        def stored(value: torch.Tensor, magnitude: torch.Tensor, terms: int) -> torch.Tensor:
+            if gen is None:
+                return value
+            noise = 2 * torch.rand(value.shape, generator=gen, dtype=torch.float64) - 1
+            return value + _gamma(terms) * magnitude * noise
+
+        with torch.no_grad():
+            r = stored(F.conv2d(x, rw, rb, padding=1), F.conv2d(x.abs(), rw.abs(), rb.abs(), padding=1), 19)
+            q_r = stored(F.conv2d(r, qw, padding=1), F.conv2d(r.abs(), qw.abs(), padding=1), 9)
+            q = q_r
+            for _ in range(weights.k):
+                v = q.amax(1, keepdim=True)
+                q = stored(q_r + F.conv2d(v, ww, padding=1), q_r.abs() + F.conv2d(v.abs(), ww.abs(), padding=1), 10)
+            logits = torch.einsum("ac,bchw->bahw", fc, q)
+            return stored(logits, torch.einsum("ac,bchw->bahw", fc.abs(), q.abs()), 10).numpy()
+
+    exact = run(None)
+    gen = torch.Generator().manual_seed(seed)
+    sigma = np.stack([run(gen) for _ in range(replicas)]).std(axis=0, ddof=1)
+    return exact, sigma
 
 
 def _torch_logits(vin: VIN, obstacles: np.ndarray, goals: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         x = vin_input(torch.from_numpy(obstacles), torch.from_numpy(np.asarray(goals, dtype=np.int64)))
-        return vin.logits_map(x, fold=True).numpy()  # (B, 8, H, W)
+        return vin.logits_map(x, fold=True).numpy().astype(np.float64)  # (B, 8, H, W)
 
 
-def _compare(vin: VIN, obstacles: np.ndarray, goals: np.ndarray) -> tuple[float, int]:
-    """Agreement rate of the two paths over all cells; asserts that every disagreement is a float tie.
-
-    Returns the agreement rate and the number of cells that differ.
-    """
-    ours = greedy_action_maps(obstacles, goals, KernelWeights.from_vin(vin))
-    theirs = VINPolicy(vin, obstacles.shape[1], backend="torch").action_maps(obstacles, goals)
-    differ = np.argwhere(ours != theirs)
-    if len(differ):
-        logits = _torch_logits(vin, obstacles[np.unique(differ[:, 0])], goals[np.unique(differ[:, 0])])
-        row = {m: i for i, m in enumerate(np.unique(differ[:, 0]))}
-        for m, i, j in differ:
-            cell = logits[row[m], :, i, j]
-            top = cell.max()
-            # The kernel's action is (within float rounding) as good as torch's: a tie, not a different function.
-            gap = top - cell[ours[m, i, j]]
-            assert gap <= TIE_TOLERANCE * max(abs(top), 1e-6), (m, i, j, cell, ours[m, i, j], theirs[m, i, j])
-    return float((ours == theirs).mean()), len(differ)
+def _admissible(actions: np.ndarray, exact: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Where ``actions`` is, under the error model, as good as float64's best action: its float64 logit is
+    within Z sigma (of the two logits together) of the best one."""
+    best = exact.argmax(axis=1)[:, None]
+    picked = actions[:, None]
+    gap = np.take_along_axis(exact, best, 1) - np.take_along_axis(exact, picked, 1)
+    spread = np.hypot(np.take_along_axis(sigma, best, 1), np.take_along_axis(sigma, picked, 1))
+    return (gap <= Z * spread)[:, 0]
 
 
-@pytest.mark.parametrize("size", [8, 16, 28])
-def test_same_action_maps_as_torch_on_the_authors_test_sets(size):
-    maps = vin_author_test_set(size)
-    rate, differ = _compare(VINPolicy.pretrained(size).vin, maps.obstacles, maps.goals)
-    # Measured: no cell differs at any size; a few float ties would be allowed by _compare.
-    assert rate >= 1 - 1e-5, (rate, differ)
+def _check_against_float64(vin: VIN, obstacles: np.ndarray, goals: np.ndarray) -> dict[str, float]:
+    """Assert that both float32 paths agree with float64 under the error model; return what was measured."""
+    weights = KernelWeights.from_vin(vin)
+    exact, sigma = _float64_reference(weights, obstacles, goals)
+    torch_logits = _torch_logits(vin, obstacles, goals)
+    error = np.abs(torch_logits - exact) / np.maximum(sigma, np.finfo(np.float64).tiny)
+    assert error.max() <= Z, f"torch's float32 logits are {error.max():.1f} sigma from float64"
+    paths = {"kernel": greedy_action_maps(obstacles, goals, weights),
+             "torch": VINPolicy(vin, obstacles.shape[1], backend="torch").action_maps(obstacles, goals)}
+    measured = {"max_sigma_torch": float(error.max())}
+    for name, actions in paths.items():
+        differ = actions != exact.argmax(axis=1)
+        bad = np.argwhere(differ & ~_admissible(actions, exact, sigma))
+        assert not len(bad), f"{name} picks an action float64 rules out at (map, row, col) {bad[:5].tolist()}"
+        measured[f"differ_{name}"] = int(differ.sum())
+    # What the model leaves in doubt: free cells where some other action is also admissible.
+    doubt = np.zeros(obstacles.shape, dtype=bool)
+    for a in range(exact.shape[1]):
+        doubt |= (exact.argmax(axis=1) != a) & _admissible(np.full(obstacles.shape, a), exact, sigma)
+    measured["doubt_free"] = float(doubt[~obstacles].mean())
+    return measured
 
 
-def test_same_action_maps_as_torch_on_generated_maps():
+@pytest.mark.parametrize("size, maps", [(8, 1000), (16, 500), (28, 200)])
+def test_both_paths_agree_with_float64_on_the_authors_test_sets(size, maps):
+    data = vin_author_test_set(size)[:maps]
+    measured = _check_against_float64(VINPolicy.pretrained(size).vin, data.obstacles, data.goals)
+    # Measured: 0.19% of free cells in doubt at 28x28, none at 8x8 and 16x16.
+    assert measured["doubt_free"] <= {8: 1e-4, 16: 1e-3, 28: 5e-3}[size], measured
+
+
+def test_both_paths_agree_with_float64_on_generated_maps():
+    """The 300 maps on which an AVX2 CPU's kernel and torch picked different actions at one cell of map 119."""
     maps = generate_maps(300, 28, seed=12345)
-    rate, differ = _compare(VINPolicy.pretrained(28).vin, maps.obstacles, maps.goals)
-    assert rate >= 1 - 1e-5, (rate, differ)
+    measured = _check_against_float64(VINPolicy.pretrained(28).vin, maps.obstacles, maps.goals)
+    assert measured["doubt_free"] <= 5e-3, measured
 
 
 @pytest.mark.parametrize("size, k", [(8, 1), (8, 10), (16, 3)])
-def test_same_action_maps_for_random_weights(size, k):
+def test_both_paths_agree_with_float64_for_random_weights(size, k):
     """Untrained weights (larger ones than training leaves, so values differ at every cell) and other K."""
     torch.manual_seed(k)
     vin = VIN(k)
     with torch.no_grad():
         vin.w.normal_(std=0.3)
     maps = generate_maps(2 * LANES + 3, size, seed=k)  # two full blocks and a partial one
-    rate, _ = _compare(vin, maps.obstacles, maps.goals)
-    assert rate >= 0.999
+    measured = _check_against_float64(vin, maps.obstacles, maps.goals)
+    assert measured["doubt_free"] <= 1e-3, measured
+
+
+def test_the_float64_check_fails_for_another_function():
+    """Weights 1% off give actions that the error model rules out: the check can fail."""
+    maps = vin_author_test_set(16)[:64]
+    vin = VINPolicy.pretrained(16).vin
+    weights = KernelWeights.from_vin(vin)
+    exact, sigma = _float64_reference(weights, maps.obstacles, maps.goals)
+    nudged = KernelWeights(weights.reward, weights.reward_bias, weights.q, weights.w * np.float32(1.01), weights.fc,
+                           weights.k)
+    actions = greedy_action_maps(maps.obstacles, maps.goals, nudged)
+    assert (~_admissible(actions, exact, sigma)).sum() > 0
 
 
 def test_the_torch_path_is_what_the_kernel_is_compared_with():

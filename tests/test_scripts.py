@@ -1,0 +1,133 @@
+"""The ordinary RL script, run as a user runs it: a fresh interpreter that trains or plans first, then forks.
+
+Each scenario is a script file run by a new Python process (so the parent's torch threads, numba kernels
+and SB3 state are those of a real script, not of the test session), killed if it hangs.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents import VINPolicy
+from agents.vi_kernel import KernelWeights, greedy_action_maps
+from gridnav_env.datasets import generate_maps
+
+pytest.importorskip("numba")
+
+#: Seconds a scenario may take before it counts as hung (each takes a few seconds).
+HANG_SECONDS = 150
+
+START_METHODS = ("fork", "forkserver", "spawn")
+
+
+def _run_script(tmp_path: Path, code: str, *args: str) -> str:
+    script = tmp_path / "script.py"
+    script.write_text(textwrap.dedent(code))
+    try:
+        done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
+                              timeout=HANG_SECONDS, cwd=Path(__file__).resolve().parents[1])
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the script hung (killed after {HANG_SECONDS} s) with {args}")
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done.stdout
+
+
+_AFTER_TORCH_KERNEL_AND_SB3 = """
+import sys
+import gymnasium as gym
+import gridnav_env
+from stable_baselines3 import PPO
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import SubprocVecEnv
+from agents import VINPolicy
+from attacks import ObstacleAttackWrapper
+from gridnav_env.datasets import generate_maps
+
+
+def attacked():
+    return ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim="vin", n_obstacles=2)
+
+
+if __name__ == "__main__":
+    method = sys.argv[1]
+    # What an RL script does first: train a model, plan with the VIN (the numba kernel and torch on 2 threads).
+    model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v0", n_envs=2), n_steps=256, batch_size=64).learn(512)
+    VINPolicy.pretrained(8).plan(generate_maps(64, size=8, seed=1))
+
+    venv = gym.vector.AsyncVectorEnv([attacked, attacked], context=method)
+    obs, info = venv.reset(seed=0)
+    assert obs.shape == (2, 3, 8, 8) and len(info["attack"]["cells"]) == 2
+    venv.step(venv.action_space.sample())
+    venv.close()
+
+    sb3 = make_vec_env("GridNav-8x8-v0", n_envs=2, wrapper_class=ObstacleAttackWrapper,
+                       wrapper_kwargs=dict(victim=model, n_obstacles=1, strategy="learned"),
+                       vec_env_cls=SubprocVecEnv, vec_env_kwargs=dict(start_method=method))
+    mean, _ = evaluate_policy(model, sb3, n_eval_episodes=4)
+    sb3.close()
+    print("ok", method, mean)
+"""
+
+
+@pytest.mark.parametrize("method", START_METHODS)
+def test_vector_envs_after_torch_the_kernel_and_sb3(tmp_path, method):
+    """AsyncVectorEnv and SubprocVecEnv of attacked envs, after the parent trained PPO and planned with the VIN;
+    the SB3 workers run a torch victim and the learned detector (torch) on every reset."""
+    assert f"ok {method}" in _run_script(tmp_path, _AFTER_TORCH_KERNEL_AND_SB3, method)
+
+
+def test_torch_runs_in_a_child_forked_after_torch_used_two_threads(tmp_path):
+    """torch's OpenMP pool does not survive a fork; importing agents makes forked children use one thread."""
+    out = _run_script(tmp_path, """
+        import multiprocessing as mp
+        import torch
+        import torch.nn.functional as F
+        import agents
+
+        def work(queue):
+            x = torch.randn(256, 10, 28, 28)
+            queue.put((torch.get_num_threads(), float(F.conv2d(x, torch.ones(10, 10, 3, 3), padding=1).mean())))
+
+        if __name__ == "__main__":
+            torch.set_num_threads(2)
+            x = torch.randn(256, 10, 28, 28)
+            for _ in range(3):
+                F.conv2d(x, torch.ones(10, 10, 3, 3), padding=1)
+            queue = mp.get_context("fork").Queue()
+            child = mp.get_context("fork").Process(target=work, args=(queue,))
+            child.start()
+            child.join(60)
+            assert not child.is_alive(), "the forked child hung in torch"
+            threads, _ = queue.get(timeout=5)
+            print("child threads", threads, "parent threads", torch.get_num_threads())
+    """)
+    assert "child threads 1 parent threads 2" in out
+
+
+def test_the_kernel_is_safe_to_call_from_many_threads():
+    """User threads (a ThreadPoolExecutor of evaluations, say) plan at once: every call gets its own result."""
+    maps = generate_maps(40, 16, seed=3)
+    weights = KernelWeights.from_vin(VINPolicy.pretrained(16).vin)
+    expected = greedy_action_maps(maps.obstacles, maps.goals, weights, threads=1)
+    results: dict[int, np.ndarray] = {}
+
+    def plan(i: int) -> None:
+        lo = i % 8
+        results[i] = greedy_action_maps(maps.obstacles[lo:], maps.goals[lo:], weights, threads=2)
+
+    threads = [threading.Thread(target=plan, args=(i,)) for i in range(12)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 12
+    for i, actions in results.items():
+        assert np.array_equal(actions, expected[i % 8:]), i
