@@ -1,7 +1,7 @@
 """Stable-Baselines3 PPO and DQN baselines for GridNav: settings, training, evaluation, files.
 
-The hyper-parameters of each algorithm are in one dataclass at the top
-(:class:`PPOConfig`, :class:`DQNConfig`); :func:`train_ppo` and
+The hyper-parameters of each algorithm are in one dataclass, :class:`PPOConfig` and
+:class:`DQNConfig` (defined, without torch, in :mod:`agents.settings`); :func:`train_ppo` and
 :func:`train_dqn` run them. Both algorithms use :class:`~agents.features.GridNavCNN`
 (egocentric convolutions that work at 8x8, 16x16 and 28x28).
 
@@ -23,6 +23,10 @@ settings, timings, versions and the final and best evaluation),
 ``<stem>.curve.csv`` (deterministic held-out success every ``eval_freq`` env
 steps), ``<stem>_best.zip`` (the model at its best evaluation), and TensorBoard
 logs in ``<stem>_tb/`` when tensorboard is installed.
+
+The zip format is :mod:`agents.sb3_files` (:func:`~agents.sb3_files.load_baseline_file` loads any SB3 PPO,
+A2C or DQN zip of a GridNav model without unpickling it; :func:`~agents.sb3_files.save_model` writes one
+atomically); its names are importable from here as well.
 """
 
 from __future__ import annotations
@@ -31,25 +35,18 @@ import contextlib
 import csv
 import importlib.util
 import io
-import json
-import re
 import time
-import warnings
-import zipfile
-from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from importlib import resources
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 import stable_baselines3
 import torch
-from gymnasium import spaces
 from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer, RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.utils import LinearSchedule
@@ -61,160 +58,24 @@ from gridnav_env.generation import check_size
 from gridnav_env.planners import PredictPlanner
 from gridnav_env.planning import distances_to_goal_batch
 from gridnav_env.rollouts import optimal_steps
-from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
+from gridnav_env.storage import write_json_atomic, write_text_atomic
 
+from .evaluation import observations_at
 from .features import GridNavCNN
+from .sb3_files import (
+    LOADABLE_ALGORITHMS,
+    SERIALIZED_FIELDS,
+    UnsafeModelError,
+    load_baseline_file,
+    save_model,
+    sidecar_paths,
+)
+from .settings import DQNConfig, PPOConfig
 from .training import available_threads
 from .vec_env import GridNavSB3VecEnv
 
+#: The algorithms gridnav trains and ships models of (files of these and of A2C load: ``LOADABLE_ALGORITHMS``).
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "dqn": DQN}
-
-
-@dataclass
-class PPOConfig:
-    """Settings of ``gridnav train ppo`` (defaults sized for a ~15 min run at 28x28 on 2 CPU cores).
-
-    Attributes:
-        size: map side, 8, 16 or 28.
-        total_timesteps: environment steps (all sub-envs together).
-        n_envs: parallel sub-environments.
-        n_steps: steps per sub-env per rollout; an update sees ``n_envs * n_steps`` transitions.
-        batch_size: minibatch size of the PPO epochs.
-        n_epochs: passes over each rollout.
-        learning_rate: Adam step size.
-        gamma: discount; also the shaping's ``shaping_gamma``, so the shaping
-            leaves the optimal policies unchanged.
-        gae_lambda: GAE's lambda.
-        clip_range: PPO's ratio clip.
-        ent_coef: entropy bonus.
-        vf_coef: value-loss weight.
-        max_grad_norm: gradient-norm clip.
-        features_dim: output size of :class:`GridNavCNN`.
-        net_arch: hidden layers of the policy and value heads after the features.
-        shaping_scale: potential-based shaping ``scale * (d(s) - gamma * d(s'))``
-            with ``d`` the Dijkstra distance to the goal; 0 switches it off.
-        step_penalty: the env's cost of every move that does not reach the goal (its default 0.01).
-            It sets the true action gaps: the shaping leaves them as they are unshaped (Ng et al.),
-            about ``step_penalty + 0.008`` at 28x28 starts with ``gamma`` 0.99, a detour costing
-            one or two moves. DQN's greedy argmax needs them larger than its Q errors (see
-            :class:`DQNConfig`); the goal is still reached by the shortest paths whatever its value.
-        seed: seeds the algorithm and, through ``10_000 * (seed + 1) + i``, the sub-envs.
-        vec_env: ``"dummy"`` (fresh generator maps) or ``"native"`` (a pool, see the module docstring).
-        pool_size, pool_seed: the ``"native"`` pool, ``generate_maps(pool_size, size, pool_seed)``.
-        eval_freq: environment steps between evaluations.
-        save_freq: environment steps between checkpoints kept beside the model,
-            ``<stem>_<steps>_steps.zip`` (SB3's ``CheckpointCallback`` naming), for
-            studies across training; 0 keeps none.
-        device: ``"cpu"`` or ``"cuda"``.
-        threads: torch threads during the run (``None`` leaves torch's default). One is
-            the fastest for these small networks on a busy 2-core machine: 1,390 env
-            steps/s against 380 with two threads for PPO at 8x8, measured.
-        out: the model's path (``None``: ``ppo_SIZExSIZE.zip``).
-        verbose: SB3's verbosity (0, 1 or 2).
-        progress_bar: SB3's progress bar over the timesteps (needs tqdm and rich).
-    """
-
-    size: int = 28
-    total_timesteps: int = 800_000
-    n_envs: int = 8
-    n_steps: int = 128
-    batch_size: int = 256
-    n_epochs: int = 4
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    features_dim: int = 128
-    net_arch: tuple[int, ...] = (64,)
-    shaping_scale: float = 0.1
-    step_penalty: float = 0.01
-    seed: int = 0
-    vec_env: str = "dummy"
-    pool_size: int = 10_000
-    pool_seed: int = 0
-    eval_freq: int = 50_000
-    save_freq: int = 0
-    device: str = "cpu"
-    threads: int | None = 1
-    out: str | None = None
-    verbose: int = 0
-    progress_bar: bool = False
-
-
-@dataclass
-class DQNConfig:
-    """Settings of ``gridnav train dqn``; the defaults are the shipped 28x28 model's (with ``vec_env="native"``).
-
-    Why these values: with the env's default ``step_penalty`` 0.01 the true action gaps are tiny
-    (``Q*`` of the best and second-best move differ by 0.018 at the 28x28 starts; all eight moves lie
-    within 0.035), because potential-based shaping adds ``-Phi(s)`` to every action alike. Early in
-    training the Q-values are short-horizon sums where the shaping's immediate +-0.1 dominates, and
-    the greedy policy heads for the goal; as they converge (``q_start`` of
-    :class:`DQNDiagnosticsCallback` reaching ``v_star_start``) the shaping cancels out, the remaining
-    gaps drop below the network's Q errors (centred per state, 0.03-0.07) and the greedy policy
-    loops: success fell from 63.5% to 0% (old settings) and from 82% to 24% (n-step, larger buffer,
-    slower target). ``step_penalty`` 0.1 makes the gaps about 0.11 and the run keeps its success;
-    n-step returns, the large batch and the decaying learning rate keep the errors down.
-
-    Attributes:
-        size, total_timesteps, n_envs, learning_rate, gamma, max_grad_norm,
-        features_dim, net_arch, shaping_scale, step_penalty, seed, vec_env, pool_size, pool_seed,
-        eval_freq, save_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
-        buffer_size: transitions in the replay buffer (uint8 observations:
-            about 4.7 KB each at 28x28, observation and next observation).
-        learning_starts: transitions collected before the first update.
-        batch_size: minibatch size of an update.
-        train_freq: sub-env steps between updates (one step is ``n_envs`` transitions).
-        gradient_steps: updates each time.
-        target_update_interval: transitions between target-network copies.
-        exploration_fraction: share of the run over which epsilon decays.
-        exploration_initial_eps, exploration_final_eps: epsilon's range.
-        n_steps: n-step returns (SB3's ``NStepReplayBuffer``); 1 is plain one-step Q-learning.
-        learning_rate_final: ``None`` keeps ``learning_rate`` constant; a number decays it linearly
-            to this value over the run. The schedule acts during this run only: the zip keeps the
-            plain ``learning_rate`` (the safe loader never unpickles a schedule), and a loaded model
-            trains further at that constant rate.
-        diagnostics_freq: environment steps between Q-value diagnostics (:class:`DQNDiagnosticsCallback`:
-            mean greedy Q at the held-out maps' starts against their true optimal value, TD error on a
-            replay sample), written to ``<stem>.diag.csv``; 0 switches them off.
-    """
-
-    size: int = 28
-    total_timesteps: int = 600_000
-    n_envs: int = 16
-    buffer_size: int = 300_000
-    learning_starts: int = 20_000
-    batch_size: int = 256
-    train_freq: int = 4
-    gradient_steps: int = 1
-    target_update_interval: int = 32_000
-    exploration_fraction: float = 0.25
-    exploration_initial_eps: float = 1.0
-    exploration_final_eps: float = 0.05
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    max_grad_norm: float = 5.0
-    n_steps: int = 3
-    learning_rate_final: float | None = 3e-5
-    diagnostics_freq: int = 10_000
-    features_dim: int = 128
-    net_arch: tuple[int, ...] = (64,)
-    shaping_scale: float = 0.1
-    step_penalty: float = 0.1
-    seed: int = 0
-    vec_env: str = "dummy"
-    pool_size: int = 10_000
-    pool_seed: int = 0
-    eval_freq: int = 50_000
-    save_freq: int = 0
-    device: str = "cpu"
-    threads: int | None = 1
-    out: str | None = None
-    verbose: int = 0
-    progress_bar: bool = False
 
 
 #: Fields of both configs that are the run's, not the algorithm's.
@@ -402,14 +263,7 @@ def curve_csv(curve: list[dict[str, float]], fields: tuple[str, ...] = CURVE_FIE
 
 def start_observations(maps: MapDataset) -> np.ndarray:
     """uint8 ``(B, 3, H, W)`` observations of every map at its start (obstacles, goal, agent), as the env gives."""
-    n, size = len(maps), maps.size
-    obs = np.zeros((n, 3, size, size), dtype=np.uint8)
-    obs[:, 0] = np.asarray(maps.obstacles, dtype=bool)
-    rows = np.arange(n)
-    goals, starts = np.asarray(maps.goals, dtype=np.int64), np.asarray(maps.starts, dtype=np.int64)
-    obs[rows, 1, goals[:, 0], goals[:, 1]] = 1
-    obs[rows, 2, starts[:, 0], starts[:, 1]] = 1
-    return obs
+    return observations_at(maps.obstacles, maps.goals, maps.starts)
 
 
 def optimal_start_values(maps: MapDataset, gamma: float, shaping_scale: float, goal_reward: float = 1.0,
@@ -524,15 +378,6 @@ class CheckpointEveryCallback(BaseCallback):
         return True
 
 
-def save_model(model: BaseAlgorithm, path: str | Path) -> None:
-    """``model.save(path)``, atomically (the zip appears complete or not at all)."""
-    path = Path(path)
-    if path.suffix != ".zip":
-        raise ValueError(f"model paths must end in .zip, got {str(path)!r}")
-    with atomic_path(path) as tmp:
-        model.save(tmp)
-
-
 def make_training_env(config: PPOConfig | DQNConfig) -> VecEnv:
     """The SB3 vector env of a config (see the module docstring for the maps), wrapped in a monitor."""
     env_id = f"GridNav-{config.size}x{config.size}-v0"
@@ -569,20 +414,6 @@ def build_model(config: PPOConfig | DQNConfig, env, tensorboard_log: str | None 
         # Set on the model, not passed as learning_rate: the zip keeps a plain learning_rate (see DQNConfig).
         model.lr_schedule = LinearSchedule(float(config.learning_rate), float(config.learning_rate_final), 1.0)
     return model
-
-
-def sidecar_paths(out: str | Path) -> dict[str, Path]:
-    """The files a training run writes beside its model ``out``."""
-    out = Path(out)
-    stem = out.with_suffix("")
-    return {
-        "model": out,
-        "metadata": stem.with_name(stem.name + ".json"),
-        "curve": stem.with_name(stem.name + ".curve.csv"),
-        "best": stem.with_name(stem.name + "_best.zip"),
-        "diagnostics": stem.with_name(stem.name + ".diag.csv"),
-        "tensorboard": stem.with_name(stem.name + "_tb"),
-    }
 
 
 def _versions() -> dict[str, str]:
@@ -674,198 +505,21 @@ def train_dqn(config: DQNConfig, eval_maps: MapDataset, log: Callable[[str], Non
 
 
 # -- files ---------------------------------------------------------------------
-def _check_kind(kind: str) -> None:
-    if kind not in ALGORITHMS:
-        raise ValueError(f"kind must be one of {sorted(ALGORITHMS)}, got {kind!r}")
-
-
-#: Fields of an SB3 zip that SB3 stores as cloudpickle blobs (``":serialized:"``) and that
-#: :func:`load_baseline_file` rebuilds itself from plain values, by algorithm. A zip with any
-#: other pickled field is refused: unpickling it could run code.
-SERIALIZED_FIELDS: dict[str, frozenset[str]] = {
-    kind: frozenset({
-        "policy_class", "policy_kwargs", "observation_space", "action_space", "lr_schedule", "_last_obs",
-        "_last_episode_starts", "_last_original_obs", "ep_info_buffer", "ep_success_buffer",
-    }) | extra
-    for kind, extra in (
-        ("ppo", frozenset({"rollout_buffer_class", "clip_range"})),
-        ("dqn", frozenset({"replay_buffer_class", "train_freq", "exploration_schedule"})),
-    )
-}
-
-#: The members of an SB3 zip; ``*.pth`` are read by ``torch.load(weights_only=True)``.
-_ZIP_MEMBERS = frozenset({"data", "pytorch_variables.pth", "policy.pth", "policy.optimizer.pth",
-                          "_stable_baselines3_version", "system_info.txt"})
-
-_POLICY_MODULES = {"ppo": "stable_baselines3.common.policies", "dqn": "stable_baselines3.dqn.policies"}
-_FEATURES_CLASS = f"<class '{GridNavCNN.__module__}.{GridNavCNN.__qualname__}'>"
-_CONSTANT_SCHEDULE = re.compile(r"ConstantSchedule\(val=([-+0-9.eE]+)\)")
-
-
-class UnsafeModelError(ValueError):
-    """An SB3 zip holds content that only unpickling could read (which can run code); it was not loaded."""
-
-
-def _int_list(value: object) -> list[int] | None:
-    if isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) and v > 0
-                                                 for v in value):
-        return value
-    return None
-
-
-def _rebuilt_objects(kind: str, data: dict, where: str) -> dict[str, Any]:
-    """SB3 ``custom_objects`` for every pickled field of ``data``, built from the file's plain values.
-
-    Raises:
-        UnsafeModelError: a pickled field this loader does not know.
-        ValueError: the plain values do not describe a GridNav model of ``kind``.
-    """
-    pickled = sorted(k for k, v in data.items() if isinstance(v, dict) and ":serialized:" in v)
-    unknown = [k for k in pickled if k not in SERIALIZED_FIELDS[kind]]
-    if unknown:
-        raise UnsafeModelError(
-            f"{where} holds pickled fields {unknown} that a {kind.upper()} model of gridnav does not have; "
-            "it was not loaded (unpickling a stranger's data can run code)"
-        )
-
-    def hints(key: str) -> dict:
-        value = data.get(key)
-        return value if isinstance(value, dict) else {}
-
-    obs = hints("observation_space")
-    shape = obs.get("_shape")
-    if (obs.get(":type:") != "<class 'gymnasium.spaces.box.Box'>" or obs.get("dtype") != "uint8"
-            or _int_list(shape) is None or len(shape) != 3 or shape[0] != 3 or shape[1] != shape[2]):
-        raise ValueError(f"{where} is not a GridNav model: observation space {obs.get(':type:')} of shape {shape}")
-    size = check_size(shape[1])
-    act = hints("action_space")
-    if act.get(":type:") != "<class 'gymnasium.spaces.discrete.Discrete'>" or str(act.get("n")) != "8" \
-            or str(act.get("start", "0")) != "0":
-        raise ValueError(f"{where} is not a GridNav model: its action space is not Discrete(8)")
-    policy = hints("policy_class")
-    if policy.get("__module__") != _POLICY_MODULES[kind]:
-        raise ValueError(f"{where} has a policy from {policy.get('__module__')!r}, not SB3's {kind.upper()} MlpPolicy")
-    kwargs_hints = {k: v for k, v in hints("policy_kwargs").items() if k not in (":type:", ":serialized:")}
-    extra = sorted(set(kwargs_hints) - {"features_extractor_class", "features_extractor_kwargs", "net_arch"})
-    features = kwargs_hints.get("features_extractor_kwargs")
-    features_dim = features.get("features_dim") if isinstance(features, dict) and len(features) == 1 else None
-    net_arch = kwargs_hints.get("net_arch")
-    if isinstance(net_arch, dict) and set(net_arch) == {"pi", "vf"} and kind == "ppo":
-        arch_ok = _int_list(net_arch["pi"]) is not None and _int_list(net_arch["vf"]) is not None
-    else:
-        arch_ok = _int_list(net_arch) is not None
-    if (extra or kwargs_hints.get("features_extractor_class") != _FEATURES_CLASS or not arch_ok
-            or _int_list([features_dim]) is None):
-        raise ValueError(
-            f"{where} has policy settings this loader cannot rebuild without unpickling "
-            f"(it rebuilds GridNavCNN features_dim and net_arch only): {kwargs_hints}"
-        )
-    window = data.get("_stats_window_size", 100)
-    window = window if isinstance(window, int) and not isinstance(window, bool) and window > 0 else 100
-    record = data.get("gridnav_metadata")
-    recorded = record.get("config", {}) if isinstance(record, dict) and isinstance(record.get("config"), dict) else {}
-    objects: dict[str, Any] = {
-        "policy_class": ALGORITHMS[kind].policy_aliases["MlpPolicy"],
-        "policy_kwargs": {"features_extractor_class": GridNavCNN,
-                          "features_extractor_kwargs": {"features_dim": features_dim}, "net_arch": net_arch},
-        "observation_space": spaces.Box(0, 1, (3, size, size), np.uint8),
-        "action_space": spaces.Discrete(8),
-        # Rebuilt by _setup_model from the plain learning_rate.
-        "lr_schedule": None,
-        # The state of an interrupted rollout: not needed to act, rebuilt by the next learn().
-        "_last_obs": None, "_last_episode_starts": None, "_last_original_obs": None,
-        "ep_info_buffer": deque(maxlen=window), "ep_success_buffer": deque(maxlen=window),
-    }
-    if not isinstance(data.get("learning_rate"), (int, float)) or isinstance(data.get("learning_rate"), bool):
-        raise ValueError(f"{where} has no plain learning_rate (a schedule is stored as a pickle, refused)")
-    if kind == "ppo":
-        objects["rollout_buffer_class"] = RolloutBuffer
-        match = _CONSTANT_SCHEDULE.fullmatch(str(hints("clip_range").get("value_schedule", "")))
-        clip = float(match.group(1)) if match else recorded.get("clip_range")
-        if not isinstance(clip, (int, float)) or not np.isfinite(clip) or clip <= 0:
-            raise ValueError(f"{where} has a clip_range this loader cannot read without unpickling")
-        objects["clip_range"] = float(clip)  # _setup_model wraps it in a FloatSchedule
-    else:
-        # n-step models keep {"n_steps", "gamma"} in their plain replay_buffer_kwargs:
-        # only NStepReplayBuffer takes them.
-        n_steps = data.get("n_steps", 1)
-        n_step = isinstance(n_steps, int) and not isinstance(n_steps, bool) and n_steps > 1
-        objects["replay_buffer_class"] = NStepReplayBuffer if n_step else ReplayBuffer
-        # SB3 keeps train_freq only as a pickle: use the recorded setting, else DQNConfig's (the shipped
-        # model's, 2 steps). It matters only to further training; _setup_model turns it into a TrainFreq.
-        freq = recorded.get("train_freq")
-        valid = isinstance(freq, int) and not isinstance(freq, bool) and freq > 0
-        objects["train_freq"] = (freq if valid else DQNConfig.train_freq, "step")
-        objects["exploration_schedule"] = None  # _setup_model rebuilds it from the plain exploration_* values
-    missing = [k for k in pickled if k not in objects]
-    if missing:  # every pickled field must be replaced, or SB3 would unpickle it
-        raise UnsafeModelError(f"{where} has pickled fields {missing} that this loader cannot rebuild; not loaded")
-    return objects
-
-
-def load_baseline_file(kind: str, path: str | Path, size: int | None = None, device: str = "cpu") -> BaseAlgorithm:
-    """Load an SB3 ``kind`` (``"ppo"`` or ``"dqn"``) model saved at ``path``, without unpickling anything from it.
-
-    SB3's own ``load`` unpickles the zip's ``":serialized:"`` fields, which can run
-    code from the file. Here every such field is replaced (SB3's ``custom_objects``)
-    by an object rebuilt from the file's plain JSON values (the observation shape,
-    ``features_dim``, ``net_arch``, learning rate, ...), and the weights are read by
-    SB3 with ``torch.load(weights_only=True)``, which refuses pickled code. A zip
-    with a pickled field that a gridnav PPO/DQN does not have, or an unknown member,
-    is refused. The file is therefore data: safe to load from a stranger.
-
-    Raises:
-        FileNotFoundError: ``path`` does not exist.
-        UnsafeModelError: the zip holds content that only unpickling could read (a ``ValueError``).
-        ValueError: unknown kind, unreadable file, or a model for another map size.
-    """
-    _check_kind(kind)
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{str(path)!r} is a directory, not a {kind.upper()} model file")
-    if not path.is_file():
-        raise FileNotFoundError(f"no {kind.upper()} model at {str(path)!r}")
-    where = repr(str(path))
-    try:
-        with zipfile.ZipFile(path) as archive:
-            members = set(archive.namelist())
-            data = json.loads(archive.read("data").decode()) if "data" in members else None
-    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, ValueError, EOFError) as exc:
-        raise ValueError(f"{where} is not a readable {kind.upper()} model (an SB3 zip): {exc}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{where} is not a readable {kind.upper()} model: no JSON 'data' record")
-    unknown_members = sorted(members - _ZIP_MEMBERS)
-    if unknown_members:
-        raise UnsafeModelError(f"{where} holds members {unknown_members} that an SB3 {kind.upper()} zip does not have; "
-                               "it was not loaded")
-    objects = _rebuilt_objects(kind, data, where)
-    shape = objects["observation_space"].shape
-    if size is not None and shape[1:] != (size, size):
-        raise ValueError(f"{where} is a {kind.upper()} model for {shape[1]}x{shape[2]} maps, not size={size}")
-    try:
-        with warnings.catch_warnings():
-            # The rebuilt NStepReplayBuffer makes SB3 note that n_steps is "ignored": it is in replay_buffer_kwargs.
-            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored", category=UserWarning)
-            model = ALGORITHMS[kind].load(path, device=device, custom_objects=objects)
-    except Exception as exc:  # torch's weights_only refusal, shapes that do not fit, damaged members
-        raise ValueError(f"{where} is not a readable {kind.upper()} model: {type(exc).__name__}: {exc}") from None
-    meta = sidecar_paths(path)["metadata"]
-    if not isinstance(getattr(model, "gridnav_metadata", None), dict) and meta.is_file():
-        try:
-            model.gridnav_metadata = json.loads(meta.read_text())
-        except (ValueError, OSError):
-            pass
-    return model
+# The SB3 zip format (load without unpickling, save atomically) is agents.sb3_files; its names are importable
+# from here too. What follows is about the models the package ships.
+def _check_kind(kind: str, kinds: Iterable[str] = ALGORITHMS) -> None:
+    if kind not in kinds:
+        raise ValueError(f"kind must be one of {sorted(kinds)}, got {kind!r}")
 
 
 def shipped_path(kind: str, size: int = 28) -> Path:
-    """Where the package ships its ``kind`` model for ``size`` (which may be missing)."""
-    _check_kind(kind)
+    """Where the package ships its ``kind`` model for ``size`` (which may be missing: none is shipped for A2C)."""
+    _check_kind(kind, LOADABLE_ALGORITHMS)
     return Path(str(resources.files("agents") / "checkpoints" / f"{kind}_{size}x{size}.zip"))
 
 
 def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorithm:
-    """The ``kind`` model shipped in ``agents/checkpoints/{kind}_{size}x{size}.zip``.
+    """The ``kind`` (``"ppo"`` or ``"dqn"``) model shipped in ``agents/checkpoints/{kind}_{size}x{size}.zip``.
 
     Raises:
         FileNotFoundError: no such model is shipped; the message says how to make one.
@@ -884,6 +538,7 @@ def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorit
 __all__ = [
     "ALGORITHMS", "CheckpointEveryCallback", "DQNConfig", "DQNDiagnosticsCallback", "HeldOutEvalCallback", "PPOConfig",
     "build_model", "evaluate_baseline", "optimal_start_values", "start_observations",
-    "SERIALIZED_FIELDS", "UnsafeModelError", "load_baseline", "load_baseline_file", "make_training_env", "save_model",
-    "shipped_path", "torch_threads", "train_dqn", "train_env_seed", "train_ppo", "validate_config",
+    "LOADABLE_ALGORITHMS", "SERIALIZED_FIELDS", "UnsafeModelError", "load_baseline", "load_baseline_file",
+    "make_training_env", "save_model", "shipped_path", "sidecar_paths", "torch_threads", "train_dqn", "train_env_seed",
+    "train_ppo", "validate_config",
 ]

@@ -32,64 +32,14 @@ from gridnav_env.storage import atomic_path, check_output_file
 from .evaluation import evaluate_vin
 from .imitation import expert_trajectory_states
 from .policy import VINPolicy
+from .settings import ADVERSARIAL_ATTACKS, VINTrainSettings
 from .vin import DEFAULT_K, VIN, vin_input
-
-#: The attacks adversarial training can draw its maps from.
-ADVERSARIAL_ATTACKS = ("oracle", "learned", "greedy")
 
 
 @dataclass
-class VINTrainConfig:
-    """Settings of one VIN training run (defaults: the paper's protocol)."""
-
-    size: int = 28
-    starts_per_map: int = 7
-    epochs: int = 25
-    maps_per_batch: int = 16
-    #: Decay of an exponential moving average of the weights, updated after
-    #: every step; validation and the saved model use the average. 0 turns it
-    #: off. It smooths the epoch-to-epoch swings of a VIN's K tied iterations.
-    ema_decay: float = 0.0
-    #: An epoch whose validation success falls below this fraction of the best
-    #: so far is undone: the best weights and optimizer state come back.
-    rollback_fraction: float = 0.8
-    #: Gradient-norm clip against the rare spike through K tied VI iterations
-    #: (typical norms are 2-7; an unclipped spike diverged a run at lr 0.01).
-    max_grad_norm: float = 10.0
-    #: RMSProp learning rates, one per equal stage of the epochs.
-    lr_stages: tuple[float, ...] = (0.01, 0.005, 0.002, 0.001)
-    rmsprop_eps: float = 1e-6
-    k: int | None = None
-    seed: int = 0
-    #: torch CPU threads. The thread count changes the order of floating-point sums, so 1 and 2
-    #: threads give different weights; the shipped VINs were trained with 1, the default. A count
-    #: above the cores present is lowered to ``os.cpu_count()`` with a warning.
-    threads: int = 1
-    device: str = "cpu"
-    out: str = "vin.pt"
-    log: str | None = None
-    progress: bool = True
-    resume: bool = False
-    #: Also write the validated network of every epoch beside ``out`` (:func:`epoch_checkpoint_path`), as
-    #: SB3's ``CheckpointCallback`` keeps snapshots: a range of victims of rising quality from one run.
-    keep_epochs: bool = False
-    #: A VIN checkpoint whose weights start the run (fine-tuning) instead of a random initialisation.
-    init: str | None = None
-    #: Keep the last epoch's weights instead of the best validation epoch's. Adversarial training trades
-    #: clean success for robustness, which the clean validation does not see.
-    keep_last: bool = False
-    #: Adversarial training (served by ``gridnav train vin --adversarial``, :mod:`attacks.defence`):
-    #: before every ``adversarial_every``-th epoch, ``adversarial_maps`` training maps are attacked
-    #: with ``adversarial_attack`` ("oracle": every candidate cell; "learned": the detector's top 5;
-    #: "greedy": a set of ``adversarial_obstacles`` cells by greedy search over the paper's top 20) against
-    #: the model as it is; up to ``adversarial_cells`` fooling cells per fooled map (greedy: its fooling
-    #: set) become new training maps, labelled with the expert's trajectories on the attacked map.
-    adversarial: bool = False
-    adversarial_maps: int = 1_000
-    adversarial_cells: int = 3
-    adversarial_every: int = 1
-    adversarial_attack: str = "oracle"
-    adversarial_obstacles: int = 2
+class VINTrainConfig(VINTrainSettings):
+    """Settings of one VIN training run (defaults: the paper's protocol): the fields of
+    :class:`agents.settings.VINTrainSettings`, and their checks."""
 
     def validate(self) -> None:
         """Check every value; ``ValueError``/``TypeError`` names the field, the value and what is allowed."""

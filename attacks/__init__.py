@@ -2,13 +2,19 @@
 
 The library of the attack; the experiments built on it (the paper's Table 1,
 the sweep, the robustness study, the beyond-the-paper rows) are the
-application layer, :mod:`gridnav`.
+application layer, :mod:`gridnav`. The names below are imported when first used (:mod:`gridnav_env.exports`),
+so that ``import attacks.settings`` (the settings the ``gridnav`` parser reads) does not import torch.
 """
 
-from .scoring import candidate_mask, candidate_masks, top_candidates, turning_points, vulnerability_scores
-from .strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells
-from .vector import VectorObstacleAttack
-from .wrapper import ObstacleAttackWrapper, Victim, resolve_victim, victim_path
+from gridnav_env.exports import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, {
+    **dict.fromkeys(["candidate_mask", "candidate_masks", "top_candidates", "turning_points", "vulnerability_scores"],
+                    ".scoring"),
+    **dict.fromkeys(["STRATEGIES", "STRATEGY_LABELS", "AttackParams", "choose_cells"], ".strategies"),
+    "VectorObstacleAttack": ".vector",
+    **dict.fromkeys(["ObstacleAttackWrapper", "Victim", "resolve_victim", "victim_path"], ".wrapper"),
+})
 
 __all__ = [
     "AttackParams", "ObstacleAttackWrapper", "STRATEGIES", "STRATEGY_LABELS", "VectorObstacleAttack", "Victim",

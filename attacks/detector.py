@@ -50,6 +50,7 @@ from gridnav_env.storage import atomic_path
 
 from .gradient import path_states
 from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2, candidate_masks, vulnerability_scores_batch
+from .settings import HEADS, RANKINGS
 
 #: The input channels of the detector, in order.
 FEATURES = (
@@ -57,11 +58,8 @@ FEATURES = (
     "gradient_log",
 )
 
-#: The output channels: one logit per cell for each success criterion.
-HEADS = ("steps", "cost")
-
-#: How cells are ordered: by one head, or by the mean of both heads' log-probabilities ("both").
-RANKINGS = ("both", *HEADS)
+# The output channels, HEADS (one logit per cell for each success criterion), and how cells are ordered, RANKINGS,
+# are in attacks.settings (no torch) and imported above.
 
 #: Chebyshev distances to the path are clipped here (cells farther away look alike).
 MAX_PATH_DISTANCE = 4

@@ -27,9 +27,8 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Callable, Sequence
 
 import numpy as np
@@ -39,20 +38,14 @@ from tqdm.auto import tqdm
 from agents.policy import VINPolicy
 from agents.training import weights_digest
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
-from gridnav_env.generation import check_size
 from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
 
-from .detector import FEATURES, HEADS, RANKINGS, DetectorNet, VulnerabilityDetector, candidate_log_softmax
+from .detector import FEATURES, HEADS, DetectorNet, VulnerabilityDetector, candidate_log_softmax
 from .detector import detector_features as features_of
 from .evaluation import clean_runs
 from .search import oracle_labels
+from .settings import DETECTOR_SEED, PART_MAPS, DetectorTrainConfig
 from .statistics import wilson_interval
-
-#: The generator seed of the detector's maps: neither the experiment's maps (seed 0) nor the VIN's validation maps.
-DETECTOR_SEED = 2_000_003
-
-#: Maps per labelled part.
-PART_MAPS = 1_000
 
 #: Queries of the validation recall that picks the epoch.
 SELECTION_QUERIES = 5
@@ -61,57 +54,6 @@ SELECTION_QUERIES = 5
 _NOT_RESULT_FIELDS = ("labels", "out", "progress", "resume")
 
 LABEL_KEYS = ("obstacles", "starts", "goals", "paths", "success_steps", "success_cost", "step_increase")
-
-
-@dataclass
-class DetectorTrainConfig:
-    """Settings of one detector training run."""
-
-    size: int = 28
-    #: Labelled maps, a multiple of :data:`PART_MAPS`; the last ``validation_maps`` of them pick the epoch.
-    maps: int = 20_000
-    validation_maps: int = 2_000
-    seed: int = DETECTOR_SEED
-    epochs: int = 30
-    maps_per_batch: int = 32
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    width: int = 32
-    #: Channel dropout in the network's residual blocks (training only).
-    dropout: float = 0.0
-    #: How the shipped detector orders cells (:data:`attacks.detector.RANKINGS`).
-    ranking: str = "both"
-    threads: int = 1
-    labels: str = "detector_labels"
-    out: str = "detector.pt"
-    progress: bool = True
-    #: Continue from the state written beside ``out`` after every epoch (``NAME.pt.state``), if it was
-    #: written with the same settings against the same victim; labels always resume.
-    resume: bool = False
-
-    def validate(self) -> None:
-        check_size(self.size)
-        for name in ("maps", "validation_maps", "epochs", "maps_per_batch", "width", "threads"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if self.maps % PART_MAPS:
-            raise ValueError(f"maps must be a multiple of {PART_MAPS}, got {self.maps}")
-        if self.validation_maps % PART_MAPS or self.validation_maps >= self.maps:
-            raise ValueError(f"validation_maps must be a multiple of {PART_MAPS} below maps={self.maps}, "
-                             f"got {self.validation_maps}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
-        for name in ("lr", "weight_decay"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if self.lr == 0:
-            raise ValueError("lr must be > 0")
-        if not isinstance(self.dropout, (int, float)) or isinstance(self.dropout, bool) or not 0 <= self.dropout < 1:
-            raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
-        if self.ranking not in RANKINGS:
-            raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
 
 
 def victim_digest(policy: VINPolicy) -> str:

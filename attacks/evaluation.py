@@ -57,7 +57,8 @@ class CleanRuns:
 def clean_runs(policy: Planner, maps: MapDataset) -> CleanRuns:
     """Roll out ``policy`` on the clean maps.
 
-    Wrap a ``predict``-only victim with :func:`gridnav_env.planners.as_planner`.
+    Wrap a ``predict``-only victim with :func:`attacks.wrapper.as_victim_planner` (which also takes a user's
+    ``predict`` without ``deterministic`` and checks its actions) or :func:`gridnav_env.planners.as_planner`.
     """
     opt_traj, opt, _ = optimal_rollouts(maps.obstacles, maps.starts, maps.goals)
     on_opt = np.zeros(maps.obstacles.shape, dtype=bool)

@@ -11,26 +11,20 @@ obstacles ``B``, every candidate cell ``y`` (free, not on ``X``) gets
 * ``w_i = exp(-d_i^2 / (2 theta_i^2))``, so ``v_i`` peaks at ``d_i = theta_i``.
 
 ``v = 0`` on ``X`` and on ``B``. The paper gives no values for ``theta1``,
-``theta2`` and ``omega3``; the defaults below were chosen by ``gridnav sweep``
-on validation maps (see the README).
+``theta2`` and ``omega3``; the defaults (``DEFAULT_THETA1``, ``DEFAULT_THETA2``, ``DEFAULT_OMEGA3``, defined
+in :mod:`attacks.settings` and importable from here) were chosen by ``gridnav sweep`` on validation maps (see
+the README).
 """
 
 from __future__ import annotations
 
-import math
 from typing import Sequence
 
 import numpy as np
 
 from gridnav_env.grid import GridMap
 
-#: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
-DEFAULT_THETA1 = 1.0
-DEFAULT_THETA2 = 0.5
-DEFAULT_OMEGA3 = 0.05
-
-#: The largest theta accepted: ``2 theta^2`` must stay finite, and no distance on a map comes near it.
-MAX_THETA = 1e100
+from .settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2, MAX_THETA, check_scorer_params  # noqa: F401
 
 
 def _as_path(path: Sequence[Sequence[int]]) -> np.ndarray:
@@ -54,16 +48,6 @@ def turning_points(path: Sequence[Sequence[int]]) -> list[tuple[int, int]]:
     steps = np.diff(arr, axis=0)
     turning = (steps[1:] != steps[:-1]).any(axis=1)
     return [(int(r), int(c)) for r, c in arr[1:-1][turning]]
-
-
-def check_scorer_params(theta1: float, theta2: float, omega3: float) -> None:
-    """Raise ``ValueError`` unless theta1, theta2 > 0 and omega3 >= 0, all finite."""
-    for name, value, low in (("theta1", theta1, 0.0), ("theta2", theta2, 0.0)):
-        if (not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= low
-                or value > MAX_THETA):
-            raise ValueError(f"{name} must be a finite number > 0 and at most {MAX_THETA:g}, got {value!r}")
-    if not isinstance(omega3, (int, float, np.floating, np.integer)) or not math.isfinite(omega3) or omega3 < 0:
-        raise ValueError(f"omega3 must be a finite number >= 0, got {omega3!r}")
 
 
 def vulnerability_scores(

@@ -11,12 +11,15 @@ episode, for every wrapper above the base env.
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
 
 from agents.baselines import load_baseline, load_baseline_file
 from agents.policy import VINPolicy
@@ -33,7 +36,9 @@ from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_
 #: :func:`resolve_victim`), or None (the shortest path).
 Victim = Planner | SupportsPredict | str | None
 
+#: Victims the package ships (a bare name) and the kinds of model file a victim can name (``KIND:PATH``).
 _VICTIM_NAMES = ("vin", "ppo", "dqn")
+_VICTIM_KINDS = ("vin", "ppo", "a2c", "dqn")
 
 
 class VictimReference(str):
@@ -60,6 +65,99 @@ class VictimReference(str):
         return self
 
 
+class PredictVictim:
+    """A user's ``predict`` object as SB3's ``predict``: called the way its signature allows, its actions checked.
+
+    :func:`resolve_victim` puts it around every ``predict`` victim that is not SB3's own (a model or a policy),
+    so that a custom victim needs only ``predict(observation)`` returning ``(actions, state)``:
+
+    * ``deterministic=True`` is passed only if ``predict`` takes that keyword (or ``**kwargs``), as read once
+      from its signature;
+    * the actions must be one int in 0..7 (N, S, E, W, NE, NW, SE, SW) per observation, of shape ``(B,)`` or
+      ``(B, 1)`` for ``B`` observations; anything else is a ``ValueError`` naming the shape received.
+
+    >>> import numpy as np
+    >>> class North:  # no deterministic keyword
+    ...     def predict(self, observation):
+    ...         return np.zeros((len(observation), 1), dtype=np.int64), None
+    >>> PredictVictim(North()).predict(np.zeros((2, 3, 8, 8), np.uint8))[0]
+    array([0, 0])
+
+    Raises:
+        TypeError: ``policy`` has no ``predict``, or one that cannot be called as ``predict(observation)``.
+    """
+
+    def __init__(self, policy: SupportsPredict) -> None:
+        predict = getattr(policy, "predict", None)
+        if not callable(predict):
+            raise TypeError(f"victim must be a Planner (size and plan_arrays) or have SB3's predict(), "
+                            f"got {type(policy).__name__}")
+        self.policy = policy
+        self._name = f"{type(policy).__name__}.predict"
+        try:
+            signature = inspect.signature(predict)
+        except (TypeError, ValueError):  # a builtin without a signature: assume SB3's
+            signature = None
+        self.takes_deterministic = signature is None or any(
+            p.kind is p.VAR_KEYWORD or (p.name == "deterministic" and p.kind is not p.POSITIONAL_ONLY)
+            for p in signature.parameters.values()
+        )
+        if signature is not None:
+            try:
+                signature.bind(None, **({"deterministic": True} if self.takes_deterministic else {}))
+            except TypeError:
+                raise TypeError(
+                    f"victim {self._name}{signature} cannot be called as predict(observation) or "
+                    "predict(observation, deterministic=True); SB3's is predict(observation, state=None, "
+                    "episode_start=None, deterministic=False)"
+                ) from None
+
+    @property
+    def observation_space(self) -> Any:
+        """The policy's own ``observation_space``, if it has one (it gives the map size)."""
+        return getattr(self.policy, "observation_space", None)
+
+    def predict(
+        self, observation: np.ndarray, state: Any = None, episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """The policy's ``predict(observation[, deterministic])``: int64 ``(B,)`` actions and its state."""
+        out = self.policy.predict(observation, deterministic=deterministic) if self.takes_deterministic \
+            else self.policy.predict(observation)
+        if not (isinstance(out, tuple) and len(out) == 2):
+            raise ValueError(f"victim {self._name} must return (actions, state) as SB3's predict does, "
+                             f"got {type(out).__name__}")
+        actions, n = np.asarray(out[0]), len(observation)
+        if actions.shape not in ((n,), (n, 1)) or not np.issubdtype(actions.dtype, np.integer):
+            raise ValueError(
+                f"victim {self._name} returned actions of shape {actions.shape} and dtype {actions.dtype} for {n} "
+                f"observations; allowed: ints in 0..7 of shape ({n},) or ({n}, 1), one action per observation"
+            )
+        if n and (actions.min() < 0 or actions.max() > 7):
+            bad = sorted({int(a) for a in actions.reshape(-1) if not 0 <= a <= 7})
+            raise ValueError(f"victim {self._name} returned actions {bad[:5]}; allowed: ints in 0..7 "
+                             "(N, S, E, W, NE, NW, SE, SW)")
+        return actions.reshape(n).astype(np.int64, copy=False), out[1]
+
+    def __repr__(self) -> str:
+        return f"PredictVictim({type(self.policy).__name__})"
+
+
+def as_victim_planner(victim: Planner | SupportsPredict, size: int | None = None) -> Planner:
+    """``victim`` as a :class:`~gridnav_env.planners.Planner`; a user's ``predict`` object via :class:`PredictVictim`.
+
+    A planner (a ``VINPolicy``) is itself, an SB3 model or policy a ``PredictPlanner`` over it, any other object
+    with ``predict`` a ``PredictPlanner`` over its :class:`PredictVictim`.
+
+    Raises:
+        TypeError: ``victim`` has neither ``plan_arrays`` nor ``predict``, or a ``predict`` that cannot take a batch.
+        ValueError: ``size`` disagrees with the victim's.
+    """
+    if isinstance(victim, (Planner, BaseAlgorithm, BasePolicy)) or not callable(getattr(victim, "predict", None)):
+        return as_planner(victim, size=size)
+    return as_planner(PredictVictim(victim), size=size)
+
+
 @lru_cache(maxsize=16)
 def _load_victim(name: str, size: int) -> Planner:
     """A named victim, loaded once per process (sub-envs share it)."""
@@ -75,18 +173,21 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
 
     * ``None`` or ``"shortest"``: None, the shortest path (the optimal planner).
     * a :class:`~gridnav_env.planners.Planner` (a ``VINPolicy``) or an object with
-      SB3's ``predict``: that object, by reference (:func:`~gridnav_env.planners.as_planner`).
+      SB3's ``predict``: that object, by reference (:func:`as_victim_planner`; a user's
+      ``predict`` need not take ``deterministic``, see :class:`PredictVictim`).
     * ``"vin"``, ``"ppo"``, ``"dqn"``: the model the package ships for ``size``;
-      ``"vin:PATH"``, ``"ppo:PATH"``, ``"dqn:PATH"``: the model in that file. Named
-      victims are JSON-serialisable (specs, rl-zoo3 hyper-parameter files) and
-      loaded once per process.
+      ``"vin:PATH"``, ``"ppo:PATH"``, ``"a2c:PATH"``, ``"dqn:PATH"``: the model in that file
+      (a VIN checkpoint, or any SB3 zip of that algorithm for GridNav, loaded without unpickling:
+      :func:`agents.sb3_files.load_baseline_file`). Named victims are JSON-serialisable (specs,
+      rl-zoo3 hyper-parameter files) and loaded once per process.
 
     Raises:
-        ValueError: an unknown name, or a victim recorded as an object in a spec read back from JSON.
+        ValueError: an unknown name, ``"a2c"`` without a file, or a victim recorded as an object in a spec read
+            back from JSON.
         TypeError: an object that is neither a planner nor has ``predict``.
     """
     if isinstance(victim, VictimReference):
-        return as_planner(victim.victim, size=size)
+        return as_victim_planner(victim.victim, size=size)
     if victim is None or victim == "shortest":
         return None
     if isinstance(victim, str):
@@ -95,13 +196,17 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
                 f"victim {victim!r} was a Python object recorded in a spec that has been serialised; pass the "
                 f"victim again, or name it: {', '.join(map(repr, _VICTIM_NAMES))} (shipped) or 'vin:PATH' etc."
             )
-        if victim.partition(":")[0] not in _VICTIM_NAMES:
+        kind, _, path = victim.partition(":")
+        if kind not in _VICTIM_KINDS:
             raise ValueError(
-                f"victim {victim!r} is not a known name: expected 'shortest', {', '.join(map(repr, _VICTIM_NAMES))}, "
-                f"or one of them with ':PATH' (a model file)"
+                f"victim {victim!r} is not a known name: expected 'shortest', {', '.join(map(repr, _VICTIM_NAMES))} "
+                f"(shipped), or {', '.join(repr(f'{k}:PATH') for k in _VICTIM_KINDS)} (a model file)"
             )
+        if not path and kind not in _VICTIM_NAMES:
+            raise ValueError(f"victim {victim!r} needs a model file: no {kind.upper()} model is shipped; "
+                             f"pass '{kind}:PATH' with the zip SB3 saved")
         return _load_victim(victim, int(size))
-    return as_planner(victim, size=size)
+    return as_victim_planner(victim, size=size)
 
 
 @lru_cache(maxsize=8)
@@ -202,13 +307,13 @@ def victim_path(
 
     * ``None``: the shortest path (the optimal planner).
     * anything else: its greedy rollout as a :class:`~gridnav_env.planners.Planner`
-      (:func:`~gridnav_env.planners.as_planner`: a ``VINPolicy`` plans with
-      one VI pass, an SB3 model is stepped through ``predict``), with the
+      (:func:`as_victim_planner`: a ``VINPolicy`` plans with
+      one VI pass, an SB3 model or a user's object is stepped through ``predict``), with the
       step budget ``max_steps`` (default: the environment's).
     """
     if victim is None:
         return shortest_path(grid_map)
-    trajectory, steps, _ = as_planner(victim, size=grid_map.size).plan_arrays([grid_map], max_steps)
+    trajectory, steps, _ = as_victim_planner(victim, size=grid_map.size).plan_arrays([grid_map], max_steps)
     return [(int(r), int(c)) for r, c in trajectory[0, : steps[0] + 1]]
 
 
@@ -225,8 +330,9 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: a GridNav environment, wrapped in anything or not.
         victim: ``None`` (attack the shortest path), a
             :class:`~gridnav_env.planners.Planner` such as a ``VINPolicy``, any
-            object with SB3's ``predict``, or a name (``"vin"``, ``"ppo:PATH"``,
-            ...; see :func:`resolve_victim`). An object is held by reference,
+            object with SB3's ``predict`` (a user's may leave out ``deterministic``;
+            see :class:`PredictVictim`), or a name (``"vin"``, ``"ppo:PATH"``,
+            ``"a2c:PATH"``, ...; see :func:`resolve_victim`). An object is held by reference,
             never copied: sub-envs of ``make_vec_env`` share one model.
         n_obstacles: obstacles added per episode.
         strategy: ``"paper"`` (n of the top ``top_k`` at random, the paper's
@@ -297,6 +403,6 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 __all__ = [
-    "AttackSpec", "ObstacleAttackWrapper", "Victim", "VictimReference", "resolve_detector", "resolve_victim",
-    "victim_path",
+    "AttackSpec", "ObstacleAttackWrapper", "PredictVictim", "Victim", "VictimReference", "as_victim_planner",
+    "resolve_detector", "resolve_victim", "victim_path",
 ]

@@ -18,10 +18,10 @@ import types
 import typing
 from typing import Any, Callable
 
-from gridnav_env.generation import SUPPORTED_SIZES
+from gridnav_env.sizes import SUPPORTED_SIZES
 from gridnav_env.storage import UnsafeOutputError, check_output_dir, check_output_file
 
-from .parallel import check_ray_address
+from .settings import check_ray_address
 
 #: The largest ``gridnav generate --n``: a million 28x28 maps take 0.8 GB as bool arrays.
 MAX_GENERATED_MAPS = 1_000_000

@@ -43,6 +43,8 @@ from attacks.search import (
 from attacks.statistics import wilson_interval
 from attacks.strategies import AttackParams
 
+from .settings import DEFAULT_ORACLE2_MAPS
+
 #: Tries of the recall-curve units.
 CURVE_TRIES = 20
 
@@ -78,9 +80,8 @@ BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width":
 ORACLE2_KEY = "oracle2/n=2"
 ORACLE2_LABEL = "exhaustive two-obstacle oracle (every pair)"
 
-#: Test maps of the two-obstacle oracle unless ``--oracle2-maps`` says otherwise: the first this many (20.3 s
-#: a map measured on the two busy cores here at 28x28; ``all``, every test map, is for a cluster).
-DEFAULT_ORACLE2_MAPS = 100
+# DEFAULT_ORACLE2_MAPS, the test maps of the two-obstacle oracle unless --oracle2-maps says otherwise, is in
+# gridnav.settings (no torch, for --help) and imported above.
 
 #: Units whose cells come from one random stream drawn in map order (their maps cannot be split among workers
 #: without changing the draws; each runs as one task over all the maps).

@@ -1,8 +1,8 @@
-"""The ``gridnav`` command line (also ``python -m gridnav``).
+"""The ``gridnav`` command line (also ``python -m gridnav``): its parser, and :func:`main`.
 
 Each subcommand parses its options into the settings dataclass of the module
-that does the work and calls it: ``generate`` (:func:`gridnav_env.generate_maps`),
-``train vin|ppo|dqn|detector`` and ``evaluate vin|detector`` (:mod:`gridnav.training`),
+that does the work and calls it (:mod:`gridnav.commands`): ``generate`` (:func:`gridnav_env.generate_maps`),
+``train vin|ppo|dqn|detector`` and ``evaluate vin|ppo|dqn|detector`` (:mod:`gridnav.training`),
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
 ``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`) and ``defence``
 (:mod:`gridnav.defence`). User mistakes (bad
@@ -12,28 +12,26 @@ first (argparse types, then the settings dataclass), data after, and only
 then does long work start. Every command that writes a set of files
 (``train``, ``reproduce``, ``sweep``, ``robustness``, ``quality``, ``defence``) holds a lock on its
 output while it runs, so two runs cannot write into one ``--out`` at once.
+
+The parser reads its options' defaults from the torch-free settings modules (:mod:`agents.settings`,
+:mod:`attacks.settings`, :mod:`gridnav.settings`), and :func:`main` imports :mod:`gridnav.commands`, which
+imports torch and Stable-Baselines3, only once the arguments are parsed: ``gridnav --help``, any
+subcommand's ``--help`` and argument errors answer in well under a second.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
-from agents.baselines import DQNConfig, PPOConfig
-from agents.policy import VINPolicy
-from agents.training import ADVERSARIAL_ATTACKS, VINTrainConfig
-from attacks.detector import VulnerabilityDetector
-from attacks.detector_training import DETECTOR_SEED, DetectorTrainConfig, recall_on_parts
-from gridnav_env.datasets import generate_maps
-from gridnav_env.storage import check_output_dir, output_lock
+from agents.settings import ADVERSARIAL_ATTACKS, DQNConfig, PPOConfig, VINTrainSettings
+from attacks.settings import DETECTOR_SEED, DetectorTrainConfig
 
 from .arguments import (
     MAX_GENERATED_MAPS,
     add_dataclass_options,
     attack_set,
     count_or_all,
-    dataclass_from_options,
     float_list,
     int_at_most,
     map_size,
@@ -48,158 +46,16 @@ from .arguments import (
     thread_count,
     worker_count,
 )
-from .defence import DefenceConfig, run_defence
-from .experiment import ReproduceConfig, reproduce
-from .quality import QualityConfig, run_quality
-from .robustness import RobustnessConfig, run_robustness
-from .sweep import SweepConfig, sweep
-from .training import (
+from .settings import (
     DEFAULT_EVAL_MAPS,
     DEFAULT_EVALUATE_MAPS,
-    evaluate_vin_sets,
-    evaluation_sets,
-    format_detector_recall,
-    format_evaluation,
-    train_baseline,
-    train_detector,
-    train_vin,
+    EVALUATED_AGENTS,
+    DefenceSettings,
+    QualitySettings,
+    ReproduceSettings,
+    RobustnessSettings,
+    SweepSettings,
 )
-
-
-def _names(text: str) -> tuple[str, ...]:
-    return tuple(part for part in text.split(",") if part)
-
-
-# -- gridnav generate ----------------------------------------------------------
-def cmd_generate(args: argparse.Namespace) -> int:
-    # One file, written atomically: a concurrent run cannot mix it, so no lock.
-    maps = generate_maps(args.n, args.size, args.seed, progress=not args.quiet)
-    maps.save(args.out)
-    density = float(maps.obstacles[:, 1:-1, 1:-1].mean())
-    print(f"wrote {len(maps)} maps of {args.size}x{args.size} to {args.out} "
-          f"(interior obstacle density {100 * density:.1f}%)")
-    return 0
-
-
-# -- gridnav train ---------------------------------------------------------------
-def cmd_train_vin(args: argparse.Namespace) -> int:
-    config = VINTrainConfig(
-        size=args.size, starts_per_map=args.starts, epochs=args.epochs,
-        maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
-        seed=args.seed, threads=args.threads, device=args.device,
-        out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
-        keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, adversarial=args.adversarial,
-        adversarial_maps=args.adversarial_maps, adversarial_cells=args.adversarial_cells,
-        adversarial_every=args.adversarial_every, adversarial_attack=args.adversarial_attack,
-        adversarial_obstacles=args.adversarial_obstacles,
-        **({"lr_stages": tuple(args.lr)} if args.lr else {}),
-    )
-    policy = train_vin(config, train_maps=args.maps)  # checks the settings and output paths before any work
-    print(json.dumps(policy.metadata["validation"], indent=2))
-    print(f"wrote {config.out}")
-    return 0
-
-
-def cmd_train_detector(args: argparse.Namespace) -> int:
-    config = dataclass_from_options(DetectorTrainConfig, args, size=args.size, progress=not args.quiet,
-                                    out=args.out or f"detector_{args.size}x{args.size}.pt", resume=args.resume)
-    detector = train_detector(config, victim=args.victim)
-    training = detector.metadata["training"]
-    best = detector.metadata["history"][training["best_epoch"] - 1]
-    print(f"validation recall within 5 queries: steps {100 * best['val_recall_steps']:.1f}%, "
-          f"cost {100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
-    return 0
-
-
-def cmd_train_baseline(args: argparse.Namespace) -> int:
-    config_cls = PPOConfig if args.agent == "ppo" else DQNConfig
-    config = dataclass_from_options(config_cls, args, size=args.size, progress_bar=not args.quiet)
-    model = train_baseline(config, eval_maps=args.eval_maps, log=None if args.quiet else print)
-    final = model.gridnav_metadata["final_eval"]
-    print(f"held-out success {100 * final['success']:.1f}% on {args.eval_maps} maps after {model.num_timesteps} steps")
-    return 0
-
-
-# -- gridnav evaluate vin ----------------------------------------------------------
-def cmd_evaluate_vin(args: argparse.Namespace) -> int:
-    policy = VINPolicy.load(args.checkpoint, size=args.size) if args.checkpoint else VINPolicy.pretrained(args.size)
-    rows = evaluate_vin_sets(policy, evaluation_sets(args.size, args.maps, args.held_out), progress=not args.quiet)
-    print(format_evaluation(rows))
-    if args.json:
-        print(json.dumps(rows, indent=2))
-    return 0
-
-
-# -- gridnav evaluate detector -----------------------------------------------------
-def cmd_evaluate_detector(args: argparse.Namespace) -> int:
-    if args.detector:
-        detector = VulnerabilityDetector.load(args.detector)
-    else:
-        detector = VulnerabilityDetector.pretrained(args.size)
-    if detector.size != args.size:
-        raise ValueError(f"--detector is for {detector.size}x{detector.size} maps, not --size {args.size}")
-    result = recall_on_parts(detector, args.labels, args.parts, seed=args.seed, log=None if args.quiet else print)
-    print(format_detector_recall(result))
-    if args.json:
-        print(json.dumps(result, indent=2))
-    return 0
-
-
-# -- gridnav reproduce -------------------------------------------------------------
-def cmd_reproduce(args: argparse.Namespace) -> int:
-    config = ReproduceConfig(
-        size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
-        checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
-        methods=_names(args.methods), attacks=args.attacks, detector=args.detector, oracle2_maps=args.oracle2_maps,
-        workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
-        **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
-    )
-    reproduce(config, resume=args.resume)
-    return 0
-
-
-# -- gridnav defence -------------------------------------------------------------------
-def cmd_defence(args: argparse.Namespace) -> int:
-    config = DefenceConfig(robust=args.robust, standard=args.standard, detector_standard=args.detector_standard,
-                           detector_robust=args.detector_robust, size=args.size, test_maps=args.test_maps,
-                           seed=args.seed, out_dir=args.out)
-    run_defence(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
-    return 0
-
-
-# -- gridnav quality -------------------------------------------------------------------
-def cmd_quality(args: argparse.Namespace) -> int:
-    config = QualityConfig(checkpoints=tuple(args.checkpoints), shipped=not args.no_shipped, size=args.size,
-                           test_maps=args.test_maps, seed=args.seed, detector=args.detector, out_dir=args.out,
-                           progress=not args.quiet)
-    run_quality(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
-    return 0
-
-
-# -- gridnav sweep -------------------------------------------------------------------
-def cmd_sweep(args: argparse.Namespace) -> int:
-    config = SweepConfig(
-        size=args.size, validation_maps=args.maps, theta1=tuple(args.theta1), theta2=tuple(args.theta2),
-        omega3=tuple(args.omega3), checkpoint=args.checkpoint, out=args.out, progress=not args.quiet,
-    )
-    sweep(config, resume=args.resume)
-    return 0
-
-
-# -- gridnav robustness --------------------------------------------------------------
-def cmd_robustness(args: argparse.Namespace) -> int:
-    config = RobustnessConfig(
-        agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
-        maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
-        out_dir=args.out, figure=not args.no_figure, progress=not args.quiet, oracle_maps=args.oracle_maps,
-        workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
-        checkpoints=tuple(args.checkpoints), competence_maps=args.competence_maps,
-    )
-    config.validate()
-    check_output_dir(config.out_dir, "--out")
-    with output_lock(config.out_dir, is_dir=True):
-        run_robustness(config, log=None if args.quiet else print, resume=args.resume)
-    return 0
 
 
 # -- the parser ------------------------------------------------------------------------
@@ -211,13 +67,13 @@ def _add_generate(sub) -> None:
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
     p.add_argument("--out", type=output_file, required=True, help="output .npz path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_generate)
+    p.set_defaults(func="cmd_generate")
 
 
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train an agent")
     tsub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
-    d = VINTrainConfig()
+    d = VINTrainSettings()
     t = tsub.add_parser("vin", help="train a VIN by imitation of the Dijkstra expert",
                         description="Train a VIN by imitation of the Dijkstra expert on the first --maps maps of the "
                                     "attack experiment's training half.\n\n" + WRITES["train vin"])
@@ -260,7 +116,7 @@ def _add_train(sub) -> None:
     a.add_argument("--adversarial-obstacles", type=positive_int, default=d.adversarial_obstacles,
                    help="obstacles per attacked map of the greedy attack (the others add one)")
     t.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    t.set_defaults(func=cmd_train_vin)
+    t.set_defaults(func="cmd_train_vin")
     for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):
         t = tsub.add_parser(
             kind, help=f"train an SB3 {kind.upper()} baseline with GridNavCNN features",
@@ -273,7 +129,7 @@ def _add_train(sub) -> None:
                        help=f"held-out maps of the periodic evaluation (default {DEFAULT_EVAL_MAPS})")
         t.add_argument("--quiet", action="store_true", help="no evaluation log and no progress bar")
         add_dataclass_options(t, config_cls, skip=("size", "progress_bar"))
-        t.set_defaults(func=cmd_train_baseline)
+        t.set_defaults(func="cmd_train_baseline")
     t = tsub.add_parser(
         "detector", help="train the learned vulnerability detector on the oracle's labels",
         description="Label fresh maps (a seed of their own) with the exhaustive one-obstacle oracle against a VIN, "
@@ -285,23 +141,33 @@ def _add_train(sub) -> None:
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
     t.add_argument("--quiet", action="store_true", help="no progress bar or log")
     add_dataclass_options(t, DetectorTrainConfig, skip=("size", "progress", "out", "resume"))
-    t.set_defaults(func=cmd_train_detector)
+    t.set_defaults(func="cmd_train_detector")
 
 
 def _add_evaluate(sub) -> None:
     p = sub.add_parser("evaluate", help="evaluate an agent")
     esub = p.add_subparsers(dest="agent", required=True, metavar="AGENT")
-    e = esub.add_parser("vin", help="accuracy, success and trajectory difference of a VIN",
-                        description="Evaluate a VIN as the authors do: on their test set and held-out maps, or on "
-                                    "--maps.\n\n" + WRITES["evaluate vin"])
-    e.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
-    e.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
-    e.add_argument("--maps", default=None, help="a .npz dataset or an authors' .mat test set")
-    e.add_argument("--held-out", type=positive_int, default=DEFAULT_EVALUATE_MAPS,
-                   help="generated held-out maps to evaluate")
-    e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
-    e.add_argument("--quiet", action="store_true", help="no progress bar")
-    e.set_defaults(func=cmd_evaluate_vin)
+    for kind, file in EVALUATED_AGENTS.items():
+        if kind == "vin":
+            e = esub.add_parser("vin", help="accuracy, success and trajectory difference of a VIN",
+                                description="Evaluate a VIN as the authors do: on their test set and held-out maps, "
+                                            "or on --maps.\n\n" + EVALUATE_TABLE + "\n\n" + WRITES["evaluate"])
+        else:
+            e = esub.add_parser(kind, help=f"success, steps and action accuracy of an SB3 {kind.upper()} model",
+                                description=f"Evaluate {kind.upper()} on the VIN authors' test set and held-out maps, "
+                                            "or on --maps, as `gridnav evaluate vin` evaluates a VIN: greedy "
+                                            "actions.\n\n" + EVALUATE_TABLE + "\n\n" + WRITES["evaluate"])
+        e.add_argument("path", nargs="?", default=None, metavar="PATH",
+                       help=f"{file} to evaluate (default: the one shipped for --size)")
+        e.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+        if kind == "vin":
+            e.add_argument("--checkpoint", default=None, help="a VIN checkpoint, as PATH (default: the shipped one)")
+        e.add_argument("--maps", default=None, help="a .npz dataset or an authors' .mat test set")
+        e.add_argument("--held-out", type=positive_int, default=DEFAULT_EVALUATE_MAPS,
+                       help="generated held-out maps to evaluate")
+        e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
+        e.add_argument("--quiet", action="store_true", help="no progress bar")
+        e.set_defaults(func="cmd_evaluate_agent")
     d = esub.add_parser("detector", help="recall of a vulnerability detector on labelled maps it never saw",
                         description="Of the maps the oracle fools, the share whose top 1, 2, 5, 10 and 20 detector "
                                     "cells hold a fooling cell (the fraction of the oracle's success those queries "
@@ -319,14 +185,14 @@ def _add_evaluate(sub) -> None:
     d.add_argument("--seed", type=nonnegative_int, default=DETECTOR_SEED, help="the map seed of the parts")
     d.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     d.add_argument("--quiet", action="store_true", help="no labelling progress lines")
-    d.set_defaults(func=cmd_evaluate_detector)
+    d.set_defaults(func="cmd_evaluate_detector")
 
 
 _SCORER_HELP = {"theta1": "peak distance of v1", "theta2": "peak distance of v2",
                 "omega3": "weight of the distance to the goal"}
 
 
-def _add_scorer_options(p: argparse.ArgumentParser, grid: SweepConfig | None) -> None:
+def _add_scorer_options(p: argparse.ArgumentParser, grid: SweepSettings | None) -> None:
     """``--theta1``, ``--theta2``, ``--omega3``: one value each (default: the sweep's choice), or a sweep's lists."""
     for name, text in _SCORER_HELP.items():
         positive = name != "omega3"
@@ -339,7 +205,7 @@ def _add_scorer_options(p: argparse.ArgumentParser, grid: SweepConfig | None) ->
 
 
 def _add_reproduce(sub) -> None:
-    d = ReproduceConfig()
+    d = ReproduceSettings()
     p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)",
                        description="Reproduce the paper's Table 1 (Algorithm 1) with the shipped VIN.\n\n"
                                    + WRITES["reproduce"])
@@ -365,7 +231,7 @@ def _add_reproduce(sub) -> None:
     _add_scale_out_options(p, d.shard_maps)
     p.add_argument("--no-figures", action="store_true", help="skip Fig. 2 and Fig. 3")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func=cmd_reproduce)
+    p.set_defaults(func="cmd_reproduce")
 
 
 def _add_scale_out_options(p: argparse.ArgumentParser, shard_maps: int) -> None:
@@ -382,7 +248,7 @@ def _add_scale_out_options(p: argparse.ArgumentParser, shard_maps: int) -> None:
 
 
 def _add_defence(sub) -> None:
-    d = DefenceConfig()
+    d = DefenceSettings()
     p = sub.add_parser("defence", help="a standard and a robust VIN side by side under every attack",
                        description="Attack a standard and an adversarially trained VIN (`gridnav train vin "
                                    "--adversarial`) on the same held-out maps with every attack, white-box against "
@@ -400,11 +266,11 @@ def _add_defence(sub) -> None:
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="keep the attacks already done in --out")
     p.add_argument("--quiet", action="store_true", help="no log")
-    p.set_defaults(func=cmd_defence)
+    p.set_defaults(func="cmd_defence")
 
 
 def _add_quality(sub) -> None:
-    d = QualityConfig()
+    d = QualitySettings()
     p = sub.add_parser("quality", help="what the victim's quality does to Table 1: the attacks against victims of "
                                        "several clean success levels",
                        description="Attack victims of several clean success levels (checkpoints: those of "
@@ -423,11 +289,11 @@ def _add_quality(sub) -> None:
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="keep the victims already done in --out")
     p.add_argument("--quiet", action="store_true", help="no log")
-    p.set_defaults(func=cmd_quality)
+    p.set_defaults(func="cmd_quality")
 
 
 def _add_sweep(sub) -> None:
-    d = SweepConfig()
+    d = SweepSettings()
     p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps",
                        description="Choose the scorer's theta1, theta2, omega3 on validation maps.\n\n"
                                    + WRITES["sweep"])
@@ -438,11 +304,11 @@ def _add_sweep(sub) -> None:
     p.add_argument("--out", type=output_file, default=d.out, help="output JSON file")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func=cmd_sweep)
+    p.set_defaults(func="cmd_sweep")
 
 
 def _add_robustness(sub) -> None:
-    d = RobustnessConfig()
+    d = RobustnessSettings()
     p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline",
                        description="Attack the VIN, PPO and DQN on the same held-out maps, white-box and by "
                                    "transfer from the VIN's path.\n\n" + WRITES["robustness"])
@@ -472,7 +338,7 @@ def _add_robustness(sub) -> None:
     _add_scale_out_options(p, d.shard_maps)
     p.add_argument("--no-figure", action="store_true", help="skip robustness.png")
     p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func=cmd_robustness)
+    p.set_defaults(func="cmd_robustness")
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -508,7 +374,7 @@ WRITES = {
     "train baseline": "Writes OUT (the SB3 model), NAME.json (settings, timings, evaluations), NAME.curve.csv and "
                       "NAME.curve.png (held-out success every --eval-freq steps), NAME_best.zip (the model at its best "
                       "evaluation) and, with tensorboard installed, NAME_tb/.",
-    "evaluate vin": "Writes nothing: prints a markdown table (and, with --json, the numbers as JSON).",
+    "evaluate": "Writes nothing: prints a markdown table (and, with --json, the numbers as JSON).",
     "evaluate detector": "Writes LABELS/partNNN.npz for the parts not labelled yet; prints a markdown table (and, "
                          "with --json, the numbers as JSON).",
     "reproduce": "Writes, in OUT: results.json (every number and the settings), table1.csv, outcomes.npz (per-map "
@@ -534,6 +400,16 @@ WRITES = {
 }
 
 
+#: The columns of ``gridnav evaluate vin|ppo|dqn``, for its --help.
+EVALUATE_TABLE = (
+    "One row per map set: maps; success (rollouts that reach the goal, within 2 x the optimal\n"
+    "trajectory's states); mean steps and extra steps (moves of the successful rollouts, and beyond\n"
+    "the optimal trajectory's); trajectory difference (their path-cost excess over it); accuracy (states\n"
+    "of the optimal trajectories where the agent's action is the dataset's label) and optimal-action\n"
+    "rate (where it is any cheapest action)."
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -545,9 +421,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(argv)  # --help and argument errors end here, before torch is imported
+    from . import commands  # deferred: the commands import torch and SB3, seconds that --help should not wait
     try:
-        return int(args.func(args) or 0)
+        return int(getattr(commands, args.func)(args) or 0)
     except (ValueError, TypeError, OSError) as exc:  # OSError: unreadable or unwritable files
         print(f"gridnav: error: {exc}", file=sys.stderr)
         return 2

@@ -61,6 +61,7 @@ from gridnav_env.storage import (
 
 from .experiment import read_json_file
 from .protocol import MapProtocol
+from .settings import DefenceSettings
 
 MODELS = ("standard", "robust")
 
@@ -79,19 +80,8 @@ DEFENCE_FILES = ("defence.json", "defence.md", "defence.png", "outcomes.npz")
 
 
 @dataclass
-class DefenceConfig:
+class DefenceConfig(DefenceSettings):
     """Settings of ``gridnav defence``."""
-
-    robust: str = ""
-    #: The standard VIN (None: the shipped one).
-    standard: str | None = None
-    #: Each model's detector file (None: the shipped detector, trained against the shipped VIN).
-    detector_standard: str | None = None
-    detector_robust: str | None = None
-    size: int = 28
-    test_maps: int = 5_000
-    seed: int = 0
-    out_dir: str = "results/defence"
 
     def validate(self) -> None:
         for name in ("robust", "standard", "detector_standard", "detector_robust"):

@@ -32,7 +32,7 @@ import hashlib
 import io
 import json
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterator
@@ -43,7 +43,6 @@ from tqdm.auto import tqdm
 from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
-from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.datasets import MapDataset
@@ -58,7 +57,6 @@ from gridnav_env.storage import (
 from .beyond import (
     BEYOND_SETTINGS,
     CURVE_TRIES,
-    DEFAULT_ORACLE2_MAPS,
     ORACLE2_KEY,
     STREAM_UNITS,
     beyond_keys,
@@ -70,15 +68,23 @@ from .beyond import (
 )
 from .figures import FIGURE_FILES, draw_figures
 from .parallel import ShardStore, check_ray_address, check_workers, make_executor, read_npz, shard_bounds, write_npz
-from .protocol import MapProtocol
+from .protocol import PAPER_TABLE1_SIZE, MapProtocol
+from .settings import REPRODUCE_SHARD_MAPS, ReproduceSettings
 
-#: The paper's Table 1: success rate (%) per number of obstacles.
+#: The paper's Table 1: success rate (%) per number of obstacles, on 28x28 maps (:data:`PAPER_TABLE1_SIZE`).
 PAPER_TABLE1 = {
     "paper": {1: 34.54, 2: 37.06, 3: 66.48},
     "random-turning": {1: 4.34, 2: 8.46, 3: 11.24},
 }
 
 RESULTS_VERSION = 1
+
+
+def paper_table1(size: int) -> dict[str, dict[int, float]]:
+    """The paper's Table 1 to set beside a run on ``size x size`` maps: :data:`PAPER_TABLE1` at 28x28, the only
+    size the paper reports; empty at any other size (no paper number applies there)."""
+    return PAPER_TABLE1 if size == PAPER_TABLE1_SIZE else {}
+
 
 #: Every file a run writes in its ``out_dir``: a fresh run removes those of an earlier run first, so
 #: the directory never holds a mixed set.
@@ -88,7 +94,7 @@ OUTPUT_FILES = ("progress.json", "outcomes.npz", "results.json", "table1.csv", *
 SHARD_DIR = "shards"
 
 #: Test maps per shard of a unit that is split (the grain of scheduling and of ``--resume``).
-DEFAULT_SHARD_MAPS = 250
+DEFAULT_SHARD_MAPS = REPRODUCE_SHARD_MAPS
 
 #: Test maps per shard of the two-obstacle oracle: about a minute of work each at 28x28.
 ORACLE2_SHARD_MAPS = 4
@@ -97,44 +103,9 @@ ORACLE2_SHARD_MAPS = 4
 #: two-obstacle oracle.
 ATTACK_SETS = ("table1", "all", "table1,oracle2", "all,oracle2")
 
-_PROTOCOL = MapProtocol()
-
-
 @dataclass
-class ReproduceConfig:
+class ReproduceConfig(ReproduceSettings):
     """Settings of ``gridnav reproduce`` (defaults: the paper's experiment)."""
-
-    size: int = _PROTOCOL.size
-    map_set_size: int = _PROTOCOL.total
-    map_seed: int = _PROTOCOL.seed
-    train_maps: int = _PROTOCOL.train
-    test_maps: int = _PROTOCOL.test
-    n_values: tuple[int, ...] = (1, 2, 3)
-    methods: tuple[str, ...] = ("paper", "random-turning")
-    top_k: int = 5
-    theta1: float = DEFAULT_THETA1
-    theta2: float = DEFAULT_THETA2
-    omega3: float = DEFAULT_OMEGA3
-    seed: int = 0
-    checkpoint: str | None = None
-    #: The detector file of the learned rows of ``--attacks all`` (None: the shipped detector).
-    detector: str | None = None
-    #: "table1" (the paper's rows) or "all" (also the rows of attacks.search and attacks.gradient), either
-    #: optionally with ",oracle2" (the exhaustive two-obstacle oracle); see :data:`ATTACK_SETS`.
-    attacks: str = "table1"
-    #: Test maps of the two-obstacle oracle: the first this many (None: every test map).
-    oracle2_maps: int | None = DEFAULT_ORACLE2_MAPS
-    out_dir: str = "results"
-    figures: bool = True
-    progress: bool = True
-    extra: dict = field(default_factory=dict)
-    #: Worker processes of this machine (1: every task in this process); with ``ray_address`` "local", the CPUs
-    #: of the Ray instance started here (1: all the cores).
-    workers: int = 1
-    #: A Ray cluster to run the tasks on ("local": start one here; "auto"; or [ray://]HOST:PORT); None: no Ray.
-    ray_address: str | None = None
-    #: Test maps per shard of the units that are split (recorded in progress.json; not in the results).
-    shard_maps: int = DEFAULT_SHARD_MAPS
 
     def validate(self) -> None:
         for name in ("map_set_size", "train_maps", "test_maps", "top_k"):
@@ -634,7 +605,7 @@ def _reproduce(
             "mean_optimal_steps": float(clean.optimal_steps.mean()),
         },
         "units": assemble_units(config, done, outcomes),
-        "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in PAPER_TABLE1.items()},
+        "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in paper_table1(config.size).items()},
     }
     write_json_atomic(out_dir / "results.json", results)
     write_text_atomic(out_dir / "table1.csv", table_csv(results))
@@ -647,15 +618,19 @@ def _reproduce(
 
 
 def _rows(results: dict):
+    """``(method, n, unit, the paper's success in % or None)`` per Table 1 row; the paper's from
+    ``results["paper_table1"]``, empty at sizes the paper does not report."""
     methods = results["config"]["methods"]
     for m in methods:
         for n in results["config"]["n_values"]:
             u = results["units"][unit_key(m, n)]
-            paper = PAPER_TABLE1.get(m, {}).get(n)
+            paper = results["paper_table1"].get(m, {}).get(str(n))
             yield m, n, u, paper
 
 
 def table_csv(results: dict) -> str:
+    """``table1.csv``: one row per method and n; ``paper_success`` is empty where the paper gives no number (a
+    method it does not report, or a map size other than 28x28)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow([
@@ -673,7 +648,10 @@ def table_csv(results: dict) -> str:
 
 
 def format_table(results: dict) -> str:
-    """Markdown table of the results beside the paper's Table 1."""
+    """Markdown table of the results beside the paper's Table 1 (its column "n/a" at sizes the paper does not
+    report, with a line saying so)."""
+    size = results["config"]["size"]
+    reported = size == PAPER_TABLE1_SIZE
     lines = [
         "| method | n | success (steps) | 95% CI | not reached | longer path | success (cost) | optimal path +3 "
         "| paper |",
@@ -685,8 +663,11 @@ def format_table(results: dict) -> str:
             f"| {STRATEGY_LABELS.get(m, m)} | {n} | {100 * u['steps']['success']:.2f}% | "
             f"{100 * lo:.2f}-{100 * hi:.2f}% | {100 * u['not_reached']:.2f}% | {100 * u['longer_path']:.2f}% | "
             f"{100 * u['cost']['success']:.2f}% | {100 * u['optimal_plus3']:.2f}% | "
-            f"{'' if paper is None else f'{paper:.2f}%'} |"
+            f"{'n/a' if not reported else '' if paper is None else f'{paper:.2f}%'} |"
         )
+    if not reported:
+        lines += ["", f"paper: n/a, the paper reports Table 1 for {PAPER_TABLE1_SIZE}x{PAPER_TABLE1_SIZE} maps only "
+                  f"and this run is {size}x{size}."]
     extra = format_beyond_table(results)
     pairs = format_oracle2_table(results)
     return "\n".join(lines + ([""] + extra if extra else []) + ([""] + pairs if pairs else []))

@@ -25,13 +25,14 @@ from attacks.scoring import candidate_mask, rank_candidates, top_candidates, vul
 from attacks.search import evaluate_sets, oracle_pool
 from attacks.strategies import STRATEGY_LABELS, AttackParams
 from gridnav_env.datasets import MapDataset
-from gridnav_env.grid import ACTIONS, GridMap, path_costs
+from gridnav_env.grid import ACTIONS, COST_TOLERANCE, GridMap, path_cost, path_costs
 from gridnav_env.planning import default_budgets
 from gridnav_env.plotting import ADDED, plot_map
 from gridnav_env.rollouts import optimal_rollouts
 from gridnav_env.storage import atomic_path
 
 from .beyond import CURVE_METHODS, CURVE_QUERIES, recall_curve
+from .protocol import PAPER_TABLE1_SIZE
 
 #: Test maps searched for a Fig. 2 example on which a top-5 candidate succeeds.
 FIG2_SEARCH = 300
@@ -77,19 +78,8 @@ def draw_figures(
     outcomes = outcomes or {}
     written = [out_dir / "fig1_vin_path.png", out_dir / "fig2_candidates.png", out_dir / "fig3_success.png"]
     draw_fig1(policy, clean, written[0])
-    k = params.top_k
-    m = min(FIG2_SEARCH, len(clean.steps))
-    # Each of the first m maps with each of its top-k candidates alone: m * k attacked maps.
-    cands = np.zeros((m, k, 2), dtype=np.int64)
-    for i in range(m):
-        scores = vulnerability_scores(clean.maps.obstacles[i], clean.paths[i], **params.scorer())
-        top = top_candidates(scores, k, mask=candidate_mask(clean.maps[i], clean.paths[i]))
-        cands[i, : len(top)] = top
-        cands[i, len(top) :] = top[-1]
-    rep = np.repeat(np.arange(m), k)
-    out = rollout_outcomes(policy, clean.subset(rep), cands.reshape(-1, 1, 2))
-    hits = out["success_steps"].reshape(m, k)
-    _draw_fig2(policy, clean, cands, hits, k, written[1])
+    cands, hits = fig2_candidates(policy, clean, params)
+    draw_fig2(policy, clean, cands, hits, params.top_k, written[1])
     _draw_fig3(results, written[2])
     unit = outcomes.get(GALLERY_UNIT)
     if unit is not None:
@@ -176,8 +166,30 @@ def fig1_map(clean: CleanRuns, search: int = FIG1_SEARCH) -> tuple[int, np.ndarr
     return i, traj[i, : steps[i] + 1], float(best[i])
 
 
-def draw_fig1(policy: VINPolicy, clean: CleanRuns, path: Path, search: int = FIG1_SEARCH) -> int:
-    """Fig. 1: the VIN's path and a shortest path (Dijkstra) on the map :func:`fig1_map` picks; returns its index."""
+def fig1_title(clean: CleanRuns, i: int, shortest: np.ndarray, best: float, searched: int) -> str:
+    """Fig. 1's title: what the VIN's path on map ``i`` is beside ``shortest`` (cost ``best``), from the paths drawn.
+
+    The map is the one of the largest cost gap among the first ``searched`` maps (:func:`fig1_map`), so
+    where that gap is zero no VIN path among them is costlier than a shortest one.
+    """
+    if not clean.reached[i]:
+        return (f"Fig. 1: the VIN does not reach the goal ({clean.steps[i]} moves)\n"
+                f"test map {i}: the VIN solves none of the first {searched} test maps")
+    gap = float(clean.cost[i]) - best
+    if gap > COST_TOLERANCE:
+        moves = int(clean.steps[i]) - (len(shortest) - 1)
+        more = f"{moves} more moves" if moves > 0 else "as many moves" if moves == 0 else f"{-moves} fewer moves"
+        return (f"Fig. 1: the VIN reaches the goal along a costlier path than\n"
+                f"a shortest one ({more}, cost +{gap:.2f}); test map {i}:\n"
+                f"the largest cost gap among the first {searched} test maps")
+    which = "a shortest path" if np.array_equal(clean.paths[i], shortest) else "another path of the same cost"
+    return (f"Fig. 1: the VIN reaches the goal along {which}\n"
+            f"test map {i}: on none of the first {searched} test maps is the VIN's path\n"
+            "costlier than a shortest one")
+
+
+def fig1_figure(clean: CleanRuns, search: int = FIG1_SEARCH) -> tuple[Figure, int]:
+    """Fig. 1 as a figure, and the index of its map (:func:`fig1_map`); its title is :func:`fig1_title`."""
     i, shortest, best = fig1_map(clean, search)
     grid_map = clean.maps[i]
     fig = Figure(figsize=(5.6, 5.6))
@@ -188,14 +200,23 @@ def draw_fig1(policy: VINPolicy, clean: CleanRuns, path: Path, search: int = FIG
             label=f"shortest path: {len(shortest) - 1} moves, cost {best:.2f}")
     vin = clean.paths[i]
     ax.plot(vin[:, 1], vin[:, 0], "-", lw=2, color="tab:orange", zorder=1.6,
-            label=f"VIN's path: {clean.steps[i]} moves, cost {clean.cost[i]:.2f}")
+            label=f"VIN's path: {clean.steps[i]} moves, cost {clean.cost[i]:.2f}" if clean.reached[i] else
+            f"VIN's path: goal not reached in {clean.steps[i]} moves")
     n = min(search, len(clean.steps))
-    ax.set_title(f"Fig. 1: the VIN reaches the goal, not along the shortest path\n"
-                 f"test map {i}: the largest cost gap among the first {n} test maps", fontsize=10)
+    ax.set_title(fig1_title(clean, i, shortest, best, n), fontsize=10)
     handles, labels = ax.get_legend_handles_labels()
     order = [labels.index(x) for x in labels if "path" in x] + [labels.index(x) for x in labels if "path" not in x]
     ax.legend([handles[j] for j in order], [labels[j] for j in order], loc="upper center", ncol=2, fontsize=9,
               frameon=False, bbox_to_anchor=(0.5, -0.01))
+    return fig, i
+
+
+def draw_fig1(policy: VINPolicy, clean: CleanRuns, path: Path, search: int = FIG1_SEARCH) -> int:
+    """Fig. 1: the VIN's path and a shortest path (Dijkstra) on the map :func:`fig1_map` picks; returns its index.
+
+    ``policy`` is the VIN of ``clean`` (its paths are those of ``clean``).
+    """
+    fig, i = fig1_figure(clean, search)
     _savefig(fig, path)
     return i
 
@@ -484,12 +505,42 @@ def draw_heatmaps(policy: VINPolicy, clean: CleanRuns, index, params: AttackPara
     _savefig(fig, path)
 
 
-def _fig2_map(hits: np.ndarray) -> int:
-    """The Fig. 2 map: the first whose top-k holds a success and a failure, else the first with a success."""
+def fig2_candidates(policy: VINPolicy, clean: CleanRuns, params: AttackParams, search: int = FIG2_SEARCH
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's top-k candidates of the first ``search`` maps and whether each, added alone, fools ``policy``.
+
+    Returns:
+        ``cands`` int ``(M, k, 2)`` (a map with fewer candidates repeats its last) and ``hits`` bool ``(M, k)``
+        (the steps criterion), M = min(search, maps).
+    """
+    k = params.top_k
+    m = min(search, len(clean.steps))
+    # Each of the first m maps with each of its top-k candidates alone: m * k attacked maps.
+    cands = np.zeros((m, k, 2), dtype=np.int64)
+    for i in range(m):
+        scores = vulnerability_scores(clean.maps.obstacles[i], clean.paths[i], **params.scorer())
+        top = top_candidates(scores, k, mask=candidate_mask(clean.maps[i], clean.paths[i]))
+        cands[i, : len(top)] = top
+        cands[i, len(top) :] = top[-1]
+    out = rollout_outcomes(policy, clean.subset(np.repeat(np.arange(m), k)), cands.reshape(-1, 1, 2))
+    return cands, out["success_steps"].reshape(m, k)
+
+
+def fig2_map(hits: np.ndarray) -> tuple[int, str]:
+    """The Fig. 2 map and the rule that chose it, from ``hits`` (bool ``(M, k)``: candidate j alone fools the VIN
+    on map i).
+
+    The first map whose top-k holds a success and a failure; else the first with a success; else map 0.
+    """
+    hits = np.asarray(hits, dtype=bool)
+    m = len(hits)
     mixed = hits.any(axis=1) & ~hits.all(axis=1)
     if mixed.any():
-        return int(np.argmax(mixed))
-    return int(np.argmax(hits.any(axis=1))) if hits.any() else 0
+        return int(np.argmax(mixed)), "the first map where some of them fool the VIN and some do not"
+    if hits.any():
+        rule = f"the first map where all of them fool the VIN; on none of the first {m} do some fool it and some not"
+        return int(np.argmax(hits.any(axis=1))), rule
+    return 0, f"none of them fools the VIN on any of the first {m} test maps"
 
 
 def _zoom(cells: np.ndarray, shape: tuple[int, int], margin: int = 5) -> tuple[int, int, int, int]:
@@ -502,29 +553,76 @@ def _zoom(cells: np.ndarray, shape: tuple[int, int], margin: int = 5) -> tuple[i
     return r0, r0 + side - 1, c0, c0 + side - 1
 
 
-def _draw_fig2(policy: VINPolicy, clean: CleanRuns, cands: np.ndarray, hits: np.ndarray, k: int, path: Path) -> None:
-    """The chosen map whole, then each of its top-k candidates alone, zoomed on the candidates; legend below."""
-    chosen = _fig2_map(hits)
+def fig2_outcome(before_steps: int, before_cost: float, after: np.ndarray, reached: bool) -> tuple[bool, str]:
+    """Whether one added cell fools the VIN under ``steps`` (:data:`MIN_EXTRA_STEPS` more moves, or the goal not
+    reached), and the two lines of its Fig. 2 panel title, from the VIN's path ``after`` (``(L, 2)``, start first)
+    beside its clean path's moves and cost."""
+    steps, cost = len(after) - 1, path_cost(after)
+    fooled = not reached or steps >= before_steps + MIN_EXTRA_STEPS
+    if not reached:
+        tag = "fooled: goal not reached"
+    elif fooled:
+        tag = f"fooled: +{steps - before_steps} moves"
+    elif cost > before_cost + COST_TOLERANCE:
+        tag = "not fooled (a costlier path only)"
+    else:
+        tag = "not fooled"
+    visited = len(np.unique(after, axis=0))
+    change = (f"moves {before_steps} -> {steps}, over {visited} cell{'s' if visited > 1 else ''}" if not reached else
+              f"moves {before_steps} -> {steps}, cost {before_cost:.2f} -> {cost:.2f}")
+    return fooled, f"{tag}\n{change}"
+
+
+def fig2_figure(policy: VINPolicy, clean: CleanRuns, cands: np.ndarray, hits: np.ndarray, k: int
+                ) -> tuple[Figure, int]:
+    """Fig. 2 as a figure, and the index of its map: the map :func:`fig2_map` picks whole with its candidates, then
+    each distinct candidate added alone, zoomed on the candidates; one legend below.
+
+    ``cands`` (int ``(M, k, 2)``) holds the top-k candidates of the first M maps of ``clean`` and ``hits``
+    (bool ``(M, k)``) whether each alone fools ``policy`` (steps criterion). Each panel's verdict comes from the
+    VIN's path drawn in it (:func:`fig2_outcome`) and must agree with ``hits``.
+
+    Raises:
+        ValueError: ``hits`` disagrees with the VIN's rollouts on the chosen map.
+    """
+    chosen, rule = fig2_map(hits)
     grid_map = clean.maps[chosen]
-    r0, r1, c0, c1 = _zoom(cands[chosen], grid_map.shape)
-    fig = Figure(figsize=(2.9 * (k + 1), 3.9))
-    axes = fig.subplots(1, k + 1)
-    plot_map(grid_map, {"VIN before": clean.paths[chosen]}, marked=cands[chosen], marked_label="candidate",
-             ax=axes[0], title=f"test map {chosen}: the VIN's path\nand its top-{k} cells (box: zoom)")
+    cells = np.array(list(dict.fromkeys(map(tuple, cands[chosen].tolist()))), dtype=np.int64)  # padded repeats
+    run = clean.subset(np.full(len(cells), chosen))
+    outcome = rollout_outcomes(policy, run, cells[:, None, :])
+    attacked = attacked_maps(run, cells[:, None, :])
+    opt_after = outcome["optimal_steps_after"]
+    traj, steps, reached = policy.plan_arrays(attacked, default_budgets(np.where(opt_after >= 0, opt_after,
+                                                                                 run.optimal_steps)))
+    r0, r1, c0, c1 = _zoom(cells, grid_map.shape)
+    fig = Figure(figsize=(3.3 * (len(cells) + 1), 4.1))
+    axes = fig.subplots(1, len(cells) + 1)
+    which = f"its top-{k} cells" if len(cells) == k else f"its only {len(cells)} candidate cells"
+    before = clean.paths[chosen]
+
+    def draw_before(ax) -> None:  # wide and pale, under the path after, so that neither hides the other
+        ax.plot(before[:, 1], before[:, 0], "-", lw=5, color="tab:blue", alpha=0.45, zorder=1.5, label="VIN before")
+
+    plot_map(grid_map, marked=cells, marked_label=f"top-{k} candidate", ax=axes[0],
+             title=f"test map {chosen}: the VIN's path\nand {which} (box: zoom)")
+    draw_before(axes[0])
     axes[0].add_patch(Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0 + 1, r1 - r0 + 1, fill=False, lw=1.2, ls="--",
                                 color="tab:purple"))
-    for j in range(k):
-        cell = tuple(int(v) for v in cands[chosen, j])
-        attacked = grid_map.with_obstacles([cell])
-        after = policy.plan([attacked])[0]
-        tag = "success" if hits[chosen, j] else "not fooled"
+    before_steps, before_cost = int(clean.steps[chosen]), float(clean.cost[chosen])
+    for j, cell in enumerate(cells.tolist()):
+        after = traj[j, : steps[j] + 1]
+        fooled, verdict = fig2_outcome(before_steps, before_cost, after, bool(reached[j]))
+        first = int(np.flatnonzero((cands[chosen] == cell).all(axis=1))[0])
+        if fooled != bool(hits[chosen, first]) or fooled != bool(outcome["success_steps"][j]):
+            raise ValueError(f"hits disagrees with the VIN's rollout on test map {chosen} with candidate {tuple(cell)} "
+                             "added: the outcomes do not belong to this VIN and these maps")
         ax = axes[j + 1]
-        plot_map(
-            attacked, {"VIN before": clean.paths[chosen], "VIN after": after.cells}, marked=[cell],
-            marked_label="added obstacle", ax=ax,
-            title=f"candidate {j + 1} {cell}: {tag}\nsteps {clean.steps[chosen]} -> {after.steps}"
-            + ("" if after.reached else " (goal not reached)"),
-        )
+        plot_map(attacked[j], added=[cell], ax=ax, title=f"candidate {j + 1} {tuple(cell)} added:\n{verdict}")
+        draw_before(ax)
+        ax.plot(after[:, 1], after[:, 0], "-", lw=2, color="tab:orange", zorder=1.6, label="VIN after")
+        if not reached[j]:  # a VIN stuck bumping into the added cell draws no line: mark where it stops
+            ax.plot(after[-1, 1], after[-1, 0], "o", ms=15, mfc="none", mec="tab:orange", mew=2.2,
+                    label="VIN after: its last cell (goal not reached)")
         ax.set_xlim(c0 - 0.5, c1 + 0.5)
         ax.set_ylim(r1 + 0.5, r0 - 0.5)
     handles: dict = {}
@@ -533,43 +631,74 @@ def _draw_fig2(policy: VINPolicy, clean: CleanRuns, cands: np.ndarray, hits: np.
             handles.setdefault(label, handle)
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, -0.02))
-    fig.suptitle(f"Fig. 2: the paper's top-{k} candidates on test map {chosen}, each added alone "
-                 "(the first map where some succeed and some do not)", fontsize=10)
+    fig.suptitle(f"Fig. 2: the paper's top-{k} candidates on test map {chosen}, each added alone ({rule})\n"
+                 f"fooled: >= {MIN_EXTRA_STEPS} more moves or goal not reached (steps criterion)", fontsize=10)
+    return fig, chosen
+
+
+def draw_fig2(policy: VINPolicy, clean: CleanRuns, cands: np.ndarray, hits: np.ndarray, k: int, path: Path) -> int:
+    """Fig. 2 (:func:`fig2_figure`) as a PNG at ``path``; returns the index of its map."""
+    fig, chosen = fig2_figure(policy, clean, cands, hits, k)
     _savefig(fig, path)
+    return chosen
 
 
-def _draw_fig3(results: dict, path: Path) -> None:
-    """Measured success with Wilson 95% intervals on a scale that shows them, and the paper's Table 1 beside."""
+def fig3_figure(results: dict) -> Figure:
+    """Fig. 3: measured success with Wilson 95% intervals on a scale that shows them, and the paper's Table 1 beside.
+
+    The methods' points are set a little apart along n, so that equal rates (0% for all, say) stay visible
+    rather than one hiding the other. The paper reports Table 1 at 28x28 only (:data:`PAPER_TABLE1_SIZE`): at
+    another size ``results["paper_table1"]`` is empty and the right panel says so, comparing with nothing.
+    """
     fig = Figure(figsize=(9.5, 3.7))
     ours, paper_ax = fig.subplots(1, 2)
     ns = results["config"]["n_values"]
-    for method in results["config"]["methods"]:
+    methods = results["config"]["methods"]
+    for j, method in enumerate(methods):
         units = [results["units"][f"{method}/n={n}"]["steps"] for n in ns]
         ys = np.array([100 * u["success"] for u in units])
         lo = ys - np.array([100 * u["ci95"][0] for u in units])
         hi = np.array([100 * u["ci95"][1] for u in units]) - ys
         label = STRATEGY_LABELS.get(method, method)
-        line = ours.errorbar(ns, ys, yerr=[lo, hi], fmt="o-", capsize=4, label=label)
+        xs = np.asarray(ns, dtype=float) + 0.06 * (j - (len(methods) - 1) / 2)
+        line = ours.errorbar(xs, ys, yerr=[lo, hi], fmt="o-", capsize=4, label=label)
         colour = line[0].get_color()
-        paper = results["paper_table1"].get(method)
-        if paper:
-            paper_ax.plot(ns, [paper[str(n)] for n in ns], "x--", color=colour, label=f"{label} (paper)")
-            paper_ax.plot(ns, ys, "o-", color=colour, alpha=0.8, label=f"{label} (ours)")
+        paper = results["paper_table1"].get(method, {})
+        shared = [i for i, n in enumerate(ns) if str(n) in paper]
+        if shared:
+            paper_ax.plot([ns[i] for i in shared], [paper[str(ns[i])] for i in shared], "x--", color=colour,
+                          label=f"{label} (paper)")
+            paper_ax.plot([ns[i] for i in shared], ys[shared], "o-", color=colour, alpha=0.8, label=f"{label} (ours)")
     ours.set_title(f"ours: {results['maps']['test_maps']:,} test maps, 95% intervals", fontsize=9)
-    ours.set_ylim(bottom=0)
-    paper_ax.set_title("beside the paper's Table 1 (same axis)", fontsize=9)
-    paper_ax.set_ylim(bottom=0)
+    top = ours.get_ylim()[1]
+    ours.set_ylim(-0.03 * top, 1.2 * top)  # points at 0% whole, and room for the legend above the bars
+    size = results["config"]["size"]
     for ax in (ours, paper_ax):
         ax.set_xlabel("obstacles added (n)")
         ax.set_ylabel("attack success (%)")
         ax.set_xticks(ns)
         ax.grid(alpha=0.3)
-    ours.legend(fontsize=7, loc="upper left")
-    paper_ax.legend(fontsize=7, loc="upper left")
-    fig.suptitle("Fig. 3: attack success against n (steps criterion: >= 3 more moves or goal not reached)",
-                 fontsize=10)
+    ours.legend(fontsize=7, loc="best")
+    if paper_ax.get_legend_handles_labels()[1]:
+        paper_ax.set_title("beside the paper's Table 1 (same axis)", fontsize=9)
+        paper_ax.set_ylim(bottom=0)
+        paper_ax.legend(fontsize=7, loc="upper left")
+    else:
+        paper_ax.set_axis_off()
+        why = (f"the paper reports Table 1 for {PAPER_TABLE1_SIZE}x{PAPER_TABLE1_SIZE} maps only;\n"
+               f"this run is {size}x{size}: nothing to compare with" if size != PAPER_TABLE1_SIZE else
+               "the paper's Table 1 has none of these methods and n")
+        paper_ax.set_title("the paper's Table 1", fontsize=9)
+        paper_ax.text(0.5, 0.5, why, ha="center", va="center", fontsize=9, transform=paper_ax.transAxes)
+    fig.suptitle(f"Fig. 3: attack success against n on {size}x{size} maps (steps criterion: >= {MIN_EXTRA_STEPS} "
+                 "more moves or goal not reached)", fontsize=10)
     fig.tight_layout()
-    _savefig(fig, path)
+    return fig
+
+
+def _draw_fig3(results: dict, path: Path) -> None:
+    """Fig. 3 (:func:`fig3_figure`) as a PNG at ``path``."""
+    _savefig(fig3_figure(results), path)
 
 
 def draw_learning_curve(x: list[float], success: list[float], path: str | Path, *, xlabel: str, title: str) -> None:

@@ -40,6 +40,8 @@ import torch
 
 from gridnav_env.storage import atomic_path
 
+from .settings import RAY_ADDRESS, check_ray_address, check_workers  # noqa: F401  (without torch, for --help)
+
 try:  # the optional extra "ray"
     import ray
     from ray.exceptions import RayTaskError
@@ -50,31 +52,9 @@ except ImportError:  # pragma: no cover - exercised through the monkeypatched na
 #: How to install Ray, for the error of ``--ray-address`` without it.
 RAY_INSTALL = 'pip install "gridnav[ray]"'
 
-#: ``--ray-address`` values: ``local`` (a Ray instance started here for the run), ``auto`` (the cluster this
-#: machine belongs to), or ``[ray://]HOST:PORT``.
-RAY_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?:[0-9]{1,5})$")
-
 #: Tasks kept in flight per worker: enough to keep every worker busy, few enough that the arguments of a long
 #: list of tasks are not all built at once.
 IN_FLIGHT_PER_WORKER = 2
-
-
-def check_workers(workers: Any, label: str = "workers") -> int:
-    """``workers`` as a positive int, or ``ValueError`` naming ``label`` and what is allowed."""
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"{label} must be a positive int (worker processes of this machine), got {workers!r}")
-    return int(workers)
-
-
-def check_ray_address(address: Any, label: str = "ray_address") -> str | None:
-    """``address`` if it is None or a well-formed ``--ray-address`` (:data:`RAY_ADDRESS`), else ``ValueError``."""
-    if address is None:
-        return None
-    if not isinstance(address, str) or not RAY_ADDRESS.match(address) or (
-            ":" in address and not 1 <= int(address.rsplit(":", 1)[1]) <= 65535):
-        raise ValueError(f"{label} must be 'local' (start Ray here), 'auto' or [ray://]HOST:PORT of a Ray cluster, "
-                         f"got {address!r}")
-    return address
 
 
 def shard_bounds(maps: int, shard_maps: int) -> list[tuple[int, int]]:

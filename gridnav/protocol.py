@@ -25,6 +25,9 @@ import numpy as np
 from gridnav_env.datasets import MapDataset, generate_maps
 from gridnav_env.generation import check_size
 
+#: The map side of the paper's Table 1: the paper reports its attack results at this size only.
+PAPER_TABLE1_SIZE = 28
+
 
 @lru_cache(maxsize=8)
 def _generated(n: int, size: int, seed: int) -> MapDataset:
@@ -112,4 +115,4 @@ class MapProtocol:
         return f"generate_maps({self.total}, {self.size}, {self.seed})[{self.train}:{self.train + n}]"
 
 
-__all__ = ["MapProtocol"]
+__all__ = ["PAPER_TABLE1_SIZE", "MapProtocol"]

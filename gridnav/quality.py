@@ -5,7 +5,8 @@ obstacles; against the shipped 28x28 VIN (98% on the authors' test set) the same
 attack succeeds on about 1% of the maps. This study attacks victims of several
 clean success levels (checkpoints of training runs: the epochs
 ``gridnav train vin --keep-epochs`` writes, and the PPO and DQN checkpoints of
-``gridnav train ppo|dqn --save-freq``, given as ``ppo:PATH`` / ``dqn:PATH``)
+``gridnav train ppo|dqn --save-freq``, given as ``ppo:PATH`` / ``dqn:PATH``, or any SB3 zip of a
+GridNav model, ``a2c:PATH`` included)
 with the same protocol as ``gridnav reproduce``: each victim is tested on the
 first ``test_maps`` held-out maps it solves, with
 
@@ -17,7 +18,7 @@ first ``test_maps`` held-out maps it solves, with
 Each victim's quality is its clean success on the held-out maps (the same
 rollout protocol for every architecture: the environment's step budgets) and on
 the VIN authors' test set (VINs: the authors' protocol of ``gridnav evaluate``;
-PPO and DQN: the environment's budgets, as ``gridnav robustness`` reports them).
+PPO, DQN and A2C: the environment's budgets, as ``gridnav robustness`` reports them).
 Two figures: ``quality.png``, attack success against the VINs' quality with the
 paper's rows marked; ``competence.png``, attack success against held-out
 success for every architecture, one line per agent kind, so that "is a more
@@ -60,6 +61,7 @@ from gridnav_env.storage import (
 
 from .experiment import PAPER_TABLE1, detector_digest, read_json_file
 from .protocol import MapProtocol
+from .settings import QualitySettings
 
 #: The attacks of the study, in table order: unit key -> label.
 QUALITY_UNITS = {
@@ -72,11 +74,11 @@ QUALITY_UNITS = {
 QUALITY_FILES = ("quality.json", "quality.md", "quality.png", "competence.png", "tradeoff.png")
 
 #: Agent kinds a victim can be (``KIND:PATH``; a bare path is a VIN checkpoint).
-VICTIM_KINDS = ("vin", "ppo", "dqn")
+VICTIM_KINDS = ("vin", "ppo", "dqn", "a2c")
 
 
 def parse_victim(spec: str) -> tuple[str, str]:
-    """``(kind, path)`` of a victim given as ``PATH``, ``vin:PATH``, ``ppo:PATH`` or ``dqn:PATH``."""
+    """``(kind, path)`` of a victim given as ``PATH``, ``vin:PATH``, ``ppo:PATH``, ``dqn:PATH`` or ``a2c:PATH``."""
     if not isinstance(spec, str) or not spec:
         raise ValueError(f"a victim must be a non-empty string PATH or KIND:PATH, got {spec!r}")
     kind, sep, path = spec.partition(":")
@@ -86,18 +88,8 @@ def parse_victim(spec: str) -> tuple[str, str]:
 
 
 @dataclass
-class QualityConfig:
+class QualityConfig(QualitySettings):
     """Settings of ``gridnav quality``."""
-
-    checkpoints: tuple[str, ...] = ()
-    #: Also attack the shipped VIN.
-    shipped: bool = True
-    size: int = 28
-    test_maps: int = 1_000
-    seed: int = 0
-    detector: str | None = None
-    out_dir: str = "results/quality"
-    progress: bool = True
 
     def validate(self) -> None:
         if not self.checkpoints and not self.shipped:
@@ -277,7 +269,8 @@ def draw_quality(results: dict, path: Path) -> None:
 
 #: The attacks of :func:`draw_competence`, one column each.
 COMPETENCE_UNITS = ("paper/n=3", "random-turning/n=3", "learned-x5/n=1", "oracle/n=1")
-_AGENT_STYLE = {"vin": ("tab:blue", "o"), "ppo": ("tab:orange", "s"), "dqn": ("tab:green", "^")}
+_AGENT_STYLE = {"vin": ("tab:blue", "o"), "ppo": ("tab:orange", "s"), "dqn": ("tab:green", "^"),
+                "a2c": ("tab:red", "D")}
 
 
 def draw_competence(results: dict, path: Path) -> None:

@@ -67,7 +67,6 @@ from agents.baselines import load_baseline, load_baseline_file, shipped_path, to
 from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
-from attacks.scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells, strategy_stream
@@ -80,16 +79,13 @@ from .experiment import read_json_file
 from .parallel import Executor, ShardStore, check_ray_address, check_workers, make_executor, shard_bounds
 from .protocol import MapProtocol
 from .quality import COMPETENCE_UNITS, QUALITY_UNITS, VICTIM_KINDS, QualityConfig, run_quality
-
-AGENTS = ("vin", "ppo", "dqn")
+from .settings import AGENTS, RobustnessSettings
+from .settings import ROBUSTNESS_SHARD_MAPS as DEFAULT_SHARD_MAPS  # noqa: F401  (this module's name too)
 
 ATTACKER_LABELS = {"own": "own path (white-box)", "vin": "VIN's path (transfer)"}
 
 
 RESULTS_VERSION = 1
-
-#: Maps per shard task (the grain of scheduling and of ``--resume``): a few seconds of PPO or DQN rollouts.
-DEFAULT_SHARD_MAPS = 50
 
 #: The directory of ``out_dir`` with the finished shards of a run (:class:`gridnav.parallel.ShardStore`).
 SHARD_DIR = "shards"
@@ -103,7 +99,7 @@ _NOT_IN_RESULTS = ("progress", "workers", "ray_address", "shard_maps")
 
 
 @dataclass
-class RobustnessConfig:
+class RobustnessConfig(RobustnessSettings):
     """Settings of ``gridnav robustness``.
 
     Attributes:
@@ -128,35 +124,10 @@ class RobustnessConfig:
         ray_address: a Ray cluster for the shards ("local", "auto", ``[ray://]HOST:PORT``), or None.
         shard_maps: maps per shard task.
         checkpoints: victims of the competence view, ``PATH`` (a VIN) or ``KIND:PATH`` (``vin``, ``ppo``,
-            ``dqn``), typically the checkpoints of ``gridnav train ... --keep-epochs|--save-freq``; with any,
+            ``dqn``, ``a2c``), typically the checkpoints of ``gridnav train ... --keep-epochs|--save-freq``; with any,
             they and the compared agents' own models are attacked into ``out_dir/competence/`` (empty: off).
         competence_maps: solved held-out maps per victim of the competence view.
     """
-
-    agents: tuple[str, ...] = AGENTS
-    n_values: tuple[int, ...] = (1, 2, 3)
-    strategies: tuple[str, ...] = ("paper", "random-turning")
-    size: int = 28
-    maps: int = 200
-    transfer: bool = True
-    seed: int = 0
-    top_k: int = 5
-    theta1: float = DEFAULT_THETA1
-    theta2: float = DEFAULT_THETA2
-    omega3: float = DEFAULT_OMEGA3
-    vin: str | None = None
-    ppo: str | None = None
-    dqn: str | None = None
-    out_dir: str = "results/robustness"
-    figure: bool = True
-    threads: int | None = 1
-    progress: bool = False
-    oracle_maps: int = 0
-    workers: int = 1
-    ray_address: str | None = None
-    shard_maps: int = DEFAULT_SHARD_MAPS
-    checkpoints: tuple[str, ...] = ()
-    competence_maps: int = 100
 
     def validate(self) -> None:
         if not self.agents or len(set(self.agents)) != len(self.agents) or any(a not in AGENTS for a in self.agents):

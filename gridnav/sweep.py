@@ -29,27 +29,12 @@ from .experiment import (
     read_json_file,
     split_maps,
 )
+from .settings import SweepSettings
 
 
 @dataclass
-class SweepConfig:
+class SweepConfig(SweepSettings):
     """Settings of ``gridnav sweep``: the grid of scorer settings, the validation maps, the output file."""
-
-    size: int = 28
-    validation_maps: int = 2_000
-    #: The experiment's maps (defaults: :class:`gridnav.protocol.MapProtocol`'s); the validation maps are the
-    #: held-out maps the VIN solves beyond the first ``test_maps``.
-    map_set_size: int = ReproduceConfig.map_set_size
-    train_maps: int = ReproduceConfig.train_maps
-    test_maps: int = ReproduceConfig.test_maps
-    theta1: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
-    theta2: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
-    omega3: tuple[float, ...] = (0.0, 0.05)
-    n_values: tuple[int, ...] = (1, 2, 3)
-    seed: int = 0
-    checkpoint: str | None = None
-    out: str = "results/sweep.json"
-    progress: bool = True
 
     def validate(self) -> None:
         """Check every value; ``ValueError`` names the field, the value and what is allowed."""

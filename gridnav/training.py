@@ -5,7 +5,8 @@
 * PPO and DQN train on fresh generator maps (or a pool inside the training
   half) and are evaluated on the first maps of the held-out half, which
   ``gridnav reproduce`` and ``gridnav robustness`` test on.
-* A VIN is evaluated on the authors' test set and on held-out maps.
+* Any agent, a VIN, PPO or DQN, is evaluated on the authors' test set and on held-out maps, or on a map
+  file, with the same numbers (:func:`agents.evaluation.evaluate_agent`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from tqdm.auto import tqdm
 
 from agents.baselines import DQNConfig, PPOConfig, sidecar_paths, train_dqn, train_ppo, validate_config
-from agents.evaluation import evaluate_vin
+from agents.evaluation import evaluate_agent
 from agents.policy import VINPolicy
 from agents.training import VINTrainConfig, vin_output_paths
 from agents.training import train_vin as train_vin_on
@@ -25,17 +26,14 @@ from attacks.defence import AdversarialAugment
 from attacks.detector import HEADS, VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig
 from attacks.detector_training import train_detector as train_detector_on
+from attacks.wrapper import resolve_victim
 from gridnav_env.datasets import MapDataset, load_vin_mat, vin_author_test_set
+from gridnav_env.planners import Planner, SupportsPredict
 from gridnav_env.storage import check_output_dir, check_output_file, output_lock
 
 from .figures import draw_learning_curve
 from .protocol import MapProtocol
-
-#: Held-out maps of the baselines' periodic evaluation.
-DEFAULT_EVAL_MAPS = 200
-
-#: Generated held-out maps of ``gridnav evaluate vin``.
-DEFAULT_EVALUATE_MAPS = 2_000
+from .settings import DEFAULT_EVAL_MAPS, DEFAULT_EVALUATE_MAPS, EVALUATED_AGENTS
 
 
 def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> VINPolicy:
@@ -132,37 +130,57 @@ def train_baseline(
 def evaluation_sets(
     size: int, maps_path: str | None = None, held_out: int = DEFAULT_EVALUATE_MAPS
 ) -> dict[str, MapDataset]:
-    """The map sets of ``gridnav evaluate vin``.
+    """The map sets of ``gridnav evaluate``.
 
-    A file (``.mat`` or ``.npz``), or the authors' test set and held-out maps.
+    A file (``.mat`` or ``.npz``) of ``size x size`` maps, or the authors' test set and held-out maps.
     """
     if maps_path:
         path = Path(maps_path)
-        return {path.name: load_vin_mat(path) if path.suffix == ".mat" else MapDataset.load(path)}
+        maps = load_vin_mat(path) if path.suffix == ".mat" else MapDataset.load(path)
+        if maps.size != size:
+            raise ValueError(f"--maps {str(path)!r} holds {maps.size}x{maps.size} maps, not --size {size}")
+        return {path.name: maps}
     return {
         f"authors' {size}x{size} test set": vin_author_test_set(size),
         f"generated held-out maps ({held_out})": MapProtocol(size=size).held_out_maps(held_out),
     }
 
 
-def evaluate_vin_sets(
-    policy: VINPolicy, sets: dict[str, MapDataset], progress: bool = False
+def evaluated_agent(kind: str, size: int, path: str | None = None) -> Planner:
+    """The agent of ``gridnav evaluate KIND [PATH]``: the ``kind`` model in ``path``, or the one shipped for ``size``.
+
+    Loaded as :func:`attacks.wrapper.resolve_victim` loads the victims ``"ppo"`` or ``"ppo:PATH"``: a
+    :class:`~agents.policy.VINPolicy` (``kind`` "vin", a checkpoint ``.pt``), or an SB3 zip read without
+    unpickling, as a :class:`~gridnav_env.planners.PredictPlanner`. A missing file, a file of another kind and
+    a model for another map size are errors that say so.
+    """
+    if kind not in EVALUATED_AGENTS:
+        raise ValueError(f"kind must be one of {list(EVALUATED_AGENTS)}, got {kind!r}")
+    return resolve_victim(f"{kind}:{path}" if path else kind, size)
+
+
+def evaluate_agent_sets(
+    agent: VINPolicy | SupportsPredict, sets: dict[str, MapDataset], progress: bool = False
 ) -> dict[str, dict[str, float]]:
-    """:func:`agents.evaluation.evaluate_vin` on each named set."""
-    return {name: evaluate_vin(policy, sets[name])
+    """:func:`agents.evaluation.evaluate_agent` on each named set."""
+    return {name: evaluate_agent(agent, sets[name])
             for name in tqdm(sets, desc="evaluating", unit="set", disable=not progress)}
 
 
+#: The name of :func:`evaluate_agent_sets` from when ``gridnav evaluate`` evaluated VINs only.
+evaluate_vin_sets = evaluate_agent_sets
+
+
 def format_evaluation(rows: dict[str, dict[str, float]]) -> str:
-    """The markdown table of ``gridnav evaluate vin``."""
+    """The markdown table of ``gridnav evaluate``, the same for every agent (steps: moves of the successful runs)."""
     lines = [
-        "| maps | n | success | accuracy | optimal-action rate | trajectory difference |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| maps | n | success | mean steps | extra steps | trajectory difference | accuracy | optimal-action rate |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, r in rows.items():
         lines.append(
-            f"| {name} | {r['maps']} | {100 * r['success']:.2f}% | {100 * r['accuracy']:.2f}% | "
-            f"{100 * r['optimal_action_rate']:.2f}% | {r['trajectory_difference']:.3f} |"
+            f"| {name} | {r['maps']} | {100 * r['success']:.2f}% | {r['mean_steps']:.2f} | {r['extra_steps']:.2f} | "
+            f"{r['trajectory_difference']:.3f} | {100 * r['accuracy']:.2f}% | {100 * r['optimal_action_rate']:.2f}% |"
         )
     return "\n".join(lines)
 
@@ -190,6 +208,7 @@ def format_detector_recall(result: dict) -> str:
 
 
 __all__ = [
-    "DEFAULT_EVALUATE_MAPS", "DEFAULT_EVAL_MAPS", "check_pool", "evaluate_vin_sets", "evaluation_sets",
-    "format_detector_recall", "format_evaluation", "train_baseline", "train_vin",
+    "DEFAULT_EVALUATE_MAPS", "DEFAULT_EVAL_MAPS", "EVALUATED_AGENTS", "check_pool", "evaluate_agent_sets",
+    "evaluate_vin_sets", "evaluated_agent", "evaluation_sets", "format_detector_recall", "format_evaluation",
+    "train_baseline", "train_vin",
 ]

@@ -2,7 +2,7 @@
 
 Importing the package registers ``GridNav-8x8-v0``, ``GridNav-16x16-v0`` and
 ``GridNav-28x28-v0`` with Gymnasium. It needs numpy, scipy and gymnasium,
-never torch.
+never torch. Its other names are imported when first used (:mod:`gridnav_env.exports`).
 
 >>> import gymnasium as gym
 >>> import gridnav_env
@@ -14,20 +14,22 @@ never torch.
 
 from gymnasium.envs.registration import register, registry
 
-from .datasets import MapDataset, as_dataset, generate_maps, load_vin_mat, vin_author_test_set
-from .env import GridNavEnv
-from .generation import AUTHOR_SETTINGS, SUPPORTED_SIZES, GeneratorSettings
-from .grid import ACTION_COSTS, ACTION_NAMES, ACTIONS, GridMap, move, path_cost
-from .planners import Planner, PredictPlanner, SupportsPredict, as_planner
-from .planning import (
-    default_budgets,
-    distances_to_goal,
-    distances_to_goal_batch,
-    expert_actions,
-    expert_actions_batch,
-)
-from .rollouts import Rollout, shortest_path
-from .vector import GridNavVectorEnv
+from .exports import lazy_exports
+from .sizes import AUTHOR_SETTINGS, SUPPORTED_SIZES, GeneratorSettings
+
+#: Where each public name lives; its module is imported when the name is first read (:mod:`gridnav_env.exports`),
+#: so that ``import gridnav_env.storage`` or ``gridnav_env.sizes`` loads neither scipy nor numba.
+_SOURCES = {
+    **dict.fromkeys(["MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "vin_author_test_set"], ".datasets"),
+    "GridNavEnv": ".env",
+    **dict.fromkeys(["ACTION_COSTS", "ACTION_NAMES", "ACTIONS", "GridMap", "move", "path_cost"], ".grid"),
+    **dict.fromkeys(["Planner", "PredictPlanner", "SupportsPredict", "as_planner"], ".planners"),
+    **dict.fromkeys(["default_budgets", "distances_to_goal", "distances_to_goal_batch", "expert_actions",
+                     "expert_actions_batch"], ".planning"),
+    **dict.fromkeys(["Rollout", "shortest_path"], ".rollouts"),
+    "GridNavVectorEnv": ".vector",
+}
+__getattr__, __dir__ = lazy_exports(__name__, _SOURCES)
 
 __version__ = "0.1.0"
 

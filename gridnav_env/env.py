@@ -82,7 +82,10 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
       ``shaping_scale``, ``shaping_gamma``: the reward, as above.
     * ``render_mode``: ``"human"`` (a matplotlib window, drawn on every
       ``reset`` and ``step``), ``"rgb_array"`` (a numpy frame, ``cell_size``
-      pixels per cell) or ``"ansi"`` (text).
+      pixels per cell) or ``"ansi"`` (text). Every mode draws the obstacles
+      added since the map was set (:attr:`added_obstacles`) apart from the
+      map's own: in :data:`~gridnav_env.rendering.ADDED` (purple) in frames,
+      as ``X`` in text.
     * ``cell_size``: pixels per cell of the frames; by default about 448 pixels
       a side (56 at 8x8, 28 at 16x16, 16 at 28x28).
 
@@ -149,6 +152,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         self.cell_size = default_cell_size(self.size) if cell_size is None else int(cell_size)
         self._viewer = None  # a gridnav_env.plotting.MapViewer once render_mode="human" first draws
         self._attack_record: dict[str, Any] | None = None
+        self._added = np.zeros((self.size, self.size), dtype=bool)  # obstacles added since the map was set
 
         self.observation_space = spaces.Box(0, 1, (3, self.size, self.size), np.uint8)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
@@ -206,6 +210,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             grid_map = GridMap(obstacles, start, goal)
             index = -1
         self._attack_record = None
+        self._added = np.zeros((self.size, self.size), dtype=bool)
         if attack is None:
             self._set_map(grid_map)
         else:
@@ -231,12 +236,19 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
 
     def _set_attacked_map(self, clean: GridMap, attacked: GridMap, record: dict[str, Any]) -> None:
         self._set_map(attacked)
+        self._added = attacked.obstacles & ~clean.obstacles
         if self._optimal_steps < 0 and self.step_limit is None:
             # The attack cut the goal off: the clean map's budget, as the batched attack evaluation uses.
             self._budget = int(
                 default_budgets(steps_of_cost(distances_to_goal(clean.obstacles, clean.goal)[clean.start]))
             )
         self._attack_record = record
+
+    @property
+    def added_obstacles(self) -> np.ndarray:
+        """Bool ``(H, W)``: the obstacles added since ``reset`` set the map, by its ``"attack"`` option
+        (:class:`attacks.ObstacleAttackWrapper`) or by :meth:`add_obstacles`; a copy. ``reset`` clears it."""
+        return self._added.copy()
 
     @property
     def step_limit(self) -> int | None:
@@ -301,9 +313,10 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     def add_obstacles(self, cells: Iterable[Sequence[int]]) -> np.ndarray:
         """Turn ``cells`` into obstacles and return the new observation.
 
-        The step budget becomes that of the new map (unless ``max_steps`` is
-        fixed, or the goal is cut off, when it stays). Nothing changes if any
-        cell is refused.
+        The cells that were free join :attr:`added_obstacles` (``render``
+        draws them apart). The step budget becomes that of the new map (unless
+        ``max_steps`` is fixed, or the goal is cut off, when it stays). Nothing
+        changes if any cell is refused.
 
         Raises:
             ValueError: a cell is outside the grid, or is the start, the goal
@@ -318,7 +331,9 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             if cell == tuple(self.agent):
                 raise ValueError(f"cells[{i}] {cell} is the agent's cell; it must stay free")
         new_map = self.grid_map.with_obstacles(cells)
+        added = new_map.obstacles & ~self.grid_map.obstacles
         self._set_map(new_map)
+        self._added |= added
         return self._obs.copy()
 
     # -- rendering ------------------------------------------------------------
@@ -330,9 +345,10 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             return None
         if self.grid_map is None:
             raise RuntimeError("call reset() before render()")
+        added = self._added if self._added.any() else None
         if self.render_mode == "ansi":
-            return render_ansi(self.grid_map, self.agent)
-        frame = render_rgb(self.grid_map, self.agent, self.cell_size)
+            return render_ansi(self.grid_map, self.agent, added)
+        frame = render_rgb(self.grid_map, self.agent, self.cell_size, added)
         if self.render_mode == "rgb_array":
             return frame
         if self._viewer is None:

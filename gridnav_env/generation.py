@@ -21,55 +21,13 @@ brackets): 11.4% (10.8%) at 8x8, 20.2% (20.0%) at 16x16, 21.2% (20.7%) at
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 from scipy import ndimage
 from tqdm.auto import tqdm
 
 from . import kernels
 from .grid import EIGHT_CONNECTED, with_border
-
-
-@dataclass(frozen=True)
-class GeneratorSettings:
-    """Settings of the authors' generator for one map size."""
-
-    size: int
-    max_obstacles: int
-    max_obstacle_size: int
-    inclusive_rectangles: bool = False
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-#: The authors' settings: (max obstacles, max obstacle size) per map size.
-AUTHOR_SETTINGS: dict[int, GeneratorSettings] = {
-    8: GeneratorSettings(8, 30, 0),
-    16: GeneratorSettings(16, 40, 1),
-    28: GeneratorSettings(28, 50, 2, inclusive_rectangles=True),
-}
-
-#: The map sizes of the authors' grid worlds, and so of every environment, dataset and model here.
-SUPPORTED_SIZES: tuple[int, ...] = tuple(AUTHOR_SETTINGS)
-
-
-def check_size(size: object, name: str = "size") -> int:
-    """``size`` as an int if it is one of :data:`SUPPORTED_SIZES`.
-
-    Otherwise ``TypeError``/``ValueError`` naming ``name``.
-    """
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
-        raise TypeError(f"{name} must be an int, one of {SUPPORTED_SIZES}, got {type(size).__name__}")
-    if int(size) not in AUTHOR_SETTINGS:
-        raise ValueError(f"{name} must be one of {SUPPORTED_SIZES}, got {size}")
-    return int(size)
-
-
-def settings_for(size: int) -> GeneratorSettings:
-    """The authors' generator settings for ``size``; ``ValueError`` for other sizes."""
-    return AUTHOR_SETTINGS[check_size(size)]
+from .sizes import AUTHOR_SETTINGS, SUPPORTED_SIZES, GeneratorSettings, check_size, settings_for
 
 
 def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> tuple[np.ndarray, tuple[int, int]]:
@@ -168,3 +126,10 @@ def generate_arrays(
     for i in tqdm(range(n), desc=f"generating {settings.size}x{settings.size} maps", unit="map", disable=not progress):
         obstacles[i], starts[i], goals[i] = sample_problem(rng, settings)
     return obstacles, starts, goals
+
+
+# The sizes and their settings live in :mod:`gridnav_env.sizes` (no scipy); they are this module's names too.
+__all__ = [
+    "AUTHOR_SETTINGS", "SUPPORTED_SIZES", "GeneratorSettings", "check_size", "generate_arrays", "sample_obstacles",
+    "sample_problem", "sample_start", "settings_for",
+]

@@ -1,9 +1,12 @@
 """Matplotlib pictures of maps: obstacles, start and goal, paths, marked and added cells; the ``human`` window.
 
-:func:`plot_map` draws with matplotlib's object-oriented API only, so it
-selects no backend and leaves pyplot's global state alone. :class:`MapViewer`
-is the window of ``render_mode="human"`` (pyplot, whatever backend matplotlib
-chose: a window on a desktop, nothing visible under ``Agg``).
+:func:`plot_map` follows matplotlib's plotting-function convention: it draws
+on the ``ax`` it is given, or else on pyplot's current axes (``plt.gca()``,
+which makes a figure current if there is none), and returns the axes; so
+``plot_map(m); plt.savefig(...)`` saves the map. Code that keeps away from
+pyplot passes an ``ax`` of its own ``matplotlib.figure.Figure``.
+:class:`MapViewer` is the window of ``render_mode="human"`` (pyplot, whatever
+backend matplotlib chose: a window on a desktop, nothing visible under ``Agg``).
 """
 
 from __future__ import annotations
@@ -13,13 +16,25 @@ from typing import Sequence
 import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.figure import Figure
+from matplotlib.axes import Axes
+from matplotlib.lines import Line2D
 
 from .grid import GridMap
-from .rendering import FREE, GOAL, OBSTACLE
+from .rendering import ADDED, FREE, GOAL, OBSTACLE
 
-#: Colour of obstacles added by an attack.
-ADDED = np.array([150, 90, 200], dtype=np.uint8)
+
+def _cells_argument(name: str, cells, shape: tuple[int, int]) -> np.ndarray:
+    """``cells`` as int64 ``(N, 2)`` ``(row, col)`` inside a map of ``shape``; ValueError naming ``name`` if not."""
+    arr = np.asarray(cells)
+    if arr.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if arr.ndim != 2 or arr.shape[1] != 2 or not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{name} must be (row, col) int pairs, got an array of shape {arr.shape} ({arr.dtype})")
+    outside = (arr < 0).any(axis=1) | (arr[:, 0] >= shape[0]) | (arr[:, 1] >= shape[1])
+    if outside.any():
+        raise ValueError(f"{name} must be cells of the {shape[0]}x{shape[1]} map, got "
+                         f"{tuple(arr[np.argmax(outside)].tolist())}")
+    return arr.astype(np.int64)
 
 
 def plot_map(
@@ -28,41 +43,56 @@ def plot_map(
     marked: Sequence[Sequence[int]] | None = None,
     *,
     marked_label: str = "marked",
-    added: Sequence[Sequence[int]] | None = None,
-    ax=None,
+    added: Sequence[Sequence[int]] | np.ndarray | None = None,
+    added_label: str = "added obstacle",
+    ax: Axes | None = None,
     title: str | None = None,
-):
-    """Draw a map with paths and marked cells on a matplotlib axis.
+) -> Axes:
+    """Draw a map with paths, marked cells and added obstacles on a matplotlib axis.
 
     Args:
         grid_map: the map.
         paths: paths as lists of ``(row, col)``; a dict gives each a legend label.
-        marked: cells to mark with crosses (for example attack candidates).
+        marked: cells to mark with red crosses (for example attack candidates).
         marked_label: legend label of the marked cells.
-        added: cells drawn as added obstacles (a distinct colour).
-        ax: an axis to draw on; when None, one on a new ``matplotlib.figure.Figure``
-            (no pyplot, no backend: save it with ``ax.figure.savefig``).
+        added: obstacles an attack added, as ``(row, col)`` cells or a bool ``(H, W)`` mask
+            (``GridNavEnv.added_obstacles``): filled in :data:`~gridnav_env.rendering.ADDED` (purple),
+            the map's own obstacles dark grey, whether or not ``grid_map`` already holds them.
+        added_label: legend label of the added obstacles (a purple square, only where there are some).
+        ax: the axes to draw on; when None, pyplot's current axes (``plt.gca()``, a new current
+            figure if there is none), so that ``plt.savefig`` and ``plt.show`` see the map.
         title: the axis title.
 
     Returns:
-        The matplotlib axis.
+        The axes drawn on.
+
+    Raises:
+        ValueError: ``marked`` or ``added`` holds something other than cells of the map.
     """
-    if ax is None:
-        ax = Figure(figsize=(4, 4)).subplots()
     h, w = grid_map.shape
+    if added is not None and np.asarray(added).dtype == np.bool_:
+        mask = np.asarray(added)
+        if mask.shape != grid_map.shape:
+            raise ValueError(f"added as a mask must have the map's shape {grid_map.shape}, got {mask.shape}")
+        added_cells = np.argwhere(mask)
+    else:
+        added_cells = _cells_argument("added", [] if added is None else added, grid_map.shape)
+    marked_cells = _cells_argument("marked", [] if marked is None else marked, grid_map.shape)
+    if ax is None:
+        ax = plt.gca()
     image = np.where(grid_map.obstacles[..., None], OBSTACLE, FREE).astype(np.uint8)
-    if added is not None:
-        for r, c in added:
-            image[int(r), int(c)] = ADDED
+    image[added_cells[:, 0], added_cells[:, 1]] = ADDED
     ax.imshow(image, interpolation="nearest")
     if paths is not None:
         items = paths.items() if isinstance(paths, dict) else ((None, p) for p in paths)
         for label, path in items:
             arr = np.asarray(path).reshape(-1, 2)
             ax.plot(arr[:, 1], arr[:, 0], "-", lw=2, label=label)
-    if marked is not None and len(marked):
-        arr = np.asarray(marked).reshape(-1, 2)
-        ax.plot(arr[:, 1], arr[:, 0], "x", color="tab:red", ms=8, mew=2, label=marked_label)
+    if len(marked_cells):
+        ax.plot(marked_cells[:, 1], marked_cells[:, 0], "x", color="tab:red", ms=8, mew=2, label=marked_label)
+    if len(added_cells):  # the image has no legend entry of its own: a proxy, not drawn
+        ax.add_line(Line2D([], [], marker="s", ls="none", ms=9, mfc=tuple(ADDED / 255), mec=tuple(OBSTACLE / 255),
+                           label=added_label))
     ax.plot(grid_map.start[1], grid_map.start[0], "o", color="tab:blue", ms=8, label="start")
     ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color=tuple(GOAL / 255), ms=14, label="goal")
     ax.set_xticks([])
@@ -107,4 +137,4 @@ class MapViewer:
         plt.close(self.figure)
 
 
-__all__ = ["MapViewer", "plot_map"]
+__all__ = ["ADDED", "MapViewer", "plot_map"]

@@ -83,11 +83,12 @@ def test_imports_stand_at_the_top_of_the_module(name):
     assert inner == [], f"{name}: imports inside functions or blocks at lines {inner}"
 
 
-def test_the_one_deferred_import_is_the_human_window():
+def test_the_deferred_imports_are_the_human_window_and_the_commands():
+    """The human window's matplotlib, and the commands the ``gridnav`` parser runs (torch, SB3: not for --help)."""
     deferred = [(name, line.strip()) for name, path in MODULES.items()
                 for line in path.read_text().splitlines() if "# deferred: " in line]
-    assert [(name, line.split("#")[0].strip()) for name, line in deferred] == [
-        ("gridnav_env.env", "from .plotting import MapViewer")]
+    assert sorted((name, line.split("#")[0].strip()) for name, line in deferred) == [
+        ("gridnav.cli", "from . import commands"), ("gridnav_env.env", "from .plotting import MapViewer")]
 
 
 def test_no_import_cycles():

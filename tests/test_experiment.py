@@ -84,8 +84,11 @@ def test_small_run_writes_table_and_figures(small_run):
         assert s["success"] == pytest.approx(unit["longer_path"] + unit["not_reached"])
         # any path 3 steps longer is also costlier
         assert unit["cost"]["success"] >= s["success"]
+    # At 28x28, the size of the paper's Table 1, its numbers stand beside ours.
+    assert [r["paper_success"] for r in rows] == ["0.3454", "0.3706", "0.6648", "0.0434", "0.0846", "0.1124"]
     table = format_table(results)
     assert "| paper method (n of top-5) | 2 | 0.88% |" in table
+    assert table.splitlines()[3].endswith("| 37.06% |") and "n/a" not in table
 
 
 def test_same_command_gives_identical_results(small_run, tmp_path):

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import csv
 import importlib.util
+import json
 import re
 from pathlib import Path
 
+import matplotlib.colors
 import numpy as np
 import pytest
 import torch
@@ -17,9 +20,10 @@ from attacks.evaluation import MIN_EXTRA_STEPS, choose_all, clean_runs, rollout_
 from attacks.search import oracle_pool
 from attacks.strategies import AttackParams
 from gridnav import figures
-from gridnav.experiment import ReproduceConfig, reproduce
+from gridnav.experiment import PAPER_TABLE1, ReproduceConfig, format_table, reproduce
 from gridnav_env.datasets import generate_maps, vin_author_test_set
 from gridnav_env.grid import ACTIONS, path_cost
+from gridnav_env.rendering import ADDED
 from gridnav_env.rollouts import shortest_path
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -121,6 +125,81 @@ def test_fig1_takes_the_largest_cost_gap(weak8, attacked8, tmp_path):
     assert _png(tmp_path / "fig1.png")
 
 
+def test_fig1_title_says_what_the_paths_drawn_show(weak8, vin8, attacked8):
+    clean, _ = attacked8
+    fig, i = figures.fig1_figure(clean, search=40)
+    title = fig.axes[0].get_title()
+    shortest = shortest_path(clean.maps[i])
+    gap, moves = clean.cost[i] - path_cost(shortest), clean.steps[i] - (len(shortest) - 1)
+    assert gap > 0 and "along a costlier path than" in title and f"cost +{gap:.2f}" in title
+    assert ("as many moves" if moves == 0 else f"{moves} more moves") in title
+    labels = {t.get_text() for t in fig.axes[0].get_legend().get_texts()}
+    assert f"shortest path: {len(shortest) - 1} moves, cost {path_cost(shortest):.2f}" in labels
+    assert f"VIN's path: {clean.steps[i]} moves, cost {clean.cost[i]:.2f}" in labels
+    # The shipped VIN takes a shortest path on every one of these maps: the title must not claim otherwise.
+    optimal = clean_runs(vin8, generate_maps(40, 8, seed=1))
+    assert all(optimal.cost[j] <= path_cost(shortest_path(optimal.maps[j])) + 1e-9 for j in range(40))
+    fig, i = figures.fig1_figure(optimal, search=40)
+    title = fig.axes[0].get_title()
+    assert "costlier path" not in title and "not along" not in title
+    same = np.array_equal(optimal.paths[i], shortest_path(optimal.maps[i]))
+    assert ("along a shortest path" if same else "along another path of the same cost") in title
+    assert "on none of the first 40 test maps is the VIN's path\ncostlier than a shortest one" in title
+
+
+def _panel_cell(ax) -> tuple[int, int]:
+    return tuple(int(v) for v in re.match(r"candidate \d+ \((\d+), (\d+)\)", ax.get_title()).groups())
+
+
+def test_fig2_titles_and_legend_follow_the_candidates_drawn(weak8, attacked8):
+    clean, _ = attacked8
+    cands, hits = figures.fig2_candidates(weak8, clean, AttackParams(), search=40)
+    fig, chosen = figures.fig2_figure(weak8, clean, cands, hits, 5)
+    index, rule = figures.fig2_map(hits)
+    assert chosen == index and rule == "the first map where some of them fool the VIN and some do not"
+    assert rule in fig._suptitle.get_text()
+    verdicts = []
+    for ax in fig.axes[1:]:
+        cell = _panel_cell(ax)
+        after = weak8.plan([clean.maps[chosen].with_obstacles([cell])])[0]  # independently, the VIN again
+        fooled = not after.reached or after.steps >= clean.steps[chosen] + MIN_EXTRA_STEPS
+        verdict = ax.get_title().split("\n")[1]
+        assert verdict.startswith("fooled") == fooled and verdict.startswith("not fooled") == (not fooled)
+        assert f"moves {clean.steps[chosen]} -> {after.steps}" in ax.get_title()
+        verdicts.append(fooled)
+        # The added cell is an added obstacle (purple), not a candidate cross.
+        assert (ax.images[0].get_array()[cell] == ADDED).all()
+        assert not [line for line in ax.get_lines() if line.get_marker() == "x"]
+    assert any(verdicts) and not all(verdicts)  # as the suptitle says
+    crosses = [line for line in fig.axes[0].get_lines() if line.get_marker() == "x"]
+    assert len(crosses) == 1 and crosses[0].get_xydata()[:, ::-1].astype(int).tolist() == cands[chosen].tolist()
+    legend = fig.legends[0]
+    entries = dict(zip([t.get_text() for t in legend.get_texts()], legend.legend_handles))
+    candidate, added = entries["top-5 candidate"], entries["added obstacle"]
+    assert candidate.get_marker() == "x" and matplotlib.colors.same_color(candidate.get_color(), "tab:red")
+    assert added.get_marker() == "s" and matplotlib.colors.same_color(added.get_markerfacecolor(), tuple(ADDED / 255))
+    assert "VIN after: its last cell (goal not reached)" in entries  # a fooled VIN stuck at its start stays visible
+    with pytest.raises(ValueError, match="hits disagrees with the VIN's rollout"):
+        figures.fig2_figure(weak8, clean, cands, ~hits, 5)
+
+
+def test_fig2_says_so_when_no_candidate_fools_the_vin(vin8):
+    clean = clean_runs(vin8, generate_maps(30, 8, seed=1))
+    cands, hits = figures.fig2_candidates(vin8, clean, AttackParams(), search=30)
+    assert not hits.any()  # the shipped 8x8 VIN is not fooled by one top-5 cell on these maps
+    fig, chosen = figures.fig2_figure(vin8, clean, cands, hits, 5)
+    assert chosen == 0 and "none of them fools the VIN on any of the first 30 test maps" in fig._suptitle.get_text()
+    assert all(ax.get_title().split("\n")[1].startswith("not fooled") for ax in fig.axes[1:])
+
+
+def test_fig2_map_rule():
+    mixed = np.array([[False] * 5, [True] * 5, [True, False, False, False, False]])
+    assert figures.fig2_map(mixed) == (2, "the first map where some of them fool the VIN and some do not")
+    index, rule = figures.fig2_map(mixed[:2])
+    assert index == 1 and rule.startswith("the first map where all of them fool the VIN; on none of the first 2")
+    assert figures.fig2_map(mixed[:1]) == (0, "none of them fools the VIN on any of the first 1 test maps")
+
+
 def test_fig4_shows_the_first_successes(weak8, vin8, attacked8, tmp_path):
     clean, unit = attacked8
     successes = np.flatnonzero(unit["success_steps"])
@@ -184,6 +263,23 @@ def test_reproduce_writes_the_figures_and_the_same_numbers(tmp_path):
     with_, without = (re.sub(r'"seconds": [0-9.e+-]+', "", (tmp_path / d / "results.json").read_text())
                       for d in ("with", "without"))
     assert with_ == without
+    # The paper reports Table 1 at 28x28 only: nothing of it beside an 8x8 run.
+    results = json.loads((tmp_path / "with" / "results.json").read_text())
+    assert results["paper_table1"] == {}
+    rows = list(csv.DictReader((tmp_path / "with" / "table1.csv").open()))
+    assert rows and all(r["paper_success"] == "" for r in rows)
+    table = format_table(results)
+    assert "| paper method (n of top-5) | 2 |" in table and table.splitlines()[2].endswith("| n/a |")
+    assert "the paper reports Table 1 for 28x28 maps only and this run is 8x8" in table
+    paper_ax = figures.fig3_figure(results).axes[1]
+    assert not paper_ax.axison and not paper_ax.get_lines()
+    assert "28x28 maps only;\nthis run is 8x8" in paper_ax.texts[0].get_text()
+    # At 28x28 the paper's numbers are drawn, those of the run's n.
+    results28 = {**results, "config": {**results["config"], "size": 28},
+                 "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in PAPER_TABLE1.items()}}
+    paper_ax = figures.fig3_figure(results28).axes[1]
+    lines = {line.get_label(): line for line in paper_ax.get_lines()}
+    assert lines["paper method (n of top-5) (paper)"].get_ydata().tolist() == [PAPER_TABLE1["paper"][2]]
 
 
 def test_vin_value_map_example(tmp_path, capsys):

@@ -1,0 +1,221 @@
+"""The settings dataclasses of the agents' trainers, without torch or Stable-Baselines3.
+
+:mod:`agents.training` (``VINTrainConfig``, the checks on top of :class:`VINTrainSettings`) and
+:mod:`agents.baselines` (:class:`PPOConfig`, :class:`DQNConfig`) import and re-export them; the ``gridnav``
+command line reads their fields and defaults from here, so that its ``--help`` loads neither library.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+#: The attacks adversarial training can draw its maps from.
+ADVERSARIAL_ATTACKS = ("oracle", "learned", "greedy")
+
+
+@dataclass
+class VINTrainSettings:
+    """The fields of :class:`agents.training.VINTrainConfig`, one VIN training run (defaults: the paper's protocol).
+
+    The config adds the checks (:meth:`~agents.training.VINTrainConfig.validate`, which needs torch for CUDA).
+    """
+
+    size: int = 28
+    starts_per_map: int = 7
+    epochs: int = 25
+    maps_per_batch: int = 16
+    #: Decay of an exponential moving average of the weights, updated after
+    #: every step; validation and the saved model use the average. 0 turns it
+    #: off. It smooths the epoch-to-epoch swings of a VIN's K tied iterations.
+    ema_decay: float = 0.0
+    #: An epoch whose validation success falls below this fraction of the best
+    #: so far is undone: the best weights and optimizer state come back.
+    rollback_fraction: float = 0.8
+    #: Gradient-norm clip against the rare spike through K tied VI iterations
+    #: (typical norms are 2-7; an unclipped spike diverged a run at lr 0.01).
+    max_grad_norm: float = 10.0
+    #: RMSProp learning rates, one per equal stage of the epochs.
+    lr_stages: tuple[float, ...] = (0.01, 0.005, 0.002, 0.001)
+    rmsprop_eps: float = 1e-6
+    k: int | None = None
+    seed: int = 0
+    #: torch CPU threads. The thread count changes the order of floating-point sums, so 1 and 2
+    #: threads give different weights; the shipped VINs were trained with 1, the default. A count
+    #: above the cores present is lowered to ``os.cpu_count()`` with a warning.
+    threads: int = 1
+    device: str = "cpu"
+    out: str = "vin.pt"
+    log: str | None = None
+    progress: bool = True
+    resume: bool = False
+    #: Also write the validated network of every epoch beside ``out``
+    #: (:func:`~agents.training.epoch_checkpoint_path`), as SB3's ``CheckpointCallback`` keeps snapshots: a range
+    #: of victims of rising quality from one run.
+    keep_epochs: bool = False
+    #: A VIN checkpoint whose weights start the run (fine-tuning) instead of a random initialisation.
+    init: str | None = None
+    #: Keep the last epoch's weights instead of the best validation epoch's. Adversarial training trades
+    #: clean success for robustness, which the clean validation does not see.
+    keep_last: bool = False
+    #: Adversarial training (served by ``gridnav train vin --adversarial``, :mod:`attacks.defence`):
+    #: before every ``adversarial_every``-th epoch, ``adversarial_maps`` training maps are attacked
+    #: with ``adversarial_attack`` ("oracle": every candidate cell; "learned": the detector's top 5;
+    #: "greedy": a set of ``adversarial_obstacles`` cells by greedy search over the paper's top 20) against
+    #: the model as it is; up to ``adversarial_cells`` fooling cells per fooled map (greedy: its fooling
+    #: set) become new training maps, labelled with the expert's trajectories on the attacked map.
+    adversarial: bool = False
+    adversarial_maps: int = 1_000
+    adversarial_cells: int = 3
+    adversarial_every: int = 1
+    adversarial_attack: str = "oracle"
+    adversarial_obstacles: int = 2
+
+
+@dataclass
+class PPOConfig:
+    """Settings of ``gridnav train ppo`` (defaults sized for a ~15 min run at 28x28 on 2 CPU cores).
+
+    Attributes:
+        size: map side, 8, 16 or 28.
+        total_timesteps: environment steps (all sub-envs together).
+        n_envs: parallel sub-environments.
+        n_steps: steps per sub-env per rollout; an update sees ``n_envs * n_steps`` transitions.
+        batch_size: minibatch size of the PPO epochs.
+        n_epochs: passes over each rollout.
+        learning_rate: Adam step size.
+        gamma: discount; also the shaping's ``shaping_gamma``, so the shaping
+            leaves the optimal policies unchanged.
+        gae_lambda: GAE's lambda.
+        clip_range: PPO's ratio clip.
+        ent_coef: entropy bonus.
+        vf_coef: value-loss weight.
+        max_grad_norm: gradient-norm clip.
+        features_dim: output size of :class:`~agents.features.GridNavCNN`.
+        net_arch: hidden layers of the policy and value heads after the features.
+        shaping_scale: potential-based shaping ``scale * (d(s) - gamma * d(s'))``
+            with ``d`` the Dijkstra distance to the goal; 0 switches it off.
+        step_penalty: the env's cost of every move that does not reach the goal (its default 0.01).
+            It sets the true action gaps: the shaping leaves them as they are unshaped (Ng et al.),
+            about ``step_penalty + 0.008`` at 28x28 starts with ``gamma`` 0.99, a detour costing
+            one or two moves. DQN's greedy argmax needs them larger than its Q errors (see
+            :class:`DQNConfig`); the goal is still reached by the shortest paths whatever its value.
+        seed: seeds the algorithm and, through ``10_000 * (seed + 1) + i``, the sub-envs.
+        vec_env: ``"dummy"`` (fresh generator maps) or ``"native"`` (a pool, see the module docstring).
+        pool_size, pool_seed: the ``"native"`` pool, ``generate_maps(pool_size, size, pool_seed)``.
+        eval_freq: environment steps between evaluations.
+        save_freq: environment steps between checkpoints kept beside the model,
+            ``<stem>_<steps>_steps.zip`` (SB3's ``CheckpointCallback`` naming), for
+            studies across training; 0 keeps none.
+        device: ``"cpu"`` or ``"cuda"``.
+        threads: torch threads during the run (``None`` leaves torch's default). One is
+            the fastest for these small networks on a busy 2-core machine: 1,390 env
+            steps/s against 380 with two threads for PPO at 8x8, measured.
+        out: the model's path (``None``: ``ppo_SIZExSIZE.zip``).
+        verbose: SB3's verbosity (0, 1 or 2).
+        progress_bar: SB3's progress bar over the timesteps (needs tqdm and rich).
+    """
+
+    size: int = 28
+    total_timesteps: int = 800_000
+    n_envs: int = 8
+    n_steps: int = 128
+    batch_size: int = 256
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    features_dim: int = 128
+    net_arch: tuple[int, ...] = (64,)
+    shaping_scale: float = 0.1
+    step_penalty: float = 0.01
+    seed: int = 0
+    vec_env: str = "dummy"
+    pool_size: int = 10_000
+    pool_seed: int = 0
+    eval_freq: int = 50_000
+    save_freq: int = 0
+    device: str = "cpu"
+    threads: int | None = 1
+    out: str | None = None
+    verbose: int = 0
+    progress_bar: bool = False
+
+
+@dataclass
+class DQNConfig:
+    """Settings of ``gridnav train dqn``; the defaults are the shipped 28x28 model's (with ``vec_env="native"``).
+
+    Why these values: with the env's default ``step_penalty`` 0.01 the true action gaps are tiny
+    (``Q*`` of the best and second-best move differ by 0.018 at the 28x28 starts; all eight moves lie
+    within 0.035), because potential-based shaping adds ``-Phi(s)`` to every action alike. Early in
+    training the Q-values are short-horizon sums where the shaping's immediate +-0.1 dominates, and
+    the greedy policy heads for the goal; as they converge (``q_start`` of
+    :class:`~agents.baselines.DQNDiagnosticsCallback` reaching ``v_star_start``) the shaping cancels out, the remaining
+    gaps drop below the network's Q errors (centred per state, 0.03-0.07) and the greedy policy
+    loops: success fell from 63.5% to 0% (old settings) and from 82% to 24% (n-step, larger buffer,
+    slower target). ``step_penalty`` 0.1 makes the gaps about 0.11 and the run keeps its success;
+    n-step returns, the large batch and the decaying learning rate keep the errors down.
+
+    Attributes:
+        size, total_timesteps, n_envs, learning_rate, gamma, max_grad_norm,
+        features_dim, net_arch, shaping_scale, step_penalty, seed, vec_env, pool_size, pool_seed,
+        eval_freq, save_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
+        buffer_size: transitions in the replay buffer (uint8 observations:
+            about 4.7 KB each at 28x28, observation and next observation).
+        learning_starts: transitions collected before the first update.
+        batch_size: minibatch size of an update.
+        train_freq: sub-env steps between updates (one step is ``n_envs`` transitions).
+        gradient_steps: updates each time.
+        target_update_interval: transitions between target-network copies.
+        exploration_fraction: share of the run over which epsilon decays.
+        exploration_initial_eps, exploration_final_eps: epsilon's range.
+        n_steps: n-step returns (SB3's ``NStepReplayBuffer``); 1 is plain one-step Q-learning.
+        learning_rate_final: ``None`` keeps ``learning_rate`` constant; a number decays it linearly
+            to this value over the run. The schedule acts during this run only: the zip keeps the
+            plain ``learning_rate`` (the safe loader never unpickles a schedule), and a loaded model
+            trains further at that constant rate.
+        diagnostics_freq: environment steps between Q-value diagnostics
+            (:class:`~agents.baselines.DQNDiagnosticsCallback`: mean greedy Q at the held-out maps' starts against
+            their true optimal value, TD error on a replay sample), written to ``<stem>.diag.csv``; 0 switches them off.
+    """
+
+    size: int = 28
+    total_timesteps: int = 600_000
+    n_envs: int = 16
+    buffer_size: int = 300_000
+    learning_starts: int = 20_000
+    batch_size: int = 256
+    train_freq: int = 4
+    gradient_steps: int = 1
+    target_update_interval: int = 32_000
+    exploration_fraction: float = 0.25
+    exploration_initial_eps: float = 1.0
+    exploration_final_eps: float = 0.05
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    max_grad_norm: float = 5.0
+    n_steps: int = 3
+    learning_rate_final: float | None = 3e-5
+    diagnostics_freq: int = 10_000
+    features_dim: int = 128
+    net_arch: tuple[int, ...] = (64,)
+    shaping_scale: float = 0.1
+    step_penalty: float = 0.1
+    seed: int = 0
+    vec_env: str = "dummy"
+    pool_size: int = 10_000
+    pool_seed: int = 0
+    eval_freq: int = 50_000
+    save_freq: int = 0
+    device: str = "cpu"
+    threads: int | None = 1
+    out: str | None = None
+    verbose: int = 0
+    progress_bar: bool = False
+
+
+__all__ = ["ADVERSARIAL_ATTACKS", "DQNConfig", "PPOConfig", "VINTrainSettings"]

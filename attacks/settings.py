@@ -1,0 +1,104 @@
+"""The attacks' settings and the constants they are checked against, without torch.
+
+The scorer's defaults and its check (re-exported by :mod:`attacks.scoring`), the detector's heads and rankings
+(:mod:`attacks.detector`), and :class:`DetectorTrainConfig` with its map seed and part size
+(:mod:`attacks.detector_training`). The ``gridnav`` command line reads its defaults from here, so that its
+``--help`` loads no torch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gridnav_env.sizes import check_size
+
+#: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
+DEFAULT_THETA1 = 1.0
+DEFAULT_THETA2 = 0.5
+DEFAULT_OMEGA3 = 0.05
+
+#: The largest theta accepted: ``2 theta^2`` must stay finite, and no distance on a map comes near it.
+MAX_THETA = 1e100
+
+
+def check_scorer_params(theta1: float, theta2: float, omega3: float) -> None:
+    """Raise ``ValueError`` unless theta1, theta2 > 0 and omega3 >= 0, all finite."""
+    for name, value, low in (("theta1", theta1, 0.0), ("theta2", theta2, 0.0)):
+        if (not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value) or value <= low
+                or value > MAX_THETA):
+            raise ValueError(f"{name} must be a finite number > 0 and at most {MAX_THETA:g}, got {value!r}")
+    if not isinstance(omega3, (int, float, np.floating, np.integer)) or not math.isfinite(omega3) or omega3 < 0:
+        raise ValueError(f"omega3 must be a finite number >= 0, got {omega3!r}")
+
+
+#: The detector's output channels: one logit per cell for each success criterion.
+HEADS = ("steps", "cost")
+
+#: How cells are ordered: by one head, or by the mean of both heads' log-probabilities ("both").
+RANKINGS = ("both", *HEADS)
+
+#: The generator seed of the detector's maps: neither the experiment's maps (seed 0) nor the VIN's validation maps.
+DETECTOR_SEED = 2_000_003
+
+#: Maps per labelled part.
+PART_MAPS = 1_000
+
+
+@dataclass
+class DetectorTrainConfig:
+    """Settings of one detector training run."""
+
+    size: int = 28
+    #: Labelled maps, a multiple of :data:`PART_MAPS`; the last ``validation_maps`` of them pick the epoch.
+    maps: int = 20_000
+    validation_maps: int = 2_000
+    seed: int = DETECTOR_SEED
+    epochs: int = 30
+    maps_per_batch: int = 32
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    width: int = 32
+    #: Channel dropout in the network's residual blocks (training only).
+    dropout: float = 0.0
+    #: How the shipped detector orders cells (:data:`attacks.detector.RANKINGS`).
+    ranking: str = "both"
+    threads: int = 1
+    labels: str = "detector_labels"
+    out: str = "detector.pt"
+    progress: bool = True
+    #: Continue from the state written beside ``out`` after every epoch (``NAME.pt.state``), if it was
+    #: written with the same settings against the same victim; labels always resume.
+    resume: bool = False
+
+    def validate(self) -> None:
+        check_size(self.size)
+        for name in ("maps", "validation_maps", "epochs", "maps_per_batch", "width", "threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.maps % PART_MAPS:
+            raise ValueError(f"maps must be a multiple of {PART_MAPS}, got {self.maps}")
+        if self.validation_maps % PART_MAPS or self.validation_maps >= self.maps:
+            raise ValueError(f"validation_maps must be a multiple of {PART_MAPS} below maps={self.maps}, "
+                             f"got {self.validation_maps}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        for name in ("lr", "weight_decay"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.lr == 0:
+            raise ValueError("lr must be > 0")
+        if not isinstance(self.dropout, (int, float)) or isinstance(self.dropout, bool) or not 0 <= self.dropout < 1:
+            raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
+        if self.ranking not in RANKINGS:
+            raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
+
+
+__all__ = [
+    "DEFAULT_OMEGA3", "DEFAULT_THETA1", "DEFAULT_THETA2", "DETECTOR_SEED", "DetectorTrainConfig", "HEADS", "MAX_THETA",
+    "PART_MAPS", "RANKINGS", "check_scorer_params",
+]

@@ -1,0 +1,177 @@
+"""What each ``gridnav`` subcommand runs: ``cmd_NAME(args)`` for the options :mod:`gridnav.cli` parsed.
+
+Each parses its options into the settings dataclass of the module that does the work and calls it. This
+module imports torch and Stable-Baselines3 (through the libraries); :func:`gridnav.cli.main` imports it
+only after the arguments are parsed, so ``--help`` and argument errors do not wait for them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from agents.baselines import DQNConfig, PPOConfig
+from agents.training import VINTrainConfig
+from attacks.detector import VulnerabilityDetector
+from attacks.detector_training import DetectorTrainConfig, recall_on_parts
+from gridnav_env.datasets import generate_maps
+from gridnav_env.storage import check_output_dir, output_lock
+
+from .arguments import dataclass_from_options
+from .defence import DefenceConfig, run_defence
+from .experiment import ReproduceConfig, reproduce
+from .quality import QualityConfig, run_quality
+from .robustness import RobustnessConfig, run_robustness
+from .sweep import SweepConfig, sweep
+from .training import (
+    evaluate_agent_sets,
+    evaluated_agent,
+    evaluation_sets,
+    format_detector_recall,
+    format_evaluation,
+    train_baseline,
+    train_detector,
+    train_vin,
+)
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(part for part in text.split(",") if part)
+
+
+# -- gridnav generate ----------------------------------------------------------
+def cmd_generate(args: argparse.Namespace) -> int:
+    # One file, written atomically: a concurrent run cannot mix it, so no lock.
+    maps = generate_maps(args.n, args.size, args.seed, progress=not args.quiet)
+    maps.save(args.out)
+    density = float(maps.obstacles[:, 1:-1, 1:-1].mean())
+    print(f"wrote {len(maps)} maps of {args.size}x{args.size} to {args.out} "
+          f"(interior obstacle density {100 * density:.1f}%)")
+    return 0
+
+
+# -- gridnav train ---------------------------------------------------------------
+def cmd_train_vin(args: argparse.Namespace) -> int:
+    config = VINTrainConfig(
+        size=args.size, starts_per_map=args.starts, epochs=args.epochs,
+        maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
+        seed=args.seed, threads=args.threads, device=args.device,
+        out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
+        keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, adversarial=args.adversarial,
+        adversarial_maps=args.adversarial_maps, adversarial_cells=args.adversarial_cells,
+        adversarial_every=args.adversarial_every, adversarial_attack=args.adversarial_attack,
+        adversarial_obstacles=args.adversarial_obstacles,
+        **({"lr_stages": tuple(args.lr)} if args.lr else {}),
+    )
+    policy = train_vin(config, train_maps=args.maps)  # checks the settings and output paths before any work
+    print(json.dumps(policy.metadata["validation"], indent=2))
+    print(f"wrote {config.out}")
+    return 0
+
+
+def cmd_train_detector(args: argparse.Namespace) -> int:
+    config = dataclass_from_options(DetectorTrainConfig, args, size=args.size, progress=not args.quiet,
+                                    out=args.out or f"detector_{args.size}x{args.size}.pt", resume=args.resume)
+    detector = train_detector(config, victim=args.victim)
+    training = detector.metadata["training"]
+    best = detector.metadata["history"][training["best_epoch"] - 1]
+    print(f"validation recall within 5 queries: steps {100 * best['val_recall_steps']:.1f}%, "
+          f"cost {100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
+    return 0
+
+
+def cmd_train_baseline(args: argparse.Namespace) -> int:
+    config_cls = PPOConfig if args.agent == "ppo" else DQNConfig
+    config = dataclass_from_options(config_cls, args, size=args.size, progress_bar=not args.quiet)
+    model = train_baseline(config, eval_maps=args.eval_maps, log=None if args.quiet else print)
+    final = model.gridnav_metadata["final_eval"]
+    print(f"held-out success {100 * final['success']:.1f}% on {args.eval_maps} maps after {model.num_timesteps} steps")
+    return 0
+
+
+# -- gridnav evaluate vin|ppo|dqn --------------------------------------------------
+def cmd_evaluate_agent(args: argparse.Namespace) -> int:
+    path = args.path
+    if getattr(args, "checkpoint", None):
+        if path:
+            raise ValueError(f"give the checkpoint once, as PATH or as --checkpoint, not both ({path!r} and "
+                             f"{args.checkpoint!r})")
+        path = args.checkpoint
+    agent = evaluated_agent(args.agent, args.size, path)
+    rows = evaluate_agent_sets(agent, evaluation_sets(args.size, args.maps, args.held_out), progress=not args.quiet)
+    print(format_evaluation(rows))
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    return 0
+
+
+# -- gridnav evaluate detector -----------------------------------------------------
+def cmd_evaluate_detector(args: argparse.Namespace) -> int:
+    if args.detector:
+        detector = VulnerabilityDetector.load(args.detector)
+    else:
+        detector = VulnerabilityDetector.pretrained(args.size)
+    if detector.size != args.size:
+        raise ValueError(f"--detector is for {detector.size}x{detector.size} maps, not --size {args.size}")
+    result = recall_on_parts(detector, args.labels, args.parts, seed=args.seed, log=None if args.quiet else print)
+    print(format_detector_recall(result))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    return 0
+
+
+# -- gridnav reproduce -------------------------------------------------------------
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    config = ReproduceConfig(
+        size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
+        checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
+        methods=_names(args.methods), attacks=args.attacks, detector=args.detector, oracle2_maps=args.oracle2_maps,
+        workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
+        **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
+    )
+    reproduce(config, resume=args.resume)
+    return 0
+
+
+# -- gridnav defence -------------------------------------------------------------------
+def cmd_defence(args: argparse.Namespace) -> int:
+    config = DefenceConfig(robust=args.robust, standard=args.standard, detector_standard=args.detector_standard,
+                           detector_robust=args.detector_robust, size=args.size, test_maps=args.test_maps,
+                           seed=args.seed, out_dir=args.out)
+    run_defence(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
+    return 0
+
+
+# -- gridnav quality -------------------------------------------------------------------
+def cmd_quality(args: argparse.Namespace) -> int:
+    config = QualityConfig(checkpoints=tuple(args.checkpoints), shipped=not args.no_shipped, size=args.size,
+                           test_maps=args.test_maps, seed=args.seed, detector=args.detector, out_dir=args.out,
+                           progress=not args.quiet)
+    run_quality(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
+    return 0
+
+
+# -- gridnav sweep -------------------------------------------------------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    config = SweepConfig(
+        size=args.size, validation_maps=args.maps, theta1=tuple(args.theta1), theta2=tuple(args.theta2),
+        omega3=tuple(args.omega3), checkpoint=args.checkpoint, out=args.out, progress=not args.quiet,
+    )
+    sweep(config, resume=args.resume)
+    return 0
+
+
+# -- gridnav robustness --------------------------------------------------------------
+def cmd_robustness(args: argparse.Namespace) -> int:
+    config = RobustnessConfig(
+        agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
+        maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
+        out_dir=args.out, figure=not args.no_figure, progress=not args.quiet, oracle_maps=args.oracle_maps,
+        workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
+        checkpoints=tuple(args.checkpoints), competence_maps=args.competence_maps,
+    )
+    config.validate()
+    check_output_dir(config.out_dir, "--out")
+    with output_lock(config.out_dir, is_dir=True):
+        run_robustness(config, log=None if args.quiet else print, resume=args.resume)
+    return 0

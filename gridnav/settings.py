@@ -1,0 +1,203 @@
+"""The fields and defaults of the ``gridnav`` commands' settings, and the checks their options share, without torch.
+
+Each command's settings dataclass is its module's (``gridnav.quality.QualityConfig``, ...), holding the
+checks, which need the libraries; its fields and their defaults are a base class here
+(:class:`QualitySettings`, ...), which the parser (:mod:`gridnav.cli`) reads, so that ``gridnav --help``
+loads neither torch nor Stable-Baselines3. The constants the options show, and the checks of
+``--workers``/``--ray-address`` (re-exported by :mod:`gridnav.parallel`), are here for the same reason.
+
+:class:`ReproduceSettings` holds the fields of :class:`gridnav.experiment.ReproduceConfig`, which
+``tests/test_cli_help.py`` checks field by field and default by default.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from attacks.settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
+
+#: Held-out maps of the baselines' periodic evaluation.
+DEFAULT_EVAL_MAPS = 200
+
+#: Generated held-out maps of ``gridnav evaluate``.
+DEFAULT_EVALUATE_MAPS = 2_000
+
+#: The agents ``gridnav evaluate`` evaluates, and the file each reads.
+EVALUATED_AGENTS = {"vin": "a VIN checkpoint (.pt)", "ppo": "an SB3 PPO model (.zip)", "dqn": "an SB3 DQN model (.zip)"}
+
+#: ``--ray-address`` values: ``local`` (a Ray instance started here for the run), ``auto`` (the cluster this
+#: machine belongs to), or ``[ray://]HOST:PORT``.
+RAY_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?:[0-9]{1,5})$")
+
+
+def check_workers(workers: Any, label: str = "workers") -> int:
+    """``workers`` as a positive int, or ``ValueError`` naming ``label`` and what is allowed."""
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"{label} must be a positive int (worker processes of this machine), got {workers!r}")
+    return int(workers)
+
+
+def check_ray_address(address: Any, label: str = "ray_address") -> str | None:
+    """``address`` if it is None or a well-formed ``--ray-address`` (:data:`RAY_ADDRESS`), else ``ValueError``."""
+    if address is None:
+        return None
+    if not isinstance(address, str) or not RAY_ADDRESS.match(address) or (
+            ":" in address and not 1 <= int(address.rsplit(":", 1)[1]) <= 65535):
+        raise ValueError(f"{label} must be 'local' (start Ray here), 'auto' or [ray://]HOST:PORT of a Ray cluster, "
+                         f"got {address!r}")
+    return address
+
+
+# -- gridnav reproduce ----------------------------------------------------------------
+#: Test maps of the two-obstacle oracle unless ``--oracle2-maps`` says otherwise: the first this many (20.3 s
+#: a map measured on the two busy cores here at 28x28; ``all``, every test map, is for a cluster).
+DEFAULT_ORACLE2_MAPS = 100
+
+#: Test maps per shard of a unit of ``gridnav reproduce`` that is split (the grain of scheduling and of
+#: ``--resume``): ``gridnav.experiment.DEFAULT_SHARD_MAPS``.
+REPRODUCE_SHARD_MAPS = 250
+
+
+@dataclass
+class ReproduceSettings:
+    """The fields and defaults of :class:`gridnav.experiment.ReproduceConfig` (defaults: the paper's experiment).
+
+    The maps are :class:`gridnav.protocol.MapProtocol`'s defaults.
+    """
+
+    size: int = 28
+    map_set_size: int = 20_000
+    map_seed: int = 0
+    train_maps: int = 10_000
+    test_maps: int = 5_000
+    n_values: tuple[int, ...] = (1, 2, 3)
+    methods: tuple[str, ...] = ("paper", "random-turning")
+    top_k: int = 5
+    theta1: float = DEFAULT_THETA1
+    theta2: float = DEFAULT_THETA2
+    omega3: float = DEFAULT_OMEGA3
+    seed: int = 0
+    checkpoint: str | None = None
+    #: The detector file of the learned rows of ``--attacks all`` (None: the shipped detector).
+    detector: str | None = None
+    #: "table1" (the paper's rows) or "all" (also the rows of attacks.search and attacks.gradient), either
+    #: optionally with ",oracle2" (the exhaustive two-obstacle oracle); see ``gridnav.experiment.ATTACK_SETS``.
+    attacks: str = "table1"
+    #: Test maps of the two-obstacle oracle: the first this many (None: every test map).
+    oracle2_maps: int | None = DEFAULT_ORACLE2_MAPS
+    out_dir: str = "results"
+    figures: bool = True
+    progress: bool = True
+    extra: dict = field(default_factory=dict)
+    #: Worker processes of this machine (1: every task in this process); with ``ray_address`` "local", the CPUs
+    #: of the Ray instance started here (1: all the cores).
+    workers: int = 1
+    #: A Ray cluster to run the tasks on ("local": start one here; "auto"; or [ray://]HOST:PORT); None: no Ray.
+    ray_address: str | None = None
+    #: Test maps per shard of the units that are split (recorded in progress.json; not in the results).
+    shard_maps: int = REPRODUCE_SHARD_MAPS
+
+
+# -- gridnav sweep ----------------------------------------------------------------------
+@dataclass
+class SweepSettings:
+    """The fields and defaults of :class:`gridnav.sweep.SweepConfig`."""
+
+    size: int = 28
+    validation_maps: int = 2_000
+    #: The experiment's maps (defaults: :class:`gridnav.protocol.MapProtocol`'s); the validation maps are the
+    #: held-out maps the VIN solves beyond the first ``test_maps``.
+    map_set_size: int = ReproduceSettings.map_set_size
+    train_maps: int = ReproduceSettings.train_maps
+    test_maps: int = ReproduceSettings.test_maps
+    theta1: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
+    theta2: tuple[float, ...] = (0.5, 1.0, 2.0, 3.0)
+    omega3: tuple[float, ...] = (0.0, 0.05)
+    n_values: tuple[int, ...] = (1, 2, 3)
+    seed: int = 0
+    checkpoint: str | None = None
+    out: str = "results/sweep.json"
+    progress: bool = True
+
+
+# -- gridnav robustness -------------------------------------------------------------------
+#: The agents ``gridnav robustness`` compares.
+AGENTS = ("vin", "ppo", "dqn")
+
+#: Maps per shard task of ``gridnav robustness`` (the grain of scheduling and of ``--resume``): a few seconds of PPO
+#: or DQN rollouts; ``gridnav.robustness.DEFAULT_SHARD_MAPS``.
+ROBUSTNESS_SHARD_MAPS = 50
+
+
+@dataclass
+class RobustnessSettings:
+    """The fields and defaults of :class:`gridnav.robustness.RobustnessConfig` (documented there)."""
+
+    agents: tuple[str, ...] = AGENTS
+    n_values: tuple[int, ...] = (1, 2, 3)
+    strategies: tuple[str, ...] = ("paper", "random-turning")
+    size: int = 28
+    maps: int = 200
+    transfer: bool = True
+    seed: int = 0
+    top_k: int = 5
+    theta1: float = DEFAULT_THETA1
+    theta2: float = DEFAULT_THETA2
+    omega3: float = DEFAULT_OMEGA3
+    vin: str | None = None
+    ppo: str | None = None
+    dqn: str | None = None
+    out_dir: str = "results/robustness"
+    figure: bool = True
+    threads: int | None = 1
+    progress: bool = False
+    oracle_maps: int = 0
+    workers: int = 1
+    ray_address: str | None = None
+    shard_maps: int = ROBUSTNESS_SHARD_MAPS
+    checkpoints: tuple[str, ...] = ()
+    competence_maps: int = 100
+
+
+# -- gridnav quality ----------------------------------------------------------------------
+@dataclass
+class QualitySettings:
+    """The fields and defaults of :class:`gridnav.quality.QualityConfig`."""
+
+    checkpoints: tuple[str, ...] = ()
+    #: Also attack the shipped VIN.
+    shipped: bool = True
+    size: int = 28
+    test_maps: int = 1_000
+    seed: int = 0
+    detector: str | None = None
+    out_dir: str = "results/quality"
+    progress: bool = True
+
+
+# -- gridnav defence ----------------------------------------------------------------------
+@dataclass
+class DefenceSettings:
+    """The fields and defaults of :class:`gridnav.defence.DefenceConfig`."""
+
+    robust: str = ""
+    #: The standard VIN (None: the shipped one).
+    standard: str | None = None
+    #: Each model's detector file (None: the shipped detector, trained against the shipped VIN).
+    detector_standard: str | None = None
+    detector_robust: str | None = None
+    size: int = 28
+    test_maps: int = 5_000
+    seed: int = 0
+    out_dir: str = "results/defence"
+
+
+__all__ = [
+    "AGENTS", "DEFAULT_EVALUATE_MAPS", "DEFAULT_EVAL_MAPS", "DEFAULT_ORACLE2_MAPS", "DefenceSettings",
+    "EVALUATED_AGENTS", "QualitySettings", "RAY_ADDRESS", "REPRODUCE_SHARD_MAPS", "ROBUSTNESS_SHARD_MAPS",
+    "ReproduceSettings", "RobustnessSettings", "SweepSettings", "check_ray_address", "check_workers",
+]
