@@ -72,45 +72,37 @@ class VINTrainSettings:
 
 
 @dataclass
-class PPOConfig:
-    """Settings of ``gridnav train ppo`` (defaults sized for a ~15 min run at 28x28 on 2 CPU cores).
+class BaselineRunSettings:
+    """The fields every SB3 training run of the package has: :class:`PPOConfig` and :class:`DQNConfig` add their
+    algorithm's own (and set other defaults where the algorithm wants them).
 
     Attributes:
         size: map side, 8, 16 or 28.
         total_timesteps: environment steps (all sub-envs together).
         n_envs: parallel sub-environments.
-        n_steps: steps per sub-env per rollout; an update sees ``n_envs * n_steps`` transitions.
-        batch_size: minibatch size of the PPO epochs.
-        n_epochs: passes over each rollout.
-        learning_rate: Adam step size.
+        learning_rate: the optimizer's step size.
         gamma: discount; also the shaping's ``shaping_gamma``, so the shaping
             leaves the optimal policies unchanged.
-        gae_lambda: GAE's lambda.
-        clip_range: PPO's ratio clip.
-        ent_coef: entropy bonus.
-        vf_coef: value-loss weight.
         max_grad_norm: gradient-norm clip.
         features_dim: output size of :class:`~agents.features.GridNavCNN`.
-        net_arch: hidden layers of the policy and value heads after the features.
+        net_arch: hidden layers of the heads after the features.
         shaping_scale: potential-based shaping ``scale * (d(s) - gamma * d(s'))``
             with ``d`` the Dijkstra distance to the goal; 0 switches it off.
-        step_penalty: the env's cost of every move that does not reach the goal (its default 0.01).
-            It sets the true action gaps: the shaping leaves them as they are unshaped (Ng et al.),
-            about ``step_penalty + 0.008`` at 28x28 starts with ``gamma`` 0.99, a detour costing
-            one or two moves. DQN's greedy argmax needs them larger than its Q errors (see
-            :class:`DQNConfig`); the goal is still reached by the shortest paths whatever its value.
+        step_penalty: the env's cost of every move that does not reach the goal (the env's default 0.01).
+            It sets the true action gaps, which the shaping leaves as they are (Ng et al.): about
+            ``step_penalty + 0.008`` at 28x28 starts with ``gamma`` 0.99. DQN's greedy argmax needs them larger
+            than its Q errors (docs/results/baselines.md); the goal is still reached by the shortest paths.
         seed: seeds the algorithm and, through ``10_000 * (seed + 1) + i``, the sub-envs.
-        vec_env: ``"dummy"`` (fresh generator maps) or ``"native"`` (a pool, see the module docstring).
+        vec_env: ``"dummy"`` (fresh generator maps) or ``"native"`` (a pool, see :mod:`agents.baselines`).
         pool_size, pool_seed: the ``"native"`` pool, ``generate_maps(pool_size, size, pool_seed)``.
         eval_freq: environment steps between evaluations.
         save_freq: environment steps between checkpoints kept beside the model,
-            ``<stem>_<steps>_steps.zip`` (SB3's ``CheckpointCallback`` naming), for
-            studies across training; 0 keeps none.
+            ``<stem>_<steps>_steps.zip`` (SB3's ``CheckpointCallback`` naming); 0 keeps none.
         device: ``"cpu"`` or ``"cuda"``.
         threads: torch threads during the run (``None`` leaves torch's default). One is
             the fastest for these small networks on a busy 2-core machine: 1,390 env
             steps/s against 380 with two threads for PPO at 8x8, measured.
-        out: the model's path (``None``: ``ppo_SIZExSIZE.zip``).
+        out: the model's path (``None``: the registry's name, ``ppo_SIZExSIZE.zip``).
         verbose: SB3's verbosity (0, 1 or 2).
         progress_bar: SB3's progress bar over the timesteps (needs tqdm and rich).
     """
@@ -118,15 +110,8 @@ class PPOConfig:
     size: int = 28
     total_timesteps: int = 800_000
     n_envs: int = 8
-    n_steps: int = 128
-    batch_size: int = 256
-    n_epochs: int = 4
     learning_rate: float = 3e-4
     gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     features_dim: int = 128
     net_arch: tuple[int, ...] = (64,)
@@ -146,24 +131,38 @@ class PPOConfig:
 
 
 @dataclass
-class DQNConfig:
-    """Settings of ``gridnav train dqn``; the defaults are the shipped 28x28 model's (with ``vec_env="native"``).
-
-    Why these values: with the env's default ``step_penalty`` 0.01 the true action gaps are tiny
-    (``Q*`` of the best and second-best move differ by 0.018 at the 28x28 starts; all eight moves lie
-    within 0.035), because potential-based shaping adds ``-Phi(s)`` to every action alike. Early in
-    training the Q-values are short-horizon sums where the shaping's immediate +-0.1 dominates, and
-    the greedy policy heads for the goal; as they converge (``q_start`` of
-    :class:`~agents.baselines.DQNDiagnosticsCallback` reaching ``v_star_start``) the shaping cancels out, the remaining
-    gaps drop below the network's Q errors (centred per state, 0.03-0.07) and the greedy policy
-    loops: success fell from 63.5% to 0% (old settings) and from 82% to 24% (n-step, larger buffer,
-    slower target). ``step_penalty`` 0.1 makes the gaps about 0.11 and the run keeps its success;
-    n-step returns, the large batch and the decaying learning rate keep the errors down.
+class PPOConfig(BaselineRunSettings):
+    """Settings of ``gridnav train ppo`` (defaults sized for a ~15 min run at 28x28 on 2 CPU cores).
 
     Attributes:
-        size, total_timesteps, n_envs, learning_rate, gamma, max_grad_norm,
-        features_dim, net_arch, shaping_scale, step_penalty, seed, vec_env, pool_size, pool_seed,
-        eval_freq, save_freq, device, threads, out, verbose, progress_bar: as :class:`PPOConfig`.
+        n_steps: steps per sub-env per rollout; an update sees ``n_envs * n_steps`` transitions.
+        batch_size: minibatch size of the PPO epochs.
+        n_epochs: passes over each rollout.
+        gae_lambda: GAE's lambda.
+        clip_range: PPO's ratio clip.
+        ent_coef: entropy bonus.
+        vf_coef: value-loss weight.
+        The others: as :class:`BaselineRunSettings` (``learning_rate`` is Adam's).
+    """
+
+    n_steps: int = 128
+    batch_size: int = 256
+    n_epochs: int = 4
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+
+
+@dataclass
+class DQNConfig(BaselineRunSettings):
+    """Settings of ``gridnav train dqn``; the defaults are the shipped 28x28 model's (with ``vec_env="native"``).
+
+    ``step_penalty`` is 0.1, not the env's 0.01: with 0.01 the true action gaps at the 28x28 starts
+    (0.018 between the best two moves) fall below the network's Q errors once the Q-values converge and
+    the greedy policy loops; docs/results/baselines.md has the measurements.
+
+    Attributes:
         buffer_size: transitions in the replay buffer (uint8 observations:
             about 4.7 KB each at 28x28, observation and next observation).
         learning_starts: transitions collected before the first update.
@@ -181,11 +180,13 @@ class DQNConfig:
         diagnostics_freq: environment steps between Q-value diagnostics
             (:class:`~agents.baselines.DQNDiagnosticsCallback`: mean greedy Q at the held-out maps' starts against
             their true optimal value, TD error on a replay sample), written to ``<stem>.diag.csv``; 0 switches them off.
+        The others: as :class:`BaselineRunSettings`.
     """
 
-    size: int = 28
     total_timesteps: int = 600_000
     n_envs: int = 16
+    max_grad_norm: float = 5.0
+    step_penalty: float = 0.1
     buffer_size: int = 300_000
     learning_starts: int = 20_000
     batch_size: int = 256
@@ -195,27 +196,9 @@ class DQNConfig:
     exploration_fraction: float = 0.25
     exploration_initial_eps: float = 1.0
     exploration_final_eps: float = 0.05
-    learning_rate: float = 3e-4
-    gamma: float = 0.99
-    max_grad_norm: float = 5.0
     n_steps: int = 3
     learning_rate_final: float | None = 3e-5
     diagnostics_freq: int = 10_000
-    features_dim: int = 128
-    net_arch: tuple[int, ...] = (64,)
-    shaping_scale: float = 0.1
-    step_penalty: float = 0.1
-    seed: int = 0
-    vec_env: str = "dummy"
-    pool_size: int = 10_000
-    pool_seed: int = 0
-    eval_freq: int = 50_000
-    save_freq: int = 0
-    device: str = "cpu"
-    threads: int | None = 1
-    out: str | None = None
-    verbose: int = 0
-    progress_bar: bool = False
 
 
-__all__ = ["ADVERSARIAL_ATTACKS", "DQNConfig", "PPOConfig", "VINTrainSettings"]
+__all__ = ["ADVERSARIAL_ATTACKS", "BaselineRunSettings", "DQNConfig", "PPOConfig", "VINTrainSettings"]
