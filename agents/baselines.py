@@ -37,7 +37,6 @@ import importlib.util
 import io
 import time
 from dataclasses import asdict
-from importlib import resources
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
@@ -62,6 +61,7 @@ from gridnav_env.storage import write_json_atomic, write_text_atomic
 
 from .evaluation import observations_at
 from .features import GridNavCNN
+from .registry import checkpoint_name, model_path
 from .sb3_files import (
     LOADABLE_ALGORITHMS,
     SERIALIZED_FIELDS,
@@ -431,7 +431,7 @@ def _train(config: PPOConfig | DQNConfig, eval_maps: MapDataset, log: Callable[[
     if eval_maps.size != config.size:
         raise ValueError(f"eval_maps are {eval_maps.size}x{eval_maps.size} but config.size is {config.size}")
     kind = _kind_of(config)
-    out = Path(config.out or f"{kind}_{config.size}x{config.size}.zip")
+    out = Path(config.out or checkpoint_name(kind, config.size))
     if out.suffix != ".zip":
         raise ValueError(f"out must end in .zip, got {str(out)!r}")
     paths = sidecar_paths(out)
@@ -515,11 +515,11 @@ def _check_kind(kind: str, kinds: Iterable[str] = ALGORITHMS) -> None:
 def shipped_path(kind: str, size: int = 28) -> Path:
     """Where the package ships its ``kind`` model for ``size`` (which may be missing: none is shipped for A2C)."""
     _check_kind(kind, LOADABLE_ALGORITHMS)
-    return Path(str(resources.files("agents") / "checkpoints" / f"{kind}_{size}x{size}.zip"))
+    return model_path(kind, size)
 
 
 def load_baseline(kind: str, size: int = 28, device: str = "cpu") -> BaseAlgorithm:
-    """The ``kind`` (``"ppo"`` or ``"dqn"``) model shipped in ``agents/checkpoints/{kind}_{size}x{size}.zip``.
+    """The ``kind`` (``"ppo"`` or ``"dqn"``) model shipped for ``size`` (:func:`shipped_path`, the registry's file).
 
     Raises:
         FileNotFoundError: no such model is shipped; the message says how to make one.

@@ -20,6 +20,7 @@ from gridnav_env.planners import budgets_for
 from gridnav_env.rollouts import Rollout, rollout_action_maps, to_rollouts
 from gridnav_env.storage import atomic_path
 
+from .registry import VIN_VARIANTS, model_path
 from .vi_kernel import NUMBA_AVAILABLE, KernelWeights, greedy_action_maps, kernel_fits
 from .vin import VIN, vin_input
 
@@ -60,14 +61,13 @@ def _check_observations(obs: np.ndarray) -> None:
             raise ValueError(f"observation {int(np.argmax(on_obstacle))} has its {name} on an obstacle")
 
 
-#: The shipped VIN variants and the sizes each ships for.
-PRETRAINED_VARIANTS = {"standard": (8, 16, 28), "robust": (28,), "v1": (28,), "robust_v1": (28,)}
+#: The shipped VIN variants and the sizes each ships for (:data:`agents.registry.VIN_VARIANTS`).
+PRETRAINED_VARIANTS = VIN_VARIANTS
 
 
 def shipped_vin_path(size: int, variant: str = "standard") -> Path:
-    """Where the package ships its ``variant`` VIN for ``size`` (which may be missing)."""
-    suffix = "" if variant == "standard" else f"_{variant}"
-    return Path(str(resources.files("agents") / "checkpoints" / f"vin_{size}x{size}{suffix}.pt"))
+    """Where the package ships its ``variant`` VIN for ``size`` (which may be missing): the registry's path."""
+    return model_path("vin", size, variant)
 
 
 class VINPolicy:

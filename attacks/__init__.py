@@ -8,6 +8,8 @@ so that ``import attacks.settings`` (the settings the ``gridnav`` parser reads) 
 
 from gridnav_env.exports import lazy_exports
 
+from . import shipped as _shipped  # noqa: F401  (registers the shipped detectors in agents.registry)
+
 __getattr__, __dir__ = lazy_exports(__name__, {
     **dict.fromkeys(["candidate_mask", "candidate_masks", "top_candidates", "turning_points", "vulnerability_scores"],
                     ".scoring"),

@@ -34,7 +34,6 @@ import io
 import json
 import os
 from functools import lru_cache
-from importlib import resources
 from typing import Sequence
 
 import numpy as np
@@ -43,6 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.policy import VINPolicy
+from agents.registry import model_path, shipped_sizes
 from agents.vin import GOAL_VALUE, VIN
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
@@ -382,7 +382,7 @@ class VulnerabilityDetector:
 
 
 #: Sizes with a shipped detector.
-PRETRAINED_SIZES = (8, 16, 28)
+PRETRAINED_SIZES = shipped_sizes("detector")
 
 
 @lru_cache(maxsize=None)
@@ -390,9 +390,7 @@ def _pretrained(size: int) -> VulnerabilityDetector:
     if size not in PRETRAINED_SIZES:
         raise ValueError(f"a pretrained detector ships for sizes {PRETRAINED_SIZES}, got {size}; "
                          "train one with `gridnav train detector --size SIZE`")
-    ref = resources.files("attacks").joinpath("checkpoints", f"detector_{size}x{size}.pt")
-    with resources.as_file(ref) as path:
-        return VulnerabilityDetector.load(path)
+    return VulnerabilityDetector.load(model_path("detector", size))
 
 
 __all__ = [

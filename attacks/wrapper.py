@@ -21,11 +21,12 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
-from agents.baselines import load_baseline, load_baseline_file
 from agents.policy import VINPolicy
+from agents.registry import SHIPPED_VICTIMS
+from agents.victims import load_victim
 from gridnav_env.env import GridNavEnv
 from gridnav_env.grid import GridMap
-from gridnav_env.planners import Planner, PredictPlanner, SupportsPredict, as_planner
+from gridnav_env.planners import Planner, SupportsPredict, as_planner
 from gridnav_env.rollouts import shortest_path
 
 from .detector import VulnerabilityDetector
@@ -35,10 +36,6 @@ from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_
 #: What the wrapper attacks: a planner, any object with SB3's ``predict``, a victim name (see
 #: :func:`resolve_victim`), or None (the shortest path).
 Victim = Planner | SupportsPredict | str | None
-
-#: Victims the package ships (a bare name) and the kinds of model file a victim can name (``KIND:PATH``).
-_VICTIM_NAMES = ("vin", "ppo", "dqn")
-_VICTIM_KINDS = ("vin", "ppo", "a2c", "dqn")
 
 
 class VictimReference(str):
@@ -158,16 +155,6 @@ def as_victim_planner(victim: Planner | SupportsPredict, size: int | None = None
     return as_planner(PredictVictim(victim), size=size)
 
 
-@lru_cache(maxsize=16)
-def _load_victim(name: str, size: int) -> Planner:
-    """A named victim, loaded once per process (sub-envs share it)."""
-    kind, _, path = name.partition(":")
-    if kind == "vin":
-        return VINPolicy.load(path, size=size) if path else VINPolicy.pretrained(size)
-    model = load_baseline_file(kind, path, size=size) if path else load_baseline(kind, size)
-    return PredictPlanner(model)
-
-
 def resolve_victim(victim: Victim, size: int) -> Planner | None:
     """The planner a wrapper attacks, from what was passed as ``victim``.
 
@@ -179,7 +166,8 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
       ``"vin:PATH"``, ``"ppo:PATH"``, ``"a2c:PATH"``, ``"dqn:PATH"``: the model in that file
       (a VIN checkpoint, or any SB3 zip of that algorithm for GridNav, loaded without unpickling:
       :func:`agents.sb3_files.load_baseline_file`). Named victims are JSON-serialisable (specs,
-      rl-zoo3 hyper-parameter files) and loaded once per process.
+      rl-zoo3 hyper-parameter files), parsed by :func:`agents.registry.parse_victim` and loaded once per
+      process per resolved file (:func:`agents.victims.load_victim`).
 
     Raises:
         ValueError: an unknown name, ``"a2c"`` without a file, or a victim recorded as an object in a spec read
@@ -194,18 +182,9 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
         if victim.startswith("object:"):
             raise ValueError(
                 f"victim {victim!r} was a Python object recorded in a spec that has been serialised; pass the "
-                f"victim again, or name it: {', '.join(map(repr, _VICTIM_NAMES))} (shipped) or 'vin:PATH' etc."
+                f"victim again, or name it: {', '.join(map(repr, SHIPPED_VICTIMS))} (shipped) or 'vin:PATH' etc."
             )
-        kind, _, path = victim.partition(":")
-        if kind not in _VICTIM_KINDS:
-            raise ValueError(
-                f"victim {victim!r} is not a known name: expected 'shortest', {', '.join(map(repr, _VICTIM_NAMES))} "
-                f"(shipped), or {', '.join(repr(f'{k}:PATH') for k in _VICTIM_KINDS)} (a model file)"
-            )
-        if not path and kind not in _VICTIM_NAMES:
-            raise ValueError(f"victim {victim!r} needs a model file: no {kind.upper()} model is shipped; "
-                             f"pass '{kind}:PATH' with the zip SB3 saved")
-        return _load_victim(victim, int(size))
+        return load_victim(victim, int(size))
     return as_victim_planner(victim, size=size)
 
 

@@ -4,8 +4,8 @@ Each subcommand parses its options into the settings dataclass of the module
 that does the work and calls it (:mod:`gridnav.commands`): ``generate`` (:func:`gridnav_env.generate_maps`),
 ``train vin|ppo|dqn|detector`` and ``evaluate vin|ppo|dqn|detector`` (:mod:`gridnav.training`),
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
-``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`) and ``defence``
-(:mod:`gridnav.defence`). User mistakes (bad
+``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`), ``defence``
+(:mod:`gridnav.defence`) and ``explore`` (:mod:`gridnav.explore`, a local web page). User mistakes (bad
 arguments, unreadable files) print one line ``gridnav: error: ...`` and exit
 with status 2, without a traceback. Arguments and output paths are checked
 first (argparse types, then the settings dataclass), data after, and only
@@ -307,6 +307,34 @@ def _add_sweep(sub) -> None:
     p.set_defaults(func="cmd_sweep")
 
 
+def _port(text: str) -> int:
+    """``argparse`` type: a TCP port, 0..65535 (0: the system picks a free one)."""
+    value = nonnegative_int(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"expected a port in 0..65535, got {value}")
+    return value
+
+
+def _add_explore(sub) -> None:
+    p = sub.add_parser("explore", help="a local web page: click cells and watch a planner being fooled",
+                       description="Serve a local web page (bound to 127.0.0.1 unless --host says otherwise) on "
+                                   "which you pick a map, add or remove obstacles cell by cell and see the "
+                                   "victim's new path and whether it is fooled (steps: 3 more moves or the goal "
+                                   "not reached; cost: any costlier path), with the VIN's reward and value maps, "
+                                   "the paper's and the learned detector's scores, the one-obstacle oracle and "
+                                   "the attacks (paper top-k, learned, greedy) query by query.\n\n"
+                                   + WRITES["explore"])
+    p.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+    p.add_argument("--victim", default="vin",
+                   help="the planner attacked: vin, ppo, dqn (shipped) or vin:PATH, ppo:PATH, a2c:PATH, dqn:PATH")
+    p.add_argument("--maps", default=None,
+                   help="a .npz map dataset of your own to browse (gridnav generate writes one)")
+    p.add_argument("--port", type=_port, default=8765, help="TCP port (0: any free one)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind; anything but 127.0.0.1 / localhost lets other machines click too")
+    p.set_defaults(func="cmd_explore")
+
+
 def _add_robustness(sub) -> None:
     d = RobustnessSettings()
     p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline",
@@ -392,6 +420,8 @@ WRITES = {
                "competence.png (attack success against held-out success, one line per architecture) and "
                "tradeoff.png (the oracle's success against the VINs' clean success, half the shipped VIN's marked).",
     "sweep": "Writes OUT: a JSON table of every setting's success rates and the best setting.",
+    "explore": "Writes nothing: it prints the page's URL and serves it until interrupted (Ctrl-C); the page's "
+               "downloads (the map as .npz, the view as PNG) are saved by the browser.",
     "robustness": "Writes, in OUT: robustness.md (the table, the same attacks on the maps every agent solves, "
                   "with paired tests, and with --oracle-maps the oracle against each agent), robustness.csv, "
                   "robustness.json (settings and every number), robustness.png, and progress.json and shards/ "
@@ -414,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness, _add_quality,
-                _add_defence):
+                _add_defence, _add_explore):
         add(sub)
     return parser
 

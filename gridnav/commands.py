@@ -14,12 +14,12 @@ from agents.baselines import DQNConfig, PPOConfig
 from agents.training import VINTrainConfig
 from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig, recall_on_parts
-from gridnav_env.datasets import generate_maps
-from gridnav_env.storage import check_output_dir, output_lock
+from gridnav_env.datasets import MapDataset, generate_maps
 
 from .arguments import dataclass_from_options
 from .defence import DefenceConfig, run_defence
 from .experiment import ReproduceConfig, reproduce
+from .explore import Explorer, make_server
 from .quality import QualityConfig, run_quality
 from .robustness import RobustnessConfig, run_robustness
 from .sweep import SweepConfig, sweep
@@ -170,8 +170,22 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
         checkpoints=tuple(args.checkpoints), competence_maps=args.competence_maps,
     )
-    config.validate()
-    check_output_dir(config.out_dir, "--out")
-    with output_lock(config.out_dir, is_dir=True):
-        run_robustness(config, log=None if args.quiet else print, resume=args.resume)
+    run_robustness(config, log=None if args.quiet else print, resume=args.resume)  # it checks and locks --out
+    return 0
+
+
+# -- gridnav explore -----------------------------------------------------------------
+def cmd_explore(args: argparse.Namespace) -> int:
+    """Load the victim and the maps, bind the port (each failure one line), print the URL, serve until Ctrl-C."""
+    maps = MapDataset.load(args.maps) if args.maps else None
+    explorer = Explorer(args.size, args.victim, maps, maps_name=args.maps or "")
+    server = make_server(explorer, args.host, args.port)
+    print(f"gridnav explore: {args.victim} on {args.size}x{args.size} maps at {server.url} (Ctrl-C stops it)",
+          flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        print("gridnav explore: stopped", flush=True)
+    finally:
+        server.server_close()
     return 0

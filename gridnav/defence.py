@@ -24,16 +24,15 @@ written after every attack, so a run resumes), ``defence.md`` and ``defence.png`
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from agents import registry
 from agents.evaluation import evaluate_vin
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
@@ -50,18 +49,11 @@ from attacks.search import (
 from attacks.statistics import BOOTSTRAP_RESAMPLES, paired_test, reduction_interval
 from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
-from gridnav_env.storage import (
-    atomic_path,
-    check_output_dir,
-    check_output_file,
-    output_lock,
-    write_json_atomic,
-    write_text_atomic,
-)
+from gridnav_env.storage import atomic_path, write_json_atomic
 
-from .experiment import read_json_file
 from .protocol import MapProtocol
 from .settings import DefenceSettings
+from .study import Study, file_digest, write_outputs
 
 MODELS = ("standard", "robust")
 
@@ -77,6 +69,9 @@ DEFENCE_ATTACKS = {
 }
 
 DEFENCE_FILES = ("defence.json", "defence.md", "defence.png", "outcomes.npz")
+
+#: The study for the run skeleton (:mod:`gridnav.study`); its fingerprint is ``defence.json``'s ``settings``.
+STUDY = Study("defence", DEFENCE_FILES)
 
 
 @dataclass
@@ -94,11 +89,9 @@ class DefenceConfig(DefenceSettings):
             raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
 
 
-def _digest(path: str | None, shipped: str) -> str:
-    """SHA-256 of a file, or of the shipped ``package/relative/path`` when ``path`` is None."""
-    package, _, relative = shipped.partition("/")
-    data = Path(path).read_bytes() if path else resources.files(package).joinpath(relative).read_bytes()
-    return hashlib.sha256(data).hexdigest()
+def _digest(path: str | None, kind: str, size: int) -> str:
+    """SHA-256 of a file, or of the ``kind`` model shipped for ``size`` when ``path`` is None."""
+    return registry.model_digest(kind, size, path)
 
 
 def run_attack(
@@ -146,28 +139,18 @@ def clean_paths(clean: CleanRuns) -> dict:
 def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
     """Both models under every attack; writes ``defence.json``, ``defence.md`` and ``defence.png``."""
     config.validate()
-    out = check_output_dir(config.out_dir, "--out")
-    for name in DEFENCE_FILES:
-        check_output_file(out / name, "--out")
-    out.mkdir(parents=True, exist_ok=True)
+    STUDY.check_outputs(config.out_dir)
     identity = {
         **{k: v for k, v in asdict(config).items() if k not in ("out_dir",)},
-        "standard_sha256": _digest(config.standard, f"agents/checkpoints/vin_{config.size}x{config.size}.pt"),
-        "robust_sha256": hashlib.sha256(Path(config.robust).read_bytes()).hexdigest(),
-        "detector_standard_sha256": _digest(config.detector_standard,
-                                            f"attacks/checkpoints/detector_{config.size}x{config.size}.pt"),
-        "detector_robust_sha256": _digest(config.detector_robust,
-                                          f"attacks/checkpoints/detector_{config.size}x{config.size}.pt"),
+        "standard_sha256": _digest(config.standard, "vin", config.size),
+        "robust_sha256": file_digest(config.robust),
+        "detector_standard_sha256": _digest(config.detector_standard, "detector", config.size),
+        "detector_robust_sha256": _digest(config.detector_robust, "detector", config.size),
     }
-    path = out / "defence.json"
-    with output_lock(out, is_dir=True):
-        results = {"settings": identity, "clean": {}, "attacks": {}}
-        if resume and path.is_file():
-            saved = read_json_file(path, "--resume:")
-            if saved.get("settings") != identity:
-                raise ValueError(f"--resume: {str(path)!r} was written with other settings or models; use the "
-                                 "same ones or another --out")
-            results = saved
+    with STUDY.open(config.out_dir, identity, resume, record="defence.json",
+                    saved_identity=lambda saved: saved.get("settings")) as run:
+        out, path = run.out, run.record
+        results = run.saved if run.resume else {"settings": identity, "clean": {}, "attacks": {}}
         policies = {
             "standard": VINPolicy.load(config.standard, size=config.size) if config.standard
             else VINPolicy.pretrained(config.size),
@@ -218,8 +201,7 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
                   for i, c in enumerate(("steps", "cost"))}
             for key in DEFENCE_ATTACKS if key in results["attacks"]
         }
-        write_json_atomic(path, results)
-        write_text_atomic(out / "defence.md", format_defence(results))
+        write_outputs(out, {path.name: results, "defence.md": format_defence(results)})
         draw_defence(results, out / "defence.png")
         log(format_defence(results))
         return results

@@ -30,29 +30,21 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import json
 import time
 from dataclasses import asdict, dataclass
-from importlib import resources
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable
 
 import numpy as np
-from tqdm.auto import tqdm
 
+from agents import registry
 from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.datasets import MapDataset
-from gridnav_env.storage import (
-    check_output_dir,
-    check_output_file,
-    output_lock,
-    write_json_atomic,
-    write_text_atomic,
-)
+from gridnav_env.storage import write_json_atomic
 
 from .beyond import (
     BEYOND_SETTINGS,
@@ -67,18 +59,29 @@ from .beyond import (
     run_oracle2,
 )
 from .figures import FIGURE_FILES, draw_figures
-from .parallel import ShardStore, check_ray_address, check_workers, make_executor, read_npz, shard_bounds, write_npz
+from .parallel import check_ray_address, check_workers, read_npz, shard_bounds, write_npz
 from .protocol import PAPER_TABLE1_SIZE, MapProtocol
 from .settings import REPRODUCE_SHARD_MAPS, ReproduceSettings
+from .settings import REPRODUCE_SHARD_MAPS as DEFAULT_SHARD_MAPS  # noqa: F401  (this module's name too)
+from .study import (
+    PROGRESS_FILE,
+    RESULTS_VERSION,  # noqa: F401  (moved to gridnav.study; importable here too)
+    SHARD_DIR,  # noqa: F401
+    ShardRunner,
+    Stage,
+    Study,
+    StudyRun,
+    file_digest,
+    identity_differences,  # noqa: F401
+    read_json_file,  # noqa: F401
+    write_outputs,
+)
 
 #: The paper's Table 1: success rate (%) per number of obstacles, on 28x28 maps (:data:`PAPER_TABLE1_SIZE`).
 PAPER_TABLE1 = {
     "paper": {1: 34.54, 2: 37.06, 3: 66.48},
     "random-turning": {1: 4.34, 2: 8.46, 3: 11.24},
 }
-
-RESULTS_VERSION = 1
-
 
 def paper_table1(size: int) -> dict[str, dict[int, float]]:
     """The paper's Table 1 to set beside a run on ``size x size`` maps: :data:`PAPER_TABLE1` at 28x28, the only
@@ -88,13 +91,11 @@ def paper_table1(size: int) -> dict[str, dict[int, float]]:
 
 #: Every file a run writes in its ``out_dir``: a fresh run removes those of an earlier run first, so
 #: the directory never holds a mixed set.
-OUTPUT_FILES = ("progress.json", "outcomes.npz", "results.json", "table1.csv", *FIGURE_FILES)
+OUTPUT_FILES = (PROGRESS_FILE, "outcomes.npz", "results.json", "table1.csv", *FIGURE_FILES)
 
-#: The directory of ``out_dir`` with the finished shards of unfinished units (:class:`gridnav.parallel.ShardStore`).
-SHARD_DIR = "shards"
-
-#: Test maps per shard of a unit that is split (the grain of scheduling and of ``--resume``).
-DEFAULT_SHARD_MAPS = REPRODUCE_SHARD_MAPS
+#: The study for the run skeleton (:mod:`gridnav.study`); its ``shard_maps``: test maps per shard of a unit that is
+#: split (the grain of scheduling and of ``--resume``). Its finished shards are kept in ``OUT/shards/``.
+STUDY = Study("reproduce", OUTPUT_FILES, shard_maps=REPRODUCE_SHARD_MAPS)
 
 #: Test maps per shard of the two-obstacle oracle: about a minute of work each at 28x28.
 ORACLE2_SHARD_MAPS = 4
@@ -197,7 +198,7 @@ def checkpoint_digest(config: ReproduceConfig) -> str:
         raise ValueError(f"checkpoint {str(path)!r} is a directory, not a VIN checkpoint file")
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return file_digest(path)
 
 
 def run_identity(config: ReproduceConfig) -> dict:
@@ -216,33 +217,11 @@ def detector_digest(config: ReproduceConfig) -> str:
         path = Path(config.detector)
         if not path.is_file():
             raise FileNotFoundError(f"detector {str(path)!r} does not exist or is not a file")
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    ref = resources.files("attacks").joinpath("checkpoints", f"detector_{config.size}x{config.size}.pt")
+        return file_digest(path)
+    ref = registry.model_path("detector", config.size)
     if not ref.is_file():
         raise FileNotFoundError(f"no shipped detector for size {config.size}; pass detector=PATH (--detector)")
     return hashlib.sha256(ref.read_bytes()).hexdigest()
-
-
-def identity_differences(saved: dict, current: dict) -> list[str]:
-    """``name (saved X, now Y)`` for each setting (``config`` entries flattened) that differs."""
-    def flat(d: dict) -> dict:
-        config = d.get("config") if isinstance(d.get("config"), dict) else {}
-        return {**{k: v for k, v in d.items() if k != "config"}, **config}
-
-    a, b = flat(saved), flat(current)
-    return [f"{k} (saved {a.get(k, 'missing')!r}, now {b.get(k, 'missing')!r})"
-            for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
-
-
-def read_json_file(path: Path, what: str) -> dict:
-    """A JSON object from ``path``; ``ValueError`` names the file when it is damaged."""
-    try:
-        obj = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ValueError(f"{what} {str(path)!r} is damaged ({exc}); remove it or drop --resume") from None
-    if not isinstance(obj, dict):
-        raise ValueError(f"{what} {str(path)!r} is damaged (not a JSON object); remove it or drop --resume")
-    return obj
 
 
 def load_policy(config: ReproduceConfig) -> VINPolicy:
@@ -312,14 +291,6 @@ def _load_outcomes(path: Path) -> dict[str, dict[str, np.ndarray]]:
         key, field_ = name.rsplit(":", 1)
         out.setdefault(key, {})[field_] = value
     return out
-
-
-def check_outputs(out_dir: str | Path) -> Path:
-    """Check ``out_dir`` and the files a run writes there before any work (see :mod:`gridnav_env.storage`)."""
-    out = check_output_dir(out_dir, "--out")
-    for name in OUTPUT_FILES:
-        check_output_file(out / name, "--out")
-    return Path(out_dir)
 
 
 # -- shard tasks ----------------------------------------------------------------------------
@@ -502,43 +473,28 @@ def reproduce(config: ReproduceConfig, resume: bool = False, log: Callable[[str]
     ``progress.json`` (the settings, the VIN file's digest and the sharding) before any
     attack; ``resume=True`` continues only a run with the same settings and
     VIN file, and names what differs otherwise; ``workers`` and ``ray_address`` may differ.
+    The skeleton of the run (lock, fingerprint, resume, shards) is :mod:`gridnav.study`'s.
     """
     config.validate()
-    out_dir = check_outputs(config.out_dir)
+    STUDY.check_outputs(config.out_dir)
     identity = run_identity(config)
-    with output_lock(out_dir, is_dir=True):
-        return _reproduce(config, out_dir, identity, resume, log)
+    with STUDY.open(config.out_dir, identity, resume, fresh={**identity, "units": {}},
+                    saved_identity=lambda saved: {k: v for k, v in saved.items() if k != "units"}) as run:
+        return _reproduce(config, run, log)
 
 
-def _reproduce(
-    config: ReproduceConfig, out_dir: Path, identity: dict, resume: bool, log: Callable[[str], None]
-) -> dict:
-    progress_path = out_dir / "progress.json"
+def _reproduce(config: ReproduceConfig, run: StudyRun, log: Callable[[str], None]) -> dict:
+    out_dir, progress_path, identity = run.out, run.record, run.identity
     outcomes_path = out_dir / "outcomes.npz"
-    store = ShardStore(out_dir / SHARD_DIR)
     started = time.perf_counter()
 
     done: dict[str, dict] = {}
     outcomes: dict[str, dict[str, np.ndarray]] = {}
-    if resume and progress_path.is_file():
-        saved = read_json_file(progress_path, "--resume:")
-        differences = identity_differences({k: v for k, v in saved.items() if k != "units"}, identity)
-        if differences:
-            raise ValueError(
-                f"--resume: {progress_path} was written with other settings: {'; '.join(differences)}; "
-                "use the same arguments or another --out directory"
-            )
-        done = saved.get("units")
+    if run.resume:
+        done = run.saved.get("units")
         if not isinstance(done, dict):
             raise ValueError(f"--resume: {str(progress_path)!r} is damaged (no units); remove it or drop --resume")
         outcomes = _load_outcomes(outcomes_path)
-    else:
-        # Nothing to continue: start clean, so that no file of an earlier run stays beside this run's.
-        for name in OUTPUT_FILES:
-            if (out_dir / name).exists():
-                (out_dir / name).unlink()
-        store.clear()
-        write_json_atomic(progress_path, {**identity, "units": {}})
     done = {k: v for k, v in done.items() if k in outcomes}
 
     policy = _loaded("vin", config, identity["checkpoint_sha256"])
@@ -547,23 +503,18 @@ def _reproduce(
         f"({100 * counts['clean_success']:.2f}%); testing on {counts['test_maps']}")
 
     order = unit_keys(config)
-    todo = [plan for plan in unit_plans(config) if not all(k in done for k in plan.keys)]
-    finished: dict[str, dict[tuple[int, int], dict[str, np.ndarray]]] = {plan.name: {} for plan in todo}
-    tasks: list[tuple[Plan, int, int]] = []
-    for plan in todo:
-        for lo, hi in plan.shards():
-            arrays = store.load(plan.name, lo, hi) if resume and len(plan.shards()) > 1 else None
-            if arrays is None:
-                tasks.append((plan, lo, hi))
-            else:
-                finished[plan.name][(lo, hi)] = _check_shard(arrays, plan, lo, hi, str(store.path(plan.name, lo, hi)))
-    kept = sum(len(v) for v in finished.values())
-    if kept:
-        log(f"--resume: {kept} finished shards kept, {len(tasks)} to run")
+    todo = {plan.name: plan for plan in unit_plans(config) if not all(k in done for k in plan.keys)}
 
-    def finish(plan: Plan) -> None:
-        shards = [finished[plan.name][b] for b in plan.shards()]
-        merged, seconds = _merge(plan, shards, f"{plan.name} in {store.root}")
+    def task_args(plan: Plan, lo: int, hi: int) -> tuple:
+        part = clean if (lo, hi) == (0, len(clean.steps)) else clean.subset(np.arange(lo, hi))
+        return config, identity, plan, part
+
+    def check(plan: Plan, arrays: dict, lo: int, hi: int, where: str) -> dict:
+        return _check_shard(arrays, plan, lo, hi, where)
+
+    def finish(stage: Stage, shards: list[dict[str, np.ndarray]]) -> None:
+        plan = todo[stage.name]
+        merged, seconds = _merge(plan, shards, f"{plan.name} in {run.store.root}")
         for key in plan.keys:
             outcomes[key] = merged[key]
             done[key] = unit_summary(config, clean, key, merged[key], seconds[key])
@@ -571,32 +522,18 @@ def _reproduce(
                 log(oracle2_rate_line(done[key]))
         _save_outcomes(outcomes_path, {k: outcomes[k] for k in order if k in outcomes})
         write_json_atomic(progress_path, {**identity, "units": {k: done[k] for k in order if k in done}})
-        store.remove_stage(plan.name)
+        run.store.remove_stage(plan.name)
 
-    for plan in todo:
-        if len(finished[plan.name]) == len(plan.shards()):
-            finish(plan)
-    if tasks:
-        def task_args() -> Iterator[tuple]:
-            for plan, lo, hi in tasks:
-                part = clean if (lo, hi) == (0, len(clean.steps)) else clean.subset(np.arange(lo, hi))
-                yield config, identity, plan, part
-
-        with make_executor(config.workers, config.ray_address) as executor:
-            log(f"{len(tasks)} tasks on {executor.describe()}")
-            bar = tqdm(total=len(tasks), desc="attacks", unit="task", disable=not config.progress)
-            for i, arrays, _ in executor.imap_unordered(run_shard, task_args()):
-                plan, lo, hi = tasks[i]
-                if len(plan.shards()) > 1:
-                    store.save(plan.name, lo, hi, arrays)
-                finished[plan.name][(lo, hi)] = arrays
-                if len(finished[plan.name]) == len(plan.shards()):
-                    finish(plan)
-                bar.update()
-            bar.close()
+    # A unit drawn from one random stream is one task, not kept apart: its shard is the unit itself.
+    stages = [Stage(plan.name, plan.shards(), args=lambda lo, hi, plan=plan: task_args(plan, lo, hi),
+                    keep=len(plan.shards()) > 1, check=lambda *a, plan=plan: check(plan, *a))
+              for plan in todo.values()]
+    with ShardRunner(run.store, config.workers, config.ray_address, resume=run.resume, log=log,
+                     progress=config.progress, desc="attacks") as runner:
+        runner.run(run_shard, stages, done=finish)
 
     results = {
-        "results_version": RESULTS_VERSION,
+        "results_version": STUDY.results_version,
         "config": config.identity(),
         "checkpoint": {k: policy.metadata.get(k) for k in ("size", "k", "package_version")},
         "maps": counts,
@@ -607,8 +544,7 @@ def _reproduce(
         "units": assemble_units(config, done, outcomes),
         "paper_table1": {m: {str(n): v for n, v in t.items()} for m, t in paper_table1(config.size).items()},
     }
-    write_json_atomic(out_dir / "results.json", results)
-    write_text_atomic(out_dir / "table1.csv", table_csv(results))
+    write_outputs(out_dir, {"results.json": results, "table1.csv": table_csv(results)})
     log(format_table(results))
     if config.figures:
         draw_figures(policy, clean, results, config.params(), out_dir, outcomes, heatmaps=config.added_rows)

@@ -41,27 +41,22 @@ from typing import Callable
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents.baselines import load_baseline_file, shipped_path
+from agents import registry
 from agents.evaluation import evaluate_vin
-from agents.policy import VINPolicy, shipped_vin_path
+from agents.policy import VINPolicy
+from agents.victims import load_victim_file
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.strategies import AttackParams, strategy_stream
 from gridnav_env.datasets import vin_author_test_set
-from gridnav_env.planners import Planner, PredictPlanner
-from gridnav_env.storage import (
-    atomic_path,
-    check_output_dir,
-    check_output_file,
-    output_lock,
-    write_json_atomic,
-    write_text_atomic,
-)
+from gridnav_env.planners import Planner
+from gridnav_env.storage import atomic_path, write_json_atomic
 
-from .experiment import PAPER_TABLE1, detector_digest, read_json_file
+from .experiment import PAPER_TABLE1, detector_digest
 from .protocol import MapProtocol
 from .settings import QualitySettings
+from .study import Study, write_outputs
 
 #: The attacks of the study, in table order: unit key -> label.
 QUALITY_UNITS = {
@@ -73,18 +68,16 @@ QUALITY_UNITS = {
 
 QUALITY_FILES = ("quality.json", "quality.md", "quality.png", "competence.png", "tradeoff.png")
 
+#: The study for the run skeleton (:mod:`gridnav.study`); its fingerprint is ``quality.json``'s ``settings``.
+STUDY = Study("quality", QUALITY_FILES)
+
 #: Agent kinds a victim can be (``KIND:PATH``; a bare path is a VIN checkpoint).
 VICTIM_KINDS = ("vin", "ppo", "dqn", "a2c")
 
 
 def parse_victim(spec: str) -> tuple[str, str]:
     """``(kind, path)`` of a victim given as ``PATH``, ``vin:PATH``, ``ppo:PATH``, ``dqn:PATH`` or ``a2c:PATH``."""
-    if not isinstance(spec, str) or not spec:
-        raise ValueError(f"a victim must be a non-empty string PATH or KIND:PATH, got {spec!r}")
-    kind, sep, path = spec.partition(":")
-    if sep and kind in VICTIM_KINDS:
-        return kind, path
-    return "vin", spec
+    return registry.parse_victim(spec, bare_path=True)
 
 
 @dataclass
@@ -107,16 +100,15 @@ class QualityConfig(QualitySettings):
 
 def load_victim(kind: str, path: str, size: int) -> tuple[Planner, dict]:
     """The planner of a victim file and what is known of it (its kind; for SB3 models, their training steps)."""
+    planner = load_victim_file(kind, path, size)
     if kind == "vin":
-        return VINPolicy.load(path, size=size), {"agent": "vin"}
-    model = load_baseline_file(kind, path, size=size)
-    return PredictPlanner(model), {"agent": kind, "timesteps": int(model.num_timesteps)}
+        return planner, {"agent": "vin"}
+    return planner, {"agent": kind, "timesteps": int(planner.policy.num_timesteps)}
 
 
 def _shipped_digest(kind: str, size: int) -> str | None:
     """SHA-256 of the model the package ships for ``kind`` at ``size`` (None where none is shipped)."""
-    ref = shipped_vin_path(size) if kind == "vin" else shipped_path(kind, size)
-    return hashlib.sha256(ref.read_bytes()).hexdigest() if ref.is_file() else None
+    return registry.model_digest(kind, size) if registry.model_path(kind, size).is_file() else None
 
 
 def _victims(config: QualityConfig) -> list[tuple[str, Planner, str, dict]]:
@@ -178,32 +170,25 @@ def attack_victim(
 def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
     """Attack every victim; write ``quality.json``, ``quality.md`` and ``quality.png`` to ``config.out_dir``."""
     config.validate()
-    out = check_output_dir(config.out_dir, "--out")
-    for name in QUALITY_FILES:
-        check_output_file(out / name, "--out")
-    out.mkdir(parents=True, exist_ok=True)
+    STUDY.check_outputs(config.out_dir)
     detector = VulnerabilityDetector.load(config.detector) if config.detector else \
         VulnerabilityDetector.pretrained(config.size)
     settings = {k: v for k, v in asdict(config).items() if k not in ("checkpoints", "out_dir", "progress", "shipped")}
     # The detector's bytes, not its path, decide the learned unit: a resumed run must use the same ones.
     settings["detector_sha256"] = detector_digest(config)
-    with output_lock(out, is_dir=True):
-        path = out / "quality.json"
+    with STUDY.open(config.out_dir, settings, resume, record="quality.json",
+                    saved_identity=lambda saved: saved.get("settings")) as run:
+        out, path = run.out, run.record
         results = {"settings": settings, "victims": {}}
-        if resume and path.is_file():
-            saved = read_json_file(path, "--resume:")
-            if saved.get("settings") != settings:
-                raise ValueError(f"--resume: {str(path)!r} was written with other settings; use the same ones "
-                                 "or another --out")
-            results["victims"] = saved.get("victims", {})
+        if run.resume:
+            results["victims"] = run.saved.get("victims", {})
         for name, policy, digest, record in _victims(config):
             if digest in results["victims"]:
                 continue
             log(f"victim {name} ({record['agent'].upper()})")
             results["victims"][digest] = {"name": name, **record, **attack_victim(policy, config, detector, log)}
             write_json_atomic(path, results)
-        write_json_atomic(path, results)
-        write_text_atomic(out / "quality.md", format_quality(results))
+        write_outputs(out, {path.name: results, "quality.md": format_quality(results)})
         draw_quality(results, out / "quality.png")
         draw_competence(results, out / "competence.png")
         draw_tradeoff(results, out / "tradeoff.png")

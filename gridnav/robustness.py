@@ -57,14 +57,14 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 from matplotlib.figure import Figure
-from tqdm.auto import tqdm
 
-from agents.baselines import load_baseline, load_baseline_file, shipped_path, torch_threads
-from agents.policy import VINPolicy, shipped_vin_path
+from agents import registry
+from agents.baselines import torch_threads
+from agents.victims import load_victim_file
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
@@ -72,23 +72,32 @@ from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells, strategy_stream
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
-from gridnav_env.planners import Planner, PredictPlanner
-from gridnav_env.storage import atomic_path, write_json_atomic, write_text_atomic
+from gridnav_env.planners import Planner
+from gridnav_env.storage import atomic_path
 
-from .experiment import read_json_file
-from .parallel import Executor, ShardStore, check_ray_address, check_workers, make_executor, shard_bounds
+from .parallel import check_ray_address, check_workers, shard_bounds
 from .protocol import MapProtocol
 from .quality import COMPETENCE_UNITS, QUALITY_UNITS, VICTIM_KINDS, QualityConfig, run_quality
-from .settings import AGENTS, RobustnessSettings
+from .settings import AGENTS, ROBUSTNESS_SHARD_MAPS, RobustnessSettings
 from .settings import ROBUSTNESS_SHARD_MAPS as DEFAULT_SHARD_MAPS  # noqa: F401  (this module's name too)
+from .study import (
+    PROGRESS_FILE,
+    RESULTS_VERSION,  # noqa: F401  (moved to gridnav.study; importable here too)
+    SHARD_DIR,  # noqa: F401
+    ShardRunner,
+    Stage,
+    Study,
+    StudyRun,
+    write_outputs,
+)
 
 ATTACKER_LABELS = {"own": "own path (white-box)", "vin": "VIN's path (transfer)"}
 
+#: The files a run writes in ``out_dir`` (its finished shards are kept in ``out_dir/shards/`` until then).
+ROBUSTNESS_FILES = (PROGRESS_FILE, "robustness.json", "robustness.csv", "robustness.md", "robustness.png")
 
-RESULTS_VERSION = 1
-
-#: The directory of ``out_dir`` with the finished shards of a run (:class:`gridnav.parallel.ShardStore`).
-SHARD_DIR = "shards"
+#: The study for the run skeleton (:mod:`gridnav.study`); its ``shard_maps``: maps per shard task by default.
+STUDY = Study("robustness", ROBUSTNESS_FILES, shard_maps=ROBUSTNESS_SHARD_MAPS)
 
 #: The directory of ``out_dir`` with the competence view (:func:`gridnav.quality.run_quality`'s outputs).
 COMPETENCE_DIR = "competence"
@@ -192,25 +201,20 @@ def load_agent(name: str, size: int, path: str | None = None) -> Planner:
     """
     if name == "vin":
         try:
-            return VINPolicy.load(path, size=size) if path else VINPolicy.pretrained(size)
+            return load_victim_file(name, path, size)
         except FileNotFoundError as exc:
             raise FileNotFoundError(f"{exc} (pass a VIN checkpoint with --vin PATH)") from None
     if name in ("ppo", "dqn"):
         try:
-            model = load_baseline_file(name, path, size=size) if path else load_baseline(name, size)
+            return load_victim_file(name, path, size)
         except FileNotFoundError as exc:
             raise FileNotFoundError(f"{exc} (pass a model with --{name} PATH)") from None
-        return PredictPlanner(model)
     raise ValueError(f"agent must be one of {list(AGENTS)}, got {name!r}")
 
 
 def model_file(name: str, size: int, path: str | None = None) -> Path:
     """The file :func:`load_agent` reads for ``name``: ``path``, or the shipped one."""
-    if path:
-        return Path(path)
-    if name == "vin":
-        return shipped_vin_path(size)
-    return Path(shipped_path(name, size))
+    return registry.model_file(name, size, path)
 
 
 def _digest(path: Path) -> str | None:
@@ -286,6 +290,7 @@ def run_robustness(config: RobustnessConfig, log: Callable[[str], None] | None =
     (``progress.json`` in ``out_dir`` names what differs otherwise); ``workers`` and ``ray_address`` may differ.
     """
     config.validate()
+    STUDY.check_outputs(config.out_dir)
     with torch_threads(config.threads):
         return _run(config, log, resume)
 
@@ -371,68 +376,12 @@ def _concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]} if parts else {}
 
 
-class _Shards:
-    """The study's shard tasks by stage: finished ones kept in a :class:`~gridnav.parallel.ShardStore`.
-
-    One executor serves every :meth:`run` (its workers start once, at the first task); :meth:`close` ends it.
-    """
-
-    def __init__(self, config: RobustnessConfig, store: ShardStore, resume: bool, digests: dict,
-                 log: Callable[[str], None] | None) -> None:
-        self.config, self.store, self.resume, self.digests, self.log = config, store, resume, digests, log
-        self.seconds: dict[str, float] = {}
-        self.executor: Executor | None = None
-
-    def __enter__(self) -> "_Shards":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.executor is not None:
-            self.executor.__exit__(*exc)
-            self.executor = None
-
-    def run(self, stages: list[tuple[str, str, str, int, Callable[[int, int], tuple]]]) -> dict[str, list[dict]]:
-        """Every stage ``(name, kind, agent, maps, payload(lo, hi))`` over its shards of ``shard_maps`` maps.
-
-        Returns each stage's shard results in map order; ``self.seconds[name]`` the seconds its tasks took.
-        """
-        results: dict[str, dict[tuple[int, int], dict]] = {name: {} for name, *_ in stages}
-        tasks = []
-        for name, kind, agent, maps, payload in stages:
-            self.seconds.setdefault(name, 0.0)
-            for lo, hi in shard_bounds(maps, self.config.shard_maps):
-                arrays = self.store.load(name, lo, hi) if self.resume else None
-                if arrays is None:
-                    tasks.append((name, kind, agent, lo, hi, payload))
-                else:
-                    results[name][(lo, hi)] = {k: v for k, v in arrays.items() if k != "__seconds__"}
-                    self.seconds[name] += float(arrays.get("__seconds__", 0.0))
-        if tasks:
-            def args() -> Iterator[tuple]:
-                for _, kind, agent, lo, hi, payload in tasks:
-                    yield self.config, self.digests, kind, agent, payload(lo, hi)
-
-            if self.executor is None:
-                self.executor = make_executor(self.config.workers, self.config.ray_address)
-            if self.log is not None:
-                self.log(f"{len(tasks)} shard tasks on {self.executor.describe()}")
-            bar = tqdm(total=len(tasks), desc="robustness", unit="task", disable=not self.config.progress)
-            for i, arrays, seconds in self.executor.imap_unordered(robustness_shard, args()):
-                name, _, _, lo, hi, _ = tasks[i]
-                self.store.save(name, lo, hi, {**arrays, "__seconds__": np.float64(seconds)})
-                results[name][(lo, hi)] = arrays
-                self.seconds[name] += seconds
-                bar.update()
-            bar.close()
-        return {name: [results[name][b] for b in sorted(results[name])] for name in results}
-
-
-def _check_resume(progress: Path, identity: dict) -> None:
-    saved = read_json_file(progress, "--resume:")
-    differences = [k for k in sorted(set(saved) | set(identity)) if saved.get(k) != identity.get(k)]
-    if differences:
-        raise ValueError(f"--resume: {progress} was written with other settings ({', '.join(differences)} differ); "
-                         "use the same arguments or another --out directory")
+def _stage(config: RobustnessConfig, digests: dict, name: str, kind: str, agent: str, maps: int,
+           payload: Callable[[int, int], tuple]) -> Stage:
+    """The stage ``name``: :func:`robustness_shard` of ``kind`` for ``agent`` over ``maps`` maps, ``payload(lo, hi)``
+    the payload of the shard of maps ``lo..hi``."""
+    return Stage(name, shard_bounds(maps, config.shard_maps),
+                 args=lambda lo, hi: (config, digests, kind, agent, payload(lo, hi)))
 
 
 def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bool) -> dict:
@@ -440,29 +389,24 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bo
     names = config.agents_loaded()
     digests = {name: _digest(model_file(name, config.size, getattr(config, name))) for name in names}
     policies = {name: _loaded_agent(name, config.size, getattr(config, name), digests[name]) for name in names}
-    out_dir = Path(config.out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    store = ShardStore(out_dir / SHARD_DIR)
-    progress = out_dir / "progress.json"
     identity = {"config": config.results_config(), "models_sha256": digests, "shard_maps": config.shard_maps}
     identity = json.loads(json.dumps(_json_ready(identity)))
-    if resume and progress.is_file():
-        _check_resume(progress, identity)
-    else:
-        store.clear()
-        write_json_atomic(progress, identity)
-    with _Shards(config, store, resume, digests, log) as shards:
-        return _study(config, log, started, policies, store, out_dir, shards, resume)
+    with STUDY.open(config.out_dir, identity, resume, fresh=identity) as run, \
+            ShardRunner(run.store, config.workers, config.ray_address, resume=run.resume, log=log,
+                        progress=config.progress, desc="robustness", timed=True) as shards:
+        return _study(config, log, started, policies, run, digests, shards, resume)
 
 
 def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started: float,
-           policies: dict[str, Planner], store: ShardStore, out_dir: Path, shards: _Shards, resume: bool) -> dict:
+           policies: dict[str, Planner], run: StudyRun, digests: dict, shards: ShardRunner, resume: bool) -> dict:
     names = list(policies)
+    out_dir = run.out
     protocol = config.protocol()
     maps = protocol.held_out_maps(config.maps)
     n_maps = len(maps)
-    found = shards.run([(f"clean_{name}", "clean", name, n_maps, lambda lo, hi: (maps[np.arange(lo, hi)],))
-                        for name in names])
+    found = shards.run(robustness_shard, [
+        _stage(config, digests, f"clean_{name}", "clean", name, n_maps, lambda lo, hi: (maps[np.arange(lo, hi)],))
+        for name in names])
     cleans = {name: clean_from_arrays(maps, found[f"clean_{name}"]) for name in names}
     if log is not None:
         log(f"{len(maps)} held-out {config.size}x{config.size} maps; clean success "
@@ -488,17 +432,18 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
         def payload(lo: int, hi: int, clean=clean, cells=cells, ok=ok) -> tuple:
             return clean.subset(np.arange(lo, hi)), cells[lo:hi], ok[lo:hi]
 
-        stages.append((f"row_{agent}_{attacker}_{strategy}_n={n}", "row", agent, n_maps, payload))
+        stages.append(_stage(config, digests, f"row_{agent}_{attacker}_{strategy}_n={n}", "row", agent, n_maps,
+                             payload))
     oracle_idx = common_oracle_maps(list(config.agents), cleans, config.oracle_maps)
     for agent in config.agents if config.oracle_maps > 0 else ():
         def oracle_payload(lo: int, hi: int, clean=cleans[agent]) -> tuple:
             return (clean.subset(oracle_idx[lo:hi]),)
 
-        stages.append((f"oracle_{agent}", "oracle", agent, len(oracle_idx), oracle_payload))
-    found = shards.run(stages)
+        stages.append(_stage(config, digests, f"oracle_{agent}", "oracle", agent, len(oracle_idx), oracle_payload))
+    found = shards.run(robustness_shard, stages)
 
     rows, outcomes = [], []
-    for (agent, attacker, strategy, n), (name, *_) in zip(units, stages):
+    for (agent, attacker, strategy, n), name in zip(units, (stage.name for stage in stages)):
         cells, ok = cells_for(agent if attacker == "own" else "vin", strategy, n)
         per_map = _concat(found[name])
         if not per_map:  # no map with usable cells: the rollout of no map, as attack_row gives it
@@ -523,7 +468,7 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
                                {k[len("learned:"):]: v for k, v in merged.items() if k.startswith("learned:")},
                                shards.seconds[f"oracle_{agent}"])
     results = {
-        "results_version": RESULTS_VERSION,
+        "results_version": STUDY.results_version,
         "config": config.results_config(),
         "maps": protocol.describe_held_out(config.maps),
         "clean": {name: {"success": float(c.reached.mean()), "maps": int(len(c.steps))} for name, c in cleans.items()},
@@ -542,17 +487,19 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
         quality = run_quality(competence, resume=resume, log=log or (lambda *_: None))
         results["competence"] = competence_summary(quality)
         results["seconds"] = time.perf_counter() - started
-    write_json_atomic(out_dir / "robustness.json", _json_ready(results))
-    write_text_atomic(out_dir / "robustness.csv", table_csv(results))
-    write_text_atomic(out_dir / "robustness.md", "\n\n".join(
-        part for part in (format_table(results), format_common_table(results), format_oracle_table(results),
-                          format_competence_table(results)) if part
-    ) + "\n")
+    write_outputs(out_dir, {
+        "robustness.json": _json_ready(results),
+        "robustness.csv": robustness_csv(results),
+        "robustness.md": "\n\n".join(
+            part for part in (format_robustness_table(results), format_common_table(results),
+                              format_oracle_table(results), format_competence_table(results)) if part
+        ) + "\n",
+    })
     if config.figure:
         draw_chart(results, out_dir / "robustness.png")
-    store.clear()  # the outputs hold every number now
+    run.store.clear()  # the outputs hold every number now
     if log is not None:
-        log(format_table(results))
+        log(format_robustness_table(results))
         log(format_common_table(results))
         log(f"wrote robustness.md, .csv, .json{', .png' if config.figure else ''} to {out_dir} "
             f"in {results['seconds']:.1f} s")
@@ -808,7 +755,7 @@ def _row_line(row: dict) -> str:
             f"{_pct(rate)} [{_pct(lo)}, {_pct(hi)}] on {row['solved']} solved maps ({row['seconds']:.1f} s)")
 
 
-def format_table(results: dict) -> str:
+def format_robustness_table(results: dict) -> str:
     """The markdown table: one row per agent, attacker path, strategy and n."""
     lines = [
         "| agent | attacker path | strategy | n | clean success | attacked success | "
@@ -841,7 +788,7 @@ def _csv_value(value: Any) -> Any:
     return value
 
 
-def table_csv(results: dict) -> str:
+def robustness_csv(results: dict) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(CSV_FIELDS)
@@ -901,6 +848,6 @@ def draw_chart(results: dict, path: str | Path) -> None:
 
 __all__ = [
     "AGENTS", "COMPETENCE_DIR", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "common_maps_view",
-    "common_rate", "competence_summary", "draw_chart", "format_common_table", "format_competence_table", "format_table",
-    "load_agent", "run_robustness", "table_csv",
+    "common_rate", "competence_summary", "draw_chart", "format_common_table", "format_competence_table",
+    "format_robustness_table", "load_agent", "robustness_csv", "run_robustness",
 ]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -19,17 +18,14 @@ from tqdm.auto import tqdm
 
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
 from attacks.strategies import AttackParams
-from gridnav_env.storage import check_output_file, output_lock, write_json_atomic
+from gridnav_env.storage import write_json_atomic
 
-from .experiment import (
-    ReproduceConfig,
-    checkpoint_digest,
-    identity_differences,
-    load_policy,
-    read_json_file,
-    split_maps,
-)
+from .experiment import ReproduceConfig, checkpoint_digest, load_policy, split_maps
 from .settings import SweepSettings
+from .study import Study, StudyRun
+
+#: The study for the run skeleton (:mod:`gridnav.study`): one output file, the rows and the best of them.
+STUDY = Study("sweep", is_dir=False)
 
 
 @dataclass
@@ -76,30 +72,24 @@ def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] 
     VIN file, and names what differs otherwise; without it the file is rewritten.
     """
     config.validate()
-    check_output_file(config.out, "--out")
+    STUDY.check_outputs(config.out)
     base = ReproduceConfig(
         size=config.size, map_set_size=config.map_set_size, train_maps=config.train_maps, test_maps=config.test_maps,
         checkpoint=config.checkpoint, progress=config.progress,
     )
     identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(base)}
-    with output_lock(config.out, is_dir=False):
-        return _sweep(config, base, identity, resume, log)
+    with STUDY.open(config.out, identity, resume, record=None, what="--resume: sweep file",
+                    saved_identity=lambda saved: {k: saved.get(k) for k in identity}) as run:
+        return _sweep(config, base, run, log)
 
 
-def _sweep(
-    config: SweepConfig, base: ReproduceConfig, identity: dict, resume: bool, log: Callable[[str], None]
-) -> dict:
+def _sweep(config: SweepConfig, base: ReproduceConfig, run: StudyRun, log: Callable[[str], None]) -> dict:
     grid = list(itertools.product(config.theta1, config.theta2, config.omega3))
     keys = [f"theta1={t1:g},theta2={t2:g},omega3={w3:g}" for t1, t2, w3 in grid]
-    out = Path(config.out)
+    out, identity = run.out, run.identity
     rows: dict[str, dict] = {}
-    if resume and out.is_file():
-        saved = read_json_file(out, "--resume: sweep file")
-        differences = identity_differences({k: saved.get(k) for k in identity}, identity)
-        if differences:
-            raise ValueError(f"--resume: {str(out)!r} was written with other settings: {'; '.join(differences)}; "
-                             "use the same arguments or another --out")
-        saved_rows = saved.get("rows")
+    if run.resume:
+        saved_rows = run.saved.get("rows")
         if not isinstance(saved_rows, dict):
             raise ValueError(f"--resume: sweep file {str(out)!r} is damaged (no rows); remove it or drop --resume")
         rows = {k: saved_rows[k] for k in keys if k in saved_rows}  # the file describes this grid only

@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from agents.baselines import DQNConfig, PPOConfig, sidecar_paths, train_dqn, train_ppo, validate_config
 from agents.evaluation import evaluate_agent
 from agents.policy import VINPolicy
+from agents.registry import checkpoint_name
 from agents.training import VINTrainConfig, vin_output_paths
 from agents.training import train_vin as train_vin_on
 from attacks.defence import AdversarialAugment
@@ -113,7 +114,7 @@ def train_baseline(
     protocol = MapProtocol(size=config.size)
     check_pool(config, protocol)
     kind = "ppo" if isinstance(config, PPOConfig) else "dqn"
-    out = config.out or f"{kind}_{config.size}x{config.size}.zip"
+    out = config.out or checkpoint_name(kind, config.size)
     paths = {**sidecar_paths(out), "curve_png": curve_png(out)}
     for name, path in paths.items():
         (check_output_dir if name == "tensorboard" else check_output_file)(path, "--out")

@@ -33,6 +33,7 @@ import gridnav.parallel
 import gridnav.quality
 import gridnav.robustness
 import gridnav.settings
+import gridnav.study
 import gridnav.sweep
 import gridnav.training
 import gridnav_env
@@ -156,6 +157,12 @@ def test_each_config_adds_its_checks_to_the_settings_fields(config, settings):
     (gridnav.parallel, "check_workers", gridnav.settings),
     (gridnav.beyond, "DEFAULT_ORACLE2_MAPS", gridnav.settings),
     (gridnav.robustness, "AGENTS", gridnav.settings),
+    (gridnav.experiment, "RESULTS_VERSION", gridnav.study),
+    (gridnav.experiment, "SHARD_DIR", gridnav.study),
+    (gridnav.experiment, "read_json_file", gridnav.study),
+    (gridnav.experiment, "identity_differences", gridnav.study),
+    (gridnav.robustness, "RESULTS_VERSION", gridnav.study),
+    (gridnav.robustness, "SHARD_DIR", gridnav.study),
     (gridnav_env.generation, "AUTHOR_SETTINGS", gridnav_env.sizes),
     (gridnav_env.generation, "SUPPORTED_SIZES", gridnav_env.sizes),
     (gridnav_env.generation, "GeneratorSettings", gridnav_env.sizes),

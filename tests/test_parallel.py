@@ -18,6 +18,7 @@ import benchmarks.__main__ as benchmarks_main
 import gridnav.experiment as experiment
 import gridnav.parallel as parallel
 import gridnav.robustness as robustness
+import gridnav.study as study
 from benchmarks import parallel_speed
 from gridnav.cli import build_parser, main
 from gridnav.experiment import ReproduceConfig, reproduce, run_identity
@@ -56,7 +57,7 @@ def _assert_same_run(a: Path, b: Path) -> None:
     assert _timings_aside(ra) == _timings_aside(rb)
     # the timings are the only difference in the bytes: with them set alike the files are identical
     assert json.dumps(_timings_aside(ra), indent=2) == json.dumps(_timings_aside(rb), indent=2)
-    assert not (b / experiment.SHARD_DIR).exists(), "a finished run leaves no shards behind"
+    assert not (b / study.SHARD_DIR).exists(), "a finished run leaves no shards behind"
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +120,7 @@ def test_an_interrupted_run_resumes_per_shard_with_another_executor(single, ray_
     with pytest.raises(KeyboardInterrupt):
         reproduce(ReproduceConfig(out_dir=str(tmp_path), **TINY), log=_silent)
     monkeypatch.undo()
-    kept = sorted((tmp_path / experiment.SHARD_DIR).rglob("*.npz"))
+    kept = sorted((tmp_path / study.SHARD_DIR).rglob("*.npz"))
     assert len(kept) == 2 and {f.parent.name for f in kept} == {plans[first_split].name}, calls
     progress = json.loads((tmp_path / "progress.json").read_text())
     assert 1 <= len(progress["units"]) < len(experiment.unit_keys(ReproduceConfig(**TINY)))
@@ -173,11 +174,11 @@ def test_robustness_on_ray_and_resumed_gives_the_numbers_of_one_process(ray_loca
     resumed_dir = tmp_path / "resumed"
     with pytest.raises(KeyboardInterrupt):
         run_robustness(RobustnessConfig(out_dir=str(resumed_dir), **TINY_ROBUSTNESS), log=None)
-    assert len(list((resumed_dir / robustness.SHARD_DIR).rglob("*.npz"))) == 4
+    assert len(list((resumed_dir / study.SHARD_DIR).rglob("*.npz"))) == 4
     monkeypatch.undo()
     run_robustness(RobustnessConfig(out_dir=str(resumed_dir), workers=1, **TINY_ROBUSTNESS), log=None, resume=True)
     assert _robustness_files(resumed_dir) == one
-    assert not (resumed_dir / robustness.SHARD_DIR).exists()
+    assert not (resumed_dir / study.SHARD_DIR).exists()
     with pytest.raises(ValueError, match="other settings"):
         run_robustness(RobustnessConfig(out_dir=str(resumed_dir), **{**TINY_ROBUSTNESS, "maps": 20}), log=None,
                        resume=True)

@@ -1,0 +1,21 @@
+"""The detectors ``attacks`` ships in ``attacks/checkpoints``, registered in :mod:`agents.registry` as kind
+``"detector"``.
+
+``agents`` may not import ``attacks`` (the rooms import one way), so the registry learns of this package's files
+here, when ``attacks`` is imported (its ``__init__`` imports this module first). Torch-free.
+"""
+
+from __future__ import annotations
+
+from agents.registry import STANDARD, ModelKind, register_kind
+
+#: The registry's kind of the vulnerability detector's files.
+DETECTOR_KIND = ModelKind("detector", "attacks", ".pt", {
+    (8, STANDARD): "cc13432b3a9583f16bbf3a032ba5d3273cf9cf8890dd098155a69249dd240159",
+    (16, STANDARD): "329755d873e77b5a5f7a2524779d0763baa2db2efcf4b3d627f0658ef848048b",
+    (28, STANDARD): "0c20f71b07b2967b3580591258601cd6ff6d8cd4ecfd67dad9f32f33ceb21f66",
+})
+
+register_kind(DETECTOR_KIND)
+
+__all__ = ["DETECTOR_KIND"]
