@@ -131,3 +131,50 @@ def test_the_kernel_is_safe_to_call_from_many_threads():
     assert len(results) == 12
     for i, actions in results.items():
         assert np.array_equal(actions, expected[i % 8:]), i
+
+
+def test_planning_leaves_the_users_torch_threads_alone(tmp_path):
+    """numba's OpenMP layer used to share torch's pool and set it to every core after one plan, so a script's
+    ``torch.set_num_threads(1)`` silently became 2 (and a VIN run's epochs after the first validation ran on
+    two threads, which made ``train vin --resume`` differ from an uninterrupted run)."""
+    out = _run_script(tmp_path, """
+        import torch
+        from agents import VINPolicy
+        from gridnav_env.datasets import generate_maps
+
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            VINPolicy.pretrained(8).plan(generate_maps(64, 8, seed=0))
+            print("threads", threads, torch.get_num_threads())
+    """)
+    assert "threads 1 1" in out and "threads 2 2" in out
+
+
+def test_train_vin_killed_after_an_epoch_resumes_to_the_weights_of_an_uninterrupted_run(tmp_path):
+    """Where the probe killed: SIGKILL once epoch 1's state is on disk, then ``--resume`` in a new process."""
+    import signal
+    import time
+
+    import torch
+
+    def command(out: Path, *extra: str) -> list[str]:
+        return [sys.executable, "-m", "gridnav", "train", "vin", "--size", "8", "--epochs", "2", "--maps", "2000",
+                "--quiet", "--out", str(out), *extra]
+
+    root = Path(__file__).resolve().parents[1]
+    whole, killed = tmp_path / "whole.pt", tmp_path / "killed.pt"
+    subprocess.run(command(whole), check=True, capture_output=True, timeout=HANG_SECONDS, cwd=root)
+    run = subprocess.Popen(command(killed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=root)
+    state = killed.with_name(killed.name + ".state")
+    deadline = time.monotonic() + HANG_SECONDS
+    while not state.exists() and run.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert run.poll() is None, "the run ended before it could be killed during epoch 2"
+    time.sleep(0.5)  # into epoch 2
+    run.send_signal(signal.SIGKILL)
+    run.wait()
+    assert not killed.exists()
+    subprocess.run(command(killed, "--resume"), check=True, capture_output=True, timeout=HANG_SECONDS, cwd=root)
+    a = torch.load(whole, weights_only=True)["state_dict"]
+    b = torch.load(killed, weights_only=True)["state_dict"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
