@@ -21,7 +21,7 @@ channels x 9 taps x 784 cells, plus q_r and the logits).
 
 Float32 throughout, as the torch path; only the order of the additions
 differs, so the two paths give the same action wherever the two largest
-logits are not tied to within float rounding (``tests/test_vi_kernel.py``
+logits are not tied to within float rounding (``tests/agents/test_vi_kernel.py``
 measures the agreement).
 
 numba is an optional dependency (the ``fast`` extra). Without it

@@ -7,7 +7,7 @@ loads neither torch nor Stable-Baselines3. The constants the options show, and t
 ``--workers``/``--ray-address`` (re-exported by :mod:`gridnav.parallel`), are here for the same reason.
 
 :class:`ReproduceSettings` holds the fields of :class:`gridnav.experiment.ReproduceConfig`, which
-``tests/test_cli_help.py`` checks field by field and default by default.
+``tests/gridnav/test_cli_help.py`` checks field by field and default by default.
 """
 
 from __future__ import annotations

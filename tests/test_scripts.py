@@ -150,6 +150,7 @@ def test_planning_leaves_the_users_torch_threads_alone(tmp_path):
     assert "threads 1 1" in out and "threads 2 2" in out
 
 
+@pytest.mark.slow
 def test_train_vin_killed_after_an_epoch_resumes_to_the_weights_of_an_uninterrupted_run(tmp_path):
     """Where the probe killed: SIGKILL once epoch 1's state is on disk, then ``--resume`` in a new process."""
     import signal

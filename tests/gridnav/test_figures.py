@@ -26,7 +26,7 @@ from gridnav_env.grid import ACTIONS, path_cost
 from gridnav_env.rendering import ADDED
 from gridnav_env.rollouts import shortest_path
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 @pytest.fixture(scope="module")

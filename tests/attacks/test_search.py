@@ -39,7 +39,7 @@ from gridnav.experiment import ReproduceConfig, reproduce
 from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import GridMap
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -44,7 +44,7 @@ from gridnav_env.planners import PredictPlanner
 def held_out_maps(size: int, n: int):
     return MapProtocol(size=size).held_out_maps(n)
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 @pytest.fixture(autouse=True)

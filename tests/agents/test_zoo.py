@@ -10,7 +10,10 @@ import pytest
 
 pytest.importorskip("rl_zoo3")
 
-ROOT = Path(__file__).resolve().parents[1]
+#: rl-baselines3-zoo runs: minutes of training (``pytest -m 'not slow'`` leaves them out).
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("algo, conf, params", [

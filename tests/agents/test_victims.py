@@ -37,7 +37,7 @@ from gridnav.quality import parse_victim
 from gridnav_env import GridNavEnv, generate_maps
 
 ID = "GridNav-8x8-v0"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ALGOS = {"ppo": PPO, "a2c": A2C, "dqn": DQN}
 SMALL = {"ppo": dict(n_steps=64, batch_size=64, n_epochs=1), "a2c": dict(n_steps=8),
          "dqn": dict(learning_starts=64, buffer_size=10_000)}
@@ -150,6 +150,7 @@ def test_schedules_are_read_as_inference_needs(tmp_path):
     assert rate == pytest.approx(1e-4) and loaded.learning_rate == rate and loaded.lr_schedule(1.0) == rate
 
 
+@pytest.mark.slow
 def test_a_model_trained_by_rl_zoo3_from_the_shipped_hyperparameters_is_a_victim(tmp_path):
     pytest.importorskip("rl_zoo3")
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", ID, "--gym-packages", "gridnav_env",

@@ -94,6 +94,7 @@ def test_worker_processes_write_the_bytes_of_one_process(single, tmp_path):
     _assert_same_run(out, tmp_path)
 
 
+@pytest.mark.slow
 def test_ray_writes_the_bytes_of_one_process(single, ray_local, tmp_path):
     out, _ = single
     lines = []
@@ -102,6 +103,7 @@ def test_ray_writes_the_bytes_of_one_process(single, ray_local, tmp_path):
     assert any("on Ray (local, 2 CPUs)" in line for line in lines)
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_per_shard_with_another_executor(single, ray_local, tmp_path, monkeypatch):
     """Stopped after some shards in one process; resumed on Ray: the finished shards are kept, not rerun."""
     out, _ = single
@@ -155,6 +157,7 @@ def _robustness_files(out: Path) -> tuple:
             [r[:at] + r[at + 1:] for r in csv_rows], (out / "robustness.md").read_bytes())
 
 
+@pytest.mark.slow
 def test_robustness_on_ray_and_resumed_gives_the_numbers_of_one_process(ray_local, tmp_path, monkeypatch):
     run_robustness(RobustnessConfig(out_dir=str(tmp_path / "one"), **TINY_ROBUSTNESS), log=None)
     run_robustness(RobustnessConfig(out_dir=str(tmp_path / "ray"), ray_address="local", **TINY_ROBUSTNESS), log=None)

@@ -117,12 +117,13 @@ def test_beyond_rows_give_the_known_numbers(tmp_path, previous_vin8_path):
     assert vs["cost"]["p"] == pytest.approx(0.0625)  # 5 discordant pairs, all one way: 2 / 2**5
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_same_result(tmp_path):
     """SIGKILL a run after its first finished unit; ``--resume`` must end with the uninterrupted run's bytes."""
     args = ["reproduce", "--size", "8", "--test-maps", "1500", "--n", "1", "2", "3", "4", "5", "6",
             "--no-figures", "--quiet"]
     units = 2 * 6
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
     killed_dir, clean_dir = tmp_path / "killed", tmp_path / "clean"
     proc = subprocess.Popen([sys.executable, "-m", "gridnav", *args, "--out", str(killed_dir)], env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
