@@ -35,6 +35,7 @@ import contextlib
 import csv
 import importlib.util
 import io
+import sys
 import time
 from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
@@ -48,10 +49,12 @@ from stable_baselines3 import DQN, PPO
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import HumanOutputFormat, Logger
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 import gridnav_env  # noqa: F401  (registers the GridNav ids for make_vec_env)
+from gridnav_env.checks import check_int, check_number, is_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
 from gridnav_env.planners import PredictPlanner
@@ -94,6 +97,11 @@ def _kind_of(config: PPOConfig | DQNConfig) -> str:
     raise TypeError(f"config must be a PPOConfig or a DQNConfig, got {type(config).__name__}")
 
 
+#: The largest ``shaping_scale`` and ``step_penalty``: the goal's reward is 1, and shaping distances are at most a
+#: few hundred cells, so anything larger only swamps the goal (and, near float32's range, overflows).
+MAX_REWARD_SCALE = 1e3
+
+
 def validate_config(config: PPOConfig | DQNConfig) -> None:
     """Check a config's values; ``ValueError`` names the field, the value and what is allowed."""
     _kind_of(config)
@@ -103,18 +111,12 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
         "buffer_size", "train_freq", "gradient_steps", "target_update_interval", "n_steps"]
     for name in positive:
         value = getattr(config, name)
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"{name} must be a positive int, got {value!r}")
-    save_freq = config.save_freq
-    if isinstance(save_freq, bool) or not isinstance(save_freq, (int, np.integer)) or save_freq < 0:
-        raise ValueError(f"save_freq must be a non-negative int (0 keeps no checkpoints), got {save_freq!r}")
+        check_int(name, value, minimum=1)
+    check_int("save_freq", config.save_freq, minimum=0, note="0 keeps no checkpoints")
     if isinstance(config, DQNConfig) and (isinstance(config.learning_starts, bool) or config.learning_starts < 0):
         raise ValueError(f"learning_starts must be a non-negative int, got {config.learning_starts!r}")
-    if isinstance(config.seed, bool) or not isinstance(config.seed, (int, np.integer)) or config.seed < 0:
-        raise ValueError(f"seed must be a non-negative int, got {config.seed!r}")
-    pool_seed = config.pool_seed
-    if isinstance(pool_seed, bool) or not isinstance(pool_seed, (int, np.integer)) or pool_seed < 0:
-        raise ValueError(f"pool_seed must be a non-negative int, got {config.pool_seed!r}")
+    check_int("seed", config.seed, minimum=0)
+    check_int("pool_seed", config.pool_seed, minimum=0)
     if not 0.0 < config.gamma <= 1.0:
         raise ValueError(f"gamma must lie in (0, 1], got {config.gamma!r}")
     if not (np.isfinite(config.learning_rate) and config.learning_rate > 0):
@@ -123,14 +125,26 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
         final = config.learning_rate_final
         if final is not None and (isinstance(final, bool) or not np.isfinite(final) or final <= 0):
             raise ValueError(f"learning_rate_final must be a positive number or None, got {final!r}")
-        freq = config.diagnostics_freq
-        if isinstance(freq, bool) or not isinstance(freq, (int, np.integer)) or freq < 0:
-            raise ValueError(f"diagnostics_freq must be a non-negative int, got {freq!r}")
+        check_int("diagnostics_freq", config.diagnostics_freq, minimum=0)
     if not (np.isfinite(config.step_penalty) and config.step_penalty >= 0):
         raise ValueError(f"step_penalty must be >= 0, got {config.step_penalty!r}")
     if not (np.isfinite(config.shaping_scale) and config.shaping_scale >= 0):
         raise ValueError(f"shaping_scale must be >= 0, got {config.shaping_scale!r}")
-    if not config.net_arch or any(isinstance(u, bool) or not isinstance(u, int) or u < 1 for u in config.net_arch):
+    for name in ("shaping_scale", "step_penalty"):  # a reward beyond this swamps the goal's and overflows float32
+        check_number(name, getattr(config, name), minimum=0, maximum=MAX_REWARD_SCALE)
+    check_number("max_grad_norm", config.max_grad_norm, above=0)
+    if isinstance(config, PPOConfig):
+        check_number("gae_lambda", config.gae_lambda, minimum=0, maximum=1)
+        check_number("clip_range", config.clip_range, above=0)
+        check_number("ent_coef", config.ent_coef, minimum=0)
+        check_number("vf_coef", config.vf_coef, minimum=0)
+        if config.n_steps * config.n_envs < 2:  # SB3 asserts this (GAE needs two steps of a rollout)
+            raise ValueError(f"n_steps * n_envs must be at least 2, got {config.n_steps} * {config.n_envs}")
+        check_int("batch_size", config.batch_size, minimum=2, note="SB3's PPO normalises advantages per minibatch")
+    else:
+        for name in ("exploration_fraction", "exploration_initial_eps", "exploration_final_eps"):
+            check_number(name, getattr(config, name), minimum=0, maximum=1)
+    if not config.net_arch or any(not is_int(u, numpy=False) or u < 1 for u in config.net_arch):
         raise ValueError(f"net_arch must be a non-empty sequence of positive ints, got {config.net_arch!r}")
     if config.vec_env not in ("dummy", "native"):
         raise ValueError(f"vec_env must be 'dummy' or 'native', got {config.vec_env!r}")
@@ -160,8 +174,7 @@ def torch_threads(n: int | None) -> Iterator[None]:
     if n is None:
         yield
         return
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"threads must be a positive int or None, got {n!r}")
+    check_int("threads", n, minimum=1, allow_none=True)
     previous = torch.get_num_threads()
     torch.set_num_threads(available_threads(int(n)))
     try:
@@ -358,8 +371,7 @@ class CheckpointEveryCallback(BaseCallback):
 
     def __init__(self, save_freq: int, stem: str | Path) -> None:
         super().__init__()
-        if isinstance(save_freq, bool) or not isinstance(save_freq, (int, np.integer)) or save_freq < 1:
-            raise ValueError(f"save_freq must be a positive int, got {save_freq!r}")
+        check_int("save_freq", save_freq, minimum=1)
         self.save_freq = int(save_freq)
         self.stem = Path(stem)
         self.saved: list[Path] = []
@@ -443,6 +455,10 @@ def _train_model(config, kind: str, out: Path, paths: dict[str, Path], eval_maps
     tensorboard_log = str(paths["tensorboard"]) if importlib.util.find_spec("tensorboard") else None
     env = make_training_env(config)
     model = build_model(config, env, tensorboard_log=tensorboard_log)
+    if tensorboard_log is None:
+        # SB3's default logger makes an empty /tmp/SB3-<date> directory for every run: this one writes nowhere
+        # but the console (with verbose).
+        model.set_logger(Logger(None, [HumanOutputFormat(sys.stdout)] if config.verbose else []))
     callback = HeldOutEvalCallback(eval_maps, config.eval_freq, paths["curve"], paths["best"], log=log)
     diagnostics = None
     if kind == "dqn" and config.diagnostics_freq > 0:

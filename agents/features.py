@@ -41,6 +41,8 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from gridnav_env.checks import check_int
+
 
 def egocentric_window(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Re-centre GridNav observations on the agent.
@@ -94,8 +96,7 @@ class GridNavCNN(BaseFeaturesExtractor):
             raise ValueError(f"observation_space must be a Box of shape (3, H, W), got {observation_space!r}")
         for name, value, low in (("features_dim", features_dim, 1), ("local_radius", local_radius, 1),
                                  ("coarse", coarse, 3), ("channels", channels, 1)):
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+            check_int(name, value, minimum=low, numpy=False, expected=f"an int >= {low}")
         super().__init__(observation_space, features_dim)
         _, h, w = observation_space.shape
         if h < 2 or w < 2:

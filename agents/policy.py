@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import pickle
 from importlib import resources
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -13,6 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from gridnav_env.checks import is_int
 from gridnav_env.datasets import MapDataset, as_dataset
 from gridnav_env.generation import SUPPORTED_SIZES, check_size
 from gridnav_env.grid import GridMap
@@ -42,6 +44,54 @@ def _package_version() -> str:
         return version("gridnav")
     except PackageNotFoundError:
         return "unknown"
+
+
+#: What every refused ``.pt`` file is told, in place of torch's advice to load it with ``weights_only=False``.
+REFUSED_TORCH_FILE = ("holds something other than plain tensors and values (objects that only unpickling, which "
+                      "can run code, could read); it was refused for safety and not loaded")
+
+
+def torch_error_line(exc: BaseException, where: str, what: str = "torch file") -> str:
+    """One line saying why ``torch.load(weights_only=True)`` (or SB3's use of it) could not read ``where``.
+
+    torch's refusal of a pickled object (``pickle.UnpicklingError``) becomes :data:`REFUSED_TORCH_FILE`, never
+    its advice to re-run ``torch.load`` with ``weights_only=False``; any other error keeps its first line.
+    """
+    if isinstance(exc, pickle.UnpicklingError) or "weights_only" in str(exc):
+        return f"{where} is not a readable {what}: it {REFUSED_TORCH_FILE}"
+    if isinstance(exc, RecursionError):
+        return f"{where} is damaged: nested too deeply to read"
+    first = (str(exc).strip().splitlines() or [""])[0][:300]
+    return f"{where} is not a readable {what} ({type(exc).__name__}: {first})"
+
+
+def load_torch_file(path: str | os.PathLike | io.BytesIO, where: str, what: str = "torch file") -> object:
+    """``torch.load(path, weights_only=True)`` on the CPU: plain tensors and values only, no code runs.
+
+    Raises:
+        ValueError: the file is refused or damaged; one line that names it (``where``) and says it is no readable
+            ``what``, see :func:`torch_error_line`.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch's UnpicklingError, a truncated zip (RuntimeError), EOFError, RecursionError
+        raise ValueError(torch_error_line(exc, where, what)) from None
+
+
+def save_torch_file(obj: object, path: str | os.PathLike, what: str = "file") -> None:
+    """``torch.save(obj)`` to ``path`` atomically: a full disk leaves the file that was there, whole.
+
+    Raises:
+        OSError: the file could not be written (a full or read-only disk); one line naming it. torch's own
+            ``RuntimeError`` of a failed write (``inline_container.cc``) is turned into this.
+    """
+    try:
+        with atomic_path(path) as tmp:
+            torch.save(obj, tmp)
+    except (OSError, RuntimeError) as exc:
+        first = (str(exc).strip().splitlines() or [""])[0][:200]
+        raise OSError(f"could not write the {what} {str(path)!r} ({type(exc).__name__}: {first}); is the disk "
+                      "full or read-only? Whatever was there before is unchanged") from None
 
 
 def _check_observations(obs: np.ndarray) -> None:
@@ -241,8 +291,7 @@ class VINPolicy:
     # -- files ----------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:
         """Write the state dict and JSON metadata (:meth:`checkpoint`) to ``path`` atomically."""
-        with atomic_path(path) as tmp:
-            torch.save(self.checkpoint(), tmp)
+        save_torch_file(self.checkpoint(), path, "VIN checkpoint")
 
     def checkpoint(self) -> dict:
         """What :meth:`save` writes: ``{"metadata": JSON text, "state_dict": CPU tensors}``.
@@ -278,10 +327,7 @@ class VINPolicy:
             raise ValueError(f"{where} is a directory, not a VINPolicy checkpoint file")
         if not isinstance(path, io.BytesIO) and not Path(path).is_file():
             raise FileNotFoundError(f"path {where} does not exist")
-        try:
-            blob = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise ValueError(f"{where} is not a readable VINPolicy checkpoint: {exc}") from None
+        blob = load_torch_file(path, where, "VINPolicy checkpoint")
         return cls.from_checkpoint(blob, size=size, device=device, where=where)
 
     @classmethod
@@ -304,7 +350,7 @@ class VINPolicy:
             )
         for key in ("size", "k"):
             value = meta.get(key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            if not is_int(value, numpy=False) or value < 1:
                 raise ValueError(f"{where} has metadata {key}={value!r}; a positive int is needed")
         if meta["size"] not in SUPPORTED_SIZES:
             raise ValueError(f"{where} is a VIN for {meta['size']}x{meta['size']} maps; gridnav has sizes "

@@ -42,7 +42,6 @@ import binascii
 import inspect
 import io
 import json
-import math
 import pickle
 import pickletools
 import re
@@ -64,10 +63,12 @@ from stable_baselines3.common.utils import ConstantSchedule, LinearSchedule
 from stable_baselines3.dqn import policies as dqn_policies
 from torch import nn
 
+from gridnav_env.checks import is_int, is_number
 from gridnav_env.generation import check_size
 from gridnav_env.storage import atomic_path
 
 from .features import GridNavCNN
+from .policy import torch_error_line
 
 #: The algorithms whose zips load, by the names files and victims use (``"ppo:PATH"``...).
 LOADABLE_ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "a2c": A2C, "dqn": DQN}
@@ -229,13 +230,8 @@ def _blob(value: dict, what: str) -> bytes:
         raise ValueError(f"{what} is not valid base64: {exc}") from None
 
 
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def _int_list(value: object) -> list[int] | None:
-    if isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) and v > 0
-                                                 for v in value):
+    if isinstance(value, list) and value and all(is_int(v, numpy=False) and v > 0 for v in value):
         return value
     return None
 
@@ -268,7 +264,7 @@ def _schedule_from_repr(text: object) -> Any:
 def _schedule(value: object) -> Any:
     """The schedule a field holds, rebuilt from its plain fields (a constant: ``ConstantSchedule``);
     None where they do not say (a function, an unknown class)."""
-    if _is_number(value):
+    if is_number(value):
         return ConstantSchedule(float(value))
     if not _is_serialized(value):
         return None
@@ -278,7 +274,7 @@ def _schedule(value: object) -> Any:
     if kind in _SCHEDULE_TYPES:
         fields, make = _SCHEDULE_TYPES[kind]
         numbers = [value.get(name) for name in fields]
-        return make(*(float(x) for x in numbers)) if all(_is_number(x) for x in numbers) else None
+        return make(*(float(x) for x in numbers)) if all(is_number(x) for x in numbers) else None
     return None
 
 
@@ -332,7 +328,7 @@ def _train_freq(value: dict, where: str) -> TrainFreq:
     what = f"{where}: train_freq"
     freq = restricted_loads(_blob(value, what), _names_of((TrainFreq, TrainFrequencyUnit)), what,
                             calls=frozenset({"REDUCE", "NEWOBJ"}))
-    if not (isinstance(freq, TrainFreq) and isinstance(freq.frequency, int) and not isinstance(freq.frequency, bool)
+    if not (isinstance(freq, TrainFreq) and is_int(freq.frequency, numpy=False)
             and freq.frequency > 0 and isinstance(freq.unit, TrainFrequencyUnit)):
         raise ValueError(f"{what} is not a TrainFreq(positive int, TrainFrequencyUnit): {freq!r}")
     return freq
@@ -362,7 +358,7 @@ def _rebuilt_objects(kind: str, data: dict, where: str) -> tuple[dict[str, Any],
         raise UnsafeModelError(f"{where} has the policy class {found}; an SB3 {kind.upper()} model's is one of "
                                f"{allowed} (MlpPolicy, CnnPolicy, MultiInputPolicy)")
     window = data.get("_stats_window_size", 100)
-    window = window if isinstance(window, int) and not isinstance(window, bool) and window > 0 else 100
+    window = window if is_int(window, numpy=False) and window > 0 else 100
     objects: dict[str, Any] = {
         "policy_class": policy,
         "observation_space": observation_space,
@@ -434,7 +430,11 @@ def load_baseline_file(kind: str, path: str | Path, size: int | None = None, dev
         with zipfile.ZipFile(path) as archive:
             members = set(archive.namelist())
             data = json.loads(archive.read("data").decode()) if "data" in members else None
-    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, ValueError, EOFError) as exc:
+    except RecursionError:
+        raise ValueError(f"{where} is not a readable {kind.upper()} model: its JSON 'data' record is nested too "
+                         "deeply to read") from None
+    except (zipfile.BadZipFile, OSError, UnicodeDecodeError, ValueError, EOFError, NotImplementedError,
+            RuntimeError) as exc:  # NotImplementedError, RuntimeError: an unknown compression, an encrypted member
         raise ValueError(f"{where} is not a readable {kind.upper()} model (an SB3 zip): {exc}") from None
     if not isinstance(data, dict):
         raise ValueError(f"{where} is not a readable {kind.upper()} model: no JSON 'data' record")
@@ -460,12 +460,12 @@ def load_baseline_file(kind: str, path: str | Path, size: int | None = None, dev
             model.learning_rate = float(model.policy.optimizer.param_groups[0]["lr"])
             model._setup_lr_schedule()
     except Exception as exc:  # torch's weights_only refusal, shapes that do not fit, settings SB3 refuses
-        raise ValueError(f"{where} is not a readable {kind.upper()} model: {type(exc).__name__}: {exc}") from None
+        raise ValueError(torch_error_line(exc, where, f"{kind.upper()} model")) from None
     meta = sidecar_paths(path)["metadata"]
     if not isinstance(getattr(model, "gridnav_metadata", None), dict) and meta.is_file():
         try:
             model.gridnav_metadata = json.loads(meta.read_text())
-        except (ValueError, OSError):
+        except (ValueError, OSError, RecursionError):
             pass
     return model
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import math
 import os
 import time
 import warnings
@@ -25,13 +24,14 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from gridnav_env.checks import check_int, check_number, is_number
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size, settings_for
-from gridnav_env.storage import atomic_path, check_output_file
+from gridnav_env.storage import check_output_file
 
 from .evaluation import evaluate_vin
 from .imitation import expert_trajectory_states
-from .policy import VINPolicy
+from .policy import VINPolicy, save_torch_file, torch_error_line
 from .settings import ADVERSARIAL_ATTACKS, VINTrainSettings
 from .vin import DEFAULT_K, VIN, vin_input
 
@@ -47,22 +47,15 @@ class VINTrainConfig(VINTrainSettings):
         for name in ("starts_per_map", "epochs", "maps_per_batch", "threads", "adversarial_maps", "adversarial_cells",
                      "adversarial_every", "adversarial_obstacles"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
-        if self.k is not None and (isinstance(self.k, bool) or not isinstance(self.k, int) or self.k < 1):
-            raise ValueError(f"k must be None or a positive int, got {self.k!r}")
-        if not self.lr_stages or any(not (_is_number(lr) and lr > 0) for lr in self.lr_stages):
+            check_int(name, value, minimum=1, numpy=False)
+        check_int("seed", self.seed, minimum=0, numpy=False)
+        check_int("k", self.k, minimum=1, allow_none=True, numpy=False, expected="None or a positive int")
+        if not self.lr_stages or any(not (is_number(lr) and lr > 0) for lr in self.lr_stages):
             raise ValueError(f"lr_stages must be positive finite numbers, got {self.lr_stages!r}")
-        if not (_is_number(self.max_grad_norm) and self.max_grad_norm > 0):
-            raise ValueError(f"max_grad_norm must be a finite number > 0, got {self.max_grad_norm!r}")
-        if not (_is_number(self.ema_decay) and 0 <= self.ema_decay < 1):
-            raise ValueError(f"ema_decay must be a number in [0, 1) (0: off), got {self.ema_decay!r}")
-        if not (_is_number(self.rollback_fraction) and 0 <= self.rollback_fraction <= 1):
-            raise ValueError(f"rollback_fraction must be a number in [0, 1], got {self.rollback_fraction!r}")
-        if not (_is_number(self.rmsprop_eps) and self.rmsprop_eps > 0):
-            raise ValueError(f"rmsprop_eps must be a finite number > 0, got {self.rmsprop_eps!r}")
+        check_number("max_grad_norm", self.max_grad_norm, above=0)
+        check_number("ema_decay", self.ema_decay, minimum=0, below=1, note="0: off")
+        check_number("rollback_fraction", self.rollback_fraction, minimum=0, maximum=1)
+        check_number("rmsprop_eps", self.rmsprop_eps, above=0)
         if self.adversarial_attack not in ADVERSARIAL_ATTACKS:
             raise ValueError(f"adversarial_attack must be one of {ADVERSARIAL_ATTACKS}, "
                              f"got {self.adversarial_attack!r}")
@@ -72,10 +65,6 @@ class VINTrainConfig(VINTrainSettings):
             raise ValueError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device 'cuda' was asked for but CUDA is not available; use device='cpu'")
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def available_threads(threads: int) -> int:
@@ -407,8 +396,8 @@ def load_state(path: Path, fingerprint: dict) -> dict:
         state = torch.load(path, map_location="cpu", weights_only=True)
         saved = json.loads(state["fingerprint"]) if isinstance(state, dict) and "fingerprint" in state else None
     except Exception as exc:  # a truncated zip, random bytes, a refused pickle
-        raise ValueError(f"--resume: {str(path)!r} is not a readable training state "
-                         f"({type(exc).__name__}: {exc}); remove it or drop --resume") from None
+        raise ValueError(f"--resume: {torch_error_line(exc, repr(str(path)), 'training state')}; remove it or drop "
+                         "--resume") from None
     if not isinstance(saved, dict):
         raise ValueError(f"--resume: {str(path)!r} records no settings fingerprint (an older or foreign file); "
                          "remove it or drop --resume")
@@ -423,23 +412,22 @@ def _save_state(
     path: Path, vin: VIN, optimizer: torch.optim.Optimizer, eval_vin: VIN, epoch: int, history: list,
     elapsed: float, best: dict, fingerprint: dict, added: list[tuple[int, MapDataset]] = (),
 ) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(
-            {
-                "fingerprint": json.dumps(fingerprint, sort_keys=True),
-                "model": vin.state_dict(),
-                "optimizer": optimizer.state_dict(),
-                "eval_model": eval_vin.state_dict(),
-                "epoch": epoch,
-                "history": json.dumps(history),
-                "elapsed": elapsed,
-                "best_success": best["success"],
-                "best_epoch": best["epoch"],
-                "best_model": best["model"],
-                "best_optimizer": best["optimizer"],
-                "best_eval_model": best["eval_model"],
-                "added": [{"epoch": e, "obstacles": torch.from_numpy(m.obstacles), "starts": torch.from_numpy(m.starts),
-                           "goals": torch.from_numpy(m.goals)} for e, m in added],
-            },
-            tmp,
-        )
+    save_torch_file(
+        {
+            "fingerprint": json.dumps(fingerprint, sort_keys=True),
+            "model": vin.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "eval_model": eval_vin.state_dict(),
+            "epoch": epoch,
+            "history": json.dumps(history),
+            "elapsed": elapsed,
+            "best_success": best["success"],
+            "best_epoch": best["epoch"],
+            "best_model": best["model"],
+            "best_optimizer": best["optimizer"],
+            "best_eval_model": best["eval_model"],
+            "added": [{"epoch": e, "obstacles": torch.from_numpy(m.obstacles), "starts": torch.from_numpy(m.starts),
+                       "goals": torch.from_numpy(m.goals)} for e, m in added],
+        },
+        path, "training state",
+    )

@@ -41,6 +41,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from gridnav_env.checks import check_int
+
 from .vin import GOAL_VALUE, VIN
 
 try:  # numba is optional (the "fast" extra); without it VINPolicy plans with torch
@@ -326,9 +328,8 @@ def greedy_action_maps(
     if numba is None:
         raise RuntimeError('the numba kernel needs numba; install it with pip install "gridnav[fast]" '
                            'or plan with backend="torch"')
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer))
-                                or threads < 1):
-        raise ValueError(f"threads must be a positive int, got {threads!r}")
+    if threads is not None:
+        check_int("threads", threads, minimum=1)
     obstacles = np.ascontiguousarray(obstacles, dtype=bool)
     goals = np.ascontiguousarray(goals, dtype=np.int64)
     if obstacles.ndim != 3:

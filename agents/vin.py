@@ -11,6 +11,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from gridnav_env.checks import check_int
+
 #: Number of VI iterations per map size, as in the paper.
 DEFAULT_K: dict[int, int] = {8: 10, 16: 20, 28: 36}
 
@@ -55,8 +57,7 @@ class VIN(nn.Module):
 
     def __init__(self, k: int, l_h: int = 150, l_q: int = 10, num_actions: int = 8) -> None:
         super().__init__()
-        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
-            raise ValueError(f"k must be a positive int, got {k!r}")
+        check_int("k", k, minimum=1, numpy=False)
         self.k = k
         self.h = nn.Conv2d(2, l_h, kernel_size=3, padding=1, bias=True)
         self.r = nn.Conv2d(l_h, 1, kernel_size=1, bias=False)

@@ -32,6 +32,7 @@ import numpy as np
 
 from agents.policy import VINPolicy
 from agents.training import ADVERSARIAL_ATTACKS
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
 
 from .detector import VulnerabilityDetector
@@ -71,8 +72,7 @@ class AdversarialAugment:
             raise TypeError(f"maps must be a non-empty MapDataset, got {self.maps!r:.80}")
         for name in ("sample", "cells_per_map", "every", "obstacles"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            check_int(name, value, minimum=1)
         if self.attack not in ADVERSARIAL_ATTACKS:
             raise ValueError(f"attack must be one of {ADVERSARIAL_ATTACKS}, got {self.attack!r}")
         if self.attack == "learned" and self.detector is None:
@@ -126,8 +126,7 @@ def adversarial_cells(
     clean = clean.subset(solved)
     n, h, w = clean.maps.obstacles.shape
     if attack == "greedy":
-        if isinstance(obstacles, bool) or not isinstance(obstacles, (int, np.integer)) or obstacles < 1:
-            raise ValueError(f"obstacles must be a positive int, got {obstacles!r}")
+        check_int("obstacles", obstacles, minimum=1)
         res = greedy_search(policy, clean, int(obstacles))
         hit = np.flatnonzero(res["success_steps"] | res["success_cost"])
         return solved[hit], res["cells"][hit]

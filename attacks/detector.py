@@ -41,16 +41,16 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.policy import VINPolicy
+from agents.policy import VINPolicy, load_torch_file, save_torch_file, torch_error_line
 from agents.registry import model_path, shipped_sizes
 from agents.vin import GOAL_VALUE, VIN
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
-from gridnav_env.storage import atomic_path
 
 from .gradient import path_states
 from .scoring import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2, candidate_masks, vulnerability_scores_batch
-from .settings import HEADS, RANKINGS
+from .settings import HEADS, MAX_DETECTOR_WIDTH, RANKINGS
 
 #: The input channels of the detector, in order.
 FEATURES = (
@@ -204,6 +204,11 @@ def candidate_log_softmax(logits: torch.Tensor, candidates: torch.Tensor) -> tor
     return out.reshape(b, k, h, w)
 
 
+#: The most convolutions of a :class:`DetectorNet`, and the largest dilation (the largest map side).
+MAX_DETECTOR_LAYERS = 32
+MAX_DILATION = 28
+
+
 class DetectorNet(nn.Module):
     """A fully convolutional scorer: :data:`FEATURES` in, one logit per cell and criterion out.
 
@@ -216,9 +221,13 @@ class DetectorNet(nn.Module):
     def __init__(self, in_channels: int = len(FEATURES), width: int = 32,
                  dilations: Sequence[int] = (1, 1, 2, 4, 8, 1, 1), dropout: float = 0.0) -> None:
         super().__init__()
+        check_int("width", width, minimum=1, maximum=MAX_DETECTOR_WIDTH, numpy=False)
+        if (isinstance(dilations, (str, bytes)) or not 0 < len(dilations) <= MAX_DETECTOR_LAYERS
+                or any(not isinstance(d, int) or isinstance(d, bool) or not 1 <= d <= MAX_DILATION
+                       for d in dilations)):
+            raise ValueError(f"dilations must be 1 to {MAX_DETECTOR_LAYERS} ints in 1..{MAX_DILATION} (a larger one "
+                             f"sees only the padding of a 28x28 map), got {dilations!r}")
         dilations = tuple(int(d) for d in dilations)
-        if width < 1 or not dilations or min(dilations) < 1:
-            raise ValueError(f"width and dilations must be positive, got {width!r}, {dilations!r}")
         if not 0 <= dropout < 1:
             raise ValueError(f"dropout must be in [0, 1), got {dropout!r}")
         self.in_channels, self.width, self.dilations, self.dropout = int(in_channels), int(width), dilations, dropout
@@ -310,8 +319,7 @@ class VulnerabilityDetector:
         Returns:
             int ``(N, k, 2)`` cells and bool ``(N, k)`` (False past a map's candidates).
         """
-        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1):
-            raise ValueError(f"k must be None or a positive int, got {k!r}")
+        check_int("k", k, minimum=1, allow_none=True, expected="None or a positive int")
         s = self.scores(maps, paths, ranking)
         n, h, w = s.shape
         flat = -s.reshape(n, h * w)
@@ -332,8 +340,7 @@ class VulnerabilityDetector:
                 "reference": self.reference.checkpoint()}
         if self.training_map_ids is not None:
             blob["map_ids"] = torch.from_numpy(self.training_map_ids.view(np.int64).copy())
-        with atomic_path(path) as tmp:
-            torch.save(blob, tmp)
+        save_torch_file(blob, path, "detector")
 
     @classmethod
     def load(cls, path: str | os.PathLike | io.BytesIO) -> "VulnerabilityDetector":
@@ -343,11 +350,11 @@ class VulnerabilityDetector:
             ValueError: the file is not a detector checkpoint, or its channels differ from :data:`FEATURES`.
         """
         where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
+        blob = load_torch_file(path, where, "detector checkpoint")
         try:
-            blob = torch.load(path, map_location="cpu", weights_only=True)
             meta = json.loads(blob["metadata"])
-        except Exception as exc:
-            raise ValueError(f"{where} is not a readable detector checkpoint ({type(exc).__name__}: {exc})") from None
+        except Exception as exc:  # not a dict, no metadata, damaged or too deeply nested JSON
+            raise ValueError(torch_error_line(exc, where, "detector checkpoint")) from None
         if not isinstance(meta, dict) or meta.get("kind") != CHECKPOINT_KIND:
             kind = meta.get("kind") if isinstance(meta, dict) else None
             raise ValueError(f"{where} is not a vulnerability detector (kind {kind!r}, expected {CHECKPOINT_KIND!r})")
@@ -369,6 +376,10 @@ class VulnerabilityDetector:
         extra = {k: v for k, v in meta.items() if k not in ("kind", "format_version", "size", "net", "features",
                                                                "heads")}
         ids = blob.get("map_ids")
+        if ids is not None and not (isinstance(ids, torch.Tensor) and ids.dtype == torch.int64 and ids.ndim == 1):
+            shown = f"a {ids.dtype} tensor of shape {tuple(ids.shape)}" if isinstance(ids, torch.Tensor) else \
+                f"a {type(ids).__name__}"
+            raise ValueError(f"{where} is damaged: its map_ids are {shown}, not a 1-D int64 tensor of map ids")
         return cls(net, policy, extra, None if ids is None else ids.numpy().view(np.uint64))
 
     @classmethod

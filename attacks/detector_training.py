@@ -29,14 +29,16 @@ import copy
 import json
 import time
 from dataclasses import asdict
+from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from agents.policy import VINPolicy
+from agents.policy import VINPolicy, save_torch_file, torch_error_line
 from agents.training import weights_digest
+from gridnav_env.checks import is_int
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
 from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
 
@@ -92,6 +94,35 @@ def reaches_goal(paths: Sequence[np.ndarray], goals: np.ndarray) -> np.ndarray:
     return (ends == np.asarray(goals)).all(axis=1)
 
 
+def _read_part(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays (:data:`LABEL_KEYS`) and identity of the label part at ``path``.
+
+    Raises:
+        ValueError: the file is empty, truncated, not an ``.npz``, lacks an array, or its identity is no JSON
+            object; the message names the file.
+    """
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            missing = [k for k in (*LABEL_KEYS, "identity") if k not in f.files]
+            if missing:
+                raise ValueError(f"labels: {str(path)!r} is damaged: it lacks the arrays {missing}; remove it to "
+                                 "label the part again")
+            data = {k: f[k] for k in LABEL_KEYS}
+            saved = json.loads(str(f["identity"]))
+    except ValueError as exc:
+        if str(exc).startswith("labels: "):
+            raise
+        raise ValueError(f"labels: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); remove it to label "
+                         "the part again") from None
+    except Exception as exc:  # an empty or truncated file: EOFError, zipfile.BadZipFile, OSError, RecursionError
+        raise ValueError(f"labels: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); remove it to label "
+                         "the part again") from None
+    if not isinstance(saved, dict) or not all(isinstance(data[k], np.ndarray) for k in LABEL_KEYS):
+        raise ValueError(f"labels: {str(path)!r} is damaged: its identity is not a JSON object; remove it to "
+                         "label the part again")
+    return data, saved
+
+
 def labelled_part(
     config: DetectorTrainConfig, victim: VINPolicy, part: int, log: Callable[[str], None] | None = print
 ) -> dict[str, np.ndarray]:
@@ -107,9 +138,7 @@ def labelled_part(
     maps = part_maps(config.size, config.seed, part)
     identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
     if path.is_file():
-        with np.load(path) as f:
-            data = {k: f[k] for k in LABEL_KEYS}
-            saved = json.loads(str(f["identity"]))
+        data, saved = _read_part(path)
         if saved != identity:
             differ = [k for k in identity if saved.get(k) != identity[k]]
             raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; "
@@ -216,12 +245,12 @@ def recall_on_parts(
     if not isinstance(detector, VulnerabilityDetector):
         raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector, got {type(detector).__name__}")
     if (isinstance(parts, (str, bytes)) or not parts
-            or any(isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0 for p in parts)
+            or any(not is_int(p) or p < 0 for p in parts)
             or len(set(parts)) != len(parts)):
         raise ValueError(f"parts must be distinct non-negative part numbers, at least one, got {parts!r}")
     parts = [int(p) for p in parts]
     queries = tuple(queries)
-    if not queries or any(isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1 for k in queries):
+    if not queries or any(not is_int(k) or k < 1 for k in queries):
         raise ValueError(f"queries must be positive ints, got {queries!r}")
     config = DetectorTrainConfig(size=detector.size, seed=seed, labels=labels)
     config.validate()
@@ -341,17 +370,23 @@ def train_detector(
             state = torch.load(state_path, map_location="cpu", weights_only=True)
             saved = state["fingerprint"]
         except Exception as exc:
-            raise ValueError(f"resume: {str(state_path)!r} is not a readable training state "
-                             f"({type(exc).__name__}: {exc}); remove it or drop resume") from None
+            raise ValueError(f"resume: {torch_error_line(exc, repr(str(state_path)), 'training state')}; remove it "
+                             "or drop resume") from None
         if saved != fingerprint:
             raise ValueError(f"resume: {str(state_path)!r} was written with other settings or another victim; "
                              "use the same ones, or drop resume to start again")
-        net.load_state_dict(state["net"])
-        optimizer.load_state_dict(state["optimizer"])
-        schedule.load_state_dict(state["schedule"])
-        torch.set_rng_state(state["rng"])
-        best = {"recall": float(state["best_recall"]), "epoch": int(state["best_epoch"]), "state": state["best_net"]}
-        history, start_epoch, elapsed = json.loads(state["history"]), int(state["epoch"]), float(state["elapsed"])
+        try:
+            net.load_state_dict(state["net"])
+            optimizer.load_state_dict(state["optimizer"])
+            schedule.load_state_dict(state["schedule"])
+            torch.set_rng_state(state["rng"])
+            best = {"recall": float(state["best_recall"]), "epoch": int(state["best_epoch"]),
+                    "state": state["best_net"]}
+            history, start_epoch = json.loads(state["history"]), int(state["epoch"])
+            elapsed = float(state["elapsed"])
+        except Exception as exc:  # a missing entry, weights that do not fit, damaged JSON
+            raise ValueError(f"resume: {str(state_path)!r} is damaged ({type(exc).__name__}: "
+                             f"{(str(exc).splitlines() or [''])[0][:200]}); remove it or drop resume") from None
     elif state_path.exists():
         state_path.unlink()  # a fresh run: no state of an earlier one survives
     train_start = time.perf_counter() - elapsed
@@ -385,12 +420,11 @@ def train_detector(
         # With no recall at all (nothing fools the victim on the validation maps) the last epoch is kept.
         if not np.isfinite(recall) or recall > best["recall"]:
             best = {"recall": recall, "epoch": epoch + 1, "state": copy.deepcopy(net.state_dict())}
-        with atomic_path(state_path) as tmp:
-            torch.save({"fingerprint": fingerprint, "net": net.state_dict(), "optimizer": optimizer.state_dict(),
-                        "schedule": schedule.state_dict(), "rng": torch.get_rng_state(),
-                        "best_recall": best["recall"], "best_epoch": best["epoch"], "best_net": best["state"],
-                        "history": json.dumps(history), "epoch": epoch + 1,
-                        "elapsed": time.perf_counter() - train_start}, tmp)
+        save_torch_file({"fingerprint": fingerprint, "net": net.state_dict(), "optimizer": optimizer.state_dict(),
+                         "schedule": schedule.state_dict(), "rng": torch.get_rng_state(),
+                         "best_recall": best["recall"], "best_epoch": best["epoch"], "best_net": best["state"],
+                         "history": json.dumps(history), "epoch": epoch + 1,
+                         "elapsed": time.perf_counter() - train_start}, state_path, "training state")
         if log:
             log(json.dumps(record))
     net.load_state_dict(best["state"])

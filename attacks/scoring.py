@@ -22,6 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gridnav_env.checks import check_int
 from gridnav_env.grid import GridMap
 
 from .settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2, MAX_THETA, check_scorer_params  # noqa: F401
@@ -233,8 +234,7 @@ def top_candidates(scores: np.ndarray, k: int = 5, mask: np.ndarray | None = Non
     score, which are exactly the free cells off the path). Ties go to the
     smaller row, then the smaller column, so the result is deterministic.
     """
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
-        raise ValueError(f"k must be a positive int, got {k!r}")
+    check_int("k", k, minimum=1)
     scores = np.asarray(scores, dtype=np.float64)
     if scores.ndim != 2:
         raise ValueError(f"scores must be a 2-D (H, W) array, got shape {scores.shape}")

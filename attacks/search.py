@@ -37,12 +37,16 @@ of the set compared lexicographically).
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 from agents.policy import VINPolicy
+from agents.vi_kernel import KernelWeights
+from gridnav_env.checks import check_int
 from gridnav_env.planners import Planner
 
 from .evaluation import CleanRuns, rollout_outcomes
 from .gradient import path_gradients, rank_by_gradient
+from .pairs import FixedActionMaps, pair_action_maps
 from .scoring import candidate_masks, vulnerability_scores_batch
 from .strategies import STRATEGIES, AttackParams
 
@@ -165,8 +169,7 @@ def score_pool(
 
     Returns int ``(N, top_m, 2)`` cells and bool ``(N, top_m)`` (False past a map's candidates).
     """
-    if isinstance(top_m, bool) or not isinstance(top_m, (int, np.integer)) or top_m < 1:
-        raise ValueError(f"top_m must be a positive int, got {top_m!r}")
+    check_int("top_m", top_m, minimum=1)
     masks = clean_candidates(clean)
     scores = vulnerability_scores_batch(clean.maps.obstacles, clean.paths, **params.scorer())
     return top_ranked(scores, masks, top_m)
@@ -222,8 +225,7 @@ def pool_search(
         none); ``queries`` int ``(N,)`` victim evaluations over all rounds.
     """
     for name, v in (("n", n), ("beam_width", beam_width)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name} must be a positive int, got {v!r}")
+        check_int(name, v, minimum=1)
     pool = np.asarray(pool, dtype=np.int64)
     valid = np.asarray(valid, dtype=bool)
     num_maps, m = valid.shape
@@ -275,9 +277,15 @@ def pair_counts(clean: CleanRuns) -> np.ndarray:
 
 
 def oracle_pairs(
-    policy: Planner, clean: CleanRuns, chunk: int = EVAL_CHUNK, batch: int = PAIR_BATCH
+    policy: Planner, clean: CleanRuns, chunk: int = EVAL_CHUNK, batch: int = PAIR_BATCH, *, exhaustive: bool = False
 ) -> dict[str, np.ndarray]:
     """The exhaustive two-obstacle attack: every unordered pair of candidate cells of every map, both added at once.
+
+    Every pair is judged either way. With a :class:`~agents.policy.VINPolicy` on the numba kernel (and
+    ``exhaustive`` False) the pairs' action maps come from :func:`attacks.pairs.pair_action_maps`, which reuses each
+    candidate's single-cell value maps outside the region a second obstacle can reach: bit-for-bit the kernel's
+    action maps, so the same arrays, in about two thirds of the time. ``exhaustive=True`` (and any other victim)
+    evaluates every pair map from scratch with the victim's own ``plan_arrays``.
 
     The candidates are :func:`oracle`'s (free, off the victim's clean path, not start or goal). Two cells off an
     intact clean path never cut the start off from the goal, so no pair is skipped. Maps are evaluated in groups
@@ -292,12 +300,15 @@ def oracle_pairs(
         (:func:`pair_counts`).
     """
     for name, v in (("chunk", chunk), ("batch", batch)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ValueError(f"{name} must be a positive int, got {v!r}")
+        check_int(name, v, minimum=1)
     pool, valid = oracle_pool(clean)
     counts = valid.sum(axis=1)
     pairs = counts * (counts - 1) // 2
     num_maps = len(clean.steps)
+    if not exhaustive and isinstance(policy, VINPolicy) and policy.uses_numba:
+        out = _fast_pairs(policy, clean, pool, counts)
+        out["queries"] = pairs.astype(np.int64)
+        return out
     parts: list[dict[str, np.ndarray]] = []
     lo = 0
     while lo < num_maps:
@@ -328,13 +339,38 @@ def _pairs_of_group(
     sets = np.stack([np.concatenate(first), np.concatenate(second)], axis=1) if maps else np.zeros((0, 2), np.int64)
     cells = pool[map_index[:, None], sets]  # (Q, 2, 2); pool is row-major, so each pair is in row-major order
     res = evaluate_sets(policy, clean, map_index, cells, chunk)
+    return _best_pairs(clean, len(counts), map_index, cells, res)
+
+
+def _fast_pairs(policy: VINPolicy, clean: CleanRuns, pool: np.ndarray, counts: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`oracle_pairs`' per-map arrays (without ``queries``) from :func:`attacks.pairs.pair_action_maps`."""
+    weights = KernelWeights.from_vin(policy.vin)
+    threads = torch.get_num_threads()
+    maps, cells, results = [], [], []
+    for i, c in enumerate(counts):
+        cand = pool[i, : int(c)]
+        for pairs, actions in pair_action_maps(clean.maps.obstacles[i], clean.maps.goals[i], cand, weights, threads):
+            idx = np.full(len(pairs), i, dtype=np.int64)
+            maps.append(idx)
+            cells.append(cand[pairs])  # i < j in the row-major pool: each pair in row-major order
+            results.append(evaluate_sets(FixedActionMaps(actions), clean, idx, cells[-1], max(len(pairs), 1)))
+    if not maps:  # no map has two candidates
+        return _pairs_of_group(policy, clean, pool, counts, EVAL_CHUNK)
+    res = {k: np.concatenate([r[k] for r in results]) for k in results[0]}
+    return _best_pairs(clean, len(counts), np.concatenate(maps), np.concatenate(cells), res)
+
+
+def _best_pairs(
+    clean: CleanRuns, num_maps: int, map_index: np.ndarray, cells: np.ndarray, res: dict[str, np.ndarray]
+) -> dict[str, np.ndarray]:
+    """Per-map arrays of the pairs ``cells`` (int ``(Q, 2, 2)``, row-major) judged as ``res``: the best of each map."""
     h, w = clean.maps.obstacles.shape[1:]
     flat = cells[..., 0] * w + cells[..., 1]
     tie = flat[:, 0] * (h * w) + flat[:, 1]  # lexicographic order of the pair's flat indices, as pool_search's
     order, rank = _rank(map_index, res, tie)
     best = order[rank == 0]
     out = _per_map(clean, map_index, res, best)
-    picked = np.full((len(counts), 2, 2), -1, dtype=np.int64)
+    picked = np.full((num_maps, 2, 2), -1, dtype=np.int64)
     picked[map_index[best]] = cells[best]
     out["cells"] = picked
     return out
@@ -419,8 +455,7 @@ def strategy_tries(
     """
     if strategy not in STRATEGIES:
         raise ValueError(f"strategy must be one of {sorted(STRATEGIES)}, got {strategy!r}")
-    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
-        raise ValueError(f"tries must be a positive int, got {tries!r}")
+    check_int("tries", tries, minimum=1)
     n = len(clean.steps)
     cells = np.full((n, tries, 2), -1, dtype=np.int64)
     valid = np.zeros((n, tries), dtype=bool)
@@ -451,8 +486,7 @@ def gradient_attack(
     Returns:
         :func:`first_success`'s per-map arrays.
     """
-    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
-        raise ValueError(f"tries must be a positive int, got {tries!r}")
+    check_int("tries", tries, minimum=1)
     grads, _ = path_gradients(policy, clean.maps.obstacles, clean.maps.goals, clean.paths)
     cells, valid = rank_by_gradient(grads, clean_candidates(clean), tries)
     return first_success(policy, clean, cells, valid, chunk)

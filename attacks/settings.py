@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gridnav_env.checks import check_int, check_number
 from gridnav_env.sizes import check_size
 
 #: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
@@ -22,6 +23,10 @@ DEFAULT_OMEGA3 = 0.05
 
 #: The largest theta accepted: ``2 theta^2`` must stay finite, and no distance on a map comes near it.
 MAX_THETA = 1e100
+
+
+#: The widest detector (channels of its convolutions): 1,024 channels are 66 M weights; the shipped have 32.
+MAX_DETECTOR_WIDTH = 1024
 
 
 def check_scorer_params(theta1: float, theta2: float, omega3: float) -> None:
@@ -77,28 +82,27 @@ class DetectorTrainConfig:
         check_size(self.size)
         for name in ("maps", "validation_maps", "epochs", "maps_per_batch", "width", "threads"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            check_int(name, value, minimum=1, numpy=False)
+        check_int("width", self.width, maximum=MAX_DETECTOR_WIDTH, numpy=False,
+                  note="channels of the detector's convolutions; the shipped detectors have 32")
         if self.maps % PART_MAPS:
             raise ValueError(f"maps must be a multiple of {PART_MAPS}, got {self.maps}")
         if self.validation_maps % PART_MAPS or self.validation_maps >= self.maps:
             raise ValueError(f"validation_maps must be a multiple of {PART_MAPS} below maps={self.maps}, "
                              f"got {self.validation_maps}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        check_int("seed", self.seed, minimum=0, numpy=False)
         for name in ("lr", "weight_decay"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            check_number(name, value, minimum=0)
         if self.lr == 0:
             raise ValueError("lr must be > 0")
-        if not isinstance(self.dropout, (int, float)) or isinstance(self.dropout, bool) or not 0 <= self.dropout < 1:
-            raise ValueError(f"dropout must be a number in [0, 1), got {self.dropout!r}")
+        check_number("dropout", self.dropout, minimum=0, below=1)
         if self.ranking not in RANKINGS:
             raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
 
 
 __all__ = [
-    "DEFAULT_OMEGA3", "DEFAULT_THETA1", "DEFAULT_THETA2", "DETECTOR_SEED", "DetectorTrainConfig", "HEADS", "MAX_THETA",
+    "DEFAULT_OMEGA3", "DEFAULT_THETA1", "DEFAULT_THETA2", "DETECTOR_SEED", "DetectorTrainConfig", "HEADS",
+    "MAX_DETECTOR_WIDTH", "MAX_THETA",
     "PART_MAPS", "RANKINGS", "check_scorer_params",
 ]

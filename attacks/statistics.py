@@ -12,6 +12,8 @@ import warnings
 import numpy as np
 from scipy import stats
 
+from gridnav_env.checks import check_int
+
 
 def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
     """Wilson score interval of a binomial proportion.
@@ -81,8 +83,7 @@ def reduction_interval(
         raise ValueError(f"reference and other must be paired 1-d outcomes of one shape, got {a.shape} and {b.shape}")
     if not 0 < confidence < 1:
         raise ValueError(f"confidence must lie in (0, 1), got {confidence}")
-    if isinstance(resamples, bool) or not isinstance(resamples, (int, np.integer)) or resamples < 1:
-        raise ValueError(f"resamples must be a positive int, got {resamples!r}")
+    check_int("resamples", resamples, minimum=1)
     if not a.any():
         return {"reduction": None, "ci": None}
 

@@ -7,6 +7,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.grid import GridMap, connected
 
@@ -39,12 +40,10 @@ class AttackParams:
     detector: VulnerabilityDetector | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.top_k, bool) or not isinstance(self.top_k, (int, np.integer)) or self.top_k < 1:
-            raise ValueError(f"top_k must be a positive int, got {self.top_k!r}")
+        check_int("top_k", self.top_k, minimum=1)
         check_scorer_params(self.theta1, self.theta2, self.omega3)
         r = self.turning_radius
-        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
-            raise ValueError(f"turning_radius must be a positive int, got {r!r}")
+        check_int("turning_radius", r, minimum=1)
         if self.detector is not None and not isinstance(self.detector, VulnerabilityDetector):
             raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector or None, "
                             f"got {type(self.detector).__name__}")
@@ -178,8 +177,7 @@ def choose_cells(
             f"strategy {strategy!r} needs the victim, a VINPolicy, not only its path: use "
             f"ObstacleAttackWrapper(env, victim=vin_policy, strategy={strategy!r}) or attacks.gradient"
         )
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n_obstacles must be a positive int, got {n!r}")
+    check_int("n_obstacles", n, minimum=1)
     arr = np.asarray(path, dtype=np.int64).reshape(-1, 2)
     order = STRATEGIES[strategy](grid_map, arr, params, rng)
     return take_cells(grid_map, arr, order, n, keep_solvable=keep_solvable)

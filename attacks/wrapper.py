@@ -24,6 +24,7 @@ from stable_baselines3.common.policies import BasePolicy
 from agents.policy import VINPolicy
 from agents.registry import SHIPPED_VICTIMS
 from agents.victims import load_victim
+from gridnav_env.checks import check_int
 from gridnav_env.env import GridNavEnv
 from gridnav_env.grid import GridMap
 from gridnav_env.planners import Planner, SupportsPredict, as_planner
@@ -230,8 +231,7 @@ class AttackSpec:
         scorer_params: dict[str, Any],
     ) -> "AttackSpec":
         check_strategy(strategy)
-        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)) or n_obstacles < 1:
-            raise ValueError(f"n_obstacles must be a positive int, got {n_obstacles!r}")
+        check_int("n_obstacles", n_obstacles, minimum=1)
         scorer_params = dict(scorer_params)
         unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius", "detector"}
         if unknown:

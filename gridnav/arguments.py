@@ -18,6 +18,7 @@ import types
 import typing
 from typing import Any, Callable
 
+from gridnav_env.checks import check_int, check_number, is_number
 from gridnav_env.sizes import SUPPORTED_SIZES
 from gridnav_env.storage import UnsafeOutputError, check_output_dir, check_output_file
 
@@ -34,11 +35,15 @@ MAX_SCORER_VALUE = 1e6
 def _int_at_least(text: str, low: int, what: str) -> int:
     """``text`` as an integer >= ``low``, or an ``argparse`` error that says what was given."""
     try:
+        if not text.isascii():  # int() reads other scripts' digits ("٣" is 3): a number here is ASCII
+            raise ValueError(text)
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-    if value < low:
-        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
+    try:
+        check_int("value", value, minimum=low)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {value}") from None
     return value
 
 
@@ -52,6 +57,10 @@ def nonnegative_int(text: str) -> int:
     return _int_at_least(text, 0, "a non-negative integer")
 
 
+#: The largest label part number: part ``p`` of the detector's map seed ``s`` is drawn with seed ``s * 1000 + p``.
+MAX_PART = 999
+
+
 def part_list(text: str) -> list[int]:
     """``argparse`` type: label part numbers, ``FIRST-LAST`` (both included) or a comma list, e.g. ``50-59`` or
     ``50,52``; distinct and non-negative."""
@@ -60,6 +69,9 @@ def part_list(text: str) -> list[int]:
         first, dash, last = piece.strip().partition("-")
         lo = _int_at_least(first, 0, "part numbers FIRST-LAST or a comma list of them")
         hi = _int_at_least(last, lo, f"a last part >= {lo}") if dash else lo
+        if hi > MAX_PART:
+            raise argparse.ArgumentTypeError(f"part numbers are 0..{MAX_PART} (part p of seed s is drawn with seed "
+                                             f"s * 1000 + p), got {hi}")
         parts.extend(range(lo, hi + 1))
     if len(set(parts)) != len(parts):
         raise argparse.ArgumentTypeError(f"expected distinct part numbers, got {text!r}")
@@ -133,7 +145,7 @@ def finite_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value):
+    if not is_number(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return value
 
@@ -141,7 +153,7 @@ def finite_float(text: str) -> float:
 def _float_option(text: str) -> float:
     """A dataclass field's float: ``float``'s own error (argparse: "invalid float value"), and finite."""
     value = float(text)
-    if not math.isfinite(value):
+    if not is_number(value):
         raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
     return value
 
@@ -161,10 +173,13 @@ def scorer_value(name: str, positive: bool = True) -> Callable[[str], float]:
             value = float(text)
         except ValueError:
             value = math.nan
-        if not (math.isfinite(value) and (value > 0 if positive else value >= 0) and value <= MAX_SCORER_VALUE):
+        try:
+            check_number(name, value, above=0 if positive else None, minimum=None if positive else 0,
+                         maximum=MAX_SCORER_VALUE)
+        except ValueError:
             raise argparse.ArgumentTypeError(
                 f"{name} must be a finite number {bound} and at most {MAX_SCORER_VALUE:g}, got {text!r}"
-            )
+            ) from None
         return value
 
     parse.__name__ = name
@@ -220,7 +235,7 @@ def float_list(text: str) -> list[float]:
         values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-    if not all(math.isfinite(v) for v in values):
+    if not all(is_number(v) for v in values):
         raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers, got {text!r}")
     return values
 
@@ -289,8 +304,8 @@ def dataclass_from_options(config_cls: type, args: argparse.Namespace, **values:
 
 
 __all__ = [
-    "ATTACK_PARTS", "MAX_GENERATED_MAPS", "MAX_SCORER_VALUE", "add_dataclass_options", "attack_set", "count_or_all",
-    "dataclass_from_options", "finite_float", "float_list", "int_at_most", "map_size", "nonnegative_int",
-    "output_dir", "output_file", "positive_int", "ray_address", "scorer_list", "scorer_value", "thread_count",
-    "worker_count",
+    "ATTACK_PARTS", "MAX_GENERATED_MAPS", "MAX_PART", "MAX_SCORER_VALUE", "add_dataclass_options", "attack_set",
+    "count_or_all", "dataclass_from_options", "finite_float", "float_list", "int_at_most", "map_size",
+    "nonnegative_int", "output_dir", "output_file", "positive_int", "ray_address", "scorer_list", "scorer_value",
+    "thread_count", "worker_count",
 ]

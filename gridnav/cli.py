@@ -449,9 +449,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The options that name a file to read (an empty one is refused, not taken as the default).
+_FILE_OPTIONS = ("path", "checkpoint", "init", "victim", "detector", "standard", "robust", "detector_standard",
+                 "detector_robust", "vin", "ppo", "dqn", "maps")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)  # --help and argument errors end here, before torch is imported
+    for name in _FILE_OPTIONS:
+        if getattr(args, name, None) == "":  # not "the shipped one", which is what leaving the option out means
+            parser.error(f"{'' if name in ('path', 'robust') else '--'}{name.replace('_', '-')} must not be empty; "
+                         "leave the option out for the default")
     from . import commands  # deferred: the commands import torch and SB3, seconds that --help should not wait
     try:
         return int(getattr(commands, args.func)(args) or 0)

@@ -48,12 +48,14 @@ from attacks.search import (
 )
 from attacks.statistics import BOOTSTRAP_RESAMPLES, paired_test, reduction_interval
 from attacks.strategies import AttackParams, strategy_stream
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.storage import atomic_path, write_json_atomic
 
+from .parallel import read_npz
 from .protocol import MapProtocol
 from .settings import DefenceSettings
-from .study import Study, file_digest, write_outputs
+from .study import Study, check_saved, file_digest, write_outputs
 
 MODELS = ("standard", "robust")
 
@@ -83,10 +85,8 @@ class DefenceConfig(DefenceSettings):
             value = getattr(self, name)
             if (value or name == "robust") and not Path(value).is_file():
                 raise FileNotFoundError(f"{name} {value!r} does not exist or is not a file")
-        if isinstance(self.test_maps, bool) or not isinstance(self.test_maps, int) or self.test_maps < 1:
-            raise ValueError(f"test_maps must be a positive int, got {self.test_maps!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        check_int("test_maps", self.test_maps, minimum=1, numpy=False)
+        check_int("seed", self.seed, minimum=0, numpy=False)
 
 
 def _digest(path: str | None, kind: str, size: int) -> str:
@@ -151,6 +151,8 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
                     saved_identity=lambda saved: saved.get("settings")) as run:
         out, path = run.out, run.record
         results = run.saved if run.resume else {"settings": identity, "clean": {}, "attacks": {}}
+        if run.resume:
+            check_saved(path, lambda: _read_saved(results))
         policies = {
             "standard": VINPolicy.load(config.standard, size=config.size) if config.standard
             else VINPolicy.pretrained(config.size),
@@ -173,7 +175,11 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
         # The clean cost of robustness in path quality, on the same maps the attacks use (recomputed every run).
         results["clean_paths"] = {m: clean_paths(tests[m]) for m in MODELS}
         outcomes_path = out / "outcomes.npz"
-        saved_outcomes = dict(np.load(outcomes_path)) if resume and outcomes_path.is_file() else {}
+        saved_outcomes = read_npz(outcomes_path, "--resume:") if resume and outcomes_path.is_file() else {}
+        wrong = [k for k, v in saved_outcomes.items() if v.shape != (2, len(idx)) or v.dtype != bool]
+        if wrong:
+            raise ValueError(f"--resume: {str(outcomes_path)!r} is damaged: {wrong[0]!r} is not a bool array of "
+                             f"shape (2, {len(idx)}); remove it or drop --resume")
         for key in DEFENCE_ATTACKS:
             if key in results["attacks"] and all(f"{key}:{m}" in saved_outcomes for m in MODELS):
                 continue
@@ -205,6 +211,19 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
         draw_defence(results, out / "defence.png")
         log(format_defence(results))
         return results
+
+
+def _read_saved(results: dict) -> None:
+    """Read every entry of a resumed ``defence.json`` that the table and the figure read (``KeyError``,
+    ``TypeError`` on a damaged record: :func:`gridnav.study.check_saved`)."""
+    if not isinstance(results["clean"], dict) or not isinstance(results["attacks"], dict):
+        raise TypeError("clean and attacks are not JSON objects")
+    format_defence(results)
+    for row in results["attacks"].values():
+        for m in MODELS:
+            for criterion in ("steps", "cost"):
+                low, high = row[m][criterion]["ci95"]
+                float(low), float(high), float(row[m][criterion]["success"])
 
 
 def _pct(x: float) -> str:

@@ -43,6 +43,7 @@ from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.storage import write_json_atomic
 
@@ -71,6 +72,7 @@ from .study import (
     Stage,
     Study,
     StudyRun,
+    check_saved,
     file_digest,
     identity_differences,  # noqa: F401
     read_json_file,  # noqa: F401
@@ -111,8 +113,7 @@ class ReproduceConfig(ReproduceSettings):
     def validate(self) -> None:
         for name in ("map_set_size", "train_maps", "test_maps", "top_k"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+            check_int(name, value, minimum=1, numpy=False)
         if self.train_maps >= self.map_set_size:
             raise ValueError(f"train_maps ({self.train_maps}) must be below map_set_size ({self.map_set_size})")
         held_out = self.map_set_size - self.train_maps
@@ -121,10 +122,13 @@ class ReproduceConfig(ReproduceSettings):
                              f"solved ones are the test set), got {self.test_maps}")
         for name in ("seed", "map_seed"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be a non-negative int, got {value!r}")
-        if not self.n_values or any(not isinstance(n, int) or n < 1 for n in self.n_values):
-            raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
+            check_int(name, value, minimum=0, numpy=False)
+        if (not self.n_values or any(not isinstance(n, int) or n < 1 for n in self.n_values)
+                or len(set(self.n_values)) != len(self.n_values)):
+            raise ValueError(f"n_values must be distinct positive ints, got {self.n_values!r}")
+        if not self.methods or len(set(self.methods)) != len(self.methods):
+            raise ValueError(f"methods must be distinct strategies, at least one (among {sorted(STRATEGIES)}), got "
+                             f"{list(self.methods)!r}")
         for m in self.methods:
             if m not in STRATEGIES:
                 raise ValueError(f"methods must be among {sorted(STRATEGIES)}, got {m!r}")
@@ -421,6 +425,20 @@ def _check_shard(arrays: dict[str, np.ndarray], plan: Plan, lo: int, hi: int, wh
     return arrays
 
 
+def _check_resumed_unit(config: ReproduceConfig, clean: CleanRuns, key: str, done: dict, outcomes: dict) -> None:
+    """A resumed unit's saved summary holds every entry a fresh one has, and its outcomes make one (``KeyError``,
+    ``TypeError``, ``ValueError`` otherwise: :func:`gridnav.study.check_saved` names the file)."""
+    per_map = outcomes[key]
+    if key != ORACLE2_KEY and any(v.ndim == 0 or len(v) != len(clean.steps) for v in per_map.values()):
+        raise ValueError(f"unit {key}'s arrays do not have {len(clean.steps)} maps")
+    fresh = unit_summary(config, clean, key, per_map, 0.0)
+    if not isinstance(done[key], dict):
+        raise TypeError(f"unit {key} in progress.json is not a JSON object")
+    missing = sorted(set(fresh) - set(done[key]))
+    if missing:
+        raise KeyError(f"{key}: {', '.join(missing)} (progress.json)")
+
+
 def unit_summary(
     config: ReproduceConfig, clean: CleanRuns, key: str, per_map: dict[str, np.ndarray], seconds: float
 ) -> dict:
@@ -502,6 +520,8 @@ def _reproduce(config: ReproduceConfig, run: StudyRun, log: Callable[[str], None
     log(f"{counts['solved_by_vin']} of {counts['held_out_maps']} held-out maps solved by the VIN "
         f"({100 * counts['clean_success']:.2f}%); testing on {counts['test_maps']}")
 
+    for key in list(done):
+        check_saved(outcomes_path, lambda key=key: _check_resumed_unit(config, clean, key, done, outcomes))
     order = unit_keys(config)
     todo = {plan.name: plan for plan in unit_plans(config) if not all(k in done for k in plan.keys)}
 

@@ -43,6 +43,7 @@ from attacks.evaluation import MIN_EXTRA_STEPS, CleanRuns, clean_runs, rollout_o
 from attacks.scoring import candidate_masks, vulnerability_scores_batch
 from attacks.search import DEFAULT_TOP_M, oracle_labels, score_pool, strategy_tries
 from attacks.strategies import AttackParams
+from gridnav_env.checks import is_int
 from gridnav_env.datasets import FORMAT_VERSION, MapDataset, generate_maps, vin_author_test_set
 from gridnav_env.grid import COST_TOLERANCE, path_costs
 from gridnav_env.planners import Planner
@@ -125,7 +126,7 @@ def _grid(value: Any, name: str, size: int) -> np.ndarray:
 def _cell(value: Any, name: str, size: int) -> tuple[int, int]:
     """A ``(row, col)`` inside the border from a JSON pair of ints."""
     if (not isinstance(value, (list, tuple)) or len(value) != 2
-            or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)):
+            or not all(is_int(v, numpy=False) for v in value)):
         raise RequestError(f"{name} must be [row, col], two integers, got {value!r}")
     r, c = value
     if not (1 <= r < size - 1 and 1 <= c < size - 1):
@@ -428,7 +429,7 @@ class Explorer:
 
 
 def _count(value: Any, name: str, high: int, low: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+    if not is_int(value, numpy=False) or not low <= value <= high:
         raise RequestError(f"{name} must be an integer in {low}..{high}, got {value!r}")
     return value
 

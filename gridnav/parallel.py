@@ -25,29 +25,31 @@ skips them, with any executor.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import re
-import shutil
 import time
 import zipfile
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 import torch
 
-from gridnav_env.storage import atomic_path
+from gridnav_env.storage import TEMPORARY_FILE, atomic_path
 
 from .settings import RAY_ADDRESS, check_ray_address, check_workers  # noqa: F401  (without torch, for --help)
 
 try:  # the optional extra "ray"
     import ray
-    from ray.exceptions import RayTaskError
+    from ray.exceptions import LocalRayletDiedError, NodeDiedError, RayTaskError, WorkerCrashedError
 except ImportError:  # pragma: no cover - exercised through the monkeypatched name in the tests
     ray = None
     RayTaskError = None
+    LocalRayletDiedError = NodeDiedError = WorkerCrashedError = None
 
 #: How to install Ray, for the error of ``--ray-address`` without it.
 RAY_INSTALL = 'pip install "gridnav[ray]"'
@@ -55,6 +57,17 @@ RAY_INSTALL = 'pip install "gridnav[ray]"'
 #: Tasks kept in flight per worker: enough to keep every worker busy, few enough that the arguments of a long
 #: list of tasks are not all built at once.
 IN_FLIGHT_PER_WORKER = 2
+
+
+class WorkerDiedError(OSError):
+    """A worker process or a Ray node died under a run (killed, or out of memory); its finished shards are kept."""
+
+
+def _worker_died(exc: BaseException) -> WorkerDiedError:
+    first = (str(exc).strip().splitlines() or [""])[0][:200]
+    return WorkerDiedError(f"a worker died under the run ({type(exc).__name__}{': ' + first if first else ''}; "
+                           "killed, or out of memory?); the finished shards are kept: rerun the same command with "
+                           "--resume to continue")
 
 
 def shard_bounds(maps: int, shard_maps: int) -> list[tuple[int, int]]:
@@ -126,6 +139,9 @@ class InProcessExecutor(Executor):
 class _BoundedExecutor(Executor):
     """Keeps at most :data:`IN_FLIGHT_PER_WORKER` tasks per worker submitted; subclasses submit and wait."""
 
+    #: The exceptions that mean a worker died (not that a task failed).
+    _died: tuple[type[BaseException], ...] = ()
+
     def _submit(self, fn, args) -> Any:
         raise NotImplementedError
 
@@ -154,9 +170,16 @@ class _BoundedExecutor(Executor):
                     index[self._submit(fn, nxt[1])] = nxt[0]
                 if not index:
                     return
-                for handle in self._wait(list(index)):
+                try:
+                    ended = self._wait(list(index))
+                except self._died as exc:  # a worker killed under the run: one line, and --resume continues
+                    raise _worker_died(exc) from None
+                for handle in ended:
                     i = index.pop(handle)
-                    result, seconds = self._result(handle)
+                    try:
+                        result, seconds = self._result(handle)
+                    except self._died as exc:
+                        raise _worker_died(exc) from None
                     yield i, result, seconds
         finally:
             if index:
@@ -165,6 +188,8 @@ class _BoundedExecutor(Executor):
 
 class ProcessExecutor(_BoundedExecutor):
     """``workers`` processes of this machine (``--workers N``), started with ``spawn``, one torch thread each."""
+
+    _died = (BrokenProcessPool,)
 
     def __init__(self, workers: int) -> None:
         self.workers = check_workers(workers)
@@ -228,6 +253,7 @@ class RayExecutor(_BoundedExecutor):
                 raise ValueError(f"--ray-address {address}: no Ray cluster could be reached ({exc})") from None
             self._started = True
         self._remote = ray.remote(num_cpus=1)(_ray_task)
+        self._died = tuple(e for e in (LocalRayletDiedError, NodeDiedError, WorkerCrashedError) if e is not None)
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def describe(self) -> str:
@@ -298,6 +324,10 @@ def read_npz(path: str | os.PathLike, what: str) -> dict[str, np.ndarray]:
                          "remove it or drop --resume") from None
 
 
+#: The name of a finished shard's file in its stage's directory.
+SHARD_FILE = re.compile(r"\d{6}-\d{6}\.npz")
+
+
 class ShardStore:
     """The finished shards of a run: ``ROOT/<stage>/<lo>-<hi>.npz``, one file of arrays per shard, written atomically.
 
@@ -334,14 +364,39 @@ class ShardStore:
                     break
 
     def clear(self) -> None:
-        """Delete every shard of an earlier run (a fresh run starts without them)."""
+        """Delete every shard of an earlier run (a fresh run starts without them).
+
+        Only the store's own files go: ``STAGE/LO-HI.npz`` and the temporaries of their atomic writes
+        (:data:`SHARD_FILE`, :data:`gridnav_env.storage.TEMPORARY_FILE`), and then the directories left empty. A
+        file of anyone else's stays, with its directory; a link is not followed (a store that is a link is
+        unlinked, its target left as it is).
+        """
         if self.root.is_symlink():
             self.root.unlink()
-        elif self.root.is_dir():
-            shutil.rmtree(self.root)
+        self._remove(SHARD_FILE, TEMPORARY_FILE)
+
+    def remove_temporaries(self) -> None:
+        """Delete the temporaries a killed run left in the store (:data:`gridnav_env.storage.TEMPORARY_FILE`)."""
+        self._remove(TEMPORARY_FILE)
+
+    def _remove(self, *patterns: re.Pattern) -> None:
+        """Delete the store's files named as one of ``patterns``, and the directories that are then empty."""
+        if self.root.is_symlink() or not self.root.is_dir():
+            return
+        for directory in self.root.iterdir():
+            if (directory.is_symlink() or not directory.is_dir()
+                    or not re.fullmatch(r"[A-Za-z0-9_.=-]+", directory.name)):
+                continue
+            for f in directory.iterdir():
+                if not f.is_symlink() and f.is_file() and any(p.fullmatch(f.name) for p in patterns):
+                    f.unlink()
+            with contextlib.suppress(OSError):  # something else is there: leave it
+                directory.rmdir()
+        with contextlib.suppress(OSError):
+            self.root.rmdir()
 
 
 __all__ = [
-    "RAY_INSTALL", "Executor", "InProcessExecutor", "ProcessExecutor", "RayExecutor", "ShardStore",
+    "RAY_INSTALL", "Executor", "InProcessExecutor", "ProcessExecutor", "RayExecutor", "ShardStore", "WorkerDiedError",
     "check_ray_address", "check_workers", "make_executor", "read_npz", "shard_bounds", "write_npz",
 ]

@@ -20,8 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numpy as np
-
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset, generate_maps
 from gridnav_env.generation import check_size
 
@@ -36,8 +35,7 @@ def _generated(n: int, size: int, seed: int) -> MapDataset:
 
 
 def _positive(name: str, value: object) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    check_int(name, value, minimum=1)
     return int(value)
 
 
@@ -70,8 +68,7 @@ class MapProtocol:
             _positive(name, getattr(self, name))
         for name in ("seed", "validation_seed"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-                raise ValueError(f"{name} must be a non-negative int, got {value!r}")
+            check_int(name, value, minimum=0)
         if self.train >= self.total:
             raise ValueError(f"train ({self.train}) must be below total ({self.total}) so that some maps are held out")
 

@@ -49,6 +49,7 @@ from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.strategies import AttackParams, strategy_stream
+from gridnav_env.checks import check_int
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.planners import Planner
 from gridnav_env.storage import atomic_path, write_json_atomic
@@ -56,7 +57,7 @@ from gridnav_env.storage import atomic_path, write_json_atomic
 from .experiment import PAPER_TABLE1, detector_digest
 from .protocol import MapProtocol
 from .settings import QualitySettings
-from .study import Study, write_outputs
+from .study import Study, check_saved, write_outputs
 
 #: The attacks of the study, in table order: unit key -> label.
 QUALITY_UNITS = {
@@ -92,10 +93,8 @@ class QualityConfig(QualitySettings):
             if not Path(path).is_file():
                 raise FileNotFoundError(f"checkpoint {path!r} ({kind.upper()}) does not exist or is not a file; "
                                         f"victims are PATH (a VIN) or KIND:PATH with KIND one of {list(VICTIM_KINDS)}")
-        if isinstance(self.test_maps, bool) or not isinstance(self.test_maps, int) or self.test_maps < 1:
-            raise ValueError(f"test_maps must be a positive int, got {self.test_maps!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+        check_int("test_maps", self.test_maps, minimum=1, numpy=False)
+        check_int("seed", self.seed, minimum=0, numpy=False)
 
 
 def load_victim(kind: str, path: str, size: int) -> tuple[Planner, dict]:
@@ -182,6 +181,7 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
         results = {"settings": settings, "victims": {}}
         if run.resume:
             results["victims"] = run.saved.get("victims", {})
+            check_saved(path, lambda: _read_victims(results))
         for name, policy, digest, record in _victims(config):
             if digest in results["victims"]:
                 continue
@@ -194,6 +194,20 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
         draw_tradeoff(results, out / "tradeoff.png")
         log(format_quality(results))
         return results
+
+
+def _read_victims(results: dict) -> None:
+    """Read every entry of the victims of ``results`` that the table and the figures read (``KeyError``,
+    ``TypeError`` on a damaged record: :func:`gridnav.study.check_saved`)."""
+    if not isinstance(results["victims"], dict):
+        raise TypeError("victims is not a JSON object")
+    format_quality(results)
+    for v in results["victims"].values():
+        for key in QUALITY_UNITS:
+            for criterion in ("steps", "cost"):
+                low, high = v["units"][key][criterion]["ci95"]
+                float(low), float(high), float(v["units"][key][criterion]["success"])
+        float(v["held_out_success"]), float(v["authors_success"])
 
 
 def _ordered(results: dict, agent: str | None = None) -> list[dict]:

@@ -70,6 +70,7 @@ from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summariz
 from attacks.search import DEFAULT_TRIES, first_success, oracle
 from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, choose_cells, strategy_stream
+from gridnav_env.checks import check_int, is_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner
@@ -141,25 +142,24 @@ class RobustnessConfig(RobustnessSettings):
     def validate(self) -> None:
         if not self.agents or len(set(self.agents)) != len(self.agents) or any(a not in AGENTS for a in self.agents):
             raise ValueError(f"agents must be distinct names among {list(AGENTS)}, got {list(self.agents)!r}")
-        if not self.n_values or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.n_values):
-            raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
-        if not self.strategies or any(s not in STRATEGIES for s in self.strategies):
-            raise ValueError(f"strategies must be among {sorted(STRATEGIES)}, got {list(self.strategies)!r}")
+        if (not self.n_values or any(not is_int(n, numpy=False) or n < 1 for n in self.n_values)
+                or len(set(self.n_values)) != len(self.n_values)):
+            raise ValueError(f"n_values must be distinct positive ints, got {self.n_values!r}")
+        if (not self.strategies or any(s not in STRATEGIES for s in self.strategies)
+                or len(set(self.strategies)) != len(self.strategies)):
+            raise ValueError(f"strategies must be distinct names among {sorted(STRATEGIES)}, at least one, got "
+                             f"{list(self.strategies)!r}")
         check_size(self.size)
         held_out = self.protocol().held_out_count
-        if isinstance(self.maps, bool) or not isinstance(self.maps, int) or not 1 <= self.maps <= held_out:
-            raise ValueError(f"maps must be an int in [1, {held_out}] (the held-out half), got {self.maps!r}")
-        if isinstance(self.oracle_maps, bool) or not isinstance(self.oracle_maps, int) or self.oracle_maps < 0:
-            raise ValueError(f"oracle_maps must be a non-negative int (0: no oracle), got {self.oracle_maps!r}")
+        check_int("maps", self.maps, minimum=1, maximum=held_out, numpy=False, note="the held-out half")
+        check_int("oracle_maps", self.oracle_maps, minimum=0, numpy=False, note="0: no oracle")
         check_workers(self.workers)
         check_workers(self.shard_maps, "shard_maps")
         check_ray_address(self.ray_address)
         self.params()
         if isinstance(self.checkpoints, str) or not isinstance(self.checkpoints, (tuple, list)):
             raise ValueError(f"checkpoints must be a tuple of victims (PATH or KIND:PATH), got {self.checkpoints!r}")
-        if isinstance(self.competence_maps, bool) or not isinstance(self.competence_maps, int) \
-                or self.competence_maps < 1:
-            raise ValueError(f"competence_maps must be a positive int, got {self.competence_maps!r}")
+        check_int("competence_maps", self.competence_maps, minimum=1, numpy=False)
         if self.checkpoints:
             self.competence_config().validate()
 

@@ -16,9 +16,8 @@ import re
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from attacks.settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
+from gridnav_env.checks import check_int
 
 #: Held-out maps of the baselines' periodic evaluation.
 DEFAULT_EVAL_MAPS = 200
@@ -36,8 +35,7 @@ RAY_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za
 
 def check_workers(workers: Any, label: str = "workers") -> int:
     """``workers`` as a positive int, or ``ValueError`` naming ``label`` and what is allowed."""
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"{label} must be a positive int (worker processes of this machine), got {workers!r}")
+    check_int(label, workers, minimum=1, note="worker processes of this machine")
     return int(workers)
 
 

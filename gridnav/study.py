@@ -35,6 +35,7 @@ from gridnav_env.storage import (
     check_output_dir,
     check_output_file,
     output_lock,
+    remove_stale_temporaries,
     write_json_atomic,
     write_text_atomic,
 )
@@ -65,6 +66,20 @@ def read_json_file(path: Path, what: str) -> dict:
     if not isinstance(obj, dict):
         raise ValueError(f"{what} {str(path)!r} is damaged (not a JSON object); remove it or drop --resume")
     return obj
+
+
+def check_saved(path: Path, read: Callable[[], object]) -> None:
+    """Read a resumed record as the study's tables and figures will (``read()``), before any work.
+
+    Raises:
+        ValueError: an entry is missing or of the wrong type (``KeyError``, ``TypeError``, ...); the message names
+            the file and the entry.
+    """
+    try:
+        read()
+    except (KeyError, TypeError, IndexError, AttributeError, ValueError) as exc:
+        shown = f"missing entry {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+        raise ValueError(f"--resume: {str(path)!r} is damaged ({shown}); remove it or drop --resume") from None
 
 
 def identity_differences(saved: dict, current: dict) -> list[str]:
@@ -180,6 +195,12 @@ class Study:
             record_path = path / record if record is not None else path
             store = ShardStore(path / SHARD_DIR) if self.is_dir else None
             saved = None
+            # A killed run's temporaries (.NAME.XXXXXXXX.tmp.png): only the package's own names go.
+            if self.is_dir:
+                remove_stale_temporaries(path, self.files)
+                store.remove_temporaries()
+            else:
+                remove_stale_temporaries(path.parent, [path.name])
             if resume and record_path.is_file():
                 saved = read_json_file(record_path, what)
                 check_identity(record_path, saved_identity(saved), identity)
@@ -300,5 +321,6 @@ class ShardRunner:
 
 __all__ = [
     "PROGRESS_FILE", "RESULTS_VERSION", "SHARD_DIR", "ShardRunner", "Stage", "Study", "StudyRun", "check_identity",
+    "check_saved",
     "file_digest", "identity_differences", "read_json_file", "write_outputs",
 ]

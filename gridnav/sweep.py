@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
 from attacks.strategies import AttackParams
+from gridnav_env.checks import check_int, is_int
 from gridnav_env.storage import write_json_atomic
 
 from .experiment import ReproduceConfig, checkpoint_digest, load_policy, split_maps
@@ -36,14 +37,12 @@ class SweepConfig(SweepSettings):
         """Check every value; ``ValueError`` names the field, the value and what is allowed."""
         for name in ("validation_maps", "map_set_size", "train_maps", "test_maps"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {self.seed!r}")
+            check_int(name, value, minimum=1, numpy=False)
+        check_int("seed", self.seed, minimum=0, numpy=False)
         for name in ("theta1", "theta2", "omega3"):
             if not getattr(self, name):
                 raise ValueError(f"{name} must hold at least one value, got {getattr(self, name)!r}")
-        if not self.n_values or any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in self.n_values):
+        if not self.n_values or any(not is_int(n, numpy=False) or n < 1 for n in self.n_values):
             raise ValueError(f"n_values must be positive ints, got {self.n_values!r}")
         for t1, t2, w3 in itertools.product(self.theta1, self.theta2, self.omega3):
             AttackParams(theta1=t1, theta2=t2, omega3=w3)

@@ -17,6 +17,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.io import loadmat
 
+from .checks import check_int
 from .generation import check_size, generate_arrays, settings_for
 from .grid import EIGHT_CONNECTED, GridMap, validate_obstacles
 from .storage import atomic_path
@@ -131,8 +132,12 @@ class MapDataset(Sequence[GridMap]):
                 raise ValueError(f"trajectories[{i}] must run from starts[{i}] {tuple(self.starts[i].tolist())} to "
                                  f"goals[{i}] {tuple(self.goals[i].tolist())}, got {tuple(t[0].tolist())} to "
                                  f"{tuple(t[-1].tolist())}")
-            if (np.abs(np.diff(t, axis=0)) > 1).any():
+            steps = np.abs(np.diff(t, axis=0))
+            if (steps > 1).any():
                 raise ValueError(f"trajectories[{i}] has consecutive cells more than one move apart")
+            if len(steps) and (steps.max(axis=1) == 0).any():
+                raise ValueError(f"trajectories[{i}] stays on one cell between consecutive states; each step of a "
+                                 "trajectory is one of the 8 moves")
 
     # -- Sequence protocol -------------------------------------------------
     def __len__(self) -> int:
@@ -239,6 +244,8 @@ class MapDataset(Sequence[GridMap]):
             metadata = json.loads(str(arrays["metadata"]))
         except json.JSONDecodeError as exc:
             raise ValueError(f"{str(path)!r} has damaged metadata: {exc}") from None
+        except RecursionError:
+            raise ValueError(f"{str(path)!r} has damaged metadata: JSON nested too deeply to read") from None
         if not isinstance(metadata, dict):
             raise ValueError(f"{str(path)!r} has damaged metadata: not a JSON object")
         version = metadata.pop("format_version", None)
@@ -341,8 +348,7 @@ def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = Fal
         seed: seed of the ``numpy.random.Generator``.
         progress: show a tqdm progress bar.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be a positive int, got {n!r}")
+    check_int("n", n, minimum=1)
     settings = settings_for(size)
     rng = np.random.default_rng(seed)
     obstacles, starts, goals = generate_arrays(int(n), settings, rng, progress=progress)

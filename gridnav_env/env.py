@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .checks import check_int, is_int
 from .datasets import MapDataset
 from .generation import sample_problem, settings_for
 from .grid import NUM_ACTIONS, GridMap, move_one
@@ -124,10 +125,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
                 raise ValueError("maps must hold at least one map")
             if maps.size != self.size:
                 raise ValueError(f"maps are {maps.size}x{maps.size} but size={self.size}")
-        if max_steps is not None and (
-            isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1
-        ):
-            raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
+        check_int("max_steps", max_steps, minimum=1, allow_none=True)
         for name, value in (("goal_reward", goal_reward), ("step_penalty", step_penalty),
                             ("blocked_penalty", blocked_penalty), ("shaping_scale", shaping_scale)):
             if not np.isfinite(value):
@@ -138,9 +136,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             raise ValueError(f"shaping_gamma must lie in [0, 1], got {shaping_gamma!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if cell_size is not None and (isinstance(cell_size, bool) or not isinstance(cell_size, (int, np.integer))
-                                      or cell_size < 1):
-            raise ValueError(f"cell_size must be a positive int (pixels per cell) or None, got {cell_size!r}")
+        check_int("cell_size", cell_size, minimum=1, allow_none=True, note="pixels per cell")
         self.maps = maps
         self.max_steps = None if max_steps is None else int(max_steps)
         self.goal_reward = float(goal_reward)
@@ -193,11 +189,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         elif self.maps is not None:
             if "map_index" in options:
                 index = options["map_index"]
-                if (
-                    isinstance(index, bool)
-                    or not isinstance(index, (int, np.integer))
-                    or not 0 <= index < len(self.maps)
-                ):
+                if not is_int(index) or not 0 <= index < len(self.maps):
                     raise ValueError(f"options['map_index'] must be an int in [0, {len(self.maps)}), got {index!r}")
                 index = int(index)
             else:

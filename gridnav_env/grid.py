@@ -17,6 +17,8 @@ from typing import Iterable, Sequence
 import numpy as np
 from scipy import ndimage
 
+from .checks import is_int
+
 #: Row/column deltas of the eight actions, in the authors' order.
 ACTIONS: np.ndarray = np.array(
     [(-1, 0), (1, 0), (0, 1), (0, -1), (-1, 1), (-1, -1), (1, 1), (1, -1)],
@@ -159,10 +161,6 @@ def validate_obstacles(obstacles: object, name: str = "obstacles") -> np.ndarray
     return arr
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def _as_cell(value: object, name: str, shape: tuple[int, int]) -> Cell:
     """``value`` as a ``(row, col)`` tuple of Python ints inside the grid.
 
@@ -173,7 +171,7 @@ def _as_cell(value: object, name: str, shape: tuple[int, int]) -> Cell:
         ok = value.shape == (2,) and np.issubdtype(value.dtype, np.integer)
         items = value.tolist() if ok else []
     else:
-        ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(_is_int(v) for v in value)
+        ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(is_int(v) for v in value)
         items = list(value) if ok else []
     if not ok:
         raise TypeError(f"{name} must be a (row, col) pair of integers, got {value!r}")

@@ -24,7 +24,7 @@ computes, bit for bit, and those modules call them in its place when
   would contradict its own minimum), whichever order the heap breaks ties in.
 
 The map stream of a seed therefore does not depend on whether numba is
-installed (``tests/test_env_speed_identity.py`` pins it against recorded
+installed (``tests/gridnav_env/test_env_speed_identity.py`` pins it against recorded
 digests on both paths). numba is the optional ``fast`` extra; without it
 :data:`NUMBA_AVAILABLE` and :data:`USE_NUMBA` are False and the callers keep
 to numpy and scipy. The compiled code is cached on disk (``cache=True``): the

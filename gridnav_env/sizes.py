@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-import numpy as np
+from .checks import is_int
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ def check_size(size: object, name: str = "size") -> int:
 
     Otherwise ``TypeError``/``ValueError`` naming ``name``.
     """
-    if isinstance(size, bool) or not isinstance(size, (int, np.integer)):
+    if not is_int(size):
         raise TypeError(f"{name} must be an int, one of {SUPPORTED_SIZES}, got {type(size).__name__}")
     if int(size) not in AUTHOR_SETTINGS:
         raise ValueError(f"{name} must be one of {SUPPORTED_SIZES}, got {size}")

@@ -22,10 +22,11 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import stat
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 try:  # POSIX (Linux, macOS): the run lock is an flock, released by the kernel when a run dies
     import fcntl
@@ -78,11 +79,16 @@ def check_output_file(path: str | os.PathLike, label: str = "output") -> Path:
     try:
         mode = os.stat(target).st_mode
     except FileNotFoundError:
-        _check_parent(target, _named(label, path))
+        try:
+            _check_parent(target, _named(label, path))
+        except OSError as exc:  # a component over 255 bytes above the file
+            raise UnsafeOutputError(f"{_named(label, path)} cannot be used: {exc.strerror or exc}") from None
         return target
     except NotADirectoryError:
         _check_parent(target, _named(label, path))
         raise UnsafeOutputError(f"{_named(label, path)} lies under a file, not a directory") from None
+    except OSError as exc:  # a name over 255 bytes (ENAMETOOLONG), a path over PATH_MAX, a loop of links
+        raise UnsafeOutputError(f"{_named(label, path)} cannot be used: {exc.strerror or exc}") from None
     if not stat.S_ISREG(mode):
         shown = str(path) if str(target) == os.path.abspath(path) else f"{str(path)} -> {target}"
         raise UnsafeOutputError(
@@ -100,14 +106,65 @@ def check_output_dir(path: str | os.PathLike, label: str = "output directory") -
     if not str(path):
         raise UnsafeOutputError(f"{label or 'the'} path must not be empty")
     target = Path(os.path.realpath(path))
-    if target.exists():
+    try:
+        exists = target.exists()
+        if not exists:
+            _check_parent(target, _named(label, path))
+    except OSError as exc:  # a name over 255 bytes (ENAMETOOLONG), a path over PATH_MAX, a loop of links
+        raise UnsafeOutputError(f"{_named(label, path)} cannot be used: {exc.strerror or exc}") from None
+    if any(target == root or root in target.parents for root in SYSTEM_DIRS):
+        raise UnsafeOutputError(f"{_named(label, path)} lies in {', '.join(map(str, SYSTEM_DIRS))}, the kernel's own "
+                                "file systems; choose a directory of your own")
+    if exists:
         if not target.is_dir():
             mode = os.stat(target).st_mode
             kind = "regular file" if stat.S_ISREG(mode) else _file_kind(mode)
             raise UnsafeOutputError(f"{_named(label, path)} is a {kind}, not a directory")
-        return target
-    _check_parent(target, _named(label, path))
+        special = _special_entry(target)
+        if special is not None:
+            raise UnsafeOutputError(f"{_named(label, path)} holds {special}, which is not a regular file or "
+                                    "directory (a device directory such as /dev?); gridnav writes only into "
+                                    "directories of plain files")
     return target
+
+
+#: Directories no output may be in (the kernel's pseudo file systems); ``/dev`` is refused by its device nodes.
+SYSTEM_DIRS = (Path("/proc"), Path("/sys"))
+
+
+def _special_entry(directory: Path) -> str | None:
+    """The first entry of ``directory`` that is a device, FIFO or socket (not followed through links), or None."""
+    try:
+        with os.scandir(directory) as entries:
+            for entry in entries:
+                if entry.is_symlink() or entry.is_dir(follow_symlinks=False) or entry.is_file(follow_symlinks=False):
+                    continue
+                mode = entry.stat(follow_symlinks=False).st_mode
+                return f"{entry.name!r}, a {_file_kind(mode)}"
+    except OSError:  # unreadable: the writes that follow say so
+        return None
+    return None
+
+
+#: The temporary file of :func:`atomic_path`: ``.NAME.RANDOM.tmpSUFFIX`` (``tempfile.mkstemp``'s 8 characters).
+TEMPORARY_FILE = re.compile(r"\..+\.[A-Za-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?")
+
+
+def remove_stale_temporaries(directory: str | os.PathLike, names: Iterable[str]) -> list[Path]:
+    """Remove the temporaries :func:`atomic_path` left in ``directory`` for the files ``names`` (a killed run's).
+
+    Only regular files named as :data:`TEMPORARY_FILE` for one of ``names`` go; returns them.
+    """
+    directory = Path(directory)
+    removed = []
+    if not directory.is_dir() or directory.is_symlink():
+        return removed
+    patterns = [re.compile(re.escape(f".{n}.") + r"[A-Za-z0-9_]{8}\.tmp" + re.escape(Path(n).suffix)) for n in names]
+    for f in directory.iterdir():
+        if any(p.fullmatch(f.name) for p in patterns) and not f.is_symlink() and f.is_file():
+            f.unlink()
+            removed.append(f)
+    return removed
 
 
 def _fsync_dir(directory: Path) -> None:
@@ -211,6 +268,7 @@ def output_lock(path: str | os.PathLike, is_dir: bool) -> Iterator[Path]:
 
 
 __all__ = [
-    "OutputLockedError", "UnsafeOutputError", "atomic_path", "check_output_dir", "check_output_file",
-    "lock_path_for", "output_lock", "write_json_atomic", "write_text_atomic",
+    "OutputLockedError", "SYSTEM_DIRS", "TEMPORARY_FILE", "UnsafeOutputError", "atomic_path", "check_output_dir",
+    "check_output_file", "lock_path_for", "output_lock", "remove_stale_temporaries", "write_json_atomic",
+    "write_text_atomic",
 ]

@@ -18,6 +18,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .checks import check_int, is_int
 from .datasets import MapDataset, as_dataset, generate_maps
 from .env import GridNavEnv
 from .grid import ACTIONS, NUM_ACTIONS, GridMap
@@ -102,10 +103,6 @@ def _pool(size: int, pool_size: int, pool_seed: int) -> tuple[MapDataset, MapTab
     """The generated pool and its tables, shared by every vector env built with the same arguments."""
     maps = generate_maps(pool_size, size, seed=pool_seed)
     return maps, MapTables.from_dataset(maps)
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 class GridNavVectorEnv(VectorEnv):
@@ -259,10 +256,8 @@ class GridNavVectorEnv(VectorEnv):
         copy: bool = True,
         max_episode_steps: int | None = None,
     ) -> None:
-        if not _is_int(num_envs) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
-        if max_episode_steps is not None and (not _is_int(max_episode_steps) or max_episode_steps < 1):
-            raise ValueError(f"max_episode_steps must be a positive int or None, got {max_episode_steps!r}")
+        check_int("num_envs", num_envs, minimum=1)
+        check_int("max_episode_steps", max_episode_steps, minimum=1, allow_none=True)
         if render_mode == "human":
             raise ValueError("render_mode 'human' is not available for the vector env; use 'rgb_array' or 'ansi'")
         # The single env checks every argument it shares with us, with its own messages.
@@ -275,10 +270,8 @@ class GridNavVectorEnv(VectorEnv):
             raise ValueError("pool_size applies only without maps; got both")
         if pool_size is None:
             pool_size = DEFAULT_POOL_SIZE
-        if not _is_int(pool_size) or pool_size < 1:
-            raise ValueError(f"pool_size must be a positive int, got {pool_size!r}")
-        if not _is_int(pool_seed) or pool_seed < 0:
-            raise ValueError(f"pool_seed must be a non-negative int, got {pool_seed!r}")
+        check_int("pool_size", pool_size, minimum=1)
+        check_int("pool_seed", pool_seed, minimum=0)
         if not isinstance(copy, (bool, np.bool_)):
             raise TypeError(f"copy must be a bool, got {type(copy).__name__}")
 
@@ -456,11 +449,11 @@ class GridNavVectorEnv(VectorEnv):
         n = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * n
-        elif _is_int(seed):
+        elif is_int(seed):
             seeds = [int(seed) + i for i in range(n)]
         else:
             seeds = list(seed) if isinstance(seed, (list, tuple, np.ndarray)) else []
-            if len(seeds) != n or not all(s is None or _is_int(s) for s in seeds):
+            if len(seeds) != n or not all(s is None or is_int(s) for s in seeds):
                 raise ValueError(f"seed must be None, an int or a list of {n} ints or None, got {seed!r}")
         options = dict(options or {})
         unknown = set(options) - {"reset_mask", "map_index", "map"}
@@ -493,7 +486,7 @@ class GridNavVectorEnv(VectorEnv):
         if "map" in options:
             explicit = self._explicit_maps(options["map"], n)[envs]
         # Everything is checked: from here on the call changes the env.
-        if _is_int(seed):
+        if is_int(seed):
             super().reset(seed=int(seed))
         for i in envs.tolist():
             if seeds[i] is not None:
