@@ -17,7 +17,12 @@ Measured side by side in one run, on the same maps and weights:
   all its labelled states, against labelled states/s when each state has its
   own VI pass (batches of states, as public code trains).
 
-Run: ``python -m benchmarks.vin_speed [--size 28] [--maps 2000] [--out FILE]``.
+* by machine: the CPU's model and SIMD features, the target numba compiles
+  for, and value iteration alone at every thread count of ``--thread-counts``
+  on both backends (torch's own thread setting for the torch path), with the
+  kernel's best against torch's best: the figure to quote per machine.
+
+Run: ``python -m benchmarks.vin_speed [--size 28] [--maps 2000] [--thread-counts 1,2] [--out FILE]``.
 The load average before and after is recorded: on a shared machine, compare
 the ratios measured in one run rather than absolute rates.
 """
@@ -84,14 +89,75 @@ def peak_multiply_adds_per_s(cores: int) -> tuple[float, dict]:
     return cores * ghz * 1e9 * 2 * lanes, {"cores": cores, "ghz": ghz, "float32_lanes": lanes, "fma_units": 2}
 
 
+#: The SIMD features worth naming, as /proc/cpuinfo spells them.
+SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "amx_tile",
+              "neon", "asimd")
+
+
+def cpu_description() -> dict:
+    """The CPU's model name, its SIMD features among :data:`SIMD_FLAGS`, and the CPU numba compiles for."""
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and model in ("", platform.machine(), platform.processor()):
+                model = value.strip()
+            elif key.strip() in ("flags", "Features") and not flags:
+                flags = set(value.split())
+    except OSError:
+        pass
+    try:
+        import llvmlite.binding as llvm  # numba's compiler: the CPU its kernels target
+
+        target = llvm.get_host_cpu_name()
+    except ImportError:
+        target = None
+    return {"model": model, "simd": [f for f in SIMD_FLAGS if f in flags], "numba_target_cpu": target}
+
+
+def thread_sweep(vin: VIN, size: int, maps, counts: list[int]) -> dict:
+    """Value iteration alone (``action_maps``) at each thread count, on both backends, best of three each."""
+    rows, previous = [], torch.get_num_threads()
+    torch_policy = VINPolicy(vin, size, backend="torch")
+    kernel = VINPolicy(vin, size, backend="numba") if NUMBA_AVAILABLE else None
+    try:
+        for n in counts:
+            torch.set_num_threads(n)  # the torch path's threads, and the kernel's (action_maps passes it on)
+            row = {"threads": n,
+                   "torch_maps_per_s": len(maps) / _best_of(lambda: torch_policy.action_maps(maps.obstacles,
+                                                                                            maps.goals))}
+            if kernel is not None:
+                row["numba_maps_per_s"] = len(maps) / _best_of(lambda: kernel.action_maps(maps.obstacles, maps.goals))
+            rows.append(row)
+    finally:
+        torch.set_num_threads(previous)
+    best_torch = max(rows, key=lambda r: r["torch_maps_per_s"])
+    out = {"rows": rows, "torch_best_threads": best_torch["threads"]}
+    if kernel is not None:
+        best_kernel = max(rows, key=lambda r: r["numba_maps_per_s"])
+        out.update(numba_best_threads=best_kernel["threads"],
+                   numba_best_over_torch_best=best_kernel["numba_maps_per_s"] / best_torch["torch_maps_per_s"])
+    return out
+
+
+def _counts(text: str) -> list[int]:
+    counts = [positive_int(part) for part in text.split(",") if part]
+    if not counts:
+        raise argparse.ArgumentTypeError(f"--thread-counts must list positive ints, got {text!r}")
+    return sorted(set(counts))
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.vin_speed")
     parser.add_argument("--size", type=map_size, default=28)
     parser.add_argument("--maps", type=positive_int, default=2000)
     parser.add_argument("--per-step-maps", type=positive_int, default=20)
     parser.add_argument("--threads", type=positive_int, default=2)
+    parser.add_argument("--thread-counts", type=_counts, default=None,
+                        help="thread counts of the by-machine sweep (default: 1 up to the cores)")
     parser.add_argument("--out", default="results/bench_vin.json")
     args = parser.parse_args(argv)
+    counts = args.thread_counts or list(range(1, (os.cpu_count() or 1) + 1))
     torch.set_num_threads(args.threads)
 
     load_before = os.getloadavg()
@@ -169,7 +235,12 @@ def main(argv: list[str] | None = None) -> dict:
     t_state = _best_of(lambda: train_step(xs, torch.arange(128), rows[:128], cols[:128], target[:128]))
     per_state_rate = 128 / t_state
 
+    sweep = thread_sweep(vin, size, maps, counts)
+    torch.set_num_threads(args.threads)
+
     results = {
+        "cpu": cpu_description(),
+        "thread_sweep": sweep,
         "machine": {"cpus": os.cpu_count(), "torch_threads": args.threads, "platform": platform.platform(),
                     "torch": torch.__version__, "load_average_before": load_before,
                     "load_average_after": os.getloadavg(), "peak_basis": peak_basis},
@@ -201,7 +272,7 @@ def main(argv: list[str] | None = None) -> dict:
 
 def format_table(r: dict) -> str:
     load = r["machine"].get("load_average_before")
-    lines = [
+    header = [
         f"VIN {r['size']}x{r['size']}, K = {r['k']}, {r['machine']['torch_threads']} threads"
         + (f", load average {load[0]:.2f} before the run" if load else ""),
         "| measurement | rate | reference | ratio |",
@@ -209,13 +280,27 @@ def format_table(r: dict) -> str:
     ]
     if r.get("plan_numba_maps_per_s") is not None:
         bound = r.get("vi_numba_compute_bound_fraction")
-        lines += [
+        header += [
             f"| plan, numba kernel | {r['plan_numba_maps_per_s']:,.0f} maps/s | "
             f"plan, torch: {r['plan_torch_maps_per_s']:,.0f} maps/s | {r['plan_numba_speedup_vs_torch']:.1f}x |",
             f"| value iteration alone, numba kernel | {r['vi_numba_maps_per_s']:,.0f} maps/s"
             + (f" ({100 * bound:.0f}% of the compute bound)" if bound else "")
             + f" | torch: {r['vi_torch_maps_per_s']:,.0f} maps/s | {r['vi_numba_speedup_vs_torch']:.1f}x |",
         ]
+    cpu, sweep = r.get("cpu"), r.get("thread_sweep")
+    if cpu and sweep:
+        lines = [f"CPU: {cpu['model']}; SIMD: {', '.join(cpu['simd']) or 'none named'}; "
+                 f"numba targets {cpu['numba_target_cpu']}", "| threads | VI, numba kernel | VI, torch |",
+                 "| --- | --- | --- |"]
+        for row in sweep["rows"]:
+            kernel = f"{row['numba_maps_per_s']:,.0f} maps/s" if "numba_maps_per_s" in row else "no numba"
+            lines.append(f"| {row['threads']} | {kernel} | {row['torch_maps_per_s']:,.0f} maps/s |")
+        if "numba_best_over_torch_best" in sweep:
+            lines.append(f"the kernel at its best ({sweep['numba_best_threads']} threads) against torch at its best "
+                         f"({sweep['torch_best_threads']} threads): {sweep['numba_best_over_torch_best']:.1f}x")
+        lines += ["", *header]
+    else:
+        lines = header
     return "\n".join(lines + [
         f"| plan, faster backend (folded, one VI pass per map, array rollout) | {r['plan_maps_per_s']:,.0f} maps/s | "
         f"per-step forward, batch 1: {r['per_step_maps_per_s']:,.1f} maps/s | {r['plan_speedup_vs_per_step']:,.0f}x |",

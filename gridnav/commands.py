@@ -11,6 +11,7 @@ import argparse
 import json
 
 from agents.baselines import DQNConfig, PPOConfig
+from agents.registry import checkpoint_name
 from agents.training import VINTrainConfig
 from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig, recall_on_parts
@@ -56,7 +57,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
         size=args.size, starts_per_map=args.starts, epochs=args.epochs,
         maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
         seed=args.seed, threads=args.threads, device=args.device,
-        out=args.out or f"vin_{args.size}x{args.size}.pt", progress=not args.quiet, resume=args.resume,
+        out=args.out or checkpoint_name("vin", args.size), progress=not args.quiet, resume=args.resume,
         keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, adversarial=args.adversarial,
         adversarial_maps=args.adversarial_maps, adversarial_cells=args.adversarial_cells,
         adversarial_every=args.adversarial_every, adversarial_attack=args.adversarial_attack,
@@ -71,7 +72,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
 
 def cmd_train_detector(args: argparse.Namespace) -> int:
     config = dataclass_from_options(DetectorTrainConfig, args, size=args.size, progress=not args.quiet,
-                                    out=args.out or f"detector_{args.size}x{args.size}.pt", resume=args.resume)
+                                    out=args.out or checkpoint_name("detector", args.size), resume=args.resume)
     detector = train_detector(config, victim=args.victim)
     training = detector.metadata["training"]
     best = detector.metadata["history"][training["best_epoch"] - 1]

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import platform
 
 from benchmarks import attack_speed, env_speed, vector_speed, vin_speed
 from benchmarks.__main__ import combined_markdown, discover, run_benchmark
@@ -45,6 +47,10 @@ def test_vin_speed_smoke_through_the_runner(tmp_path):
     assert "error" not in entry, entry.get("error")
     results = entry["results"]
     assert results["size"] == 8 and results["k"] == 10
+    sweep = results["thread_sweep"]
+    assert [row["threads"] for row in sweep["rows"]] == list(range(1, (os.cpu_count() or 1) + 1))
+    assert all(_finite_positive(row["torch_maps_per_s"]) for row in sweep["rows"])
+    assert "avx2" in results["cpu"]["simd"] or platform.machine() != "x86_64" or not results["cpu"]["simd"]
     for key in ("plan_maps_per_s", "per_step_maps_per_s", "train_states_per_s", "per_state_train_states_per_s"):
         assert _finite_positive(results[key])
     report = {"machine": {"platform": "test"}, "benchmarks": {"vin_speed": entry}}
