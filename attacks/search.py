@@ -282,10 +282,10 @@ def oracle_pairs(
     """The exhaustive two-obstacle attack: every unordered pair of candidate cells of every map, both added at once.
 
     Every pair is judged either way. With a :class:`~agents.policy.VINPolicy` on the numba kernel (and
-    ``exhaustive`` False) the pairs' action maps come from :func:`attacks.pairs.pair_action_maps`, which reuses each
-    candidate's single-cell value maps outside the region a second obstacle can reach: bit-for-bit the kernel's
-    action maps, so the same arrays, in about two thirds of the time. ``exhaustive=True`` (and any other victim)
-    evaluates every pair map from scratch with the victim's own ``plan_arrays``.
+    ``exhaustive`` False) the pairs' action maps come from :func:`attacks.pairs.pair_action_maps`, which reuses
+    each candidate's single-cell value maps outside the region a second obstacle can reach: bit-for-bit the
+    kernel's action maps, so the same arrays, in 50-75% of the time at 28x28 (``python -m benchmarks.pair_speed``).
+    ``exhaustive=True`` (and any other victim) plans every pair map from scratch with the victim's ``plan_arrays``.
 
     The candidates are :func:`oracle`'s (free, off the victim's clean path, not start or goal). Two cells off an
     intact clean path never cut the start off from the goal, so no pair is skipped. Maps are evaluated in groups

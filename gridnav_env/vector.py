@@ -314,6 +314,8 @@ class GridNavVectorEnv(VectorEnv):
         self._slots: dict[str, np.ndarray] | None = None
         self._records = np.full(n, None, dtype=object)  # each sub-env's attack record (None: not attacked)
         self._attacked = np.zeros(n, dtype=bool)
+        # The obstacles the attack added to each sub-env's map, drawn apart from the map's own by render().
+        self._added = np.zeros((n, self.size, self.size), dtype=bool)
         self.attack: Callable[[MapDataset], tuple[MapDataset, list[dict[str, Any]]]] | None = None
         self._move_offsets = (ACTIONS[:, 0] * self.size + ACTIONS[:, 1]).astype(np.int64)
         # Rows of the lookup are (reached goal, blocked); built with the single env's arithmetic.
@@ -418,6 +420,7 @@ class GridNavVectorEnv(VectorEnv):
             rows = self._fill_slots(envs, maps, None)
         self._records[envs] = None
         self._attacked[envs] = False
+        self._added[envs] = False
         if self.attack is not None:
             clean = maps if explicit else self.maps[map_index]
             attacked, records = self.attack(clean)
@@ -429,6 +432,7 @@ class GridNavVectorEnv(VectorEnv):
             rows = self._fill_slots(envs, attacked, fallback)
             self._records[envs] = list(records)
             self._attacked[envs] = True
+            self._added[envs] = attacked.obstacles & ~clean.obstacles
         starts = self._table("starts")[rows]
         self._map_index[envs] = -1 if explicit else map_index
         self._map_offset[envs] = rows * self._cells
@@ -627,10 +631,11 @@ class GridNavVectorEnv(VectorEnv):
         frames = []
         for env, agent in enumerate(self.agent_cells.tolist()):
             grid_map = self._current_map(env)
+            added = self._added[env] if self._attacked[env] else None
             if self.render_mode == "ansi":
-                frames.append(render_ansi(grid_map, agent))
+                frames.append(render_ansi(grid_map, agent, added=added))
             else:
-                frames.append(render_rgb(grid_map, agent, self.cell_size))
+                frames.append(render_rgb(grid_map, agent, self.cell_size, added=added))
         return tuple(frames)
 
     def __repr__(self) -> str:

@@ -155,3 +155,24 @@ def test_plot_map_refuses_cells_off_the_map(kwargs, message):
     with pytest.raises(ValueError, match=message):
         plot_map(open_map(), ax=fig.add_subplot(), **kwargs)
     plt.close(fig)
+
+
+@pytest.mark.parametrize("mode", ["rgb_array", "ansi"])
+def test_vector_attack_frames_draw_added_obstacles_apart(mode):
+    from attacks import VectorObstacleAttack
+
+    envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v0", num_envs=3, render_mode=mode), victim="vin",
+                                n_obstacles=2)
+    _, info = envs.reset(seed=1)
+    frames = envs.render()
+    for i, frame in enumerate(frames):
+        added = {tuple(c) for c in info["attack"][i]["cells"]}
+        assert len(added) == 2
+        if mode == "ansi":
+            chars = np.array([list(r) for r in frame.splitlines()])
+            assert cells_of(chars == "X") == added
+        else:
+            colours = centre_colours(frame, frame.shape[0] // 8)
+            assert cells_of((colours == ADDED).all(axis=-1)) == added
+            assert (colours == OBSTACLE).all(axis=-1).any()  # the map's own obstacles keep the plain colour
+    envs.close()
