@@ -189,6 +189,49 @@ def _max_into(out, src, a, e):
         out[i] = src[i] if src[i] > out[i] else out[i]
 
 
+@_jit(inline="always", cache=True)
+def _block_arrays(h, wd, reward_bias):
+    """The padded geometry ``(s, a, e)`` of an ``h`` x ``wd`` block (row stride in cells; the flat index of cell
+    (0, 0), lane 0; one past cell (h - 1, wd - 1)) and its work arrays ``bias, zero, x, r, v, vn, q``, zero where
+    not the bias (padding rows and columns stay zero: only [a, e) is written, and border columns are zeroed)."""
+    s = wd + 2
+    n = (h + 2) * s * LANES
+    a = (s + 1) * LANES
+    e = (h * s + wd + 1) * LANES
+    bias = np.full(n, reward_bias[0], dtype=np.float32)
+    zero = np.zeros(n, dtype=np.float32)
+    x = np.zeros(n, dtype=np.float32)
+    r = np.zeros(n, dtype=np.float32)
+    v = np.zeros(n, dtype=np.float32)
+    vn = np.zeros(n, dtype=np.float32)
+    q = np.zeros((CHANNELS, n), dtype=np.float32)
+    return s, a, e, bias, zero, x, r, v, vn, q
+
+
+@_jit(inline="always", cache=True)
+def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value):
+    """A block's reward map ``r``, ``q_r = conv(r, q.weight)`` (into ``q``) and ``v_0 = max_c q_r`` (into ``v``),
+    from its obstacle channel ``x``; lane ``lane`` has the goal ``goals[min(first + lane, len(goals) - 1)]``.
+
+    ``r`` is the folded 2 -> 1 conv of the obstacle channel plus its bias, then of the goal channel
+    (goal_value at the goal, 0 elsewhere), which touches only the goal's 3x3 neighbourhood.
+    """
+    _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
+    last = goals.shape[0] - 1
+    for lane in range(lanes):
+        m = min(first + lane, last)
+        gp = (goals[m, 0] + 1) * s + goals[m, 1] + 1
+        for t in range(9):
+            r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
+    _zero_border_columns(r, h, s, lanes)
+    for c in range(CHANNELS):
+        _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
+    v[a:e] = q[0, a:e]
+    for c in range(1, CHANNELS):
+        _max_into(v, q[c], a, e)
+    _zero_border_columns(v, h, s, lanes)
+
+
 @_jit(nogil=True, cache=True)
 def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_value, first_block, stop_block, out):
     """Greedy action maps of the maps of blocks ``first_block .. stop_block - 1`` into ``out`` (int64 ``(B, H, W)``).
@@ -199,22 +242,11 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
     on disjoint block ranges of one ``out`` at once (see :func:`greedy_action_maps`).
     """
     b, h, wd = obstacles.shape
-    s = wd + 2  # padded row stride, in cells
-    n = (h + 2) * s  # padded cells
     lanes = LANES
-    a = (s + 1) * lanes  # flat index of cell (0, 0), lane 0
-    e = (h * s + wd + 1) * lanes  # one past cell (h - 1, w - 1)
-    bias = np.full(n * lanes, reward_bias[0], dtype=np.float32)
-    zero = np.zeros(n * lanes, dtype=np.float32)
-    # Padding rows and columns stay zero: only [a, e) is written, and the border columns are zeroed again.
-    x = np.zeros(n * lanes, dtype=np.float32)
-    r = np.zeros(n * lanes, dtype=np.float32)
-    v = np.zeros(n * lanes, dtype=np.float32)
-    vn = np.zeros(n * lanes, dtype=np.float32)
-    q = np.zeros((CHANNELS, n * lanes), dtype=np.float32)
-    logit = np.zeros(n * lanes, dtype=np.float32)
-    best = np.zeros(n * lanes, dtype=np.float32)
-    actions = np.zeros(n * lanes, dtype=np.int32)
+    s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
+    logit = np.zeros_like(x)
+    best = np.zeros_like(x)
+    actions = np.zeros(x.shape[0], dtype=np.int32)
     for block in range(first_block, stop_block):
         first = block * lanes
         # Lanes past the last map repeat it; their results are not written.
@@ -223,22 +255,7 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
             for i in range(h):
                 for j in range(wd):
                     x[((i + 1) * s + j + 1) * lanes + lane] = 1.0 if obstacles[m, i, j] else 0.0
-        # The reward map r: the folded 2 -> 1 conv of the obstacle channel plus its bias, then of the goal
-        # channel (goal_value at the goal, 0 elsewhere), which touches only the goal's 3x3 neighbourhood.
-        _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
-        for lane in range(lanes):
-            m = min(first + lane, b - 1)
-            gp = (goals[m, 0] + 1) * s + goals[m, 1] + 1
-            for t in range(9):
-                r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
-        _zero_border_columns(r, h, s, lanes)
-        # q_r = conv(r, q.weight), the same in every iteration (kept in q); v = max_c q_r.
-        for c in range(CHANNELS):
-            _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
-        v[a:e] = q[0, a:e]
-        for c in range(1, CHANNELS):
-            _max_into(v, q[c], a, e)
-        _zero_border_columns(v, h, s, lanes)
+        _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
         # K - 1 times v = max_c (q_r + conv(v, w)).
         for _ in range(k - 1):
             for c in range(CHANNELS):

@@ -37,10 +37,11 @@ from agents.vi_kernel import (
     CHANNELS,
     LANES,
     KernelWeights,
+    _block_arrays,
     _conv_into,
     _greedy_actions,
     _jit,
-    _max_into,
+    _reward_q_v0,
     _zero_border_columns,
 )
 from agents.vin import GOAL_VALUE
@@ -69,43 +70,16 @@ def _load_block(x, obstacles, cand, first, extra_r, extra_c, s, lanes):
             x[((extra_r + 1) * s + extra_c + 1) * lanes + lane] = 1.0
 
 
-@_jit(inline="always", cache=True)
-def _reward_q_v0(x, goal, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value):
-    """``r``, ``q_r`` (in ``q``) and ``v_0`` of a block, as :func:`agents.vi_kernel._vi_action_maps` computes them."""
-    _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
-    gp = (goal[0] + 1) * s + goal[1] + 1
-    for lane in range(lanes):
-        for t in range(9):
-            r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
-    _zero_border_columns(r, h, s, lanes)
-    for c in range(CHANNELS):
-        _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
-    v[a:e] = q[0, a:e]
-    for c in range(1, CHANNELS):
-        _max_into(v, q[c], a, e)
-    _zero_border_columns(v, h, s, lanes)
-
-
 @_jit(nogil=True, cache=True)
-def _base_trajectories(obstacles, goal, cand, reward, reward_bias, qw, ww, k, goal_value, out):
+def _base_trajectories(obstacles, goals, cand, reward, reward_bias, qw, ww, k, goal_value, out):
     """``out[g, t]``: the value map ``v_t`` (t = 0 .. K - 1) of the single-cell maps of block ``g`` (candidate
     ``g * LANES + lane`` added), in the kernel's padded ``(cell, lane)`` layout."""
     h, wd = obstacles.shape
-    s = wd + 2
-    n = (h + 2) * s
     lanes = LANES
-    a = (s + 1) * lanes
-    e = (h * s + wd + 1) * lanes
-    bias = np.full(n * lanes, reward_bias[0], dtype=np.float32)
-    zero = np.zeros(n * lanes, dtype=np.float32)
-    x = np.zeros(n * lanes, dtype=np.float32)
-    r = np.zeros(n * lanes, dtype=np.float32)
-    v = np.zeros(n * lanes, dtype=np.float32)
-    vn = np.zeros(n * lanes, dtype=np.float32)
-    q = np.zeros((CHANNELS, n * lanes), dtype=np.float32)
+    s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
     for g in range(out.shape[0]):
         _load_block(x, obstacles, cand, g * lanes, -1, -1, s, lanes)
-        _reward_q_v0(x, goal, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
+        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
         out[g, 0] = v
         for t in range(1, k):
             for c in range(CHANNELS):
@@ -129,7 +103,7 @@ def _fill_outside(v, src, br, bc, inner, outer, h, wd, s, lanes):
 
 
 @_jit(nogil=True, cache=True)
-def _pair_action_maps(obstacles, goal, cand, reward, reward_bias, qw, ww, fc, k, goal_value, base, jobs, lo, hi,
+def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k, goal_value, base, jobs, lo, hi,
                       out):
     """Greedy action maps of the pairs of jobs ``lo .. hi - 1`` into ``out[(job - lo) * LANES + lane]``.
 
@@ -138,27 +112,17 @@ def _pair_action_maps(obstacles, goal, cand, reward, reward_bias, qw, ww, fc, k,
     (they repeat a valid map) but are not pairs; the caller drops them.
     """
     h, wd = obstacles.shape
-    s = wd + 2
-    n = (h + 2) * s
     lanes = LANES
-    a = (s + 1) * lanes
-    e = (h * s + wd + 1) * lanes
     big = h + wd  # a distance past every cell
-    bias = np.full(n * lanes, reward_bias[0], dtype=np.float32)
-    zero = np.zeros(n * lanes, dtype=np.float32)
-    x = np.zeros(n * lanes, dtype=np.float32)
-    r = np.zeros(n * lanes, dtype=np.float32)
-    v = np.zeros(n * lanes, dtype=np.float32)
-    vn = np.zeros(n * lanes, dtype=np.float32)
-    q = np.zeros((CHANNELS, n * lanes), dtype=np.float32)
-    logit = np.zeros(n * lanes, dtype=np.float32)
-    best = np.zeros(n * lanes, dtype=np.float32)
-    actions = np.zeros(n * lanes, dtype=np.int32)
+    s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
+    logit = np.zeros_like(x)
+    best = np.zeros_like(x)
+    actions = np.zeros(x.shape[0], dtype=np.int32)
     for job in range(lo, hi):
         g, jc = jobs[job, 0], jobs[job, 1]
         br, bc = cand[jc, 0], cand[jc, 1]
         _load_block(x, obstacles, cand, g * lanes, br, bc, s, lanes)
-        _reward_q_v0(x, goal, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
+        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
         # v_0 is exact on the whole map. Iteration t computes v_t on the box of radius 2 + t around b; it reads
         # v_{t-1} one cell further out, which is exact on the box of radius 1 + t and is a's v_{t-1} beyond it.
         for t in range(1, k):
@@ -224,7 +188,8 @@ def pair_action_maps(
     h, w = obstacles.shape
     base = np.zeros(((count + LANES - 1) // LANES, weights.k, (h + 2) * (w + 2) * LANES), dtype=np.float32)
     goal_value = np.float32(GOAL_VALUE)
-    _base_trajectories(obstacles, goal, cand, weights.reward, weights.reward_bias, weights.q, weights.w, weights.k,
+    goals = goal.reshape(1, 2)  # every lane's goal: the kernels' per-lane goals, all this map's
+    _base_trajectories(obstacles, goals, cand, weights.reward, weights.reward_bias, weights.q, weights.w, weights.k,
                        goal_value, base)
     jobs = pair_jobs(count)
     for lo in range(0, len(jobs), chunk_blocks):
@@ -232,7 +197,7 @@ def pair_action_maps(
         out = np.empty(((hi - lo) * LANES, h, w), dtype=np.int64)
 
         def run(first: int, stop: int, lo: int = lo, out: np.ndarray = out) -> None:
-            _pair_action_maps(obstacles, goal, cand, weights.reward, weights.reward_bias, weights.q, weights.w,
+            _pair_action_maps(obstacles, goals, cand, weights.reward, weights.reward_bias, weights.q, weights.w,
                               weights.fc, weights.k, goal_value, base, jobs, lo + first, lo + stop, out[first * LANES:])
 
         workers = max(1, min(threads, hi - lo))
