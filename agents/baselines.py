@@ -101,6 +101,11 @@ def _kind_of(config: PPOConfig | DQNConfig) -> str:
 #: few hundred cells, so anything larger only swamps the goal (and, near float32's range, overflows).
 MAX_REWARD_SCALE = 1e3
 
+#: The most sub-environments of one training run: each is an environment object (and, with ``--vec-env subproc``,
+#: a process) and one row of every rollout; 1,024 is far past where more envs speed PPO or DQN up here, while
+#: 100,000 spends minutes building environments before the first line of output.
+MAX_N_ENVS = 1_024
+
 
 def validate_config(config: PPOConfig | DQNConfig) -> None:
     """Check a config's values; ``ValueError`` names the field, the value and what is allowed."""
@@ -112,6 +117,7 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
     for name in positive:
         value = getattr(config, name)
         check_int(name, value, minimum=1)
+    check_int("n_envs", config.n_envs, minimum=1, maximum=MAX_N_ENVS, note="sub-environments (MAX_N_ENVS)")
     check_int("save_freq", config.save_freq, minimum=0, note="0 keeps no checkpoints")
     if isinstance(config, DQNConfig) and (isinstance(config.learning_starts, bool) or config.learning_starts < 0):
         raise ValueError(f"learning_starts must be a non-negative int, got {config.learning_starts!r}")

@@ -138,6 +138,19 @@ _SIGNATURE_FIELDS = {
 _ZIP_MEMBERS = frozenset({"data", "pytorch_variables.pth", "policy.pth", "policy.optimizer.pth",
                           "_stable_baselines3_version", "system_info.txt"})
 
+#: The largest (uncompressed) size of each member of an SB3 zip, checked in the zip's directory before anything
+#: is read or inflated. ``data`` is JSON text of settings, 30-60 KB for GridNav's models: 64 MiB is a thousand times
+#: that, while a 3 MB zip can declare 1.2 GB of whitespace there (2.8 GB of memory to parse). The ``.pth`` weights
+#: are 0.7-1.5 MB here; 512 MiB holds networks hundreds of times wider. The two text notes are a few bytes.
+MAX_ZIP_MEMBER_BYTES = {
+    "data": 64 * 2**20,
+    "pytorch_variables.pth": 512 * 2**20,
+    "policy.pth": 512 * 2**20,
+    "policy.optimizer.pth": 512 * 2**20,
+    "_stable_baselines3_version": 2**20,
+    "system_info.txt": 2**20,
+}
+
 #: Pickle instructions that push plain data (None, booleans, numbers, strings, bytes, lists, tuples, dicts,
 #: sets), use the memo or the stack, or look a name up: a pickle made of these alone calls nothing.
 _DATA_OPCODES = frozenset({
@@ -429,7 +442,16 @@ def load_baseline_file(kind: str, path: str | Path, size: int | None = None, dev
     try:
         with zipfile.ZipFile(path) as archive:
             members = set(archive.namelist())
+            for info in archive.infolist():  # sizes as the zip's directory declares them, before any inflating
+                limit = MAX_ZIP_MEMBER_BYTES.get(info.filename)
+                if limit is not None and info.file_size > limit:
+                    raise UnsafeModelError(
+                        f"{where}: member {info.filename!r} declares {info.file_size:,} bytes, more than the "
+                        f"{limit:,} an SB3 {kind.upper()} zip's {info.filename!r} may have "
+                        "(agents.sb3_files.MAX_ZIP_MEMBER_BYTES); it was not loaded")
             data = json.loads(archive.read("data").decode()) if "data" in members else None
+    except UnsafeModelError:
+        raise
     except RecursionError:
         raise ValueError(f"{where} is not a readable {kind.upper()} model: its JSON 'data' record is nested too "
                          "deeply to read") from None
@@ -494,7 +516,8 @@ def sidecar_paths(out: str | Path) -> dict[str, Path]:
 
 
 __all__ = [
-    "ACTIVATIONS", "BUFFER_CLASSES", "FEATURES_EXTRACTORS", "LOADABLE_ALGORITHMS", "OPTIMIZERS", "POLICY_CLASSES",
+    "ACTIVATIONS", "BUFFER_CLASSES", "FEATURES_EXTRACTORS", "LOADABLE_ALGORITHMS", "MAX_ZIP_MEMBER_BYTES", "OPTIMIZERS",
+    "POLICY_CLASSES",
     "POLICY_KWARGS_CLASSES", "SERIALIZED_FIELDS", "UnsafeModelError", "algorithm_of", "load_baseline_file",
     "restricted_loads", "save_model", "sidecar_paths",
 ]

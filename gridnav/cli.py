@@ -55,6 +55,7 @@ from .settings import (
     ReproduceSettings,
     RobustnessSettings,
     SweepSettings,
+    workers_over_cores,
 )
 
 
@@ -240,6 +241,9 @@ def _add_scale_out_options(p: argparse.ArgumentParser, shard_maps: int) -> None:
     g.add_argument("--workers", type=worker_count, default=1,
                    help="worker processes of this machine, one core each (1: all work in this process); with "
                         "--ray-address local, the CPUs of the Ray instance started here (1: all the cores)")
+    g.add_argument("--force-workers", action="store_true",
+                   help="allow more --workers than the CPU cores here (each worker is a process with its own copy "
+                        "of the models; more than the cores run no faster)")
     g.add_argument("--ray-address", type=ray_address, default=None,
                    help="run the shards on a Ray cluster: 'local' starts one here, 'auto' or [ray://]HOST:PORT joins "
                         "a running one (needs pip install \"gridnav[ray]\"; every node needs the same gridnav)")
@@ -461,6 +465,10 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, name, None) == "":  # not "the shipped one", which is what leaving the option out means
             parser.error(f"{'' if name in ('path', 'robust') else '--'}{name.replace('_', '-')} must not be empty; "
                          "leave the option out for the default")
+    if getattr(args, "workers", None) is not None and getattr(args, "ray_address", None) in (None, "local"):
+        refused = workers_over_cores(args.workers, getattr(args, "force_workers", False))
+        if refused:
+            parser.error(refused)
     from . import commands  # deferred: the commands import torch and SB3, seconds that --help should not wait
     try:
         return int(getattr(commands, args.func)(args) or 0)

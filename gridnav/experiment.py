@@ -45,7 +45,6 @@ from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
-from gridnav_env.storage import write_json_atomic
 
 from .beyond import (
     BEYOND_SETTINGS,
@@ -60,7 +59,7 @@ from .beyond import (
     run_oracle2,
 )
 from .figures import FIGURE_FILES, draw_figures
-from .parallel import check_ray_address, check_workers, read_npz, shard_bounds, write_npz
+from .parallel import check_ray_address, check_workers, npz_bytes, read_npz, shard_bounds, write_npz  # noqa: F401
 from .protocol import PAPER_TABLE1_SIZE, MapProtocol
 from .settings import REPRODUCE_SHARD_MAPS, ReproduceSettings
 from .settings import REPRODUCE_SHARD_MAPS as DEFAULT_SHARD_MAPS  # noqa: F401  (this module's name too)
@@ -97,7 +96,7 @@ OUTPUT_FILES = (PROGRESS_FILE, "outcomes.npz", "results.json", "table1.csv", *FI
 
 #: The study for the run skeleton (:mod:`gridnav.study`); its ``shard_maps``: test maps per shard of a unit that is
 #: split (the grain of scheduling and of ``--resume``). Its finished shards are kept in ``OUT/shards/``.
-STUDY = Study("reproduce", OUTPUT_FILES, shard_maps=REPRODUCE_SHARD_MAPS)
+STUDY = Study("reproduce", OUTPUT_FILES, shard_maps=REPRODUCE_SHARD_MAPS, sealed=True)
 
 #: Test maps per shard of the two-obstacle oracle: about a minute of work each at 28x28.
 ORACLE2_SHARD_MAPS = 4
@@ -279,16 +278,20 @@ def run_unit(
     return summarize(clean, outcomes, queries=1.0), outcomes
 
 
-def _save_outcomes(path: Path, outcomes: dict[str, dict[str, np.ndarray]]) -> None:
-    """``outcomes.npz``: every array as ``"<unit>:<field>"``, in the order given, the same bytes every time."""
-    write_npz(path, {f"{key}:{name}": value for key, per in outcomes.items() for name, value in per.items()})
+def _save_outcomes(run: StudyRun, path: Path, outcomes: dict[str, dict[str, np.ndarray]]) -> None:
+    """``outcomes.npz``: every array as ``"<unit>:<field>"``, in the order given, the same bytes every time (its
+    digest recorded in ``progress.json``: :meth:`gridnav.study.StudyRun.write_file`)."""
+    run.write_file(path, npz_bytes({f"{key}:{name}": value for key, per in outcomes.items()
+                                    for name, value in per.items()}))
 
 
-def _load_outcomes(path: Path) -> dict[str, dict[str, np.ndarray]]:
+def _load_outcomes(run: StudyRun, path: Path) -> dict[str, dict[str, np.ndarray]]:
+    """The per-map arrays of ``outcomes.npz`` by unit, checked against the digest ``progress.json`` recorded."""
     out: dict[str, dict[str, np.ndarray]] = {}
-    if not path.is_file():
+    data = run.read_file(path)
+    if data is None:
         return out
-    for name, value in read_npz(path, "--resume:").items():
+    for name, value in read_npz(path, "--resume:", data).items():
         if ":" not in name:
             raise ValueError(f"--resume: {str(path)!r} is damaged (array {name!r} names no unit); "
                              "remove it or drop --resume")
@@ -512,7 +515,7 @@ def _reproduce(config: ReproduceConfig, run: StudyRun, log: Callable[[str], None
         done = run.saved.get("units")
         if not isinstance(done, dict):
             raise ValueError(f"--resume: {str(progress_path)!r} is damaged (no units); remove it or drop --resume")
-        outcomes = _load_outcomes(outcomes_path)
+        outcomes = _load_outcomes(run, outcomes_path)
     done = {k: v for k, v in done.items() if k in outcomes}
 
     policy = _loaded("vin", config, identity["checkpoint_sha256"])
@@ -540,15 +543,17 @@ def _reproduce(config: ReproduceConfig, run: StudyRun, log: Callable[[str], None
             done[key] = unit_summary(config, clean, key, merged[key], seconds[key])
             if key == ORACLE2_KEY:
                 log(oracle2_rate_line(done[key]))
-        _save_outcomes(outcomes_path, {k: outcomes[k] for k in order if k in outcomes})
-        write_json_atomic(progress_path, {**identity, "units": {k: done[k] for k in order if k in done}})
+        _save_outcomes(run, outcomes_path, {k: outcomes[k] for k in order if k in outcomes})
+        for lo, hi in stage.bounds:
+            run.forget(run.store.path(stage.name, lo, hi))
+        run.write_record({**identity, "units": {k: done[k] for k in order if k in done}})
         run.store.remove_stage(plan.name)
 
     # A unit drawn from one random stream is one task, not kept apart: its shard is the unit itself.
     stages = [Stage(plan.name, plan.shards(), args=lambda lo, hi, plan=plan: task_args(plan, lo, hi),
                     keep=len(plan.shards()) > 1, check=lambda *a, plan=plan: check(plan, *a))
               for plan in todo.values()]
-    with ShardRunner(run.store, config.workers, config.ray_address, resume=run.resume, log=log,
+    with ShardRunner(run, config.workers, config.ray_address, resume=run.resume, log=log,
                      progress=config.progress, desc="attacks") as runner:
         runner.run(run_shard, stages, done=finish)
 

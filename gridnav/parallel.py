@@ -26,9 +26,11 @@ skips them, with any executor.
 from __future__ import annotations
 
 import contextlib
+import io
 import multiprocessing
 import os
 import re
+import socket
 import time
 import zipfile
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -53,6 +55,11 @@ except ImportError:  # pragma: no cover - exercised through the monkeypatched na
 
 #: How to install Ray, for the error of ``--ray-address`` without it.
 RAY_INSTALL = 'pip install "gridnav[ray]"'
+
+#: Seconds to wait for a Ray cluster's address (``--ray-address HOST:PORT``) to answer before ``ray.init``, which
+#: has no timeout of its own and waits past 10 minutes on a port where nothing listens; a cluster on the network
+#: answers in well under a second, so 10 s is a wide margin.
+RAY_CONNECT_SECONDS = 10.0
 
 #: Tasks kept in flight per worker: enough to keep every worker busy, few enough that the arguments of a long
 #: list of tasks are not all built at once.
@@ -223,6 +230,25 @@ class ProcessExecutor(_BoundedExecutor):
             self._pool.shutdown(wait=False, cancel_futures=True)
 
 
+def probe_ray_address(address: str, timeout: float = RAY_CONNECT_SECONDS) -> None:
+    """Check that something listens at ``[ray://]HOST:PORT`` within ``timeout`` seconds (``local`` and ``auto``
+    pass: Ray finds those itself).
+
+    Raises:
+        ValueError: nothing answered there in time; the message names the address and the limit.
+    """
+    if address in ("local", "auto"):
+        return
+    host, port = address.removeprefix("ray://").rsplit(":", 1)
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as exc:  # refused, unreachable, unknown host, or no answer in time
+        reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or type(exc).__name__)
+        raise ValueError(f"--ray-address {address}: no Ray cluster answered there within {timeout:g} s ({reason}; "
+                         "RAY_CONNECT_SECONDS); start one (ray start --head) or check the address") from None
+
+
 class RayExecutor(_BoundedExecutor):
     """Tasks of one CPU each on a Ray cluster (``--ray-address``).
 
@@ -243,6 +269,7 @@ class RayExecutor(_BoundedExecutor):
         self.address = address
         self._started = False
         if not ray.is_initialized():
+            probe_ray_address(address)  # ray.init would wait without end where nothing listens
             options = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=False)
             try:
                 if address == "local":
@@ -298,27 +325,40 @@ def make_executor(workers: int = 1, ray_address: str | None = None) -> Executor:
 
 
 # -- arrays on disk ----------------------------------------------------------------------
-def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
-    """``arrays`` as a compressed ``.npz`` (``numpy.load`` reads it), written atomically, the same bytes every time.
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """``arrays`` as the bytes of a compressed ``.npz`` (``numpy.load`` reads it), the same bytes every time.
 
     ``numpy.savez_compressed`` stamps each member with the time of writing; here every member has the zip
     format's first date, and the members are in the order of ``arrays``.
     """
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (:func:`gridnav_env.storage.atomic_path`)."""
     with atomic_path(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
-            for name, value in arrays.items():
-                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = 0o644 << 16
-                with zf.open(info, "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+        tmp.write_bytes(data)
 
 
-def read_npz(path: str | os.PathLike, what: str) -> dict[str, np.ndarray]:
-    """The arrays of an ``.npz`` file; ``ValueError`` names it (``what``) when it is damaged."""
+def write_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> None:
+    """``arrays`` as a compressed ``.npz`` (:func:`npz_bytes`), written atomically."""
+    write_bytes_atomic(path, npz_bytes(arrays))
+
+
+def read_npz(path: str | os.PathLike, what: str, data: bytes | None = None) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` file (or of its bytes ``data``, already read); ``ValueError`` names it (``what``)
+    when it is damaged."""
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {name: data[name] for name in data.files}
+        with np.load(io.BytesIO(data) if data is not None else path, allow_pickle=False) as arrays:
+            return {name: arrays[name] for name in arrays.files}
     except Exception as exc:  # a truncated zip, random bytes, a pickled object
         raise ValueError(f"{what} {str(path)!r} is damaged ({type(exc).__name__}: {exc}); "
                          "remove it or drop --resume") from None
@@ -397,6 +437,7 @@ class ShardStore:
 
 
 __all__ = [
-    "RAY_INSTALL", "Executor", "InProcessExecutor", "ProcessExecutor", "RayExecutor", "ShardStore", "WorkerDiedError",
-    "check_ray_address", "check_workers", "make_executor", "read_npz", "shard_bounds", "write_npz",
+    "RAY_CONNECT_SECONDS", "RAY_INSTALL", "Executor", "InProcessExecutor", "ProcessExecutor", "RayExecutor",
+    "ShardStore", "WorkerDiedError", "check_ray_address", "check_workers", "make_executor", "npz_bytes",
+    "probe_ray_address", "read_npz", "shard_bounds", "write_bytes_atomic", "write_npz",
 ]

@@ -98,7 +98,7 @@ ATTACKER_LABELS = {"own": "own path (white-box)", "vin": "VIN's path (transfer)"
 ROBUSTNESS_FILES = (PROGRESS_FILE, "robustness.json", "robustness.csv", "robustness.md", "robustness.png")
 
 #: The study for the run skeleton (:mod:`gridnav.study`); its ``shard_maps``: maps per shard task by default.
-STUDY = Study("robustness", ROBUSTNESS_FILES, shard_maps=ROBUSTNESS_SHARD_MAPS)
+STUDY = Study("robustness", ROBUSTNESS_FILES, shard_maps=ROBUSTNESS_SHARD_MAPS, sealed=True)
 
 #: The directory of ``out_dir`` with the competence view (:func:`gridnav.quality.run_quality`'s outputs).
 COMPETENCE_DIR = "competence"
@@ -392,7 +392,7 @@ def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bo
     identity = {"config": config.results_config(), "models_sha256": digests, "shard_maps": config.shard_maps}
     identity = json.loads(json.dumps(_json_ready(identity)))
     with STUDY.open(config.out_dir, identity, resume, fresh=identity) as run, \
-            ShardRunner(run.store, config.workers, config.ray_address, resume=run.resume, log=log,
+            ShardRunner(run, config.workers, config.ray_address, resume=run.resume, log=log,
                         progress=config.progress, desc="robustness", timed=True) as shards:
         return _study(config, log, started, policies, run, digests, shards, resume)
 

@@ -16,6 +16,13 @@ What every run does around that lives here, once:
   (:mod:`gridnav.parallel`), keeps finished shards in the run's :class:`~gridnav.parallel.ShardStore`
   (``OUT/shards/``) and reads them back on ``--resume``, so a resumed run skips them with any executor;
 * :func:`write_outputs` writes a study's results and tables atomically.
+
+A *sealed* study (``Study(sealed=True)``) also checks on ``--resume`` what it reads back: each file it writes to
+read back (a shard, ``outcomes.npz``) goes through :meth:`StudyRun.write_file`, which records the sha256 of its
+bytes in the run's record (``progress.json``, entry :data:`DIGESTS_KEY`) before the file is written; the record
+holds the sha256 of its own content (:data:`RECORD_DIGEST_KEY`). ``--resume`` reads those files through
+:meth:`StudyRun.read_file` and refuses a record or a file that does not match (:func:`digest_mismatch`), so an
+edited record, a replaced or truncated file or a flipped byte never reaches the results.
 """
 
 from __future__ import annotations
@@ -40,7 +47,7 @@ from gridnav_env.storage import (
     write_text_atomic,
 )
 
-from .parallel import Executor, ShardStore, make_executor
+from .parallel import Executor, ShardStore, make_executor, npz_bytes, read_npz, write_bytes_atomic
 
 #: The version of every study's results files (raised when their layout changes).
 RESULTS_VERSION = 1
@@ -50,6 +57,35 @@ SHARD_DIR = "shards"
 
 #: The file of a sharded study's output with its fingerprint (and, for ``reproduce``, its finished units).
 PROGRESS_FILE = "progress.json"
+
+
+#: The entry of a sealed run's record with the sha256 of each file the run wrote to read back on ``--resume``
+#: (its path relative to the output: the digests it may have, the last the newest).
+DIGESTS_KEY = "digests"
+
+#: The entry of a sealed run's record with the sha256 of the record's own content (:func:`record_digest`).
+RECORD_DIGEST_KEY = "record_sha256"
+
+
+def record_digest(record: dict) -> str:
+    """SHA-256 of a record's content: its JSON without :data:`RECORD_DIGEST_KEY`, keys sorted."""
+    body = {k: v for k, v in record.items() if k != RECORD_DIGEST_KEY}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def digest_mismatch(path: str | os.PathLike) -> ValueError:
+    """The refusal of a file that ``--resume`` reads and whose bytes are not those this run recorded."""
+    return ValueError(f"--resume: {str(path)!r} does not match the digest this run recorded when it wrote it; "
+                      "remove it (and --resume recomputes it) or drop --resume")
+
+
+def _saved_digests(path: Path, saved: dict) -> dict[str, list[str]]:
+    """The digests of a sealed record ``saved`` (read from ``path``), checked against its own digest."""
+    digests = saved.get(DIGESTS_KEY)
+    if (saved.get(RECORD_DIGEST_KEY) != record_digest(saved) or not isinstance(digests, dict)
+            or not all(isinstance(v, list) and all(isinstance(d, str) for d in v) for v in digests.values())):
+        raise digest_mismatch(path)
+    return digests
 
 
 def file_digest(path: str | os.PathLike) -> str:
@@ -125,6 +161,9 @@ class StudyRun:
         resume: whether an earlier run with the same fingerprint is continued.
         saved: that run's record (None on a fresh start).
         store: the run's finished shards (``OUT/shards/``; None for a one-file study).
+        sealed: whether the record holds the digests of the files the run reads back (see the module docstring).
+        digests: those digests, by path relative to ``out``.
+        content: the record's content as last written (without the digests).
     """
 
     out: Path
@@ -133,6 +172,57 @@ class StudyRun:
     resume: bool
     saved: dict | None
     store: ShardStore | None
+    sealed: bool = False
+    digests: dict[str, list[str]] = field(default_factory=dict)
+    content: dict = field(default_factory=dict)
+
+    def _key(self, path: Path) -> str:
+        return Path(path).relative_to(self.out).as_posix()
+
+    def write_record(self, content: dict | None = None) -> None:
+        """Write the record: ``content`` (or the content last written), with the digests and its own when sealed."""
+        if content is not None:
+            self.content = dict(content)
+        if not self.sealed:
+            write_json_atomic(self.record, self.content)
+            return
+        record = {**self.content, DIGESTS_KEY: self.digests}
+        write_json_atomic(self.record, {**record, RECORD_DIGEST_KEY: record_digest(record)})
+
+    def write_file(self, path: Path, data: bytes) -> None:
+        """Write ``data`` to ``path`` (in ``out``) atomically, its digest recorded first (when sealed).
+
+        The record is written with the file's earlier digest and the new one before the file, so that a run
+        killed between the two writes still resumes; the next :meth:`write_record` keeps the new one only.
+        """
+        if self.sealed:
+            key, new = self._key(path), hashlib.sha256(data).hexdigest()
+            self.digests[key] = [*(d for d in self.digests.get(key, [])[-1:] if d != new), new]
+            self.write_record()
+            write_bytes_atomic(path, data)
+            self.digests[key] = [new]
+        else:
+            write_bytes_atomic(path, data)
+
+    def read_file(self, path: Path) -> bytes | None:
+        """The bytes of ``path`` (in ``out``), or None when it is not there.
+
+        Raises:
+            ValueError: the run is sealed and they are not those it recorded (:func:`digest_mismatch`).
+        """
+        try:
+            data = Path(path).read_bytes()
+        except FileNotFoundError:
+            return None
+        except OSError as exc:
+            raise ValueError(f"--resume: {str(path)!r} cannot be read ({exc}); remove it or drop --resume") from None
+        if self.sealed and hashlib.sha256(data).hexdigest() not in self.digests.get(self._key(path), []):
+            raise digest_mismatch(path)
+        return data
+
+    def forget(self, path: Path) -> None:
+        """Drop the digest of ``path`` (a file the run has removed)."""
+        self.digests.pop(self._key(path), None)
 
 
 @dataclass(frozen=True)
@@ -146,6 +236,8 @@ class Study:
         results_version: the version of its results' layout.
         shard_maps: maps per shard task by default (None: the study is not sharded).
         is_dir: whether the output is a directory (else the one file the study writes).
+        sealed: whether its record holds the digests of what ``--resume`` reads (see the module docstring); the
+            study then writes the record with :meth:`StudyRun.write_record`.
     """
 
     name: str
@@ -153,6 +245,7 @@ class Study:
     results_version: int = RESULTS_VERSION
     shard_maps: int | None = None
     is_dir: bool = True
+    sealed: bool = False
 
     def check_outputs(self, out: str | os.PathLike) -> Path:
         """Check the output and every file a run writes there before any work (see :mod:`gridnav_env.storage`)."""
@@ -194,7 +287,7 @@ class Study:
         with output_lock(path, is_dir=self.is_dir):
             record_path = path / record if record is not None else path
             store = ShardStore(path / SHARD_DIR) if self.is_dir else None
-            saved = None
+            saved, digests = None, {}
             # A killed run's temporaries (.NAME.XXXXXXXX.tmp.png): only the package's own names go.
             if self.is_dir:
                 remove_stale_temporaries(path, self.files)
@@ -203,16 +296,22 @@ class Study:
                 remove_stale_temporaries(path.parent, [path.name])
             if resume and record_path.is_file():
                 saved = read_json_file(record_path, what)
-                check_identity(record_path, saved_identity(saved), identity)
+                sealed = {k: v for k, v in saved.items() if k not in (DIGESTS_KEY, RECORD_DIGEST_KEY)}
+                # Other settings are named first (the likelier mistake), then the record's own digest is checked.
+                check_identity(record_path, saved_identity(sealed if self.sealed else saved), identity)
+                if self.sealed:
+                    digests, saved = _saved_digests(record_path, saved), sealed
             elif self.is_dir:
                 # Nothing to continue: start clean, so that no file of an earlier run stays beside this run's.
                 for name in self.files:
                     if (path / name).exists():
                         (path / name).unlink()
                 store.clear()
+            run = StudyRun(path, record_path, identity, saved is not None, saved, store, self.sealed, digests,
+                           dict(saved or {}))
             if saved is None and fresh is not None:
-                write_json_atomic(record_path, fresh)
-            yield StudyRun(path, record_path, identity, saved is not None, saved, store)
+                run.write_record(fresh)
+            yield run
 
 
 @dataclass
@@ -236,7 +335,10 @@ class Stage:
 
 
 class ShardRunner:
-    """Runs a study's :class:`Stage` objects as shard tasks, keeping finished shards in its store.
+    """Runs a study's :class:`Stage` objects as shard tasks, keeping finished shards in its run's store.
+
+    Each shard is written and read back through the run (:meth:`StudyRun.write_file`, :meth:`StudyRun.read_file`),
+    so a sealed study's shards are checked against their recorded digests on ``--resume``.
 
     One executor (``workers``, ``ray_address``: :func:`gridnav.parallel.make_executor`) serves every
     :meth:`run`; its workers start at the first task, and end when the runner's ``with`` block does. With
@@ -244,9 +346,10 @@ class ShardRunner:
     :attr:`seconds` whether the shard ran now or was read back.
     """
 
-    def __init__(self, store: ShardStore, workers: int, ray_address: str | None, resume: bool,
+    def __init__(self, run: StudyRun, workers: int, ray_address: str | None, resume: bool,
                  log: Callable[[str], None] | None, progress: bool, desc: str, timed: bool = False) -> None:
-        self.store, self.workers, self.ray_address, self.resume = store, workers, ray_address, resume
+        self.run_ = run
+        self.store, self.workers, self.ray_address, self.resume = run.store, workers, ray_address, resume
         self.log, self.progress, self.desc, self.timed = log, progress, desc, timed
         self.seconds: dict[str, float] = {}
         self.executor: Executor | None = None
@@ -261,9 +364,13 @@ class ShardRunner:
 
     def _kept(self, stage: Stage, lo: int, hi: int) -> dict[str, np.ndarray] | None:
         """A finished shard of ``stage`` read back from the store (``--resume``), or None."""
-        arrays = self.store.load(stage.name, lo, hi) if self.resume and stage.keep else None
-        if arrays is None:
+        if not (self.resume and stage.keep):
             return None
+        path = self.store.path(stage.name, lo, hi)
+        data = self.run_.read_file(path)  # its digest checked against the record's
+        if data is None:
+            return None
+        arrays = read_npz(path, "--resume: shard", data)
         if self.timed:
             self.seconds[stage.name] += float(arrays.get("__seconds__", 0.0))
             arrays = {k: v for k, v in arrays.items() if k != "__seconds__"}
@@ -308,8 +415,8 @@ class ShardRunner:
             for i, arrays, seconds in self.executor.imap_unordered(fn, (s.args(lo, hi) for s, lo, hi in tasks)):
                 stage, lo, hi = tasks[i]
                 if stage.keep:
-                    self.store.save(stage.name, lo, hi, {**arrays, "__seconds__": np.float64(seconds)}
-                                    if self.timed else arrays)
+                    self.run_.write_file(self.store.path(stage.name, lo, hi), npz_bytes(
+                        {**arrays, "__seconds__": np.float64(seconds)} if self.timed else arrays))
                 found[stage.name][(lo, hi)] = arrays
                 if self.timed:
                     self.seconds[stage.name] += seconds
@@ -320,7 +427,7 @@ class ShardRunner:
 
 
 __all__ = [
-    "PROGRESS_FILE", "RESULTS_VERSION", "SHARD_DIR", "ShardRunner", "Stage", "Study", "StudyRun", "check_identity",
-    "check_saved",
-    "file_digest", "identity_differences", "read_json_file", "write_outputs",
+    "DIGESTS_KEY", "PROGRESS_FILE", "RECORD_DIGEST_KEY", "RESULTS_VERSION", "SHARD_DIR", "ShardRunner", "Stage",
+    "Study", "StudyRun", "check_identity", "check_saved", "digest_mismatch", "file_digest", "identity_differences",
+    "read_json_file", "record_digest", "write_outputs",
 ]

@@ -27,6 +27,35 @@ FORMAT_VERSION = 1
 
 _REQUIRED_KEYS = ("obstacles", "starts", "goals", "metadata")
 
+#: The largest (uncompressed) size of each array a dataset file may hold, checked in the zip's directory before
+#: numpy inflates anything; an array of any other name is refused. The limits are those of the largest dataset the
+#: package writes: 1,000,000 maps (``gridnav generate``'s most) of 28x28 cells as bools is 784 MB of obstacles and
+#: 16 MB of starts or goals; their paths (``trajectory_cells``) a few hundred int64 cells per map at most; the
+#: metadata is a short JSON text. A 1.5 MB file can declare a 1.5 GB array, which numpy would allocate.
+MAX_ARRAY_BYTES = {
+    "obstacles": 1 * 2**30,
+    "starts": 64 * 2**20,
+    "goals": 64 * 2**20,
+    "metadata": 2**20,
+    "trajectory_lengths": 64 * 2**20,
+    "trajectory_cells": 4 * 2**30,
+}
+
+
+def _check_members(path: Path) -> None:
+    """Refuse a dataset file whose zip holds an array :data:`MAX_ARRAY_BYTES` does not name, or one larger than it
+    allows, by the sizes the zip's directory declares (nothing is inflated)."""
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            limit = MAX_ARRAY_BYTES.get(name)
+            if limit is None:
+                raise ValueError(f"{str(path)!r} is not a GridNav map dataset: it holds an array {info.filename!r} "
+                                 f"that a dataset does not have (only {sorted(MAX_ARRAY_BYTES)})")
+            if info.file_size > limit:
+                raise ValueError(f"{str(path)!r}: array {name!r} declares {info.file_size:,} bytes, more than the "
+                                 f"{limit:,} a dataset's {name!r} may have (gridnav_env.datasets.MAX_ARRAY_BYTES)")
+
 
 class MapDataset(Sequence[GridMap]):
     """A sequence of :class:`~gridnav_env.grid.GridMap` stored as batch arrays.
@@ -231,6 +260,7 @@ class MapDataset(Sequence[GridMap]):
             # Checked first: numpy would read other bytes as a pickle, and its refusal suggests allow_pickle.
             raise ValueError(f"{str(path)!r} is not a GridNav map dataset: not an .npz (zip) archive")
         try:
+            _check_members(path)
             with np.load(path, allow_pickle=False) as data:
                 missing = [k for k in _REQUIRED_KEYS if k not in data.files]
                 if missing:
@@ -387,5 +417,6 @@ def as_dataset(maps: MapDataset | GridMap | Sequence[GridMap]) -> MapDataset:
 
 
 __all__ = [
-    "FORMAT_VERSION", "MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "map_ids", "vin_author_test_set",
+    "FORMAT_VERSION", "MAX_ARRAY_BYTES", "MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "map_ids",
+    "vin_author_test_set",
 ]

@@ -1,4 +1,5 @@
-"""Damaged and hostile files and arguments (issue 31, items 2-4), tested as a user or an attacker would make them.
+"""Damaged and hostile files and arguments (issue 31, items 2-4 and 6; item 5: tests/gridnav/test_resume_digests.py),
+tested as a user or an attacker would make them.
 
 Each test crafts the file or the argument, then runs ``gridnav.cli.main`` (one line ``gridnav: error: ...``, exit
 status 2, no traceback) or the Python API (one ``ValueError`` that names the file and what is wrong).
@@ -29,7 +30,7 @@ from gridnav.defence import _read_saved
 from gridnav.experiment import STUDY
 from gridnav.parallel import ProcessExecutor, ShardStore, WorkerDiedError
 from gridnav.protocol import MapProtocol
-from gridnav.study import check_saved
+from gridnav.study import RECORD_DIGEST_KEY, check_saved, record_digest
 from gridnav_env.datasets import MapDataset, generate_maps
 from gridnav_env.storage import UnsafeOutputError, check_output_dir
 
@@ -145,6 +146,7 @@ def test_a_reproduce_resume_with_a_unit_summary_missing_its_entries_is_refused(t
     progress = out / "progress.json"
     record = json.loads(progress.read_text())
     record["units"]["paper/n=1"] = {"steps": {}}
+    record[RECORD_DIGEST_KEY] = record_digest(record)  # resealed: past the digest check, to the entries' check
     progress.write_text(json.dumps(record))
     code, line = _cli([*argv, "--resume"], capsys)
     assert code == 2 and line.startswith("gridnav: error: --resume:") and "is damaged (missing entry" in line
@@ -241,3 +243,78 @@ def test_training_ppo_leaves_no_sb3_directory_in_tmp(tmp_path, monkeypatch):
     train_ppo(PPOConfig(size=8, total_timesteps=64, n_envs=2, n_steps=32, batch_size=32, n_epochs=1, eval_freq=64,
                         out=str(tmp_path / "ppo.zip")), MapProtocol(size=8).held_out_maps(2), log=None)
     assert [p.name for p in (tmp_path / "tmp").iterdir() if p.name.startswith("SB3-")] == []
+
+
+# -- item 6: resource guards with stated limits ------------------------------------------------------
+def _declaring(path: Path, members: dict[str, bytes], big: str, size: int) -> None:
+    """A zip (deflated, so small on disk) of ``members``, with ``big`` declaring ``size`` bytes of whitespace."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zout:
+        for name, blob in members.items():
+            if name != big:
+                zout.writestr(name, blob)
+        with zout.open(big, "w", force_zip64=True) as fh:
+            chunk = b" " * 2**20
+            for _ in range(size // len(chunk)):
+                fh.write(chunk)
+            fh.write(b" " * (size % len(chunk)))
+
+
+def test_an_sb3_zip_whose_data_declares_more_than_its_limit_is_refused_before_reading(tmp_path, capsys):
+    from agents.sb3_files import MAX_ZIP_MEMBER_BYTES
+    path = tmp_path / "ppo.zip"
+    with zipfile.ZipFile(shipped_path("ppo", 8)) as zin:
+        members = {name: zin.read(name) for name in zin.namelist()}
+    _declaring(path, members, "data", MAX_ZIP_MEMBER_BYTES["data"] + 1)
+    assert path.stat().st_size < 4 * 2**20  # a few MB on disk, 64 MiB declared
+    code, line = _cli(["evaluate", "ppo", str(path), "--size", "8"], capsys)
+    assert code == 2 and str(path) in line and "'data' declares 67,108,865 bytes" in line and "67,108,864" in line
+
+
+def test_a_dataset_with_an_extra_array_or_an_oversize_one_is_refused_before_reading(tmp_path, capsys):
+    from gridnav_env.datasets import MAX_ARRAY_BYTES
+    path = tmp_path / "maps.npz"
+    generate_maps(2, 8, seed=0).save(path)
+    with zipfile.ZipFile(path) as zin:
+        members = {name: zin.read(name) for name in zin.namelist()}
+    _declaring(path, {**members, "extra.npy": b""}, "extra.npy", 2**20)  # an array no dataset has
+    code, line = _cli(["evaluate", "vin", "--size", "8", "--maps", str(path)], capsys)
+    assert code == 2 and str(path) in line and "holds an array 'extra.npy'" in line
+    _declaring(path, members, "metadata.npy", MAX_ARRAY_BYTES["metadata"] + 1)  # a known one, too large
+    code, line = _cli(["evaluate", "vin", "--size", "8", "--maps", str(path)], capsys)
+    assert code == 2 and str(path) in line and "'metadata' declares 1,048,577 bytes" in line and "1,048,576" in line
+
+
+def test_more_workers_than_cores_are_refused_unless_forced(tmp_path, capsys, monkeypatch):
+    import gridnav.settings
+    monkeypatch.setattr(gridnav.settings.os, "sched_getaffinity", lambda _: {0, 1}, raising=False)
+    argv = ["reproduce", "--size", "8", "--workers", "3", "--out", str(tmp_path / "out")]
+    code, line = _cli(argv, capsys)
+    assert code == 2 and "--workers 3 is more than the 2 CPU cores here" in line and "--force-workers" in line
+    assert gridnav.settings.workers_over_cores(3, force=True) is None
+    assert gridnav.settings.workers_over_cores(2, force=False) is None
+
+
+def test_a_ray_address_where_nothing_listens_fails_in_seconds_naming_it(monkeypatch):
+    import socket
+    import time
+
+    from gridnav import parallel
+    with socket.socket() as s:  # a port of this machine where nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    started = time.perf_counter()
+    with pytest.raises(ValueError, match=rf"--ray-address 127.0.0.1:{port}: no Ray cluster answered there within 10 s"):
+        parallel.probe_ray_address(f"127.0.0.1:{port}")
+    assert time.perf_counter() - started < parallel.RAY_CONNECT_SECONDS
+    # an address that never answers (a host that drops the packets): the probe's timeout ends the wait
+    monkeypatch.setattr(parallel.socket, "create_connection", lambda *a, **k: (_ for _ in ()).throw(TimeoutError()))
+    with pytest.raises(ValueError, match=r"ray://10.0.0.1:6379: no Ray cluster answered there within 0.5 s \(no"):
+        parallel.probe_ray_address("ray://10.0.0.1:6379", timeout=0.5)
+
+
+def test_n_envs_above_the_limit_is_refused_before_any_env_is_built(tmp_path, capsys):
+    from agents.baselines import MAX_N_ENVS
+    for kind in ("ppo", "dqn"):
+        code, line = _cli(["train", kind, "--size", "8", "--n-envs", "100000", "--vec-env", "native",
+                           "--out", str(tmp_path / f"{kind}.zip")], capsys)
+        assert code == 2 and "n_envs" in line and f"[1, {MAX_N_ENVS}]" in line and "100000" in line

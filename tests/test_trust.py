@@ -36,6 +36,7 @@ from agents.training import VINTrainConfig, available_threads, train_vin
 from attacks.scoring import top_candidates, vulnerability_scores
 from gridnav.cli import build_parser, main
 from gridnav.experiment import ReproduceConfig, reproduce, run_identity
+from gridnav.study import DIGESTS_KEY, RECORD_DIGEST_KEY, record_digest
 from gridnav.sweep import SweepConfig, sweep
 from gridnav_env import GridNavEnv
 from gridnav_env.datasets import MapDataset, generate_maps, load_vin_mat
@@ -304,7 +305,8 @@ def test_reproduce_resume_refuses_another_checkpoint_and_damaged_files(tmp_path)
     policy.metadata["note"] = "another file"
     policy.save(other)
     progress = tmp_path / "progress.json"
-    progress.write_text(json.dumps({**run_identity(config), "units": {"paper/n=1": {}}}))
+    record = {**run_identity(config), "units": {"paper/n=1": {}}, DIGESTS_KEY: {}}
+    progress.write_text(json.dumps({**record, RECORD_DIGEST_KEY: record_digest(record)}))  # sealed, as a run does
     with pytest.raises(ValueError, match="checkpoint_sha256"):
         reproduce(ReproduceConfig(out_dir=str(tmp_path), checkpoint=str(other), **REPRO8), resume=True, log=_silent)
     (tmp_path / "outcomes.npz").write_bytes(b"PK\x03\x04truncated")
