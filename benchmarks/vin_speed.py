@@ -108,8 +108,9 @@ def cpu_description() -> dict:
         pass
     try:
         import llvmlite.binding as llvm  # numba's compiler: the CPU its kernels target
+        from numba.core import config
 
-        target = llvm.get_host_cpu_name()
+        target = config.CPU_NAME or llvm.get_host_cpu_name()  # NUMBA_CPU_NAME, where set, overrides the host
     except ImportError:
         target = None
     return {"model": model, "simd": [f for f in SIMD_FLAGS if f in flags], "numba_target_cpu": target}
