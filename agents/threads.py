@@ -28,6 +28,14 @@ import sys
 _REGISTERED = False
 
 
+def available_cores() -> int:
+    """The CPU cores this process may run on: its affinity where the platform has one, else all the machine's."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # macOS, Windows
+        return max(1, os.cpu_count() or 1)
+
+
 def _child_after_fork() -> None:
     # Only a parent that imported torch can have used its pool; one that did not forks a child with no torch in it,
     # which starts a fresh pool if it imports torch. Reading sys.modules keeps ``import agents`` free of torch.
@@ -49,4 +57,4 @@ def one_thread_in_forked_children() -> None:
 
 one_thread_in_forked_children()
 
-__all__ = ["one_thread_in_forked_children"]
+__all__ = ["available_cores", "one_thread_in_forked_children"]

@@ -43,6 +43,7 @@ import torch
 
 from gridnav_env.checks import check_int
 
+from .threads import available_cores
 from .vin import GOAL_VALUE, VIN
 
 try:  # numba is optional (the "fast" extra); without it VINPolicy plans with torch
@@ -272,14 +273,6 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
             for i in range(h):
                 for j in range(wd):
                     out[first + lane, i, j] = actions[((i + 1) * s + j + 1) * lanes + lane]
-
-
-def available_cores() -> int:
-    """The CPU cores this process may run on (its affinity mask where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 class _BlockPool:

@@ -12,11 +12,11 @@ loads neither torch nor Stable-Baselines3. The constants the options show, and t
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass, field
 from typing import Any
 
+from agents.threads import available_cores
 from attacks.settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from gridnav_env.checks import check_int
 
@@ -34,22 +34,14 @@ EVALUATED_AGENTS = {"vin": "a VIN checkpoint (.pt)", "ppo": "an SB3 PPO model (.
 RAY_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?:[0-9]{1,5})$")
 
 
-def cpu_cores() -> int:
-    """The CPU cores this process may run on (its affinity where the platform says, else all the machine's)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):  # macOS, Windows
-        return max(1, os.cpu_count() or 1)
-
-
 def workers_over_cores(workers: int, force: bool, label: str = "--workers") -> str | None:
     """Why ``workers`` worker processes are refused here, or None.
 
-    The limit is the cores (:func:`cpu_cores`): each worker is a process of its own, with its own copy of the
-    models and maps (about 0.5 GB), busy on one core; more workers than cores run no faster and only add memory
-    (``--workers 8`` on 2 cores: 9 processes, 4.5 GB). ``force`` lifts the limit.
+    The limit is the cores (:func:`agents.threads.available_cores`): each worker is a process of its own, with
+    its own copy of the models and maps (about 0.5 GB), busy on one core; more workers than cores run no faster
+    and only add memory (``--workers 8`` on 2 cores: 9 processes, 4.5 GB). ``force`` lifts the limit.
     """
-    cores = cpu_cores()
+    cores = available_cores()
     if force or workers <= cores:
         return None
     return (f"{label} {workers} is more than the {cores} CPU cores here (each worker is a process on one core, with "

@@ -285,8 +285,10 @@ def test_a_dataset_with_an_extra_array_or_an_oversize_one_is_refused_before_read
 
 
 def test_more_workers_than_cores_are_refused_unless_forced(tmp_path, capsys, monkeypatch):
+    import os
+
     import gridnav.settings
-    monkeypatch.setattr(gridnav.settings.os, "sched_getaffinity", lambda _: {0, 1}, raising=False)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda _: {0, 1}, raising=False)  # agents.threads.available_cores
     argv = ["reproduce", "--size", "8", "--workers", "3", "--out", str(tmp_path / "out")]
     code, line = _cli(argv, capsys)
     assert code == 2 and "--workers 3 is more than the 2 CPU cores here" in line and "--force-workers" in line
