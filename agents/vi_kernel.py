@@ -116,31 +116,74 @@ def _jit(**options):
 
 
 @_jit(inline="always", cache=True)
-def _conv_into(out, src, base, w, c, a, e, s, lanes, running_max):
-    """``out[a:e] = base[a:e] + conv(src, w_c)[a:e]`` over flat ``(cell, lane)`` indices; with ``running_max`` the
-    larger of that and ``out`` (a select, which vectorises where ``max()`` branches).
+def _conv_into(out, src, base, w, c, a, e, s, lanes):
+    """``out[a:e] = base[a:e] + conv(src, w_c)[a:e]`` over flat ``(cell, lane)`` indices.
 
     ``src`` is a padded map laid out ``(cell, lane)`` with row stride ``s`` cells. The nine shifted views of
     ``src`` start at non-negative offsets, so the loop indexes every array from 0 and the compiler vectorises it.
     """
     w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
-    up, row, down = (-s) * lanes, 0, s * lanes
+    up, down = (-s) * lanes, s * lanes
     o0, o1, o2 = src[a + up - lanes:e + up - lanes], src[a + up:e + up], src[a + up + lanes:e + up + lanes]
-    o3, o4, o5 = src[a + row - lanes:e + row - lanes], src[a:e], src[a + row + lanes:e + row + lanes]
+    o3, o4, o5 = src[a - lanes:e - lanes], src[a:e], src[a + lanes:e + lanes]
     o6, o7, o8 = (src[a + down - lanes:e + down - lanes], src[a + down:e + down],
                   src[a + down + lanes:e + down + lanes])
     base = base[a:e]
     dst = out[a:e]
-    if running_max:
-        for i in range(e - a):
-            acc = base[i] + (w0 * o0[i] + w1 * o1[i] + w2 * o2[i] + w3 * o3[i] + w4 * o4[i]
-                             + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
-            cur = dst[i]
-            dst[i] = acc if acc > cur else cur
-    else:
-        for i in range(e - a):
-            dst[i] = base[i] + (w0 * o0[i] + w1 * o1[i] + w2 * o2[i] + w3 * o3[i] + w4 * o4[i]
-                                + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
+    for i in range(e - a):
+        dst[i] = base[i] + (w0 * o0[i] + w1 * o1[i] + w2 * o2[i] + w3 * o3[i] + w4 * o4[i]
+                            + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
+
+
+@_jit(inline="always", cache=True)
+def _conv_max_into(out, prev, src, base, w, c, a, e, s, lanes):
+    """``out[a:e] = max(prev[a:e], base[a:e] + conv(src, w_c)[a:e])``, the same sums as :func:`_conv_into`.
+
+    ``out`` and ``prev`` are different arrays: written in place (``out[i] = acc if acc > out[i] else out[i]``)
+    the compiler drops the store of the unchanged value and vectorises what is left as a masked store, which
+    AVX2 CPUs run slowly (AMD's Zen microcodes ``vmaskmovps``: 2.4x slower value iteration on a Zen 1 EPYC).
+    A select into another array is a plain blend and store on every CPU.
+    """
+    w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
+    up, down = (-s) * lanes, s * lanes
+    o0, o1, o2 = src[a + up - lanes:e + up - lanes], src[a + up:e + up], src[a + up + lanes:e + up + lanes]
+    o3, o4, o5 = src[a - lanes:e - lanes], src[a:e], src[a + lanes:e + lanes]
+    o6, o7, o8 = (src[a + down - lanes:e + down - lanes], src[a + down:e + down],
+                  src[a + down + lanes:e + down + lanes])
+    base = base[a:e]
+    old = prev[a:e]
+    dst = out[a:e]
+    for i in range(e - a):
+        acc = base[i] + (w0 * o0[i] + w1 * o1[i] + w2 * o2[i] + w3 * o3[i] + w4 * o4[i]
+                         + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
+        cur = old[i]
+        dst[i] = acc if acc > cur else cur
+
+
+@_jit(inline="always", cache=True)
+def _value_step(out, spare, v, q, ww, a, e, s, lanes):
+    """One VI iteration on the flat range ``[a, e)``: ``out = max_c (q[c] + conv(v, w_c))``.
+
+    The running maximum alternates between ``out`` and ``spare`` (:func:`_conv_max_into`), starting where the
+    last channel lands in ``out``; ``spare`` is left holding a partial maximum.
+    """
+    prev = out if (CHANNELS - 1) % 2 == 0 else spare
+    _conv_into(prev, v, q[0], ww, 0, a, e, s, lanes)
+    for c in range(1, CHANNELS):
+        dst = out if (CHANNELS - 1 - c) % 2 == 0 else spare
+        _conv_max_into(dst, prev, v, q[c], ww, c, a, e, s, lanes)
+        prev = dst
+
+
+@_jit(nogil=True, cache=True)
+def _value_box(out, spare, v, q, ww, r0, r1, c0, c1, s, lanes):
+    """:func:`_value_step` on the grid cells of rows ``r0 .. r1`` and columns ``c0 .. c1``, row by row.
+
+    A function of its own, not inlined: compiled alone its loops vectorise, where inlined into the pair kernel
+    of :mod:`attacks.pairs` the compiler kept the running maximum scalar (3x slower).
+    """
+    for i in range(r0, r1 + 1):
+        _value_step(out, spare, v, q, ww, ((i + 1) * s + c0 + 1) * lanes, ((i + 1) * s + c1 + 2) * lanes, s, lanes)
 
 
 @_jit(inline="always", cache=True)
@@ -153,41 +196,49 @@ def _zero_border_columns(a, h, s, lanes):
 
 
 @_jit(inline="always", cache=True)
-def _greedy_actions(q, fc, a, e, logit, best, actions):
-    """``actions[a:e]``: the first largest of the logits ``fc @ q[:, i]`` at every flat index, as torch.argmax.
+def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
+    """The first largest of the logits ``fc @ q[:, i]`` at every flat index ``i`` of ``[a, e)``, as torch.argmax;
+    returns the array (``actions`` or ``actions_next``) that holds them there.
 
     Each logit is summed over the channels in order, one contiguous pass per channel and action (``logit``
-    and ``best`` are work arrays). Every loop runs from 0 over views that start at ``a``: an index the
-    compiler cannot prove non-negative gets a wrap-around check that stops vectorisation.
+    and the best-so-far pairs ``best, actions`` and ``best_next, actions_next`` are work arrays, written in turn
+    so that no select stores into the array it reads: see :func:`_conv_max_into`). Every loop runs from 0 over
+    views that start at ``a``: an index the compiler cannot prove non-negative gets a wrap-around check that
+    stops vectorisation.
     """
-    logit, best, actions = logit[a:e], best[a:e], actions[a:e]
+    lg = logit[a:e]
     for act in range(ACTIONS):
         f = fc[act, 0]
         q_c = q[0, a:e]
         for i in range(e - a):
-            logit[i] = f * q_c[i]
+            lg[i] = f * q_c[i]
         for c in range(1, CHANNELS):
             f = fc[act, c]
             q_c = q[c, a:e]
             for i in range(e - a):
-                logit[i] += f * q_c[i]
+                lg[i] += f * q_c[i]
         if act == 0:
+            b0, a0 = best[a:e], actions[a:e]
             for i in range(e - a):
-                best[i] = logit[i]
-                actions[i] = 0
+                b0[i] = lg[i]
+                a0[i] = 0
         else:
+            src_b, src_a = (best, actions) if act % 2 == 1 else (best_next, actions_next)
+            dst_b, dst_a = (best_next, actions_next) if act % 2 == 1 else (best, actions)
+            ob, oa, nb, na = src_b[a:e], src_a[a:e], dst_b[a:e], dst_a[a:e]
             for i in range(e - a):
-                better = logit[i] > best[i]
-                best[i] = logit[i] if better else best[i]
-                actions[i] = act if better else actions[i]
+                better = lg[i] > ob[i]
+                nb[i] = lg[i] if better else ob[i]
+                na[i] = act if better else oa[i]
+    return actions if (ACTIONS - 1) % 2 == 0 else actions_next
 
 
 @_jit(inline="always", cache=True)
-def _max_into(out, src, a, e):
-    """``out[a:e] = max(out[a:e], src[a:e])`` (a select, which vectorises where ``max()`` branches)."""
-    out, src = out[a:e], src[a:e]
+def _max_into(out, x, y, a, e):
+    """``out[a:e] = max(x[a:e], y[a:e])``, ``out`` another array than ``x`` and ``y`` (see :func:`_conv_max_into`)."""
+    out, x, y = out[a:e], x[a:e], y[a:e]
     for i in range(e - a):
-        out[i] = src[i] if src[i] > out[i] else out[i]
+        out[i] = y[i] if y[i] > x[i] else x[i]
 
 
 @_jit(inline="always", cache=True)
@@ -210,14 +261,14 @@ def _block_arrays(h, wd, reward_bias):
 
 
 @_jit(inline="always", cache=True)
-def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value):
+def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value):
     """A block's reward map ``r``, ``q_r = conv(r, q.weight)`` (into ``q``) and ``v_0 = max_c q_r`` (into ``v``),
     from its obstacle channel ``x``; lane ``lane`` has the goal ``goals[min(first + lane, len(goals) - 1)]``.
 
     ``r`` is the folded 2 -> 1 conv of the obstacle channel plus its bias, then of the goal channel
     (goal_value at the goal, 0 elsewhere), which touches only the goal's 3x3 neighbourhood.
     """
-    _conv_into(r, x, bias, reward, 0, a, e, s, lanes, False)
+    _conv_into(r, x, bias, reward, 0, a, e, s, lanes)
     last = goals.shape[0] - 1
     for lane in range(lanes):
         m = min(first + lane, last)
@@ -226,10 +277,14 @@ def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, a, e, h, s, l
             r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
     _zero_border_columns(r, h, s, lanes)
     for c in range(CHANNELS):
-        _conv_into(q[c], r, zero, qw, c, a, e, s, lanes, False)
-    v[a:e] = q[0, a:e]
+        _conv_into(q[c], r, zero, qw, c, a, e, s, lanes)
+    # The running maximum alternates between v and spare, starting where channel CHANNELS - 1 lands in v.
+    prev = v if (CHANNELS - 1) % 2 == 0 else spare
+    prev[a:e] = q[0, a:e]
     for c in range(1, CHANNELS):
-        _max_into(v, q[c], a, e)
+        dst = v if (CHANNELS - 1 - c) % 2 == 0 else spare
+        _max_into(dst, prev, q[c], a, e)
+        prev = dst
     _zero_border_columns(v, h, s, lanes)
 
 
@@ -245,9 +300,12 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
     b, h, wd = obstacles.shape
     lanes = LANES
     s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
+    spare = np.zeros_like(x)
     logit = np.zeros_like(x)
     best = np.zeros_like(x)
+    best_next = np.zeros_like(x)
     actions = np.zeros(x.shape[0], dtype=np.int32)
+    actions_next = np.zeros(x.shape[0], dtype=np.int32)
     for block in range(first_block, stop_block):
         first = block * lanes
         # Lanes past the last map repeat it; their results are not written.
@@ -256,23 +314,22 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
             for i in range(h):
                 for j in range(wd):
                     x[((i + 1) * s + j + 1) * lanes + lane] = 1.0 if obstacles[m, i, j] else 0.0
-        _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
+        _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
         # K - 1 times v = max_c (q_r + conv(v, w)).
         for _ in range(k - 1):
-            for c in range(CHANNELS):
-                _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, c > 0)
+            _value_step(vn, spare, v, q, ww, a, e, s, lanes)
             _zero_border_columns(vn, h, s, lanes)
             v, vn = vn, v
         # The final q = q_r + conv(v, w), in place of q_r (no iteration needs q_r after it), and the
         # greedy action of fc.weight @ q.
         for c in range(CHANNELS):
-            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, False)
+            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes)
             q[c, a:e] = vn[a:e]  # through vn: an in-place loop would not vectorise
-        _greedy_actions(q, fc, a, e, logit, best, actions)
+        greedy = _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
         for lane in range(min(lanes, b - first)):
             for i in range(h):
                 for j in range(wd):
-                    out[first + lane, i, j] = actions[((i + 1) * s + j + 1) * lanes + lane]
+                    out[first + lane, i, j] = greedy[((i + 1) * s + j + 1) * lanes + lane]
 
 
 class _BlockPool:

@@ -42,6 +42,8 @@ from agents.vi_kernel import (
     _greedy_actions,
     _jit,
     _reward_q_v0,
+    _value_box,
+    _value_step,
     _zero_border_columns,
 )
 from agents.vin import GOAL_VALUE
@@ -77,13 +79,13 @@ def _base_trajectories(obstacles, goals, cand, reward, reward_bias, qw, ww, k, g
     h, wd = obstacles.shape
     lanes = LANES
     s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
+    spare = np.zeros_like(x)
     for g in range(out.shape[0]):
         _load_block(x, obstacles, cand, g * lanes, -1, -1, s, lanes)
-        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
+        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
         out[g, 0] = v
         for t in range(1, k):
-            for c in range(CHANNELS):
-                _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, c > 0)
+            _value_step(vn, spare, v, q, ww, a, e, s, lanes)
             _zero_border_columns(vn, h, s, lanes)
             v, vn = vn, v
             out[g, t] = v
@@ -115,14 +117,17 @@ def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k
     lanes = LANES
     big = h + wd  # a distance past every cell
     s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
+    spare = np.zeros_like(x)
     logit = np.zeros_like(x)
     best = np.zeros_like(x)
+    best_next = np.zeros_like(x)
     actions = np.zeros(x.shape[0], dtype=np.int32)
+    actions_next = np.zeros(x.shape[0], dtype=np.int32)
     for job in range(lo, hi):
         g, jc = jobs[job, 0], jobs[job, 1]
         br, bc = cand[jc, 0], cand[jc, 1]
         _load_block(x, obstacles, cand, g * lanes, br, bc, s, lanes)
-        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, a, e, h, s, lanes, goal_value)
+        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
         # v_0 is exact on the whole map. Iteration t computes v_t on the box of radius 2 + t around b; it reads
         # v_{t-1} one cell further out, which is exact on the box of radius 1 + t and is a's v_{t-1} beyond it.
         for t in range(1, k):
@@ -131,25 +136,21 @@ def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k
                 _fill_outside(v, base[g, t - 1], br, bc, rad - 1, rad + 1, h, wd, s, lanes)
             r0, r1 = max(0, br - rad), min(h - 1, br + rad)
             c0, c1 = max(0, bc - rad), min(wd - 1, bc + rad)
-            for i in range(r0, r1 + 1):
-                seg0 = ((i + 1) * s + c0 + 1) * lanes
-                seg1 = ((i + 1) * s + c1 + 2) * lanes
-                for c in range(CHANNELS):
-                    _conv_into(vn, v, q[c], ww, c, seg0, seg1, s, lanes, c > 0)
+            _value_box(vn, spare, v, q, ww, r0, r1, c0, c1, s, lanes)
             v, vn = vn, v
         # The final q reads v_{K-1} everywhere: a's beyond the box of radius 1 + K.
         if k >= 2:
             _fill_outside(v, base[g, k - 1], br, bc, 1 + k, big, h, wd, s, lanes)
         for c in range(CHANNELS):
-            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes, False)
+            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes)
             q[c, a:e] = vn[a:e]
         _zero_border_columns(vn, h, s, lanes)  # the next job reads vn's padding as the convolutions' zeros
-        _greedy_actions(q, fc, a, e, logit, best, actions)
+        greedy = _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
         base_lane = (job - lo) * lanes
         for lane in range(lanes):
             for i in range(h):
                 for j in range(wd):
-                    out[base_lane + lane, i, j] = actions[((i + 1) * s + j + 1) * lanes + lane]
+                    out[base_lane + lane, i, j] = greedy[((i + 1) * s + j + 1) * lanes + lane]
 
 
 def pair_jobs(count: int) -> np.ndarray:
