@@ -16,7 +16,9 @@ lane)`` flattened, the lane (the map within the block) varying fastest, on the
 grid with a one-cell zero border; so each 3x3 convolution of a block is one
 contiguous loop over nine shifted views, which the compiler vectorises (the
 border columns are computed, then zeroed again: the convolutions' zero
-padding). A 28x28 pass is about 2.8 M multiply-adds (36 iterations x 10
+padding). Every running maximum writes another array than the one it reads
+(:func:`_conv_max_into`): written in place, it compiles to masked stores,
+which made value iteration 2.4x slower on an AMD Zen CPU. A 28x28 pass is about 2.8 M multiply-adds (36 iterations x 10
 channels x 9 taps x 784 cells, plus q_r and the logits).
 
 Float32 throughout, as the torch path; only the order of the additions
