@@ -336,8 +336,9 @@ class VulnerabilityDetector:
         return np.where(valid[..., None], cells, -1), valid
 
     # -- files -------------------------------------------------------------------
-    def save(self, path: str | os.PathLike) -> None:
-        """Write the detector, its reference VIN and metadata to ``path`` atomically (one torch file)."""
+    def save(self, path: str | os.PathLike | io.BytesIO) -> None:
+        """Write the detector, its reference VIN and metadata to ``path`` atomically (one torch file), or into a
+        buffer."""
         meta = {"kind": CHECKPOINT_KIND, "format_version": CHECKPOINT_VERSION, "size": self.size,
                 "net": self.net.config(), "features": list(FEATURES), "heads": list(HEADS), **self.metadata}
         state = {k: v.detach().cpu() for k, v in self.net.state_dict().items()}
@@ -345,6 +346,9 @@ class VulnerabilityDetector:
                 "reference": self.reference.checkpoint()}
         if self.training_map_ids is not None:
             blob["map_ids"] = torch.from_numpy(self.training_map_ids.view(np.int64).copy())
+        if isinstance(path, io.BytesIO):  # inside another file (a pair detector's)
+            torch.save(blob, path)
+            return
         save_torch_file(blob, path, "detector")
 
     @classmethod
