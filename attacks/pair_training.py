@@ -30,8 +30,16 @@ from .detector import VulnerabilityDetector
 from .detector_training import reaches_goal, unpad_paths
 from .evaluation import clean_runs
 from .pair_detector import (
-    DEFAULT_POOL_SIZE, MAX_EMBED, MAX_POOL_SIZE, PairDetector, PairDetectorNet, detector_pools, pair_listwise_loss,
-    pair_log_softmax, pool_labels, pool_pairs,
+    DEFAULT_POOL_SIZE,
+    MAX_EMBED,
+    MAX_POOL_SIZE,
+    PairDetector,
+    PairDetectorNet,
+    detector_pools,
+    pair_listwise_loss,
+    pair_log_softmax,
+    pool_labels,
+    pool_pairs,
 )
 from .settings import HEADS, MAX_DETECTOR_WIDTH
 

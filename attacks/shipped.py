@@ -1,5 +1,5 @@
-"""The detectors ``attacks`` ships in ``attacks/checkpoints``, registered in :mod:`agents.registry` as kind
-``"detector"``.
+"""The detectors ``attacks`` ships in ``attacks/checkpoints``, registered in :mod:`agents.registry` as kinds
+``"detector"`` and ``"pair-detector"``.
 
 ``agents`` may not import ``attacks`` (the rooms import one way), so the registry learns of this package's files
 here, when ``attacks`` is imported (its ``__init__`` imports this module first). Torch-free.
@@ -16,6 +16,10 @@ DETECTOR_KIND = ModelKind("detector", "attacks", ".pt", {
     (28, STANDARD): "0c20f71b07b2967b3580591258601cd6ff6d8cd4ecfd67dad9f32f33ceb21f66",
 })
 
-register_kind(DETECTOR_KIND)
+#: The registry's kind of the pair detector's files (:mod:`attacks.pair_detector`).
+PAIR_DETECTOR_KIND = ModelKind("pair-detector", "attacks", ".pt", {})
 
-__all__ = ["DETECTOR_KIND"]
+register_kind(DETECTOR_KIND)
+register_kind(PAIR_DETECTOR_KIND)
+
+__all__ = ["DETECTOR_KIND", "PAIR_DETECTOR_KIND"]

@@ -25,6 +25,7 @@ from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import RECALL_QUERIES
 from attacks.evaluation import CleanRuns, rollout_outcomes
 from attacks.gradient import path_gradients, rank_by_gradient
+from attacks.pair_detector import PairDetector, first_pair_success
 from attacks.search import (
     DEFAULT_BEAM_WIDTH,
     DEFAULT_TOP_M,
@@ -40,7 +41,7 @@ from attacks.search import (
     pool_search,
     strategy_tries,
 )
-from attacks.statistics import wilson_interval
+from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import AttackParams
 
 from .settings import DEFAULT_ORACLE2_MAPS
@@ -75,6 +76,10 @@ CURVE_QUERIES = RECALL_QUERIES
 BEYOND_SETTINGS = {"tries": DEFAULT_TRIES, "top_m": DEFAULT_TOP_M, "beam_width": DEFAULT_BEAM_WIDTH,
                    "curve_tries": CURVE_TRIES}
 
+
+#: Pairs the learned pair attack of the two-obstacle unit tries, and the query counts it is read at.
+PAIR_TRIES = 20
+PAIR_QUERIES = (5, 10, 20)
 
 #: The unit of the exhaustive two-obstacle oracle, and its label.
 ORACLE2_KEY = "oracle2/n=2"
@@ -152,12 +157,38 @@ def run_beyond_attack(
     raise ValueError(f"unknown attack {method!r}; expected one of {list(BEYOND_LABELS)}")
 
 
-def run_oracle2(policy: VINPolicy, clean: CleanRuns, params: AttackParams) -> dict[str, np.ndarray]:
+def run_oracle2(policy: VINPolicy, clean: CleanRuns, params: AttackParams,
+                pair_detector: PairDetector | None = None) -> dict[str, np.ndarray]:
     """Per-map arrays of the two-obstacle oracle (:func:`attacks.search.oracle_pairs`) on ``clean``, and, prefixed
-    ``beam_``, beam search's n = 2 (the row ``beam/n=2`` of ``--attacks all``) on the same maps."""
+    ``beam_``, beam search's n = 2 (the row ``beam/n=2`` of ``--attacks all``) on the same maps; with a
+    ``pair_detector``, prefixed ``learned2_``, its first :data:`PAIR_TRIES` pairs tried in turn
+    (:func:`attacks.pair_detector.first_pair_success`: the queries to the first success per criterion, 0 for
+    none)."""
     out = oracle_pairs(policy, clean)
     beam = beam_search(policy, clean, 2, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
     out.update({f"beam_{k}": v for k, v in beam.items()})
+    if pair_detector is not None:
+        cells, valid = pair_detector.rank_pairs(clean.maps, clean.paths, PAIR_TRIES)
+        out.update({f"learned2_{k}": v for k, v in first_pair_success(policy, clean, cells, valid).items()})
+    return out
+
+
+def pair_attack_summary(oracle: dict[str, np.ndarray], learned: dict[str, np.ndarray],
+                        beam: dict[str, np.ndarray]) -> dict:
+    """The learned pair attack within each of :data:`PAIR_QUERIES` pairs: its success rate (Wilson 95%), its share
+    of the maps the oracle fools, and McNemar's exact test against beam search on the same maps."""
+    n = len(oracle["success_steps"])
+    out: dict = {"maps": int(n), "tries": PAIR_TRIES}
+    for c in ("steps", "cost"):
+        fooled = oracle[f"success_{c}"].astype(bool)
+        rows = {}
+        for q in PAIR_QUERIES:
+            hit = (learned[f"queries_{c}"] > 0) & (learned[f"queries_{c}"] <= q)
+            k = int(hit.sum())
+            rows[str(q)] = {"success": k / max(n, 1), "ci95": list(wilson_interval(k, n)), "successes": k,
+                            "share_of_oracle": float(hit[fooled].mean()) if fooled.any() else float("nan"),
+                            "vs_beam": paired_test(beam[f"success_{c}"], hit)}
+        out[c] = rows
     return out
 
 
@@ -187,6 +218,20 @@ def format_oracle2_table(results: dict) -> list[str]:
                   "fools, p): " + "; ".join(
                       f"{c} {vs[c]['reference_only']} / {vs[c]['attack_only']}, p = {vs[c]['p']:.3g}"
                       for c in ("steps", "cost"))]
+    learned = u.get("learned2")
+    if learned:
+        lines += ["", "The learned pair attack (the pair detector's best pairs, tried in turn) on the same maps:", "",
+                  "| pairs tried | success (steps) | 95% CI | share of the oracle (steps) | success (cost) | 95% CI | "
+                  "share of the oracle (cost) | McNemar vs beam, p (steps; cost) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for q in PAIR_QUERIES:
+            st, co = learned["steps"][str(q)], learned["cost"][str(q)]
+            cells = []
+            for row in (st, co):
+                lo, hi = row["ci95"]
+                cells += [f"{100 * row['success']:.2f}%", f"{100 * lo:.2f}-{100 * hi:.2f}%",
+                          f"{100 * row['share_of_oracle']:.1f}%"]
+            lines.append(f"| {q} | " + " | ".join(cells) + f" | {st['vs_beam']['p']:.3g}; {co['vs_beam']['p']:.3g} |")
     return lines
 
 
@@ -255,5 +300,6 @@ def format_beyond_table(results: dict) -> list[str]:
 __all__ = [
     "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "DEFAULT_ORACLE2_MAPS",
     "ORACLE2_KEY", "ORACLE2_LABEL", "STREAM_UNITS", "beyond_keys", "format_beyond_table", "format_oracle2_table",
-    "oracle2_rate_line", "recall_curve", "run_beyond_attack", "run_oracle2",
+    "PAIR_QUERIES", "PAIR_TRIES", "oracle2_rate_line", "pair_attack_summary", "recall_curve", "run_beyond_attack",
+    "run_oracle2",
 ]

@@ -41,6 +41,7 @@ from agents import registry
 from agents.policy import VINPolicy, shipped_vin_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
+from attacks.pair_detector import PairDetector
 from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.checks import check_int
@@ -55,6 +56,7 @@ from .beyond import (
     format_beyond_table,
     format_oracle2_table,
     oracle2_rate_line,
+    pair_attack_summary,
     run_beyond_attack,
     run_oracle2,
 )
@@ -214,6 +216,8 @@ def run_identity(config: ReproduceConfig) -> dict:
     identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(config)}
     if config.added_rows:
         identity["detector_sha256"] = detector_digest(config)
+    if config.oracle2 and config.size in registry.shipped_sizes("pair-detector"):
+        identity["pair_detector_sha256"] = registry.file_digest(registry.model_path("pair-detector", config.size))
     # How the maps are sharded decides which shard files a resumed run can use; how many workers ran them, not.
     identity["shards"] = {"shard_maps": config.shard_maps, "oracle2_shard_maps": ORACLE2_SHARD_MAPS}
     return identity
@@ -392,7 +396,8 @@ def run_shard(config: ReproduceConfig, identity: dict, plan: Plan, clean: CleanR
         started = time.perf_counter()
         method, n = key.split("/n=")
         if key == ORACLE2_KEY:
-            per_map = run_oracle2(policy, clean, config.params())
+            pair_detector = (PairDetector.pretrained(config.size) if "pair_detector_sha256" in identity else None)
+            per_map = run_oracle2(policy, clean, config.params(), pair_detector)
         elif method in config.methods and key in {unit_key(method, m) for m in config.n_values}:
             _, per_map = run_unit(policy, clean, method, int(n), config)
         else:
@@ -462,6 +467,9 @@ def unit_summary(
         beam = {k[len("beam_"):]: v for k, v in per_map.items() if k.startswith("beam_")}
         summary["beam"] = summarize(sample, beam, queries=float(beam["queries"].mean()))
         summary["vs_beam"] = {c: paired_test(beam[f"success_{c}"], per_map[f"success_{c}"]) for c in ("steps", "cost")}
+        learned = {k[len("learned2_"):]: v for k, v in per_map.items() if k.startswith("learned2_")}
+        if learned:
+            summary["learned2"] = pair_attack_summary(per_map, learned, beam)
         return summary
     if key in {unit_key(m, n) for m in config.methods for n in config.n_values}:
         return summarize(clean, per_map, queries=1.0)

@@ -13,8 +13,15 @@ from agents.registry import model_path
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import clean_runs
 from attacks.pair_detector import (
-    INPUTS, PairDetector, PairDetectorNet, detector_pools, first_pair_success, pair_listwise_loss, pair_log_softmax,
-    pool_labels, pool_pairs,
+    INPUTS,
+    PairDetector,
+    PairDetectorNet,
+    detector_pools,
+    first_pair_success,
+    pair_listwise_loss,
+    pair_log_softmax,
+    pool_labels,
+    pool_pairs,
 )
 from attacks.pair_training import PairDetectorTrainConfig, pair_recall_at, train_pair_detector
 from attacks.search import evaluate_sets
@@ -158,3 +165,36 @@ def test_files_are_refused_with_one_line(tmp_path, solved):
         PairDetector.load(tmp_path / "nan.pt")
     with pytest.raises(ValueError, match="16x16"):
         pd.pair_log_probabilities(generate_maps(2, 16, seed=0), [np.zeros((1, 2), int)] * 2)
+
+
+def test_the_two_obstacle_unit_reads_the_pair_attack_against_the_oracle(weak_victim, solved):
+    """What the learned pair attack fools, the exhaustive pair oracle fools too (its pairs are candidate pairs)."""
+    from attacks.strategies import AttackParams
+    from gridnav.beyond import PAIR_QUERIES, format_oracle2_table, pair_attack_summary, run_oracle2
+
+    clean = solved[0]
+    torch.manual_seed(1)
+    pd = PairDetector(PairDetectorNet(width=8, embed=8), VulnerabilityDetector.pretrained(8), 8)
+    per_map = run_oracle2(weak_victim, clean, AttackParams(), pd)
+    for c in ("steps", "cost"):
+        q = per_map[f"learned2_queries_{c}"]
+        assert q.shape == (len(clean.steps),) and ((q >= 0) & (q <= 20)).all()
+        assert not ((q > 0) & ~per_map[f"success_{c}"]).any()
+    learned = {k[len("learned2_"):]: v for k, v in per_map.items() if k.startswith("learned2_")}
+    beam = {k[len("beam_"):]: v for k, v in per_map.items() if k.startswith("beam_")}
+    summary = pair_attack_summary(per_map, learned, beam)
+    fooled = per_map["success_cost"]
+    assert fooled.any()
+    for q in PAIR_QUERIES:
+        row = summary["cost"][str(q)]
+        hit = (learned["queries_cost"] > 0) & (learned["queries_cost"] <= q)
+        assert row["successes"] == hit.sum() and row["share_of_oracle"] == pytest.approx(hit[fooled].mean())
+    shares = [summary["cost"][str(q)]["share_of_oracle"] for q in PAIR_QUERIES]
+    assert shares == sorted(shares)
+    lines = format_oracle2_table({"units": {"oracle2/n=2": {
+        **{k: {"success": 0.0, "ci95": [0.0, 0.0]} for k in ("steps", "cost")}, "maps": 1, "not_reached": 0.0,
+        "queries_per_map": 1.0, "beam": {**{k: {"success": 0.0, "ci95": [0.0, 0.0]} for k in ("steps", "cost")},
+                                         "maps": 1, "not_reached": 0.0, "queries_per_map": 1.0},
+        "vs_beam": {c: {"reference_only": 0, "attack_only": 0, "p": 1.0} for c in ("steps", "cost")},
+        "learned2": summary}}})
+    assert sum(line.startswith("| 20 |") for line in lines) == 1
