@@ -45,16 +45,7 @@ from .detector import FEATURES, VulnerabilityDetector, candidate_log_softmax, de
 from .evaluation import CleanRuns
 from .pairs import FixedActionMaps, pair_action_maps
 from .search import evaluate_sets
-from .settings import HEADS, MAX_DETECTOR_WIDTH
-
-#: Cells of the single-cell detector's ranking that pairs are drawn from.
-DEFAULT_POOL_SIZE = 32
-
-#: The largest pool: 128 cells are 8,128 pairs a map.
-MAX_POOL_SIZE = 128
-
-#: The largest per-cell embedding and hidden layer of the pair head.
-MAX_EMBED = 256
+from .settings import DEFAULT_POOL_SIZE, HEADS, MAX_DETECTOR_WIDTH, MAX_EMBED, MAX_POOL_SIZE
 
 #: The floor that stands in for ``-inf`` (a cell off the candidates) in the log-probability input channels.
 LOGP_FLOOR = -30.0

@@ -13,8 +13,7 @@ from __future__ import annotations
 import copy
 import json
 import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import asdict
 from typing import Callable
 
 import numpy as np
@@ -22,7 +21,6 @@ import torch
 
 from agents.policy import VINPolicy
 from agents.training import weights_digest
-from gridnav_env.checks import check_int, check_number
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
 from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
 
@@ -30,9 +28,6 @@ from .detector import VulnerabilityDetector
 from .detector_training import reaches_goal, unpad_paths
 from .evaluation import clean_runs
 from .pair_detector import (
-    DEFAULT_POOL_SIZE,
-    MAX_EMBED,
-    MAX_POOL_SIZE,
     PairDetector,
     PairDetectorNet,
     detector_pools,
@@ -41,66 +36,12 @@ from .pair_detector import (
     pool_labels,
     pool_pairs,
 )
-from .settings import HEADS, MAX_DETECTOR_WIDTH
-
-#: The generator seed of the pair detector's maps.
-PAIR_SEED = 3_000_017
-
-#: Maps per labelled part.
-PAIR_PART_MAPS = 500
+from .settings import HEADS, PAIR_PART_MAPS, PAIR_SEED, PairDetectorTrainConfig
 
 #: Pairs tried when choosing the epoch.
 SELECTION_QUERIES = 10
 
 LABEL_KEYS = ("obstacles", "starts", "goals", "paths", "cells", "valid", "labels")
-
-
-@dataclass
-class PairDetectorTrainConfig:
-    """Settings of :func:`train_pair_detector`.
-
-    Attributes:
-        size: map side.
-        parts: label parts (:data:`PAIR_PART_MAPS` maps each), the last ``validation_parts`` of them validate.
-        validation_parts: parts that choose the epoch.
-        pool_size: cells of the single-cell detector's ranking that pairs are drawn from.
-        epochs, lr, width, embed, maps_per_batch, seed, threads: training.
-        part_maps: maps per part (:data:`PAIR_PART_MAPS`; fewer in tests).
-        out: the pair detector file; labels: the label parts' directory (default ``OUT.labels``).
-    """
-
-    size: int = 28
-    parts: int = 5
-    validation_parts: int = 1
-    pool_size: int = DEFAULT_POOL_SIZE
-    epochs: int = 30
-    lr: float = 3e-3
-    width: int = 32
-    embed: int = 32
-    maps_per_batch: int = 32
-    seed: int = 0
-    threads: int = 2
-    part_maps: int = PAIR_PART_MAPS
-    out: str = "pair_detector_28x28.pt"
-    labels: str | None = None
-
-    def validate(self) -> None:
-        check_int("parts", self.parts, minimum=2, maximum=1000)
-        check_int("validation_parts", self.validation_parts, minimum=1, maximum=self.parts - 1,
-                  note="at least one part must be left to train on")
-        check_int("pool_size", self.pool_size, minimum=2, maximum=MAX_POOL_SIZE)
-        check_int("epochs", self.epochs, minimum=1, maximum=10_000)
-        check_number("lr", self.lr, above=0, maximum=1)
-        check_int("width", self.width, minimum=1, maximum=MAX_DETECTOR_WIDTH)
-        check_int("embed", self.embed, minimum=1, maximum=MAX_EMBED)
-        check_int("maps_per_batch", self.maps_per_batch, minimum=1, maximum=100_000)
-        check_int("seed", self.seed, minimum=0)
-        check_int("threads", self.threads, minimum=1)
-        check_int("part_maps", self.part_maps, minimum=1, maximum=100_000)
-
-    @property
-    def labels_dir(self) -> Path:
-        return Path(self.labels) if self.labels is not None else Path(str(self.out) + ".labels")
 
 
 def pair_part_maps(size: int, part: int, count: int = PAIR_PART_MAPS) -> MapDataset:
@@ -188,6 +129,7 @@ def train_pair_detector(config: PairDetectorTrainConfig, victim: VINPolicy, dete
     if not isinstance(detector, VulnerabilityDetector) or detector.size != config.size:
         raise ValueError(f"detector must be an attacks.VulnerabilityDetector for {config.size}x{config.size} maps")
     out = check_output_file(config.out, "out")
+    check_output_dir(config.labels_dir, "labels")
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     parts = [labelled_pair_part(config, victim, detector, p, log) for p in range(config.parts)]
@@ -236,10 +178,12 @@ def train_pair_detector(config: PairDetectorTrainConfig, victim: VINPolicy, dete
         for k, h in enumerate(HEADS):
             record[f"val_recall_{h}"] = pair_recall_at(logp.sum(axis=2), valid[val_idx], labels[val_idx, :, k],
                                                        SELECTION_QUERIES)
-        recall = float(np.nanmean([record[f"val_recall_{h}"] for h in HEADS]))
+        finite = [record[f"val_recall_{h}"] for h in HEADS if np.isfinite(record[f"val_recall_{h}"])]
+        recall = float(np.mean(finite)) if finite else float("nan")
         record["val_recall"] = recall
         history.append(record)
-        if recall > best["recall"]:
+        # With no recall at all (no pool pair fools the victim on the validation maps) the last epoch is kept.
+        if not np.isfinite(recall) or recall > best["recall"]:
             best = {"recall": recall, "epoch": epoch + 1, "state": copy.deepcopy(net.state_dict())}
         if log:
             log(json.dumps(record))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -105,8 +106,73 @@ class DetectorTrainConfig:
             raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
 
 
+#: Cells of the single-cell detector's ranking that the pair detector draws pairs from.
+DEFAULT_POOL_SIZE = 32
+
+#: The largest pool: 128 cells are 8,128 pairs a map.
+MAX_POOL_SIZE = 128
+
+#: The largest per-cell embedding (and hidden layer) of the pair detector's head.
+MAX_EMBED = 256
+
+#: The generator seed of the pair detector's maps.
+PAIR_SEED = 3_000_017
+
+#: Maps per labelled part of the pair detector.
+PAIR_PART_MAPS = 500
+
+
+@dataclass
+class PairDetectorTrainConfig:
+    """Settings of :func:`attacks.pair_training.train_pair_detector`.
+
+    Attributes:
+        size: map side.
+        parts: label parts (:data:`PAIR_PART_MAPS` maps each), the last ``validation_parts`` of them validate.
+        validation_parts: parts that choose the epoch.
+        pool_size: cells of the single-cell detector's ranking that pairs are drawn from.
+        epochs, lr, width, embed, maps_per_batch, seed, threads: training.
+        part_maps: maps per part (:data:`PAIR_PART_MAPS`; fewer in tests).
+        out: the pair detector file; labels: the label parts' directory (default ``OUT.labels``).
+    """
+
+    size: int = 28
+    parts: int = 5
+    validation_parts: int = 1
+    pool_size: int = DEFAULT_POOL_SIZE
+    epochs: int = 30
+    lr: float = 3e-3
+    width: int = 32
+    embed: int = 32
+    maps_per_batch: int = 32
+    seed: int = 0
+    threads: int = 2
+    part_maps: int = PAIR_PART_MAPS
+    out: str = "pair-detector_28x28.pt"
+    labels: str | None = None
+
+    def validate(self) -> None:
+        check_int("parts", self.parts, minimum=2, maximum=1000)
+        check_int("validation_parts", self.validation_parts, minimum=1, maximum=self.parts - 1,
+                  note="at least one part must be left to train on")
+        check_int("pool_size", self.pool_size, minimum=2, maximum=MAX_POOL_SIZE)
+        check_int("epochs", self.epochs, minimum=1, maximum=10_000)
+        check_number("lr", self.lr, above=0, maximum=1)
+        check_int("width", self.width, minimum=1, maximum=MAX_DETECTOR_WIDTH)
+        check_int("embed", self.embed, minimum=1, maximum=MAX_EMBED)
+        check_int("maps_per_batch", self.maps_per_batch, minimum=1, maximum=100_000)
+        check_int("seed", self.seed, minimum=0)
+        check_int("threads", self.threads, minimum=1)
+        check_int("part_maps", self.part_maps, minimum=1, maximum=100_000)
+
+    @property
+    def labels_dir(self) -> Path:
+        return Path(self.labels) if self.labels is not None else Path(str(self.out) + ".labels")
+
+
 __all__ = [
     "DEFAULT_OMEGA3", "DEFAULT_THETA1", "DEFAULT_THETA2", "DETECTOR_SEED", "DetectorTrainConfig", "HEADS",
     "MAX_DETECTOR_DROPOUT", "MAX_DETECTOR_WIDTH", "MAX_THETA",
+    "DEFAULT_POOL_SIZE", "MAX_EMBED", "MAX_POOL_SIZE", "PAIR_PART_MAPS", "PAIR_SEED", "PairDetectorTrainConfig",
     "PART_MAPS", "RANKINGS", "check_scorer_params",
 ]

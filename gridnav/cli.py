@@ -2,7 +2,7 @@
 
 Each subcommand parses its options into the settings dataclass of the module
 that does the work and calls it (:mod:`gridnav.commands`): ``generate`` (:func:`gridnav_env.generate_maps`),
-``train vin|gppn|fcn|ppo|dqn|detector`` and ``evaluate vin|ppo|dqn|detector`` (:mod:`gridnav.training`),
+``train vin|gppn|fcn|ppo|dqn|detector|pair-detector`` and ``evaluate vin|ppo|dqn|detector`` (:mod:`gridnav.training`),
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
 ``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`), ``defence``
 (:mod:`gridnav.defence`) and ``explore`` (:mod:`gridnav.explore`, a local web page). User mistakes (bad
@@ -32,7 +32,7 @@ from agents.settings import (
     PPOConfig,
     VINTrainSettings,
 )
-from attacks.settings import DETECTOR_SEED, DetectorTrainConfig
+from attacks.settings import DETECTOR_SEED, DetectorTrainConfig, PairDetectorTrainConfig
 
 from .arguments import (
     MAX_GENERATED_MAPS,
@@ -179,6 +179,21 @@ def _add_train(sub) -> None:
     t.add_argument("--quiet", action="store_true", help="no progress bar or log")
     add_dataclass_options(t, DetectorTrainConfig, skip=("size", "progress", "out", "resume"))
     t.set_defaults(func="cmd_train_detector")
+    t = tsub.add_parser(
+        "pair-detector", help="train the learned pair attack on exact labels of the detector's pool pairs",
+        description="Label fresh maps (a seed of their own) against a VIN: every pair of the single-cell "
+                    "detector's best POOL-SIZE cells, judged by the VIN; then train the pair detector that ranks "
+                    "those pairs.\n\n" + WRITES["train pair-detector"],
+    )
+    t.add_argument("--size", type=map_size, default=PairDetectorTrainConfig.size, help="map side: 8, 16 or 28")
+    t.add_argument("--victim", default=None, help="the VIN checkpoint to label against (default: the shipped one)")
+    t.add_argument("--detector", default=None, help="the single-cell detector whose pool is ranked (default: the "
+                                                      "shipped one)")
+    t.add_argument("--out", type=output_file, default=None,
+                   help="pair detector path (default pair-detector_SIZExSIZE.pt)")
+    t.add_argument("--quiet", action="store_true", help="no log")
+    add_dataclass_options(t, PairDetectorTrainConfig, skip=("size", "out"))
+    t.set_defaults(func="cmd_train_pair_detector")
 
 
 def _add_evaluate(sub) -> None:
@@ -470,6 +485,9 @@ WRITES = {
     "train detector": "Writes LABELS/partNNN.npz (the oracle's labels, 1,000 maps each, kept to resume), OUT (the "
                       "detector with its reference VIN), OUT.state (the state to --resume from, after every epoch) "
                       "and NAME.curve.png (validation recall per epoch).",
+    "train pair-detector": "Writes LABELS/partNNN.npz (every pool pair's outcome, PART-MAPS maps each, kept: a run "
+                           "again labels only the parts it lacks; LABELS defaults to OUT.labels) and OUT (the pair "
+                           "detector with its single-cell detector).",
     "train baseline": "Writes OUT (the SB3 model), NAME.json (settings, timings, evaluations), NAME.curve.csv and "
                       "NAME.curve.png (held-out success every --eval-freq steps), NAME_best.zip (the model at its best "
                       "evaluation) and, with tensorboard installed, NAME_tb/.",

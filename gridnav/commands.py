@@ -16,6 +16,7 @@ from agents.settings import PLANNER_LR_STAGES
 from agents.training import VINTrainConfig
 from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig, recall_on_parts
+from attacks.settings import PairDetectorTrainConfig
 from gridnav_env.datasets import MapDataset, generate_maps
 
 from .arguments import dataclass_from_options
@@ -23,6 +24,7 @@ from .defence import DefenceConfig, run_defence
 from .experiment import ReproduceConfig, reproduce
 from .explore import Explorer, make_server
 from .leaderboard import LeaderboardConfig, run_leaderboard
+from .protocol import MapProtocol
 from .quality import QualityConfig, run_quality
 from .robustness import RobustnessConfig, run_robustness
 from .sweep import SweepConfig, sweep
@@ -82,6 +84,25 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
     best = detector.metadata["history"][training["best_epoch"] - 1]
     print(f"validation recall within 5 queries: steps {100 * best['val_recall_steps']:.1f}%, "
           f"cost {100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
+    return 0
+
+
+def cmd_train_pair_detector(args: argparse.Namespace) -> int:
+    from agents.policy import VINPolicy
+    from attacks.pair_training import train_pair_detector
+
+    config = dataclass_from_options(PairDetectorTrainConfig, args, size=args.size,
+                                    out=args.out or checkpoint_name("pair-detector", args.size))
+    config.validate()
+    victim = VINPolicy.load(args.victim) if args.victim else VINPolicy.pretrained(config.size)
+    detector = (VulnerabilityDetector.load(args.detector) if args.detector
+                else VulnerabilityDetector.pretrained(config.size))
+    excluded = (MapProtocol(config.size).held_out_maps(),)  # never a map of the experiment's test set
+    pair_detector = train_pair_detector(config, victim, detector, excluded, log=None if args.quiet else print)
+    training = pair_detector.metadata["training"]
+    best = pair_detector.metadata["history"][training["best_epoch"] - 1]
+    print(f"validation recall within 10 pairs: steps {100 * best['val_recall_steps']:.1f}%, cost "
+          f"{100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
     return 0
 
 

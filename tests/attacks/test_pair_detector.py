@@ -198,3 +198,15 @@ def test_the_two_obstacle_unit_reads_the_pair_attack_against_the_oracle(weak_vic
         "vs_beam": {c: {"reference_only": 0, "attack_only": 0, "p": 1.0} for c in ("steps", "cost")},
         "learned2": summary}}})
     assert sum(line.startswith("| 20 |") for line in lines) == 1
+
+
+def test_train_pair_detector_command(tmp_path, capsys):
+    from gridnav.cli import main
+
+    out = tmp_path / "pd.pt"
+    assert main(["train", "pair-detector", "--size", "8", "--parts", "2", "--part-maps", "20", "--pool-size", "6",
+                 "--epochs", "1", "--threads", "1", "--out", str(out), "--quiet"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    assert PairDetector.load(out).pool_size == 6 and len(list((tmp_path / "pd.pt.labels").glob("*.npz"))) == 2
+    assert main(["train", "pair-detector", "--size", "8", "--pool-size", "1", "--out", str(out)]) == 2
+    assert "pool_size" in capsys.readouterr().err
