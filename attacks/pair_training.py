@@ -148,6 +148,9 @@ def train_pair_detector(config: PairDetectorTrainConfig, victim: VINPolicy, dete
     split = len(maps) - n_val
     train_idx = np.flatnonzero(keep[:split] & labels[:split].any(axis=(1, 2)))
     val_idx = split + np.flatnonzero(keep[split:])
+    if not len(train_idx):
+        raise ValueError(f"no training map has a pool pair that fools the victim ({split} maps, pool of "
+                         f"{config.pool_size}); label more parts or use a larger pool_size")
     x_all, c_all = torch.from_numpy(inputs), torch.from_numpy(cat["cells"])
     v_all, y_all = torch.from_numpy(valid), torch.from_numpy(labels)
     pairs_t = torch.from_numpy(pairs)

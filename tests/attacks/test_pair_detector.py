@@ -200,13 +200,17 @@ def test_the_two_obstacle_unit_reads_the_pair_attack_against_the_oracle(weak_vic
     assert sum(line.startswith("| 20 |") for line in lines) == 1
 
 
-def test_train_pair_detector_command(tmp_path, capsys):
+def test_train_pair_detector_command(tmp_path, capsys, weak_victim):
     from gridnav.cli import main
 
-    out = tmp_path / "pd.pt"
+    out, victim = tmp_path / "pd.pt", tmp_path / "weak.pt"
+    weak_victim.save(victim)
     assert main(["train", "pair-detector", "--size", "8", "--parts", "2", "--part-maps", "20", "--pool-size", "6",
-                 "--epochs", "1", "--threads", "1", "--out", str(out), "--quiet"]) == 0
+                 "--epochs", "1", "--threads", "1", "--victim", str(victim), "--out", str(out), "--quiet"]) == 0
     assert "wrote" in capsys.readouterr().out
     assert PairDetector.load(out).pool_size == 6 and len(list((tmp_path / "pd.pt.labels").glob("*.npz"))) == 2
     assert main(["train", "pair-detector", "--size", "8", "--pool-size", "1", "--out", str(out)]) == 2
     assert "pool_size" in capsys.readouterr().err
+    assert main(["train", "pair-detector", "--size", "8", "--parts", "2", "--part-maps", "5", "--pool-size", "2",
+                 "--epochs", "1", "--threads", "1", "--out", str(tmp_path / "none.pt"), "--quiet"]) == 2
+    assert "no training map has a pool pair that fools the victim" in capsys.readouterr().err
