@@ -88,11 +88,18 @@ def labelled_pair_part(config: PairDetectorTrainConfig, victim: VINPolicy, detec
             differ = [k for k in identity if saved.get(k) != identity[k]]
             raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; use another labels "
                              "directory")
+        maps = pair_part_maps(config.size, part, config.part_maps)
+        if not (np.array_equal(data["obstacles"], maps.obstacles) and np.array_equal(data["starts"], maps.starts)
+                and np.array_equal(data["goals"], maps.goals)):
+            raise ValueError(f"labels: {str(path)!r} holds other maps than pair part {part}")
         m = len(pool_pairs(config.pool_size))
-        n = len(data["obstacles"])
-        if data["labels"].shape != (n, m, len(HEADS)) or data["cells"].shape != (n, config.pool_size, 2):
+        n, cells = len(maps), data["cells"]
+        if (data["labels"].shape != (n, m, len(HEADS)) or data["labels"].dtype != bool
+                or cells.shape != (n, config.pool_size, 2) or not np.issubdtype(cells.dtype, np.integer)
+                or data["valid"].shape != (n, config.pool_size) or data["valid"].dtype != bool
+                or not ((cells >= 0) & (cells < config.size)).all(axis=2)[data["valid"]].all()):
             raise ValueError(f"labels: {str(path)!r} is damaged: its arrays do not fit {n} maps and a pool of "
-                             f"{config.pool_size}")
+                             f"{config.pool_size} cells")
         return data
     t0 = time.perf_counter()
     data = label_pair_part(victim, detector, pair_part_maps(config.size, part, config.part_maps), config.pool_size)

@@ -214,3 +214,23 @@ def test_train_pair_detector_command(tmp_path, capsys, weak_victim):
     assert main(["train", "pair-detector", "--size", "8", "--parts", "2", "--part-maps", "5", "--pool-size", "2",
                  "--epochs", "1", "--threads", "1", "--out", str(tmp_path / "none.pt"), "--quiet"]) == 2
     assert "no training map has a pool pair that fools the victim" in capsys.readouterr().err
+
+
+def test_label_parts_are_checked_before_they_are_used(tmp_path, weak_victim):
+    from attacks.pair_training import labelled_pair_part
+
+    detector = VulnerabilityDetector.pretrained(8)
+    config = PairDetectorTrainConfig(size=8, parts=2, part_maps=10, pool_size=6, threads=1, out=str(tmp_path / "p.pt"))
+    data = labelled_pair_part(config, weak_victim, detector, 0, log=None)
+    path = tmp_path / "p.pt.labels" / "part000.npz"
+    with np.load(path) as z:
+        identity = str(z["identity"])
+    for change, match in (({"goals": data["goals"][::-1]}, "other maps"),
+                          ({"labels": data["labels"][:, :3]}, "damaged"),
+                          ({"cells": np.where(data["valid"][..., None], 99, -1)}, "damaged")):
+        np.savez(path, identity=identity, **{**data, **change})
+        with pytest.raises(ValueError, match=match):
+            labelled_pair_part(config, weak_victim, detector, 0, log=None)
+    path.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="damaged"):
+        labelled_pair_part(config, weak_victim, detector, 0, log=None)
