@@ -255,6 +255,31 @@ class DetectorNet(nn.Module):
                 "dropout": self.dropout}
 
 
+def read_checkpoint(path: str | os.PathLike | io.BytesIO, what: str, kind: str, version: int,
+                    inputs: dict, label: str) -> tuple[str, dict, dict]:
+    """``(where, blob, metadata)`` of an attack model file: read with ``torch.load(weights_only=True)``, its JSON
+    metadata of kind ``kind`` and format ``version``, with the ``inputs`` entries (its channels and heads) of this
+    version. ``what`` names the model in messages, ``label`` the file.
+
+    Raises:
+        ValueError: one line naming the file: not a torch file, not this kind, another format or other inputs.
+    """
+    where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
+    blob = load_torch_file(path, where, label)
+    try:
+        meta = json.loads(blob["metadata"])
+    except Exception as exc:  # not a dict, no metadata, damaged or too deeply nested JSON
+        raise ValueError(torch_error_line(exc, where, label)) from None
+    if not isinstance(meta, dict) or meta.get("kind") != kind:
+        found = meta.get("kind") if isinstance(meta, dict) else None
+        raise ValueError(f"{where} is not a {what} (kind {found!r}, expected {kind!r})")
+    if meta.get("format_version") != version:
+        raise ValueError(f"{where} has format_version {meta.get('format_version')!r}; this gridnav reads {version}")
+    if any(meta.get(k) != v for k, v in inputs.items()):
+        raise ValueError(f"{where} was trained on other input channels or heads than this version's")
+    return where, blob, meta
+
+
 class VulnerabilityDetector:
     """A trained :class:`DetectorNet` with its reference VIN: scores and ranks the candidate cells of maps.
 
@@ -358,20 +383,8 @@ class VulnerabilityDetector:
         Raises:
             ValueError: the file is not a detector checkpoint, or its channels differ from :data:`FEATURES`.
         """
-        where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
-        blob = load_torch_file(path, where, "detector checkpoint")
-        try:
-            meta = json.loads(blob["metadata"])
-        except Exception as exc:  # not a dict, no metadata, damaged or too deeply nested JSON
-            raise ValueError(torch_error_line(exc, where, "detector checkpoint")) from None
-        if not isinstance(meta, dict) or meta.get("kind") != CHECKPOINT_KIND:
-            kind = meta.get("kind") if isinstance(meta, dict) else None
-            raise ValueError(f"{where} is not a vulnerability detector (kind {kind!r}, expected {CHECKPOINT_KIND!r})")
-        if meta.get("format_version") != CHECKPOINT_VERSION:
-            raise ValueError(f"{where} has format_version {meta.get('format_version')!r}; this gridnav reads "
-                             f"{CHECKPOINT_VERSION}")
-        if meta.get("features") != list(FEATURES) or meta.get("heads") != list(HEADS):
-            raise ValueError(f"{where} was trained on other input channels or heads than this version's")
+        where, blob, meta = read_checkpoint(path, "vulnerability detector", CHECKPOINT_KIND, CHECKPOINT_VERSION,
+                                            {"features": list(FEATURES), "heads": list(HEADS)}, "detector checkpoint")
         state, reference = blob.get("state_dict"), blob.get("reference")
         if not isinstance(state, dict) or not isinstance(reference, dict):
             raise ValueError(f"{where} is damaged: its weights or its reference VIN are missing")

@@ -34,14 +34,20 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.learned import check_weights
-from agents.policy import VINPolicy, load_torch_file, save_torch_file, torch_error_line
+from agents.policy import VINPolicy, save_torch_file
 from agents.registry import model_path, shipped_sizes
 from agents.vi_kernel import KernelWeights
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size
 
-from .detector import FEATURES, VulnerabilityDetector, candidate_log_softmax, detector_features
+from .detector import (
+    FEATURES,
+    VulnerabilityDetector,
+    candidate_log_softmax,
+    detector_features,
+    read_checkpoint,
+)
 from .evaluation import CleanRuns
 from .pairs import FixedActionMaps, pair_action_maps
 from .search import evaluate_sets
@@ -303,20 +309,8 @@ class PairDetector:
         Raises:
             ValueError: the file is not a pair detector, is damaged, or its metadata is out of bounds.
         """
-        where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
-        blob = load_torch_file(path, where, "pair detector checkpoint")
-        try:
-            meta = json.loads(blob["metadata"])
-        except Exception as exc:
-            raise ValueError(torch_error_line(exc, where, "pair detector checkpoint")) from None
-        if not isinstance(meta, dict) or meta.get("kind") != CHECKPOINT_KIND:
-            kind = meta.get("kind") if isinstance(meta, dict) else None
-            raise ValueError(f"{where} is not a pair detector (kind {kind!r}, expected {CHECKPOINT_KIND!r})")
-        if meta.get("format_version") != CHECKPOINT_VERSION:
-            raise ValueError(f"{where} has format_version {meta.get('format_version')!r}; this gridnav reads "
-                             f"{CHECKPOINT_VERSION}")
-        if meta.get("inputs") != list(INPUTS) or meta.get("heads") != list(HEADS):
-            raise ValueError(f"{where} was trained on other input channels or heads than this version's")
+        where, blob, meta = read_checkpoint(path, "pair detector", CHECKPOINT_KIND, CHECKPOINT_VERSION,
+                                            {"inputs": list(INPUTS), "heads": list(HEADS)}, "pair detector checkpoint")
         settings, state, inner = meta.get("net"), blob.get("state_dict"), blob.get("detector")
         if not isinstance(state, dict) or not isinstance(inner, torch.Tensor) or inner.dtype != torch.uint8:
             raise ValueError(f"{where} is damaged: its weights or its single-cell detector are missing")
