@@ -59,8 +59,8 @@ LOGP_FLOOR = -30.0
 #: Input channels: the single-cell detector's features, then its log-probability per head (scaled to ``[-1, 0]``).
 INPUTS = (*FEATURES, *(f"detector_logp_{h}" for h in HEADS))
 
-#: Geometry features of a pair: |row offset|, |column offset|, Chebyshev distance (each over the map side), and
-#: whether the two cells touch.
+#: Geometry features of a pair: the absolute row and column offsets and the Chebyshev distance (each over the
+#: map side), and whether the two cells touch.
 GEOMETRY = ("row_offset", "column_offset", "chebyshev", "adjacent")
 
 CHECKPOINT_KIND = "gridnav-pair-detector"
@@ -293,8 +293,8 @@ class PairDetector:
         meta = {"kind": CHECKPOINT_KIND, "format_version": CHECKPOINT_VERSION, "size": self.size,
                 "net": self.net.config(), "inputs": list(INPUTS), "heads": list(HEADS), "pool_size": self.pool_size,
                 **self.metadata}
-        buffer = io.BytesIO()
-        self.detector.save(buffer)
+        buffer = io.BytesIO()  # the single-cell detector without the ids of its own training maps (1.4 MB at 28x28)
+        VulnerabilityDetector(self.detector.net, self.detector.reference, self.detector.metadata).save(buffer)
         blob = {"metadata": json.dumps(meta, sort_keys=True),
                 "state_dict": {k: v.detach().cpu() for k, v in self.net.state_dict().items()},
                 "detector": torch.frombuffer(bytearray(buffer.getvalue()), dtype=torch.uint8)}

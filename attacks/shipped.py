@@ -17,7 +17,9 @@ DETECTOR_KIND = ModelKind("detector", "attacks", ".pt", {
 })
 
 #: The registry's kind of the pair detector's files (:mod:`attacks.pair_detector`).
-PAIR_DETECTOR_KIND = ModelKind("pair-detector", "attacks", ".pt", {})
+PAIR_DETECTOR_KIND = ModelKind("pair-detector", "attacks", ".pt", {
+    (28, STANDARD): "09e5c40c9053b8c1ebaecb033ec90f88693601d5efcb61bde3843ac05130b442",
+})
 
 register_kind(DETECTOR_KIND)
 register_kind(PAIR_DETECTOR_KIND)

@@ -11,11 +11,13 @@ import argparse
 import json
 
 from agents.baselines import DQNConfig, PPOConfig
+from agents.policy import VINPolicy
 from agents.registry import checkpoint_name
 from agents.settings import PLANNER_LR_STAGES
 from agents.training import VINTrainConfig
 from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig, recall_on_parts
+from attacks.pair_training import train_pair_detector
 from attacks.settings import PairDetectorTrainConfig
 from gridnav_env.datasets import MapDataset, generate_maps
 
@@ -88,9 +90,6 @@ def cmd_train_detector(args: argparse.Namespace) -> int:
 
 
 def cmd_train_pair_detector(args: argparse.Namespace) -> int:
-    from agents.policy import VINPolicy
-    from attacks.pair_training import train_pair_detector
-
     config = dataclass_from_options(PairDetectorTrainConfig, args, size=args.size,
                                     out=args.out or checkpoint_name("pair-detector", args.size))
     config.validate()

@@ -234,3 +234,14 @@ def test_label_parts_are_checked_before_they_are_used(tmp_path, weak_victim):
     path.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="damaged"):
         labelled_pair_part(config, weak_victim, detector, 0, log=None)
+
+
+def test_the_shipped_pair_detector_ranks_the_shipped_detectors_pool():
+    from agents.training import weights_digest
+
+    shipped = PairDetector.pretrained(28)
+    assert weights_digest(shipped.detector.net) == weights_digest(VulnerabilityDetector.pretrained(28).net)
+    assert weights_digest(shipped.detector.reference.vin) == weights_digest(VINPolicy.pretrained(28).vin)
+    assert shipped.pool_size == 32 and shipped.metadata["training"]["best_epoch"] >= 1
+    with pytest.raises(ValueError, match="ships for sizes"):
+        PairDetector.pretrained(8)
