@@ -32,6 +32,7 @@ _CONTEXT_KEYS = {"machine", "versions", "benchmark"}
 OPT_IN = {
     "parallel_speed": "two runs of `gridnav reproduce --attacks all` (--workers 1 and 2): minutes",
     "planner_speed": "batched planning of the VIN, GPPN and FCN side by side on 512 maps: about a minute",
+    "label_speed": "the one-obstacle oracle's labels of 200 generated 28x28 maps: about half a minute",
     "pair_speed": "the two-obstacle oracle, fast and exhaustive, on three 28x28 test maps: about two minutes",
     "script_speed": "fresh processes for PPO learn, forked vector envs and two cold/warm reproduce runs: minutes",
 }

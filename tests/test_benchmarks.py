@@ -10,7 +10,7 @@ import math
 import os
 import platform
 
-from benchmarks import attack_speed, env_speed, planner_speed, vector_speed, vin_speed
+from benchmarks import attack_speed, env_speed, label_speed, planner_speed, vector_speed, vin_speed
 from benchmarks.__main__ import combined_markdown, discover, run_benchmark
 
 
@@ -69,6 +69,15 @@ def test_attack_speed_smoke(tmp_path):
     assert set(results["rows"]) == {"wrapper", "vector"}
     assert all(_finite_positive(row["env_steps_per_s"]) and row["episodes"] > 0 for row in results["rows"].values())
     assert "vector attack / single-env wrapper" in attack_speed.markdown_table(results)
+
+
+def test_label_speed_smoke(tmp_path):
+    out = tmp_path / "labels.json"
+    results = label_speed.main(["--size", "8", "--maps", "6", "--out", str(out)])
+    assert json.loads(out.read_text())["labels_sha256"] == results["labels_sha256"]
+    assert _finite_positive(results["seconds_per_1000_maps"]) and len(results["labels_sha256"]) == 64
+    assert label_speed.run(8, 6)["labels_sha256"] == results["labels_sha256"]  # the digest says what was labelled
+    assert results["labels_sha256"][:16] in label_speed.markdown_table(results)
 
 
 def test_planner_speed_smoke(tmp_path):
