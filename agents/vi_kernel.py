@@ -18,8 +18,9 @@ contiguous loop over nine shifted views, which the compiler vectorises (the
 border columns are computed, then zeroed again: the convolutions' zero
 padding). Every running maximum writes another array than the one it reads
 (:func:`_conv_max_into`): written in place, it compiles to masked stores,
-which made value iteration 2.4x slower on an AMD Zen CPU. A 28x28 pass is about 2.8 M multiply-adds (36 iterations x 10
-channels x 9 taps x 784 cells, plus q_r and the logits).
+which made value iteration 2.4x slower on an AMD Zen CPU. A 28x28 pass is
+about 2.8 M multiply-adds (36 iterations x 10 channels x 9 taps x 784 cells,
+plus q_r and the logits).
 
 Float32 throughout, as the torch path; only the order of the additions
 differs, so the two paths give the same action wherever the two largest
@@ -118,18 +119,21 @@ def _jit(**options):
 
 
 @_jit(inline="always", cache=True)
-def _conv_into(out, src, base, w, c, a, e, s, lanes):
-    """``out[a:e] = base[a:e] + conv(src, w_c)[a:e]`` over flat ``(cell, lane)`` indices.
-
-    ``src`` is a padded map laid out ``(cell, lane)`` with row stride ``s`` cells. The nine shifted views of
-    ``src`` start at non-negative offsets, so the loop indexes every array from 0 and the compiler vectorises it.
-    """
-    w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
+def _taps(src, a, e, s, lanes):
+    """The nine shifted views of ``src`` (a padded map laid out ``(cell, lane)``, row stride ``s`` cells) that a 3x3
+    convolution reads for the flat range ``[a, e)``, row-major. They start at non-negative offsets, so the loops
+    over them index every array from 0 and the compiler vectorises them."""
     up, down = (-s) * lanes, s * lanes
-    o0, o1, o2 = src[a + up - lanes:e + up - lanes], src[a + up:e + up], src[a + up + lanes:e + up + lanes]
-    o3, o4, o5 = src[a - lanes:e - lanes], src[a:e], src[a + lanes:e + lanes]
-    o6, o7, o8 = (src[a + down - lanes:e + down - lanes], src[a + down:e + down],
-                  src[a + down + lanes:e + down + lanes])
+    return (src[a + up - lanes:e + up - lanes], src[a + up:e + up], src[a + up + lanes:e + up + lanes],
+            src[a - lanes:e - lanes], src[a:e], src[a + lanes:e + lanes],
+            src[a + down - lanes:e + down - lanes], src[a + down:e + down], src[a + down + lanes:e + down + lanes])
+
+
+@_jit(inline="always", cache=True)
+def _conv_into(out, src, base, w, c, a, e, s, lanes):
+    """``out[a:e] = base[a:e] + conv(src, w_c)[a:e]`` over flat ``(cell, lane)`` indices (views: :func:`_taps`)."""
+    w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
+    o0, o1, o2, o3, o4, o5, o6, o7, o8 = _taps(src, a, e, s, lanes)
     base = base[a:e]
     dst = out[a:e]
     for i in range(e - a):
@@ -147,11 +151,7 @@ def _conv_max_into(out, prev, src, base, w, c, a, e, s, lanes):
     A select into another array is a plain blend and store on every CPU.
     """
     w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
-    up, down = (-s) * lanes, s * lanes
-    o0, o1, o2 = src[a + up - lanes:e + up - lanes], src[a + up:e + up], src[a + up + lanes:e + up + lanes]
-    o3, o4, o5 = src[a - lanes:e - lanes], src[a:e], src[a + lanes:e + lanes]
-    o6, o7, o8 = (src[a + down - lanes:e + down - lanes], src[a + down:e + down],
-                  src[a + down + lanes:e + down + lanes])
+    o0, o1, o2, o3, o4, o5, o6, o7, o8 = _taps(src, a, e, s, lanes)
     base = base[a:e]
     old = prev[a:e]
     dst = out[a:e]

@@ -43,6 +43,8 @@ from gridnav_env.generation import check_size
 
 from .detector import (
     FEATURES,
+    MAX_DETECTOR_LAYERS,
+    MAX_DILATION,
     VulnerabilityDetector,
     candidate_log_softmax,
     detector_features,
@@ -113,7 +115,8 @@ def pool_labels(victim, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray, 
     action maps bit-for-bit the kernel's); any other victim plans every pair map with ``plan_arrays``.
     """
     n, p = valid.shape
-    index = {(int(i), int(j)): m for m, (i, j) in enumerate(pairs)}
+    index = np.full((p, p), -1, dtype=np.int64)  # pool indices (i, j), i < j, to the pair's row in ``pairs``
+    index[pairs[:, 0], pairs[:, 1]] = np.arange(len(pairs))
     out = np.zeros((n, len(pairs), len(HEADS)), dtype=bool)
     fast = isinstance(victim, VINPolicy) and victim.uses_numba
     weights = KernelWeights.from_vin(victim.vin) if fast else None
@@ -137,8 +140,8 @@ def pool_labels(victim, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray, 
     return out
 
 
-def _store(out: np.ndarray, index: dict, found: np.ndarray, res: dict) -> None:
-    rows = np.array([index[(int(a), int(b))] for a, b in found], dtype=np.int64)
+def _store(out: np.ndarray, index: np.ndarray, found: np.ndarray, res: dict) -> None:
+    rows = index[found[:, 0], found[:, 1]]
     for k, h in enumerate(HEADS):
         out[rows, k] = res[f"success_{h}"]
 
@@ -165,9 +168,11 @@ class PairDetectorNet(nn.Module):
         check_int("in_channels", in_channels, minimum=1, maximum=len(INPUTS), numpy=False)
         check_int("width", width, minimum=1, maximum=MAX_DETECTOR_WIDTH, numpy=False)
         check_int("embed", embed, minimum=1, maximum=MAX_EMBED, numpy=False)
-        if (isinstance(dilations, (str, bytes)) or not 0 < len(dilations) <= 32
-                or any(not isinstance(d, int) or isinstance(d, bool) or not 1 <= d <= 28 for d in dilations)):
-            raise ValueError(f"dilations must be 1 to 32 ints in 1..28, got {dilations!r}")
+        if (isinstance(dilations, (str, bytes)) or not 0 < len(dilations) <= MAX_DETECTOR_LAYERS
+                or any(not isinstance(d, int) or isinstance(d, bool) or not 1 <= d <= MAX_DILATION
+                       for d in dilations)):
+            raise ValueError(f"dilations must be 1 to {MAX_DETECTOR_LAYERS} ints in 1..{MAX_DILATION}, got "
+                             f"{dilations!r}")
         self.in_channels, self.width, self.embed, self.dilations = in_channels, width, embed, tuple(dilations)
         self.convs = nn.ModuleList(nn.Conv2d(in_channels if i == 0 else width, width, 3, padding=d, dilation=d)
                                    for i, d in enumerate(self.dilations))

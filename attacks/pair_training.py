@@ -140,7 +140,7 @@ def train_pair_detector(config: PairDetectorTrainConfig, victim: VINPolicy, dete
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     parts = [labelled_pair_part(config, victim, detector, p, log) for p in range(config.parts)]
-    cat = {k: np.concatenate([p[k] for p in parts]) if k != "paths" else None for k in LABEL_KEYS}
+    cat = {k: np.concatenate([p[k] for p in parts]) for k in LABEL_KEYS if k != "paths"}  # paths differ in length
     maps = MapDataset(cat["obstacles"], cat["starts"], cat["goals"], validate=False)
     paths = [q for p in parts for q in unpad_paths(p["paths"])]
     ids = map_ids(maps)

@@ -217,7 +217,7 @@ def run_identity(config: ReproduceConfig) -> dict:
     if config.added_rows:
         identity["detector_sha256"] = detector_digest(config)
     if config.oracle2 and config.size in registry.shipped_sizes("pair-detector"):
-        identity["pair_detector_sha256"] = registry.file_digest(registry.model_path("pair-detector", config.size))
+        identity["pair_detector_sha256"] = pair_detector_digest(config)
     # How the maps are sharded decides which shard files a resumed run can use; how many workers ran them, not.
     identity["shards"] = {"shard_maps": config.shard_maps, "oracle2_shard_maps": ORACLE2_SHARD_MAPS}
     return identity
@@ -365,21 +365,35 @@ def unit_plans(config: ReproduceConfig) -> list[Plan]:
 _LOADED: dict[tuple, object] = {}
 
 
+def pair_detector_digest(config: ReproduceConfig) -> str:
+    """SHA-256 of the shipped pair detector's bytes for ``config.size``."""
+    return registry.file_digest(registry.model_path("pair-detector", config.size))
+
+
+#: What :func:`_loaded` reads for each kind: the file's shown name, its digest and its loader.
+_LOADERS = {
+    "vin": (lambda c: c.checkpoint, checkpoint_digest, load_policy),
+    "detector": (lambda c: c.detector, detector_digest, load_detector),
+    "pair-detector": (lambda c: None, pair_detector_digest, lambda c: PairDetector.pretrained(c.size)),
+}
+
+
 def _loaded(kind: str, config: ReproduceConfig, digest: str) -> object:
-    """The run's VIN (``kind`` "vin") or detector, loaded in this process once and checked against ``digest``.
+    """The run's VIN (``kind`` "vin"), detector or pair detector, loaded in this process once and checked against
+    ``digest``.
 
     Raises:
         ValueError: the file here is not the one the run started with (a node of a cluster with another copy).
     """
-    key = (kind, config.size, config.checkpoint if kind == "vin" else config.detector, digest)
+    name, digest_of, load = _LOADERS[kind]
+    key = (kind, config.size, name(config), digest)
     if key not in _LOADED:
-        actual = checkpoint_digest(config) if kind == "vin" else detector_digest(config)
+        actual = digest_of(config)
         if actual != digest:
-            what = config.checkpoint if kind == "vin" else config.detector
-            raise ValueError(f"the {kind} file read here ({what or 'the shipped one'}) is not the one this run "
-                             f"started with (SHA-256 {actual[:16]}..., expected {digest[:16]}...); every worker "
+            raise ValueError(f"the {kind} file read here ({name(config) or 'the shipped one'}) is not the one this "
+                             f"run started with (SHA-256 {actual[:16]}..., expected {digest[:16]}...); every worker "
                              "needs the same file")
-        _LOADED[key] = load_policy(config) if kind == "vin" else load_detector(config)
+        _LOADED[key] = load(config)
     return _LOADED[key]
 
 
@@ -396,7 +410,8 @@ def run_shard(config: ReproduceConfig, identity: dict, plan: Plan, clean: CleanR
         started = time.perf_counter()
         method, n = key.split("/n=")
         if key == ORACLE2_KEY:
-            pair_detector = (PairDetector.pretrained(config.size) if "pair_detector_sha256" in identity else None)
+            digest = identity.get("pair_detector_sha256")
+            pair_detector = None if digest is None else _loaded("pair-detector", config, digest)
             per_map = run_oracle2(policy, clean, config.params(), pair_detector)
         elif method in config.methods and key in {unit_key(method, m) for m in config.n_values}:
             _, per_map = run_unit(policy, clean, method, int(n), config)
