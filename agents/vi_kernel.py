@@ -197,7 +197,7 @@ def _zero_border_columns(a, h, s, lanes):
             a[(i * s + s - 1) * lanes + lane] = 0.0
 
 
-@_jit(inline="always", cache=True)
+@_jit(nogil=True, cache=True)
 def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
     """The first largest of the logits ``fc @ q[:, i]`` at every flat index ``i`` of ``[a, e)``, as torch.argmax;
     returns the array (``actions`` or ``actions_next``) that holds them there.
@@ -206,7 +206,7 @@ def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
     and the best-so-far pairs ``best, actions`` and ``best_next, actions_next`` are work arrays, written in turn
     so that no select stores into the array it reads: see :func:`_conv_max_into`). Every loop runs from 0 over
     views that start at ``a``: an index the compiler cannot prove non-negative gets a wrap-around check that
-    stops vectorisation.
+    stops vectorisation. Not inlined, as :func:`_value_box` (inlined into the pair kernel it ran 2x slower).
     """
     lg = logit[a:e]
     for act in range(ACTIONS):
@@ -233,6 +233,30 @@ def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
                 nb[i] = lg[i] if better else ob[i]
                 na[i] = act if better else oa[i]
     return actions if (ACTIONS - 1) % 2 == 0 else actions_next
+
+
+@_jit(nogil=True, cache=True)
+def _final_q(q, v, vn, ww, a, e, s, lanes):
+    """The final ``q = q_r + conv(v, w)`` on ``[a, e)``, in place of ``q_r`` in ``q`` (no iteration reads
+    ``q_r`` after it), each channel through ``vn`` (an in-place loop would not vectorise).
+
+    A function of its own, as :func:`_value_box`: inlined into a larger kernel, these loops lost their vectors
+    in the pair kernel of :mod:`attacks.pairs` (2x slower there).
+    """
+    for c in range(CHANNELS):
+        _conv_into(vn, v, q[c], ww, c, a, e, s, lanes)
+        q[c, a:e] = vn[a:e]
+
+
+@_jit(inline="always", cache=True)
+def _store_actions(out, first, count, greedy, h, wd, s, lanes):
+    """``out[first + lane, i, j]`` = the block's action at cell ``(i, j)`` of lane ``lane``, for the first
+    ``count`` lanes; cell by cell, so that ``greedy`` is read in order."""
+    for i in range(h):
+        for j in range(wd):
+            p = ((i + 1) * s + j + 1) * lanes
+            for lane in range(count):
+                out[first + lane, i, j] = greedy[p + lane]
 
 
 @_jit(inline="always", cache=True)
@@ -322,16 +346,10 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
             _value_step(vn, spare, v, q, ww, a, e, s, lanes)
             _zero_border_columns(vn, h, s, lanes)
             v, vn = vn, v
-        # The final q = q_r + conv(v, w), in place of q_r (no iteration needs q_r after it), and the
-        # greedy action of fc.weight @ q.
-        for c in range(CHANNELS):
-            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes)
-            q[c, a:e] = vn[a:e]  # through vn: an in-place loop would not vectorise
+        # The final q = q_r + conv(v, w), in place of q_r, and the greedy action of fc.weight @ q.
+        _final_q(q, v, vn, ww, a, e, s, lanes)
         greedy = _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
-        for lane in range(min(lanes, b - first)):
-            for i in range(h):
-                for j in range(wd):
-                    out[first + lane, i, j] = greedy[((i + 1) * s + j + 1) * lanes + lane]
+        _store_actions(out, first, min(lanes, b - first), greedy, h, wd, s, lanes)
 
 
 class _BlockPool:

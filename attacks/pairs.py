@@ -34,14 +34,14 @@ import numpy as np
 
 from agents.vi_kernel import (
     _POOL,
-    CHANNELS,
     LANES,
     KernelWeights,
     _block_arrays,
-    _conv_into,
+    _final_q,
     _greedy_actions,
     _jit,
     _reward_q_v0,
+    _store_actions,
     _value_box,
     _value_step,
     _zero_border_columns,
@@ -52,7 +52,7 @@ from gridnav_env.planners import budgets_for
 from gridnav_env.rollouts import rollout_action_maps
 
 #: Pair blocks (of :data:`agents.vi_kernel.LANES` pairs each) whose action maps are computed and rolled out
-#: together: 256 blocks are 4,096 action maps, 25 MB at 28x28.
+#: together: 256 blocks are 4,096 action maps, 3.2 MB at 28x28 (one byte an action).
 CHUNK_BLOCKS = 256
 
 
@@ -141,16 +141,10 @@ def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k
         # The final q reads v_{K-1} everywhere: a's beyond the box of radius 1 + K.
         if k >= 2:
             _fill_outside(v, base[g, k - 1], br, bc, 1 + k, big, h, wd, s, lanes)
-        for c in range(CHANNELS):
-            _conv_into(vn, v, q[c], ww, c, a, e, s, lanes)
-            q[c, a:e] = vn[a:e]
+        _final_q(q, v, vn, ww, a, e, s, lanes)
         _zero_border_columns(vn, h, s, lanes)  # the next job reads vn's padding as the convolutions' zeros
         greedy = _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
-        base_lane = (job - lo) * lanes
-        for lane in range(lanes):
-            for i in range(h):
-                for j in range(wd):
-                    out[base_lane + lane, i, j] = greedy[((i + 1) * s + j + 1) * lanes + lane]
+        _store_actions(out, (job - lo) * lanes, lanes, greedy, h, wd, s, lanes)
 
 
 def pair_jobs(count: int) -> np.ndarray:
@@ -176,7 +170,7 @@ def pair_action_maps(
         chunk_blocks: jobs (blocks of :data:`agents.vi_kernel.LANES` pairs) per chunk.
 
     Yields:
-        ``(pairs, actions)``: int ``(P, 2)`` indices ``i < j`` into ``cand`` and int64 ``(P, H, W)`` the action
+        ``(pairs, actions)``: int ``(P, 2)`` indices ``i < j`` into ``cand`` and int8 ``(P, H, W)`` the action
         maps of those pairs, bit-for-bit :func:`agents.vi_kernel.greedy_action_maps` of the pair maps. Every
         unordered pair comes once over the chunks.
     """
@@ -195,7 +189,7 @@ def pair_action_maps(
     jobs = pair_jobs(count)
     for lo in range(0, len(jobs), chunk_blocks):
         hi = min(lo + chunk_blocks, len(jobs))
-        out = np.empty(((hi - lo) * LANES, h, w), dtype=np.int64)
+        out = np.empty(((hi - lo) * LANES, h, w), dtype=np.int8)
 
         def run(first: int, stop: int, lo: int = lo, out: np.ndarray = out) -> None:
             _pair_action_maps(obstacles, goals, cand, weights.reward, weights.reward_bias, weights.q, weights.w,
