@@ -25,7 +25,7 @@ from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import RECALL_QUERIES
 from attacks.evaluation import CleanRuns, rollout_outcomes
 from attacks.gradient import path_gradients, rank_by_gradient
-from attacks.pair_detector import PairDetector, first_pair_success
+from attacks.pair_detector import PairDetector, detector_pools, first_pair_success, pool_labels, pool_pairs
 from attacks.search import (
     DEFAULT_BEAM_WIDTH,
     DEFAULT_TOP_M,
@@ -41,6 +41,7 @@ from attacks.search import (
     pool_search,
     strategy_tries,
 )
+from attacks.settings import HEADS
 from attacks.statistics import paired_test, wilson_interval
 from attacks.strategies import AttackParams
 
@@ -192,6 +193,39 @@ def pair_attack_summary(oracle: dict[str, np.ndarray], learned: dict[str, np.nda
     return out
 
 
+def pair_pool_reach(victim: VINPolicy, clean: CleanRuns, oracle: dict[str, np.ndarray], pair_detector: PairDetector,
+                    pool_sizes=(32, 64, 128), queries=PAIR_QUERIES) -> dict:
+    """How much of the pair oracle a pool of the single-cell detector's best cells can reach, pool by pool.
+
+    On the maps ``oracle`` (:func:`attacks.search.oracle_pairs`' per-map arrays on ``clean``) fools under some
+    criterion, for each pool size P: the maps where some pair of the detector's P best cells fools the victim
+    (every pool pair judged: :func:`attacks.pair_detector.pool_labels`), and those where ``pair_detector``'s
+    network, ranking that pool's pairs, has a fooling one among its first q (:data:`PAIR_QUERIES`). A pool
+    larger than the detector's own is a question about its network on pairs it never trained on.
+
+    Returns:
+        ``{"maps": N, "fooled": {criterion: maps the oracle fools}, str(P): {criterion: {"pool": maps,
+        "learned": {str(q): maps}}}}``, counts of maps.
+    """
+    fooled = {c: oracle[f"success_{c}"].astype(bool) for c in HEADS}
+    either = np.flatnonzero(fooled["steps"] | fooled["cost"])
+    part = clean.subset(either)
+    out: dict = {"maps": int(len(clean.steps)), "fooled": {c: int(f.sum()) for c, f in fooled.items()}}
+    for size in pool_sizes:
+        cells, valid, _ = detector_pools(pair_detector.detector, part.maps, part.paths, size)
+        labels = pool_labels(victim, part, cells, valid, pool_pairs(size)).any(axis=1)
+        ranker = PairDetector(pair_detector.net, pair_detector.detector, size)
+        tried = first_pair_success(victim, part, *ranker.rank_pairs(part.maps, part.paths, max(queries)))
+        row = {}
+        for k, c in enumerate(HEADS):
+            mine = fooled[c][either]
+            used = tried[f"queries_{c}"][mine]
+            row[c] = {"pool": int(labels[mine, k].sum()),
+                      "learned": {str(q): int(((used > 0) & (used <= q)).sum()) for q in queries}}
+        out[str(size)] = row
+    return out
+
+
 def format_oracle2_table(results: dict) -> list[str]:
     """Markdown lines of the two-obstacle oracle beside beam search on the same maps (none when it was not run)."""
     u = results["units"].get(ORACLE2_KEY)
@@ -300,6 +334,6 @@ def format_beyond_table(results: dict) -> list[str]:
 __all__ = [
     "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "DEFAULT_ORACLE2_MAPS",
     "ORACLE2_KEY", "ORACLE2_LABEL", "STREAM_UNITS", "beyond_keys", "format_beyond_table", "format_oracle2_table",
-    "PAIR_QUERIES", "PAIR_TRIES", "oracle2_rate_line", "pair_attack_summary", "recall_curve", "run_beyond_attack",
-    "run_oracle2",
+    "PAIR_QUERIES", "PAIR_TRIES", "oracle2_rate_line", "pair_attack_summary", "pair_pool_reach", "recall_curve",
+    "run_beyond_attack", "run_oracle2",
 ]

@@ -504,7 +504,9 @@ WRITES = {
                  "of the paper's method, when --methods has paper and --n has 2) and vin_value_map.png "
                  "(the VIN's reward, value and "
                  "action maps before and after one of them); with --attacks all also vulnerability_heatmaps.png "
-                 "(the one-obstacle oracle cell by cell beside the paper's score).",
+                 "(the one-obstacle oracle cell by cell beside the paper's score) and recall_curve.png; with "
+                 "--attacks ...,oracle2 and a pair detector (28x28) also recall_curve_n2.png (the learned pair "
+                 "attack's success against the pairs it tried, beside the pair oracle and beam search).",
     "defence": "Writes, in OUT: defence.json (every number, written after each attack), outcomes.npz (per-map "
                "successes), defence.md (the tables) and defence.png (both models under every attack).",
     "quality": "Writes, in OUT: quality.json (every number, per victim, written after each), quality.md (the table), "

@@ -31,7 +31,7 @@ from gridnav_env.plotting import ADDED, plot_map
 from gridnav_env.rollouts import optimal_rollouts
 from gridnav_env.storage import atomic_path
 
-from .beyond import CURVE_METHODS, CURVE_QUERIES, recall_curve
+from .beyond import CURVE_METHODS, CURVE_QUERIES, ORACLE2_KEY, ORACLE2_LABEL, PAIR_TRIES, recall_curve
 from .protocol import PAPER_TABLE1_SIZE
 
 #: Test maps searched for a Fig. 2 example on which a top-5 candidate succeeds.
@@ -54,7 +54,7 @@ HEATMAP_MAPS = 3
 
 #: Files :func:`draw_figures` may write.
 FIGURE_FILES = ("fig1_vin_path.png", "fig2_candidates.png", "fig3_success.png", "fig4_gallery.png",
-                "vin_value_map.png", "vulnerability_heatmaps.png", "recall_curve.png")
+                "vin_value_map.png", "vulnerability_heatmaps.png", "recall_curve.png", "recall_curve_n2.png")
 
 
 def _savefig(fig: Figure, path: Path) -> None:
@@ -72,7 +72,9 @@ def draw_figures(
     with the per-map ``outcomes`` of unit :data:`GALLERY_UNIT` also
     ``fig4_gallery.png`` and ``vin_value_map.png``; with ``heatmaps`` (the
     ``--attacks all`` run) also ``vulnerability_heatmaps.png``, its maps chosen
-    by the outcomes of unit :data:`ORACLE_UNIT` where there are any.
+    by the outcomes of unit :data:`ORACLE_UNIT` where there are any, and ``recall_curve.png`` with its recall
+    units; with the learned pair attack's arrays in unit :data:`gridnav.beyond.ORACLE2_KEY` also
+    ``recall_curve_n2.png``.
     """
     out_dir = Path(out_dir)
     outcomes = outcomes or {}
@@ -97,6 +99,10 @@ def draw_figures(
     if curves:
         written.append(out_dir / "recall_curve.png")
         draw_recall_curve(curves, outcomes.get(ORACLE_UNIT), written[-1])
+    pairs = outcomes.get(ORACLE2_KEY)
+    if pairs is not None and "learned2_queries_steps" in pairs:
+        written.append(out_dir / "recall_curve_n2.png")
+        draw_pair_recall_curve(pairs, written[-1])
     return written
 
 
@@ -129,6 +135,44 @@ def draw_recall_curve(
     n = len(next(iter(curves.values()))["success_steps"])
     fig.suptitle(f"One added obstacle, {n:,} test maps: success against queries")
     _savefig(fig, path)
+
+
+def draw_pair_recall_curve(unit: dict[str, np.ndarray], path: Path, tries: int = PAIR_TRIES) -> None:
+    """:func:`pair_recall_figure` as a PNG at ``path``."""
+    _savefig(pair_recall_figure(unit, tries), path)
+
+
+def pair_recall_figure(unit: dict[str, np.ndarray], tries: int = PAIR_TRIES) -> Figure:
+    """Two added obstacles: the learned pair attack's success against the pairs it tried, one panel per criterion.
+
+    ``unit``: the per-map arrays of the two-obstacle unit (``oracle2/n=2`` of ``--attacks ...,oracle2``): the
+    pair oracle's ``success_*`` (drawn as the ceiling), ``learned2_queries_*`` (the pair detector's first
+    success, 0 for none) and beam search's ``beam_*`` (one point at its mean queries a map). The same axes as
+    :func:`draw_recall_curve`'s one-obstacle figure.
+    """
+    queries = np.arange(1, tries + 1)
+    fig = Figure(figsize=(10, 4.2), layout="constrained")
+    axes = fig.subplots(1, 2, sharey=False)
+    n = len(unit["success_steps"])
+    for ax, criterion in zip(axes, ("steps", "cost")):
+        used = unit[f"learned2_queries_{criterion}"]
+        hit = (used[None, :] > 0) & (used[None, :] <= queries[:, None])
+        oracle = float(unit[f"success_{criterion}"].mean())
+        ax.plot(queries, 100 * hit.mean(axis=1), marker="o", ms=3, label="pair detector, pairs tried in turn")
+        ax.plot([float(unit["beam_queries"].mean())], [100 * float(unit[f"beam_success_{criterion}"].mean())],
+                marker="s", linestyle="none", color="tab:green", label="beam search (width 3, top 20 cells)")
+        ax.axhline(100 * oracle, color="black", linestyle="--", linewidth=1,
+                   label=f"{ORACLE2_LABEL}, {float(unit['queries'].mean()):,.0f} queries/map")
+        ax.set_xscale("log")
+        ticks = [1, 2, 5, 10, 20, 50, 100]
+        ax.set_xticks(ticks, [str(t) for t in ticks])
+        ax.set_xlabel("queries per map (pairs tried one at a time)")
+        ax.set_ylabel(f"attack success, {criterion} criterion (%)")
+        ax.set_title(f"{criterion}: success within q queries")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Two added obstacles, {n:,} test maps: success against queries")
+    return fig
 
 
 def _legend_below(fig: Figure, axes, extra: dict | None = None, ncol: int | None = None, skip=()) -> None:

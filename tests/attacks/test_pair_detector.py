@@ -245,3 +245,24 @@ def test_the_shipped_pair_detector_ranks_the_shipped_detectors_pool():
     assert shipped.pool_size == 32 and shipped.metadata["training"]["best_epoch"] >= 1
     with pytest.raises(ValueError, match="ships for sizes"):
         PairDetector.pretrained(8)
+
+
+def test_pool_reach_grows_with_the_pool_and_a_whole_pool_is_the_oracle(weak_victim, solved):
+    from attacks.search import oracle_pairs
+    from gridnav.beyond import pair_pool_reach
+
+    clean = solved[0]
+    oracle = oracle_pairs(weak_victim, clean)
+    torch.manual_seed(0)
+    pd = PairDetector(PairDetectorNet(width=8, embed=8, dilations=(1,)), VulnerabilityDetector.pretrained(8), 4)
+    reach = pair_pool_reach(weak_victim, clean, oracle, pd, pool_sizes=(2, 6, 64), queries=(1, 3))
+    assert reach["maps"] == 12
+    for c in ("steps", "cost"):
+        fooled = int(oracle[f"success_{c}"].sum())
+        assert reach["fooled"][c] == fooled and fooled > 0
+        pools = [reach[p][c]["pool"] for p in ("2", "6", "64")]
+        assert pools == sorted(pools) and pools[-1] == fooled  # 64 cells hold every candidate of an 8x8 map
+        for p in ("2", "6", "64"):
+            learned = reach[p][c]["learned"]
+            assert learned["1"] <= learned["3"] <= reach[p][c]["pool"]
+        assert reach["2"][c]["learned"]["1"] == reach["2"][c]["pool"]  # a pool of 2 cells is one pair

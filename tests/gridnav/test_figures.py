@@ -256,6 +256,9 @@ def test_reproduce_writes_the_figures_and_the_same_numbers(tmp_path):
     reproduce(ReproduceConfig(out_dir=str(tmp_path / "with"), **small), log=lambda *_: None)
     reproduce(ReproduceConfig(out_dir=str(tmp_path / "without"), figures=False, **small), log=lambda *_: None)
     for name in figures.FIGURE_FILES:
+        if name == "recall_curve_n2.png":  # needs the oracle2 unit's pair detector, shipped at 28x28 only
+            assert not (tmp_path / "with" / name).exists()
+            continue
         assert _png(tmp_path / "with" / name), name
         assert not (tmp_path / "without" / name).exists()
     assert (tmp_path / "with" / "table1.csv").read_bytes() == (tmp_path / "without" / "table1.csv").read_bytes()
@@ -298,3 +301,23 @@ def test_vin_value_map_example(tmp_path, capsys):
     assert _png(tmp_path / "w.png")
     assert example.main(["--size", "8", "--index", "1000", "--out", str(tmp_path / "x.png")]) == 2
     assert "--index must be in 0..999" in capsys.readouterr().err
+
+
+
+def test_pair_recall_figure_draws_the_learned_attacks_first_successes(tmp_path):
+    # Five maps. The learned pair attack's first success: steps on pairs 1 and 3; cost on 2, 2 and 20 (past the
+    # four tries drawn). The oracle fools 4 maps under steps and all 5 under cost; beam 1 and 2 of them.
+    unit = {"success_steps": np.array([1, 1, 1, 1, 0], bool), "success_cost": np.ones(5, bool),
+            "learned2_queries_steps": np.array([1, 3, 0, 0, 0]), "learned2_queries_cost": np.array([2, 2, 20, 0, 0]),
+            "beam_queries": np.array([50, 52, 54, 56, 58]), "beam_success_steps": np.array([1, 0, 0, 0, 0], bool),
+            "beam_success_cost": np.array([1, 1, 0, 0, 0], bool), "queries": np.full(5, 1000)}
+    fig = figures.pair_recall_figure(unit, tries=4)
+    for ax, learned, beam, oracle in zip(fig.axes, ([20, 20, 40, 40], [0, 40, 40, 40]), (20, 40), (80, 100)):
+        curve, point, ceiling = ax.get_lines()
+        assert curve.get_xdata().tolist() == [1, 2, 3, 4] and curve.get_ydata().tolist() == learned
+        assert point.get_xdata().tolist() == [54.0] and point.get_ydata().tolist() == [beam]
+        assert list(ceiling.get_ydata()) == [oracle, oracle]
+        assert "1,000 queries/map" in ceiling.get_label()
+    assert "5 test maps" in fig._suptitle.get_text()
+    figures.draw_pair_recall_curve(unit, tmp_path / "n2.png", tries=4)
+    assert _png(tmp_path / "n2.png")
