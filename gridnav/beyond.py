@@ -174,6 +174,13 @@ def run_oracle2(policy: VINPolicy, clean: CleanRuns, params: AttackParams,
     return out
 
 
+def found_within(first: np.ndarray, queries) -> np.ndarray:
+    """bool ``(len(queries), N)``: whether each map's first success (1-based, 0 for none, as
+    :func:`attacks.pair_detector.first_pair_success` counts it) came within each number of ``queries``."""
+    first = np.asarray(first)
+    return (first > 0) & (first <= np.asarray(queries).reshape(-1, 1))
+
+
 def pair_attack_summary(oracle: dict[str, np.ndarray], learned: dict[str, np.ndarray],
                         beam: dict[str, np.ndarray]) -> dict:
     """The learned pair attack within each of :data:`PAIR_QUERIES` pairs: its success rate (Wilson 95%), its share
@@ -183,8 +190,7 @@ def pair_attack_summary(oracle: dict[str, np.ndarray], learned: dict[str, np.nda
     for c in ("steps", "cost"):
         fooled = oracle[f"success_{c}"].astype(bool)
         rows = {}
-        for q in PAIR_QUERIES:
-            hit = (learned[f"queries_{c}"] > 0) & (learned[f"queries_{c}"] <= q)
+        for q, hit in zip(PAIR_QUERIES, found_within(learned[f"queries_{c}"], PAIR_QUERIES)):
             k = int(hit.sum())
             rows[str(q)] = {"success": k / max(n, 1), "ci95": list(wilson_interval(k, n)), "successes": k,
                             "share_of_oracle": float(hit[fooled].mean()) if fooled.any() else float("nan"),
@@ -219,9 +225,8 @@ def pair_pool_reach(victim: VINPolicy, clean: CleanRuns, oracle: dict[str, np.nd
         row = {}
         for k, c in enumerate(HEADS):
             mine = fooled[c][either]
-            used = tried[f"queries_{c}"][mine]
-            row[c] = {"pool": int(labels[mine, k].sum()),
-                      "learned": {str(q): int(((used > 0) & (used <= q)).sum()) for q in queries}}
+            hits = found_within(tried[f"queries_{c}"][mine], queries).sum(axis=1)
+            row[c] = {"pool": int(labels[mine, k].sum()), "learned": {str(q): int(h) for q, h in zip(queries, hits)}}
         out[str(size)] = row
     return out
 
@@ -334,6 +339,6 @@ def format_beyond_table(results: dict) -> list[str]:
 __all__ = [
     "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "DEFAULT_ORACLE2_MAPS",
     "ORACLE2_KEY", "ORACLE2_LABEL", "STREAM_UNITS", "beyond_keys", "format_beyond_table", "format_oracle2_table",
-    "PAIR_QUERIES", "PAIR_TRIES", "oracle2_rate_line", "pair_attack_summary", "pair_pool_reach", "recall_curve",
-    "run_beyond_attack", "run_oracle2",
+    "PAIR_QUERIES", "PAIR_TRIES", "found_within", "oracle2_rate_line", "pair_attack_summary", "pair_pool_reach",
+    "recall_curve", "run_beyond_attack", "run_oracle2",
 ]

@@ -31,7 +31,16 @@ from gridnav_env.plotting import ADDED, plot_map
 from gridnav_env.rollouts import optimal_rollouts
 from gridnav_env.storage import atomic_path
 
-from .beyond import CURVE_METHODS, CURVE_QUERIES, ORACLE2_KEY, ORACLE2_LABEL, PAIR_TRIES, recall_curve
+from .beyond import (
+    BEYOND_LABELS,
+    CURVE_METHODS,
+    CURVE_QUERIES,
+    ORACLE2_KEY,
+    ORACLE2_LABEL,
+    PAIR_TRIES,
+    found_within,
+    recall_curve,
+)
 from .protocol import PAPER_TABLE1_SIZE
 
 #: Test maps searched for a Fig. 2 example on which a top-5 candidate succeeds.
@@ -155,12 +164,11 @@ def pair_recall_figure(unit: dict[str, np.ndarray], tries: int = PAIR_TRIES) -> 
     axes = fig.subplots(1, 2, sharey=False)
     n = len(unit["success_steps"])
     for ax, criterion in zip(axes, ("steps", "cost")):
-        used = unit[f"learned2_queries_{criterion}"]
-        hit = (used[None, :] > 0) & (used[None, :] <= queries[:, None])
+        hit = found_within(unit[f"learned2_queries_{criterion}"], queries)
         oracle = float(unit[f"success_{criterion}"].mean())
         ax.plot(queries, 100 * hit.mean(axis=1), marker="o", ms=3, label="pair detector, pairs tried in turn")
         ax.plot([float(unit["beam_queries"].mean())], [100 * float(unit[f"beam_success_{criterion}"].mean())],
-                marker="s", linestyle="none", color="tab:green", label="beam search (width 3, top 20 cells)")
+                marker="s", linestyle="none", color="tab:green", label=f"{BEYOND_LABELS['beam']}, n = 2")
         ax.axhline(100 * oracle, color="black", linestyle="--", linewidth=1,
                    label=f"{ORACLE2_LABEL}, {float(unit['queries'].mean()):,.0f} queries/map")
         ax.set_xscale("log")

@@ -24,7 +24,8 @@ from attacks.pair_detector import (
     pool_pairs,
 )
 from attacks.pair_training import PairDetectorTrainConfig, pair_recall_at, train_pair_detector
-from attacks.search import evaluate_sets
+from attacks.search import evaluate_sets, oracle_pairs
+from gridnav.beyond import pair_pool_reach
 from gridnav_env.datasets import generate_maps
 
 pytest.importorskip("numba")
@@ -248,9 +249,6 @@ def test_the_shipped_pair_detector_ranks_the_shipped_detectors_pool():
 
 
 def test_pool_reach_grows_with_the_pool_and_a_whole_pool_is_the_oracle(weak_victim, solved):
-    from attacks.search import oracle_pairs
-    from gridnav.beyond import pair_pool_reach
-
     clean = solved[0]
     oracle = oracle_pairs(weak_victim, clean)
     torch.manual_seed(0)

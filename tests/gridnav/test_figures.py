@@ -303,7 +303,6 @@ def test_vin_value_map_example(tmp_path, capsys):
     assert "--index must be in 0..999" in capsys.readouterr().err
 
 
-
 def test_pair_recall_figure_draws_the_learned_attacks_first_successes(tmp_path):
     # Five maps. The learned pair attack's first success: steps on pairs 1 and 3; cost on 2, 2 and 20 (past the
     # four tries drawn). The oracle fools 4 maps under steps and all 5 under cost; beam 1 and 2 of them.
@@ -318,6 +317,6 @@ def test_pair_recall_figure_draws_the_learned_attacks_first_successes(tmp_path):
         assert point.get_xdata().tolist() == [54.0] and point.get_ydata().tolist() == [beam]
         assert list(ceiling.get_ydata()) == [oracle, oracle]
         assert "1,000 queries/map" in ceiling.get_label()
-    assert "5 test maps" in fig._suptitle.get_text()
+    assert "5 test maps" in fig.get_suptitle()
     figures.draw_pair_recall_curve(unit, tmp_path / "n2.png", tries=4)
     assert _png(tmp_path / "n2.png")
