@@ -40,6 +40,7 @@ from agents.policy import VINPolicy, save_torch_file, torch_error_line
 from agents.training import weights_digest
 from gridnav_env.checks import is_int
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
+from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
 from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
 
 from .detector import FEATURES, HEADS, DetectorNet, VulnerabilityDetector, candidate_log_softmax
@@ -63,11 +64,21 @@ def victim_digest(policy: VINPolicy) -> str:
     return weights_digest(policy.vin)
 
 
-def part_maps(size: int, seed: int, part: int) -> MapDataset:
-    """The maps of label part ``part``: ``generate_maps(PART_MAPS, size, seed * 1000 + part)``."""
-    maps = generate_maps(PART_MAPS, size, seed * 1000 + part)
+def part_maps(size: int, seed: int, part: int, version: int = DEFAULT_GENERATOR_VERSION) -> MapDataset:
+    """The maps of label part ``part``: ``generate_maps(PART_MAPS, size, seed * 1000 + part, version=version)``."""
+    maps = generate_maps(PART_MAPS, size, seed * 1000 + part, version=version)
     maps.metadata = {**maps.metadata, "detector_seed": seed, "part": part}
     return maps
+
+
+def _version_identity(version: int) -> dict:
+    """A label part's generator version as its identity holds it: absent for version 0 (parts made before v1)."""
+    return {} if version == 0 else {"generator_version": version}
+
+
+def trained_generator_version(metadata: dict) -> int:
+    """The generator version of a detector's training maps, from its metadata (0 when it predates versions)."""
+    return int(metadata.get("training", {}).get("generator_version", 0))
 
 
 def label_part(victim: VINPolicy, maps: MapDataset) -> dict[str, np.ndarray]:
@@ -135,8 +146,9 @@ def labelled_part(
     directory.mkdir(parents=True, exist_ok=True)
     digest = victim_digest(victim)
     path = directory / f"part{part:03d}.npz"
-    maps = part_maps(config.size, config.seed, part)
-    identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part}
+    maps = part_maps(config.size, config.seed, part, config.generator_version)
+    identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part,
+                **_version_identity(config.generator_version)}
     if path.is_file():
         data, saved = _read_part(path)
         if saved != identity:
@@ -217,6 +229,7 @@ def recall_on_parts(
     seed: int = DETECTOR_SEED,
     queries: Sequence[int] = RECALL_QUERIES,
     log: Callable[[str], None] | None = print,
+    generator_version: int = DEFAULT_GENERATOR_VERSION,
 ) -> dict:
     """The detector's recall on label parts it never saw: of the maps the oracle fools, how many its top cells hold.
 
@@ -231,6 +244,7 @@ def recall_on_parts(
         labels: the directory of label parts (``gridnav train detector --labels``).
         parts: which parts of the detector's map seed ``seed`` (part ``p`` is :func:`part_maps` ``(size, seed, p)``).
         queries: the query budgets.
+        generator_version: the generator version of the parts' maps (1, the default, or 0).
 
     Returns:
         ``maps``, ``seen`` (maps left out as the detector's own), ``solved`` (the unseen maps the VIN solves
@@ -252,7 +266,7 @@ def recall_on_parts(
     queries = tuple(queries)
     if not queries or any(not is_int(k) or k < 1 for k in queries):
         raise ValueError(f"queries must be positive ints, got {queries!r}")
-    config = DetectorTrainConfig(size=detector.size, seed=seed, labels=labels)
+    config = DetectorTrainConfig(size=detector.size, seed=seed, labels=labels, generator_version=generator_version)
     config.validate()
     data = [labelled_part(config, detector.reference, p, log) for p in parts]
     maps = MapDataset(np.concatenate([d["obstacles"] for d in data]), np.concatenate([d["starts"] for d in data]),
@@ -272,7 +286,8 @@ def recall_on_parts(
     kept = MapDataset(maps.obstacles[solved], maps.starts[solved], maps.goals[solved], validate=False)
     n = len(solved)
     cells, usable = detector.rank(kept, [paths[i] for i in solved], k=max(queries))
-    result: dict = {"parts": parts, "seed": seed, "maps": len(maps), "seen": int(seen.sum()), "solved": n}
+    result: dict = {"parts": parts, "seed": seed, "generator_version": config.generator_version, "maps": len(maps),
+                    "seen": int(seen.sum()), "solved": n}
     for head in HEADS:
         lab = np.concatenate([d[f"success_{head}"] for d in data])[solved]
         fooled = lab.any(axis=(1, 2))
@@ -445,5 +460,6 @@ def train_detector(
 __all__ = [
     "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "RECALL_QUERIES", "label_part", "labelled_part",
     "labelled_parts", "listwise_loss", "part_maps", "reaches_goal", "recall_at", "recall_on_parts",
+    "trained_generator_version",
     "selection_recall", "train_detector", "unpad_paths", "victim_digest",
 ]

@@ -22,6 +22,7 @@ import torch
 from agents.policy import VINPolicy
 from agents.training import weights_digest
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
+from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
 from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
 
 from .detector import VulnerabilityDetector
@@ -44,9 +45,10 @@ SELECTION_QUERIES = 10
 LABEL_KEYS = ("obstacles", "starts", "goals", "paths", "cells", "valid", "labels")
 
 
-def pair_part_maps(size: int, part: int, count: int = PAIR_PART_MAPS) -> MapDataset:
-    """The maps of label part ``part``: ``generate_maps(count, size, PAIR_SEED * 1000 + part)``."""
-    return generate_maps(count, size, PAIR_SEED * 1000 + part)
+def pair_part_maps(size: int, part: int, count: int = PAIR_PART_MAPS,
+                   version: int = DEFAULT_GENERATOR_VERSION) -> MapDataset:
+    """The maps of label part ``part``: ``generate_maps(count, size, PAIR_SEED * 1000 + part, version=version)``."""
+    return generate_maps(count, size, PAIR_SEED * 1000 + part, version=version)
 
 
 def label_pair_part(victim: VINPolicy, detector: VulnerabilityDetector, maps: MapDataset, pool_size: int
@@ -76,7 +78,8 @@ def labelled_pair_part(config: PairDetectorTrainConfig, victim: VINPolicy, detec
     directory.mkdir(parents=True, exist_ok=True)
     path = directory / f"part{part:03d}.npz"
     identity = {"victim": weights_digest(victim.vin), "detector": weights_digest(detector.net),
-                "size": config.size, "pool_size": config.pool_size, "part": part, "part_maps": config.part_maps}
+                "size": config.size, "pool_size": config.pool_size, "part": part, "part_maps": config.part_maps,
+                **({} if config.generator_version == 0 else {"generator_version": config.generator_version})}
     if path.is_file():
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -88,7 +91,7 @@ def labelled_pair_part(config: PairDetectorTrainConfig, victim: VINPolicy, detec
             differ = [k for k in identity if saved.get(k) != identity[k]]
             raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; use another labels "
                              "directory")
-        maps = pair_part_maps(config.size, part, config.part_maps)
+        maps = pair_part_maps(config.size, part, config.part_maps, config.generator_version)
         if not (np.array_equal(data["obstacles"], maps.obstacles) and np.array_equal(data["starts"], maps.starts)
                 and np.array_equal(data["goals"], maps.goals)):
             raise ValueError(f"labels: {str(path)!r} holds other maps than pair part {part}")
@@ -102,7 +105,8 @@ def labelled_pair_part(config: PairDetectorTrainConfig, victim: VINPolicy, detec
                              f"{config.pool_size} cells")
         return data
     t0 = time.perf_counter()
-    data = label_pair_part(victim, detector, pair_part_maps(config.size, part, config.part_maps), config.pool_size)
+    data = label_pair_part(victim, detector, pair_part_maps(config.size, part, config.part_maps,
+                                                            config.generator_version), config.pool_size)
     with atomic_path(path) as tmp:
         np.savez_compressed(tmp, identity=json.dumps(identity), **data)
     if log:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from gridnav_env.checks import check_int, check_number
-from gridnav_env.sizes import check_size
+from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION, check_size, check_version
 
 #: Defaults chosen by ``gridnav sweep`` (README, "Choosing theta1, theta2, omega3").
 DEFAULT_THETA1 = 1.0
@@ -76,6 +76,8 @@ class DetectorTrainConfig:
     #: How the shipped detector orders cells (:data:`attacks.detector.RANKINGS`).
     ranking: str = "both"
     threads: int = 1
+    #: The generator version of the labelled maps (the shipped detectors' were drawn by version 0).
+    generator_version: int = DEFAULT_GENERATOR_VERSION
     labels: str = "detector_labels"
     out: str = "detector.pt"
     progress: bool = True
@@ -85,6 +87,7 @@ class DetectorTrainConfig:
 
     def validate(self) -> None:
         check_size(self.size)
+        check_version(self.generator_version, "generator_version")
         for name in ("maps", "validation_maps", "epochs", "maps_per_batch", "width", "threads"):
             value = getattr(self, name)
             check_int(name, value, minimum=1, numpy=False)
@@ -133,6 +136,7 @@ class PairDetectorTrainConfig:
         pool_size: cells of the single-cell detector's ranking that pairs are drawn from.
         epochs, lr, width, embed, maps_per_batch, seed, threads: training.
         part_maps: maps per part (:data:`PAIR_PART_MAPS`; fewer in tests).
+        generator_version: the generator version of the labelled maps (the shipped pair detector's: 0).
         out: the pair detector file; labels: the label parts' directory (default ``OUT.labels``).
     """
 
@@ -148,6 +152,7 @@ class PairDetectorTrainConfig:
     seed: int = 0
     threads: int = 2
     part_maps: int = PAIR_PART_MAPS
+    generator_version: int = DEFAULT_GENERATOR_VERSION
     out: str = "pair-detector_28x28.pt"
     labels: str | None = None
 
@@ -164,6 +169,7 @@ class PairDetectorTrainConfig:
         check_int("seed", self.seed, minimum=0)
         check_int("threads", self.threads, minimum=1)
         check_int("part_maps", self.part_maps, minimum=1, maximum=100_000)
+        check_version(self.generator_version, "generator_version")
 
     @property
     def labels_dir(self) -> Path:

@@ -19,7 +19,7 @@ import typing
 from typing import Any, Callable
 
 from gridnav_env.checks import check_int, check_number, is_number
-from gridnav_env.sizes import SUPPORTED_SIZES
+from gridnav_env.sizes import GENERATOR_VERSIONS, SUPPORTED_SIZES
 from gridnav_env.storage import UnsafeOutputError, check_output_dir, check_output_file
 
 from .settings import check_ray_address
@@ -248,6 +248,23 @@ def map_size(text: str) -> int:
     return value
 
 
+def size_list(text: str) -> tuple[int, ...]:
+    """``argparse`` type: comma-separated map sizes, each one of the supported sizes."""
+    sizes = tuple(map_size(part.strip()) for part in text.split(",") if part.strip())
+    if not sizes:
+        raise argparse.ArgumentTypeError(f"name at least one size of {', '.join(map(str, SUPPORTED_SIZES))}")
+    return sizes
+
+
+def generator_version(text: str) -> int:
+    """``argparse`` type: one of the generator versions."""
+    value = nonnegative_int(text)
+    if value not in GENERATOR_VERSIONS:
+        raise argparse.ArgumentTypeError(
+            f"generator version must be one of {', '.join(map(str, GENERATOR_VERSIONS))}, got {value}")
+    return value
+
+
 def float_list(text: str) -> list[float]:
     """``argparse`` type: comma-separated finite numbers."""
     try:
@@ -326,7 +343,8 @@ def dataclass_from_options(config_cls: type, args: argparse.Namespace, **values:
 
 __all__ = [
     "ATTACK_PARTS", "MAX_GENERATED_MAPS", "MAX_PART", "MAX_SCORER_VALUE", "add_dataclass_options", "attack_set",
-    "count_or_all", "dataclass_from_options", "finite_float", "float_list", "int_at_most", "map_size",
+    "count_or_all", "dataclass_from_options", "finite_float", "float_list", "generator_version", "int_at_most",
+    "map_size",
     "nonnegative_int", "output_dir", "output_file", "positive_int", "ray_address", "scorer_list", "scorer_value",
-    "thread_count", "worker_count",
+    "size_list", "thread_count", "worker_count",
 ]

@@ -33,6 +33,7 @@ from agents.settings import (
     VINTrainSettings,
 )
 from attacks.settings import DETECTOR_SEED, DetectorTrainConfig, PairDetectorTrainConfig
+from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
 
 from .arguments import (
     MAX_GENERATED_MAPS,
@@ -41,6 +42,7 @@ from .arguments import (
     count_or_all,
     finite_float,
     float_list,
+    generator_version,
     int_at_most,
     map_size,
     nonnegative_int,
@@ -51,6 +53,7 @@ from .arguments import (
     ray_address,
     scorer_list,
     scorer_value,
+    size_list,
     thread_count,
     worker_count,
 )
@@ -64,6 +67,7 @@ from .settings import (
     ReproduceSettings,
     RobustnessSettings,
     SweepSettings,
+    TextureSettings,
     workers_over_cores,
 )
 
@@ -75,9 +79,25 @@ def _add_generate(sub) -> None:
     p.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
     p.add_argument("--n", type=int_at_most(MAX_GENERATED_MAPS), default=20_000, help="maps to draw")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
+    p.add_argument("--generator-version", type=generator_version, default=DEFAULT_GENERATOR_VERSION,
+                   help="generator version: 1 (fitted to the authors' texture, GridNav-*-v1) or 0 (GridNav-*-v0)")
     p.add_argument("--out", type=output_file, required=True, help="output .npz path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func="cmd_generate")
+
+
+def _add_texture(sub) -> None:
+    d = TextureSettings()
+    p = sub.add_parser("texture", help="each generator version's map texture against the authors' test sets",
+                       description="Draw maps with each generator version and compare their texture with the "
+                                   "authors' test sets: obstacle-component sizes, lone cells, density, path length "
+                                   "and detour ratio, with chi-square and Kolmogorov-Smirnov p-values.\n\n"
+                                   + WRITES["texture"])
+    p.add_argument("--sizes", type=size_list, default=d.sizes, help="map sizes, comma-separated (default 8,16,28)")
+    p.add_argument("--maps", type=int_at_most(MAX_GENERATED_MAPS), default=d.maps, help="maps per version and size")
+    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed of the drawn maps")
+    p.add_argument("--out", type=output_file, default=None, help="also write every number to this JSON file")
+    p.set_defaults(func="cmd_texture")
 
 
 #: ``gridnav train vin|gppn|fcn``: each network's help line and its name in descriptions.
@@ -282,6 +302,9 @@ def _add_reproduce(sub) -> None:
                    help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
     _add_scorer_options(p, None)
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    p.add_argument("--generator-version", type=generator_version, default=d.generator_version,
+                   help="generator version of the maps: 1 (GridNav-*-v1, fitted to the authors' texture) or 0 "
+                        "(the maps of the first releases)")
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
@@ -479,6 +502,7 @@ class _Parser(argparse.ArgumentParser):
 #: What each command writes, for its --help.
 WRITES = {
     "generate": "Writes OUT: a .npz map dataset (obstacles, starts, goals, JSON metadata).",
+    "texture": "Writes nothing but --out (JSON, every statistic and p-value); prints markdown tables.",
     "train vin": "Writes OUT (the checkpoint, weights of the best validation epoch), OUT.state (the state to --resume "
                  "from, after every epoch), NAME.log.jsonl (one JSON line per epoch) and NAME.curve.png (validation "
                  "success per epoch).",
@@ -537,7 +561,8 @@ EVALUATE_TABLE = (
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_add_generate, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness, _add_leaderboard,
+    for add in (_add_generate, _add_texture, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness,
+                _add_leaderboard,
                 _add_quality, _add_defence, _add_explore):
         add(sub)
     return parser

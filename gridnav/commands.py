@@ -30,6 +30,7 @@ from .protocol import MapProtocol
 from .quality import QualityConfig, run_quality
 from .robustness import RobustnessConfig, run_robustness
 from .sweep import SweepConfig, sweep
+from .texture import TextureSettings, run_texture
 from .training import (
     evaluate_agent_sets,
     evaluated_agent,
@@ -49,11 +50,17 @@ def _names(text: str) -> tuple[str, ...]:
 # -- gridnav generate ----------------------------------------------------------
 def cmd_generate(args: argparse.Namespace) -> int:
     # One file, written atomically: a concurrent run cannot mix it, so no lock.
-    maps = generate_maps(args.n, args.size, args.seed, progress=not args.quiet)
+    maps = generate_maps(args.n, args.size, args.seed, version=args.generator_version, progress=not args.quiet)
     maps.save(args.out)
     density = float(maps.obstacles[:, 1:-1, 1:-1].mean())
     print(f"wrote {len(maps)} maps of {args.size}x{args.size} to {args.out} "
           f"(interior obstacle density {100 * density:.1f}%)")
+    return 0
+
+
+# -- gridnav texture ---------------------------------------------------------------
+def cmd_texture(args: argparse.Namespace) -> int:
+    run_texture(TextureSettings(sizes=args.sizes, maps=args.maps, seed=args.seed), out=args.out)
     return 0
 
 
@@ -149,7 +156,8 @@ def cmd_evaluate_detector(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     config = ReproduceConfig(
         size=args.size, test_maps=args.test_maps, n_values=tuple(args.n), seed=args.seed,
-        checkpoint=args.checkpoint, out_dir=args.out, figures=not args.no_figures, progress=not args.quiet,
+        generator_version=args.generator_version, checkpoint=args.checkpoint, out_dir=args.out,
+        figures=not args.no_figures, progress=not args.quiet,
         methods=_names(args.methods), attacks=args.attacks, detector=args.detector, oracle2_maps=args.oracle2_maps,
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
         **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},

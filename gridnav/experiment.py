@@ -46,6 +46,7 @@ from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
+from gridnav_env.sizes import check_version
 
 from .beyond import (
     BEYOND_SETTINGS,
@@ -124,6 +125,7 @@ class ReproduceConfig(ReproduceSettings):
         for name in ("seed", "map_seed"):
             value = getattr(self, name)
             check_int(name, value, minimum=0, numpy=False)
+        check_version(self.generator_version, "generator_version")
         if (not self.n_values or any(not isinstance(n, int) or n < 1 for n in self.n_values)
                 or len(set(self.n_values)) != len(self.n_values)):
             raise ValueError(f"n_values must be distinct positive ints, got {self.n_values!r}")
@@ -168,7 +170,8 @@ class ReproduceConfig(ReproduceSettings):
     def protocol(self) -> MapProtocol:
         """The maps of this run."""
         return MapProtocol(
-            size=self.size, total=self.map_set_size, seed=self.map_seed, train=self.train_maps, test=self.test_maps
+            size=self.size, total=self.map_set_size, seed=self.map_seed, train=self.train_maps, test=self.test_maps,
+            version=self.generator_version,
         )
 
     def identity(self) -> dict:

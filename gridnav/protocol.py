@@ -10,7 +10,7 @@ maps), ``gridnav evaluate``, ``gridnav reproduce``, ``gridnav sweep`` and
 
 >>> protocol = MapProtocol(size=8)
 >>> protocol.describe_held_out(200)
-'generate_maps(20000, 8, 0)[10000:10200]'
+'generate_maps(20000, 8, 0, version=1)[10000:10200]'
 >>> len(protocol.held_out_maps(3)), protocol.held_out_maps(3).metadata["slice"]
 (3, [10000, 10003])
 """
@@ -22,16 +22,16 @@ from functools import lru_cache
 
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset, generate_maps
-from gridnav_env.generation import check_size
+from gridnav_env.generation import DEFAULT_GENERATOR_VERSION, check_size, check_version
 
 #: The map side of the paper's Table 1: the paper reports its attack results at this size only.
 PAPER_TABLE1_SIZE = 28
 
 
 @lru_cache(maxsize=8)
-def _generated(n: int, size: int, seed: int) -> MapDataset:
+def _generated(n: int, size: int, seed: int, version: int) -> MapDataset:
     # The first m maps of generate_maps(n, ...) are generate_maps(m, ...): one cached draw serves every prefix.
-    return generate_maps(n, size, seed)
+    return generate_maps(n, size, seed, version=version)
 
 
 def _positive(name: str, value: object) -> int:
@@ -52,6 +52,8 @@ class MapProtocol:
         validation: maps of the VIN training's own validation set,
             ``generate_maps(validation, size, validation_seed)``.
         validation_seed: its seed.
+        version: the generator version of every map (1, fitted to the
+            authors' texture; 0 gives the maps of the first releases).
     """
 
     size: int = 28
@@ -61,9 +63,11 @@ class MapProtocol:
     test: int = 5_000
     validation: int = 1_000
     validation_seed: int = 1_000_003
+    version: int = DEFAULT_GENERATOR_VERSION
 
     def __post_init__(self) -> None:
         check_size(self.size)
+        check_version(self.version)
         for name in ("total", "train", "test", "validation"):
             _positive(name, getattr(self, name))
         for name in ("seed", "validation_seed"):
@@ -79,7 +83,8 @@ class MapProtocol:
 
     def _slice(self, lo: int, hi: int, progress: bool) -> MapDataset:
         maps = (
-            generate_maps(hi, self.size, self.seed, progress=True) if progress else _generated(hi, self.size, self.seed)
+            generate_maps(hi, self.size, self.seed, version=self.version, progress=True) if progress
+            else _generated(hi, self.size, self.seed, self.version)
         )
         part = maps[lo:hi]
         part.metadata = {**part.metadata, "slice": [lo, hi], "of": self.total}
@@ -95,7 +100,7 @@ class MapProtocol:
     def held_out_maps(self, n: int | None = None, *, progress: bool = False) -> MapDataset:
         """The first ``n`` (default: all) maps of the held-out half.
 
-        That is, ``generate_maps(total, size, seed)[train:train + n]``.
+        That is, ``generate_maps(total, size, seed, version=version)[train:train + n]``.
         """
         n = self.held_out_count if n is None else _positive("n", n)
         if n > self.held_out_count:
@@ -104,12 +109,13 @@ class MapProtocol:
 
     def vin_validation_maps(self) -> MapDataset:
         """The VIN training's validation maps (a seed of their own: neither training nor held-out maps)."""
-        maps = _generated(self.validation, self.size, self.validation_seed)
+        maps = _generated(self.validation, self.size, self.validation_seed, self.version)
         return MapDataset(maps.obstacles, maps.starts, maps.goals, metadata=dict(maps.metadata), validate=False)
 
     def describe_held_out(self, n: int) -> str:
         """The first ``n`` held-out maps as the call that draws them."""
-        return f"generate_maps({self.total}, {self.size}, {self.seed})[{self.train}:{self.train + n}]"
+        lo, hi = self.train, self.train + n
+        return f"generate_maps({self.total}, {self.size}, {self.seed}, version={self.version})[{lo}:{hi}]"
 
 
 __all__ = ["PAPER_TABLE1_SIZE", "MapProtocol"]

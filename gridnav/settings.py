@@ -19,6 +19,7 @@ from typing import Any
 from agents.threads import available_cores
 from attacks.settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2
 from gridnav_env.checks import check_int
+from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION, GENERATOR_VERSIONS, check_size, check_version
 
 #: Held-out maps of the baselines' periodic evaluation.
 DEFAULT_EVAL_MAPS = 200
@@ -87,6 +88,8 @@ class ReproduceSettings:
     size: int = 28
     map_set_size: int = 20_000
     map_seed: int = 0
+    #: The generator version of the maps (1: GridNav-*-v1, fitted to the authors' texture; 0: the first releases').
+    generator_version: int = DEFAULT_GENERATOR_VERSION
     train_maps: int = 10_000
     test_maps: int = 5_000
     n_values: tuple[int, ...] = (1, 2, 3)
@@ -238,9 +241,29 @@ class DefenceSettings:
     out_dir: str = "results/defence"
 
 
+@dataclass(frozen=True)
+class TextureSettings:
+    """What ``gridnav texture`` compares: map sizes, generator versions, maps per version and their seed."""
+
+    sizes: tuple[int, ...] = (8, 16, 28)
+    versions: tuple[int, ...] = GENERATOR_VERSIONS
+    maps: int = 2000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.sizes or not self.versions:
+            raise ValueError("sizes and versions must each name at least one value")
+        for size in self.sizes:
+            check_size(size, "sizes")
+        for version in self.versions:
+            check_version(version, "versions")
+        if self.maps < 2:
+            raise ValueError(f"maps must be at least 2, got {self.maps}")
+
+
 __all__ = [
     "AGENTS", "LEADERBOARD_AGENTS", "LEADERBOARD_SHARD_MAPS", "LeaderboardSettings", "DEFAULT_EVALUATE_MAPS",
     "DEFAULT_EVAL_MAPS", "DEFAULT_ORACLE2_MAPS", "DefenceSettings",
     "EVALUATED_AGENTS", "QualitySettings", "RAY_ADDRESS", "REPRODUCE_SHARD_MAPS", "ROBUSTNESS_SHARD_MAPS",
-    "ReproduceSettings", "RobustnessSettings", "SweepSettings", "check_ray_address", "check_workers",
+    "ReproduceSettings", "RobustnessSettings", "SweepSettings", "TextureSettings", "check_ray_address", "check_workers",
 ]

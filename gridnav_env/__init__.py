@@ -1,7 +1,8 @@
 """gridnav_env: the VIN authors' grid world, its maps and the ``GridNav`` environments.
 
-Importing the package registers ``GridNav-8x8-v0``, ``GridNav-16x16-v0`` and
-``GridNav-28x28-v0`` with Gymnasium. It needs numpy, scipy and gymnasium,
+Importing the package registers ``GridNav-8x8-v1``, ``GridNav-16x16-v1`` and
+``GridNav-28x28-v1`` with Gymnasium (their maps drawn by generator version 1,
+fitted to the authors' test sets), and the ``-v0`` ids of the first generator. It needs numpy, scipy and gymnasium,
 never torch. Its other names are imported when first used (:mod:`gridnav_env.exports`).
 
 >>> import gymnasium as gym
@@ -15,7 +16,7 @@ never torch. Its other names are imported when first used (:mod:`gridnav_env.exp
 from gymnasium.envs.registration import register, registry
 
 from .exports import lazy_exports
-from .sizes import AUTHOR_SETTINGS, SUPPORTED_SIZES, GeneratorSettings
+from .sizes import AUTHOR_SETTINGS, GENERATOR_VERSIONS, SUPPORTED_SIZES, GeneratorSettings
 
 #: Where each public name lives; its module is imported when the name is first read (:mod:`gridnav_env.exports`),
 #: so that ``import gridnav_env.storage`` or ``gridnav_env.sizes`` loads neither scipy nor numba.
@@ -33,15 +34,17 @@ __getattr__, __dir__ = lazy_exports(__name__, _SOURCES)
 
 __version__ = "0.1.0"
 
+# One id per size and generator version (Gymnasium's rule: a changed map distribution is a new version).
 for _size in SUPPORTED_SIZES:
-    _id = f"GridNav-{_size}x{_size}-v0"
-    if _id not in registry:
-        register(
-            id=_id,
-            entry_point="gridnav_env.env:GridNavEnv",
-            vector_entry_point="gridnav_env.vector:GridNavVectorEnv",
-            kwargs={"size": _size},
-        )
+    for _version in GENERATOR_VERSIONS:
+        _id = f"GridNav-{_size}x{_size}-v{_version}"
+        if _id not in registry:
+            register(
+                id=_id,
+                entry_point="gridnav_env.env:GridNavEnv",
+                vector_entry_point="gridnav_env.vector:GridNavVectorEnv",
+                kwargs={"size": _size, "generator_version": _version},
+            )
 
 __all__ = [
     "ACTIONS", "ACTION_COSTS", "ACTION_NAMES", "AUTHOR_SETTINGS", "GeneratorSettings", "GridMap",

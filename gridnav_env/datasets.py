@@ -18,7 +18,7 @@ from scipy import ndimage
 from scipy.io import loadmat
 
 from .checks import check_int
-from .generation import check_size, generate_arrays, settings_for
+from .generation import DEFAULT_GENERATOR_VERSION, check_size, generate_arrays, settings_for
 from .grid import EIGHT_CONNECTED, GridMap, validate_obstacles
 from .storage import atomic_path
 
@@ -366,7 +366,9 @@ def vin_author_test_set(size: int = 28) -> MapDataset:
         return load_vin_mat(p)
 
 
-def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = False) -> MapDataset:
+def generate_maps(
+    n: int, size: int = 28, seed: int = 0, *, version: int = DEFAULT_GENERATOR_VERSION, progress: bool = False
+) -> MapDataset:
     """Draw ``n`` solvable problems with the authors' generator (:mod:`gridnav_env.generation`).
 
     The same ``(n, size, seed)`` gives the same maps, and the first ``m`` maps
@@ -376,10 +378,11 @@ def generate_maps(n: int, size: int = 28, seed: int = 0, *, progress: bool = Fal
         n: number of maps, at least 1.
         size: 8, 16 or 28.
         seed: seed of the ``numpy.random.Generator``.
+        version: the generator version, 0 or 1 (the default; the maps of ``GridNav-*-v1``).
         progress: show a tqdm progress bar.
     """
     check_int("n", n, minimum=1)
-    settings = settings_for(size)
+    settings = settings_for(size, version)
     rng = np.random.default_rng(seed)
     obstacles, starts, goals = generate_arrays(int(n), settings, rng, progress=progress)
     metadata = {"source": "generator", "seed": int(seed), "generator": settings.to_dict()}

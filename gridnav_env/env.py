@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from .checks import check_int, is_int
 from .datasets import MapDataset
-from .generation import sample_problem, settings_for
+from .generation import DEFAULT_GENERATOR_VERSION, sample_problem, settings_for
 from .grid import NUM_ACTIONS, GridMap, move_one
 from .planning import default_budgets, distances_to_goal, steps_of_cost
 from .rendering import default_cell_size, render_ansi, render_rgb
@@ -98,7 +98,12 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     ``info["attack"]``.
 
     ## Version History
-    * v0: initial version.
+
+    * v1: the generator refitted to the texture of the authors' test sets
+      (rectangles of ``h x w`` cells and circles of radius ``r + 1/4`` at
+      28x28; a start among all free cells, the problem drawn again when it
+      cannot reach the goal); ``generator_version=1``.
+    * v0: initial version; ``generator_version=0``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array", "ansi"], "render_fps": 8}
@@ -115,8 +120,10 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
         shaping_gamma: float = 0.99,
         render_mode: str | None = None,
         cell_size: int | None = None,
+        generator_version: int = DEFAULT_GENERATOR_VERSION,
     ) -> None:
-        self.settings = settings_for(size)
+        self.settings = settings_for(size, generator_version)
+        self.generator_version = self.settings.version
         self.size = int(size)
         if maps is not None:
             if not isinstance(maps, MapDataset):

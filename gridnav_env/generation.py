@@ -6,17 +6,28 @@ rectangle with equal probability, its centre (circle) or top-left corner
 (rectangle) uniform on the whole grid, its radius or its height and width
 ``ceil(U * max_obstacle_size)``; an obstacle that would cover the goal is
 dropped; the border is added; a map where every obstacle was dropped is drawn
-again. The start is uniform among free cells, other than the goal, from which
-the goal is reachable.
+again. Then the start (below).
 
-A circle of radius ``r`` covers the cells within Euclidean distance ``r`` of
-its centre (so radius 0 is its centre cell). A rectangle of height ``h`` and
-width ``w`` covers ``h x w`` cells at 8x8 and 16x16 (so size 0 covers
-nothing) and ``(h + 1) x (w + 1)`` cells at 28x28, as a MATLAB range ``x:x+h``
-does. No single reading reproduces all three of the authors' test sets; these
-per-size readings do, measured on 2,000 maps each with seed 0 (authors in
-brackets): 11.4% (10.8%) at 8x8, 20.2% (20.0%) at 16x16, 21.2% (20.7%) at
-28x28. The exclusive reading at 28x28 gives only 16.4%.
+The authors drew their shapes with MATLAB's ``insertShape``, whose
+rasterisation is not recorded, so each generator version is one reading of
+it (:class:`gridnav_env.sizes.GeneratorSettings`):
+
+* **Version 0** (``GridNav-*-v0``): a circle of radius ``r`` covers the cells
+  within Euclidean distance ``r`` of its centre; a rectangle covers ``h x w``
+  cells at 8x8 and 16x16 and ``(h + 1) x (w + 1)`` at 28x28, a reading chosen
+  to match the 28x28 density alone (21.2% against the authors' 20.7%). Its
+  28x28 texture is off: too few one- and two-cell obstacle components. The
+  start is uniform among the cells, other than the goal, that reach the goal.
+* **Version 1** (``GridNav-*-v1``, the default): rectangles cover ``h x w``
+  cells at every size, and a circle covers the cells within ``r + 1/4`` of
+  its centre (radius 1 a plus of 5 cells, radius 2 the 5x5 square less its
+  corners, the shapes seen on the authors' 28x28 maps); the start is uniform
+  among all free cells, and a problem whose start is the goal or cannot reach
+  it is drawn again whole, as the authors' script skips such a map; an
+  obstacle of no cell (the 0 x 0 rectangles of 8x8) counts as added, so an
+  8x8 map may have no interior obstacle, as 9.4% of the authors' have. At 8x8
+  and 16x16 the shapes are version 0's. ``gridnav texture`` measures each
+  version against the authors' test sets (docs/environment.md).
 """
 
 from __future__ import annotations
@@ -27,7 +38,17 @@ from tqdm.auto import tqdm
 
 from . import kernels
 from .grid import EIGHT_CONNECTED, with_border
-from .sizes import AUTHOR_SETTINGS, SUPPORTED_SIZES, GeneratorSettings, check_size, settings_for
+from .sizes import (
+    AUTHOR_SETTINGS,
+    DEFAULT_GENERATOR_VERSION,
+    GENERATOR_VERSIONS,
+    SETTINGS_BY_VERSION,
+    SUPPORTED_SIZES,
+    GeneratorSettings,
+    check_size,
+    check_version,
+    settings_for,
+)
 
 
 def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> tuple[np.ndarray, tuple[int, int]]:
@@ -47,16 +68,19 @@ def sample_obstacles(rng: np.random.Generator, settings: GeneratorSettings) -> t
         if kernels.USE_NUMBA:
             obstacles = np.empty((n, n), dtype=bool)
             if kernels.paint_obstacles(is_circle, anchor, extent, int(settings.inclusive_rectangles),
+                                       int(settings.wide_circles), int(settings.keep_empty_obstacles),
                                        goal[0], goal[1], obstacles):
                 return obstacles, goal
             continue
-        obstacles = _paint_with_masks(n, is_circle, anchor, extent, int(settings.inclusive_rectangles), goal)
+        obstacles = _paint_with_masks(n, is_circle, anchor, extent, int(settings.inclusive_rectangles),
+                                      int(settings.wide_circles), int(settings.keep_empty_obstacles), goal)
         if obstacles is not None:
             return obstacles, goal
 
 
 def _paint_with_masks(
-    n: int, is_circle: np.ndarray, anchor: np.ndarray, extent: np.ndarray, rect_extra: int, goal: tuple[int, int]
+    n: int, is_circle: np.ndarray, anchor: np.ndarray, extent: np.ndarray, rect_extra: int, circle_extra: int,
+    keep_empty: int, goal: tuple[int, int],
 ) -> np.ndarray | None:
     """The obstacles that spare ``goal``, with the border, as numpy masks; None if every obstacle was dropped.
 
@@ -66,7 +90,7 @@ def _paint_with_masks(
     cols = np.arange(n)[None, :]
     ar = anchor[:, 0, None, None]
     ac = anchor[:, 1, None, None]
-    circle = (rows - ar) ** 2 + (cols - ac) ** 2 <= extent[:, 0, None, None] ** 2
+    circle = 16 * ((rows - ar) ** 2 + (cols - ac) ** 2) <= (4 * extent[:, 0, None, None] + circle_extra) ** 2
     sides = extent + rect_extra
     rect = (
         (rows >= ar)
@@ -75,7 +99,7 @@ def _paint_with_masks(
         & (cols < ac + sides[:, 1, None, None])
     )
     masks = np.where(is_circle[:, None, None], circle, rect)
-    kept = masks.any(axis=(1, 2)) & ~masks[:, goal[0], goal[1]]
+    kept = (masks.any(axis=(1, 2)) | bool(keep_empty)) & ~masks[:, goal[0], goal[1]]
     if not kept.any():
         return None
     return with_border(masks[kept].any(axis=0))
@@ -105,13 +129,41 @@ def sample_start(rng: np.random.Generator, obstacles: np.ndarray, goal: tuple[in
     return (int(r), int(c))
 
 
+def sample_free_start(rng: np.random.Generator, obstacles: np.ndarray, goal: tuple[int, int]) -> tuple[int, int] | None:
+    """A uniform free cell (the goal included) if it is not the goal and reaches it, else None (version 1's rule).
+
+    One draw among the free cells in row-major order; the authors' script drew
+    the start among all free cells and skipped a map whose start was the goal
+    or could not reach it.
+    """
+    free = np.flatnonzero(~obstacles.ravel())
+    r, c = divmod(int(free[rng.integers(len(free))]), obstacles.shape[1])
+    if (r, c) == tuple(goal):
+        return None
+    if kernels.USE_NUMBA:
+        cells = np.empty((obstacles.size, 2), dtype=np.int64)
+        count = kernels.component_cells(np.ascontiguousarray(obstacles), goal[0], goal[1], cells)
+        reach = np.zeros(obstacles.shape, dtype=bool)
+        reach[cells[:count, 0], cells[:count, 1]] = True
+    else:
+        labels, _ = ndimage.label(~obstacles, structure=EIGHT_CONNECTED)
+        reach = labels == labels[goal]
+    return (r, c) if reach[r, c] else None
+
+
 def sample_problem(
     rng: np.random.Generator, settings: GeneratorSettings
 ) -> tuple[np.ndarray, tuple[int, int], tuple[int, int]]:
-    """Draw one solvable problem: ``(obstacles, start, goal)``."""
+    """Draw one solvable problem: ``(obstacles, start, goal)``.
+
+    Version 0 draws the start among the cells that reach the goal; version 1
+    (``settings.redraw_unreachable_start``) draws it among all free cells and
+    draws the whole problem again when it cannot reach the goal.
+    """
+    draw_start = sample_free_start if settings.redraw_unreachable_start else sample_start
     while True:
         obstacles, goal = sample_obstacles(rng, settings)
-        start = sample_start(rng, obstacles, goal)
+        start = draw_start(rng, obstacles, goal)
         if start is not None:
             return obstacles, start, goal
 
@@ -130,6 +182,7 @@ def generate_arrays(
 
 # The sizes and their settings live in :mod:`gridnav_env.sizes` (no scipy); they are this module's names too.
 __all__ = [
-    "AUTHOR_SETTINGS", "SUPPORTED_SIZES", "GeneratorSettings", "check_size", "generate_arrays", "sample_obstacles",
+    "AUTHOR_SETTINGS", "DEFAULT_GENERATOR_VERSION", "GENERATOR_VERSIONS", "SETTINGS_BY_VERSION", "SUPPORTED_SIZES",
+    "GeneratorSettings", "check_size", "check_version", "generate_arrays", "sample_free_start", "sample_obstacles",
     "sample_problem", "sample_start", "settings_for",
 ]

@@ -66,22 +66,25 @@ def _jit(**options):
 
 @_jit(cache=True)
 def paint_obstacles(
-    is_circle: np.ndarray, anchor: np.ndarray, extent: np.ndarray, rect_extra: int, goal_r: int, goal_c: int,
-    out: np.ndarray,
+    is_circle: np.ndarray, anchor: np.ndarray, extent: np.ndarray, rect_extra: int, circle_extra: int,
+    keep_empty: int, goal_r: int, goal_c: int, out: np.ndarray,
 ) -> bool:
     """Paint the obstacles that spare the goal into ``out`` and set its border; whether any was kept.
 
     Obstacle ``i`` is a circle (``is_circle[i]``) of the cells within
-    Euclidean distance ``extent[i, 0]`` of ``anchor[i]``, or a rectangle of
+    Euclidean distance ``extent[i, 0] + circle_extra / 4`` of ``anchor[i]``, or a rectangle of
     ``extent[i] + rect_extra`` cells whose top-left corner is ``anchor[i]``,
-    clipped to the grid. An obstacle that covers no cell or covers the goal is
-    dropped, as in :func:`gridnav_env.generation.sample_obstacles`.
+    clipped to the grid. An obstacle that covers the goal is dropped, and so is
+    one that covers no cell unless ``keep_empty``, as in
+    :func:`gridnav_env.generation.sample_obstacles`.
 
     Args:
         is_circle: bool ``(count,)``.
         anchor: int64 ``(count, 2)`` centres or corners, inside the grid.
         extent: int64 ``(count, 2)`` radius (column 0) or height and width.
-        rect_extra: 1 for the inclusive rectangles of the 28x28 maps, else 0.
+        rect_extra: 1 for the inclusive rectangles of version 0's 28x28 maps, else 0.
+        circle_extra: 1 for version 1's wide circles (radius ``r + 1/4``), else 0.
+        keep_empty: 1 if an obstacle of no cell (a 0 x 0 rectangle) counts as kept (version 1), else 0.
         goal_r, goal_c: the goal cell.
         out: bool ``(n, n)``, overwritten.
     """
@@ -93,15 +96,15 @@ def paint_obstacles(
         ac = anchor[i, 1]
         if is_circle[i]:
             radius = extent[i, 0]
-            r2 = radius * radius
-            if (goal_r - ar) ** 2 + (goal_c - ac) ** 2 <= r2:
+            r2 = (4 * radius + circle_extra) ** 2  # 16 x the squared reach, in integers
+            if 16 * ((goal_r - ar) ** 2 + (goal_c - ac) ** 2) <= r2:
                 continue
             r_lo, r_hi = max(ar - radius, 0), min(ar + radius + 1, n)
             c_lo, c_hi = max(ac - radius, 0), min(ac + radius + 1, n)
             covered = False
             for r in range(r_lo, r_hi):
                 for c in range(c_lo, c_hi):
-                    if (r - ar) ** 2 + (c - ac) ** 2 <= r2:
+                    if 16 * ((r - ar) ** 2 + (c - ac) ** 2) <= r2:
                         out[r, c] = True
                         covered = True
             kept = kept or covered
@@ -114,6 +117,8 @@ def paint_obstacles(
             c_lo, c_hi = max(ac, 0), min(ac + width, n)
             if r_lo < r_hi and c_lo < c_hi:
                 out[r_lo:r_hi, c_lo:c_hi] = True
+                kept = True
+            elif keep_empty:
                 kept = True
     out[0, :] = True
     out[n - 1, :] = True

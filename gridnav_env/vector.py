@@ -24,6 +24,7 @@ from .env import GridNavEnv
 from .grid import ACTIONS, NUM_ACTIONS, GridMap
 from .planning import default_budgets, distances_to_goal_batch, steps_of_cost
 from .rendering import render_ansi, render_rgb
+from .sizes import DEFAULT_GENERATOR_VERSION
 
 #: Default number of maps in the pool drawn from when no ``maps`` are given.
 DEFAULT_POOL_SIZE = 4096
@@ -99,9 +100,9 @@ class MapTables:
 
 
 @lru_cache(maxsize=4)
-def _pool(size: int, pool_size: int, pool_seed: int) -> tuple[MapDataset, MapTables]:
+def _pool(size: int, pool_size: int, pool_seed: int, version: int) -> tuple[MapDataset, MapTables]:
     """The generated pool and its tables, shared by every vector env built with the same arguments."""
-    maps = generate_maps(pool_size, size, seed=pool_seed)
+    maps = generate_maps(pool_size, size, seed=pool_seed, version=version)
     return maps, MapTables.from_dataset(maps)
 
 
@@ -216,6 +217,8 @@ class GridNavVectorEnv(VectorEnv):
     (``"ansi"``) per sub-env.
 
     ## Version History
+
+    * v1: the pool is drawn by generator version 1, as ``GridNav-*-v1``.
     * v0: initial version.
 
     Example:
@@ -255,6 +258,7 @@ class GridNavVectorEnv(VectorEnv):
         pool_seed: int = 0,
         copy: bool = True,
         max_episode_steps: int | None = None,
+        generator_version: int = DEFAULT_GENERATOR_VERSION,
     ) -> None:
         check_int("num_envs", num_envs, minimum=1)
         check_int("max_episode_steps", max_episode_steps, minimum=1, allow_none=True)
@@ -264,7 +268,7 @@ class GridNavVectorEnv(VectorEnv):
         template = GridNavEnv(
             size=size, maps=maps, max_steps=max_steps, goal_reward=goal_reward, step_penalty=step_penalty,
             blocked_penalty=blocked_penalty, shaping_scale=shaping_scale, shaping_gamma=shaping_gamma,
-            render_mode=render_mode, cell_size=cell_size,
+            render_mode=render_mode, cell_size=cell_size, generator_version=generator_version,
         )
         if maps is not None and pool_size is not None:
             raise ValueError("pool_size applies only without maps; got both")
@@ -286,11 +290,12 @@ class GridNavVectorEnv(VectorEnv):
         self.render_mode = template.render_mode
         self.cell_size = template.cell_size
         self.copy = bool(copy)
+        self.generator_version = template.generator_version
         #: gym.make_vec(id, max_episode_steps=N): a cap on every budget, as Gymnasium's TimeLimit is in sync mode.
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         if maps is None:
             self.pool_size, self.pool_seed = int(pool_size), int(pool_seed)
-            self.maps, self.tables = _pool(self.size, self.pool_size, self.pool_seed)
+            self.maps, self.tables = _pool(self.size, self.pool_size, self.pool_seed, self.generator_version)
         else:
             self.pool_size = self.pool_seed = None
             # A fixed budget and no shaping need no path to the goal (maps cut off by an attack).

@@ -159,7 +159,7 @@ def test_train_vin_killed_after_an_epoch_resumes_to_the_weights_of_an_uninterrup
     import torch
 
     def command(out: Path, *extra: str) -> list[str]:
-        return [sys.executable, "-m", "gridnav", "train", "vin", "--size", "8", "--epochs", "2", "--maps", "2000",
+        return [sys.executable, "-m", "gridnav", "train", "vin", "--size", "8", "--epochs", "2", "--maps", "8000",
                 "--quiet", "--out", str(out), *extra]
 
     root = Path(__file__).resolve().parents[1]
@@ -171,7 +171,7 @@ def test_train_vin_killed_after_an_epoch_resumes_to_the_weights_of_an_uninterrup
     while not state.exists() and run.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     assert run.poll() is None, "the run ended before it could be killed during epoch 2"
-    time.sleep(0.5)  # into epoch 2
+    time.sleep(0.5)  # into epoch 2 (an epoch of 8,000 8x8 maps takes about 1.5 s)
     run.send_signal(signal.SIGKILL)
     run.wait()
     assert not killed.exists()

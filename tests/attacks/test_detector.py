@@ -40,6 +40,7 @@ from attacks.detector_training import (
     recall_on_parts,
     selection_recall,
     train_detector,
+    trained_generator_version,
     unpad_paths,
 )
 from attacks.evaluation import clean_runs, rollout_outcomes
@@ -189,11 +190,13 @@ def test_shipped_detector_never_trained_on_a_test_or_vin_training_map(size):
     training = detector.metadata["training"]
     assert ids is not None and len(ids) > 0.9 * training["maps"]
     assert training["seed"] == DETECTOR_SEED
-    protocol = MapProtocol(size=size)
+    version = trained_generator_version(detector.metadata)
+    assert version == 0  # the shipped detectors were trained before generator version 1, with the VIN's maps
+    protocol = MapProtocol(size=size, version=version)
     for maps in (protocol.held_out_maps(), protocol.train_maps(), protocol.vin_validation_maps()):
         assert not np.isin(ids, map_ids(maps)).any()
     # The recorded ids are those of the maps the seed makes (the first part's, less any dropped).
-    first = map_ids(part_maps(size, training["seed"], 0))
+    first = map_ids(part_maps(size, training["seed"], 0, version))
     assert np.isin(ids[: PART_MAPS // 2], first).all()
 
 

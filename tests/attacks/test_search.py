@@ -55,8 +55,12 @@ def vin8() -> VINPolicy:
 
 @pytest.fixture(scope="module")
 def clean(vin8):
-    """The VIN's clean runs on the 8x8 maps it solves (about 200)."""
-    runs = clean_runs(vin8, generate_maps(200, 8, seed=11))
+    """The VIN's clean runs on the 8x8 maps it solves (about 200).
+
+    Generator version 0's maps of seed 11: one obstacle fools the shipped 8x8 VIN on some of them (under
+    ``cost``), which the oracle tests below need; on version 1's maps of that seed it fools it on none.
+    """
+    runs = clean_runs(vin8, generate_maps(200, 8, seed=11, version=0))
     return runs.subset(np.flatnonzero(runs.reached))
 
 

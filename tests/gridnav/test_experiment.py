@@ -27,13 +27,14 @@ QUIET = dict(progress=False)
 #: A small Table 1 run on the shipped 28x28 VIN: 2,000 maps, the first 1,000 "training", 800 test maps.
 SMALL = dict(size=28, map_set_size=2_000, train_maps=1_000, test_maps=800, **QUIET)
 
-#: Its numbers against the shipped 28x28 VIN (the fine-tuned one; v1 gave (4, 13, 2), (9, 28, 9), ... here): per
-#: unit, the successes under ``steps``, under ``cost``, and the maps whose goal was no longer reached.
+#: Its numbers against the shipped 28x28 VIN on generator version 1's maps (on version 0's maps they were (3, 10, 2),
+#: (7, 19, 7), (6, 18, 6), (0, 0, 0), (2, 6, 1), (1, 7, 1), with 979 maps solved): per unit, the successes under
+#: ``steps``, under ``cost``, and the maps whose goal was no longer reached.
 SMALL_NUMBERS = {
-    "paper/n=1": (3, 10, 2), "paper/n=2": (7, 19, 7), "paper/n=3": (6, 18, 6),
-    "random-turning/n=1": (0, 0, 0), "random-turning/n=2": (2, 6, 1), "random-turning/n=3": (1, 7, 1),
+    "paper/n=1": (4, 17, 3), "paper/n=2": (8, 32, 7), "paper/n=3": (6, 37, 5),
+    "random-turning/n=1": (3, 4, 2), "random-turning/n=2": (5, 11, 2), "random-turning/n=3": (5, 14, 4),
 }
-SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 979, "test_maps": 800, "validation_maps": 179}
+SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 983, "test_maps": 800, "validation_maps": 183}
 
 #: A small ``--attacks all`` run on the previous 8x8 VIN (``tests/conftest.py``; one obstacle almost never
 #: fools the shipped one; 300 test maps, n = 1, 2), measured likewise:
@@ -41,9 +42,9 @@ SMALL_MAPS = {"held_out_maps": 1000, "solved_by_vin": 979, "test_maps": 800, "va
 ALL8 = dict(size=8, map_set_size=1_600, train_maps=1_000, test_maps=300, n_values=(1, 2), attacks="all",
             figures=False, **QUIET)
 ALL8_NUMBERS = {
-    "random-turning-x5/n=1": (0, 3, 5.0), "paper-x5/n=1": (0, 3, 5.0), "gradient/n=1": (0, 4, 5.0),
-    "greedy/n=1": (0, 5, 19.996666666666666), "oracle/n=1": (0, 5, 27.96),
-    "greedy/n=2": (1, 6, 38.99333333333333), "beam/n=2": (1, 6, 73.98666666666666),
+    "random-turning-x5/n=1": (0, 1, 5.0), "paper-x5/n=1": (0, 2, 5.0), "gradient/n=1": (0, 4, 5.0),
+    "greedy/n=1": (0, 5, 19.996666666666666), "oracle/n=1": (0, 5, 28.053333333333335),
+    "greedy/n=2": (0, 5, 38.99333333333333), "beam/n=2": (0, 9, 73.98666666666666),
 }
 
 
@@ -88,7 +89,7 @@ def test_small_run_writes_table_and_figures(small_run):
     # At 28x28, the size of the paper's Table 1, its numbers stand beside ours.
     assert [r["paper_success"] for r in rows] == ["0.3454", "0.3706", "0.6648", "0.0434", "0.0846", "0.1124"]
     table = format_table(results)
-    assert "| paper method (n of top-5) | 2 | 0.88% |" in table
+    assert "| paper method (n of top-5) | 2 | 1.00% |" in table
     assert table.splitlines()[3].endswith("| 37.06% |") and "n/a" not in table
 
 

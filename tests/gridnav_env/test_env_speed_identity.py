@@ -54,11 +54,18 @@ STREAM_DIGESTS = {
                  "9d615c86afaea69c904a559acfd9e21b"),
 }
 
-#: ``generate_maps(200, size, seed=7)``: digests of its map ids and of ``distances_to_goal_batch`` on it.
+#: ``generate_maps(200, size, seed=7, version=0)``: digests of its map ids and of ``distances_to_goal_batch`` on it.
 DATASET_DIGESTS = {
     8: ("9a8f8d35dd906aa04a50c012597c1b0a", "f61644a53678b6050906acbda69ac15e"),
     16: ("4a5fe8b6895f2de6f5f768315e3dc944", "4de3d624568ffffb363bbf1cf8f67ac5"),
     28: ("7341d6ec5495a8db2d3bad7d286618cc", "f9443c3a9ef7b6b3f3414206cba79b07"),
+}
+
+#: The same for generator version 1 (the default), recorded from the numpy and scipy code.
+DATASET_DIGESTS_V1 = {
+    8: ("23bc804875b907f5574c1c755b61577d", "88af9ebda2c3ec086399ee94837f2319"),
+    16: ("21ab01903f193046b199e8db67f72885", "c9bbada6c4523cfb19b35c24f6b456d5"),
+    28: ("5ce9a2d09eb98b69baeb283654dfd460", "90ddb790e32b187678d11c59b44a6c81"),
 }
 
 
@@ -137,12 +144,21 @@ def test_step_stream_is_the_recorded_one(backend, size):
         assert step_digest(size, seed) == STREAM_DIGESTS[f"{size}/{seed}"][2], f"{size}x{size}, seed {seed}"
 
 
-@pytest.mark.parametrize("size", SIZES)
-def test_generated_datasets_are_the_recorded_ones(backend, size):
-    maps = generate_maps(200, size, seed=7)
+def dataset_digests(size: int, version: int) -> tuple[str, str]:
+    maps = generate_maps(200, size, seed=7, version=version)
     ids = hashlib.sha256(map_ids(maps).tobytes()).hexdigest()[:32]
     dist = hashlib.sha256(distances_to_goal_batch(maps.obstacles, maps.goals).tobytes()).hexdigest()[:32]
-    assert (ids, dist) == DATASET_DIGESTS[size]
+    return ids, dist
+
+
+@pytest.mark.parametrize("size", SIZES)
+def test_generated_datasets_are_the_recorded_ones(backend, size):
+    assert dataset_digests(size, 0) == DATASET_DIGESTS[size]
+
+
+@pytest.mark.parametrize("size", SIZES)
+def test_version_1_datasets_are_the_recorded_ones(backend, size):
+    assert dataset_digests(size, 1) == DATASET_DIGESTS_V1[size]
 
 
 # -- the kernels against numpy and scipy, on inputs the generator never makes ----------------------
@@ -167,11 +183,12 @@ def test_paint_obstacles_matches_the_numpy_masks():
         is_circle = rng.random(count) < 0.5
         anchor = rng.integers(0, n, size=(count, 2))
         extent = rng.integers(0, 5, size=(count, 2))
-        extra = int(rng.integers(0, 2))
+        extra, circle_extra, keep_empty = (int(v) for v in rng.integers(0, 2, size=3))
         goal = (int(rng.integers(0, n)), int(rng.integers(0, n)))
-        expected = _paint_with_masks(n, is_circle, anchor, extent, extra, goal)
+        expected = _paint_with_masks(n, is_circle, anchor, extent, extra, circle_extra, keep_empty, goal)
         out = np.empty((n, n), dtype=bool)
-        kept = kernels.paint_obstacles(is_circle, anchor, extent, extra, goal[0], goal[1], out)
+        kept = kernels.paint_obstacles(is_circle, anchor, extent, extra, circle_extra, keep_empty, goal[0], goal[1],
+                                       out)
         assert kept == (expected is not None), trial
         if kept:
             np.testing.assert_array_equal(out, expected, err_msg=f"trial {trial}")
@@ -273,8 +290,15 @@ def test_steps_of_one_cost_equals_the_array_form():
 
 def test_generator_settings_are_unchanged():
     # The pinned digests hold for these settings; a change of settings is a change of the stream.
-    assert [settings_for(s).to_dict() for s in SIZES] == [
+    assert [settings_for(s, 0).to_dict() for s in SIZES] == [
         {"size": 8, "max_obstacles": 30, "max_obstacle_size": 0, "inclusive_rectangles": False},
         {"size": 16, "max_obstacles": 40, "max_obstacle_size": 1, "inclusive_rectangles": False},
         {"size": 28, "max_obstacles": 50, "max_obstacle_size": 2, "inclusive_rectangles": True},
+    ]
+    v1 = {"inclusive_rectangles": False, "version": 1, "wide_circles": True, "redraw_unreachable_start": True,
+          "keep_empty_obstacles": True}
+    assert [settings_for(s).to_dict() for s in SIZES] == [
+        {"size": 8, "max_obstacles": 30, "max_obstacle_size": 0, **v1},
+        {"size": 16, "max_obstacles": 40, "max_obstacle_size": 1, **v1},
+        {"size": 28, "max_obstacles": 50, "max_obstacle_size": 2, **v1},
     ]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gridnav_env import AUTHOR_SETTINGS, MapDataset, generate_maps
-from gridnav_env.generation import GeneratorSettings, sample_problem, settings_for
+from gridnav_env.generation import DEFAULT_GENERATOR_VERSION, GeneratorSettings, sample_problem, settings_for
 from gridnav_env.planning import distances_to_goal_batch
 
 #: Mean interior obstacle density of the authors' test sets (section 1 of the spec
@@ -43,7 +43,8 @@ def test_start_and_goal_free_distinct_and_connected(maps):
 def test_metadata_and_dtypes(maps):
     assert maps.obstacles.dtype == bool and maps.starts.dtype == np.int64 and maps.goals.dtype == np.int64
     assert maps.metadata["source"] == "generator" and maps.metadata["seed"] == 0
-    assert maps.metadata["generator"] == AUTHOR_SETTINGS[maps.size].to_dict()
+    assert maps.metadata["generator"] == settings_for(maps.size).to_dict()
+    assert maps.metadata["generator"]["version"] == DEFAULT_GENERATOR_VERSION == 1
 
 
 def test_maps_are_valid_gridmaps():
@@ -104,3 +105,71 @@ def test_sample_problem_uses_the_given_generator():
     b = sample_problem(np.random.default_rng(11), AUTHOR_SETTINGS[8])
     np.testing.assert_array_equal(a[0], b[0])
     assert a[1:] == b[1:]
+
+
+# -- generator version 1: the authors' texture ----------------------------------------------
+
+
+@pytest.mark.parametrize("size", [8, 16, 28])
+def test_version_1_texture_is_the_authors(size):
+    # 1,000 maps a size (2,000 in docs/environment.md): no two-sample test rejects at p < 0.01 and every
+    # component-size bin is within 2 points of the authors' test set (a bin's share moves by about 0.7 points
+    # between two draws of 1,000 maps; v0's 28x28 misses by 17).
+    from gridnav_env import vin_author_test_set
+    from gridnav_env.texture import compare_textures, map_texture
+
+    authors = map_texture(vin_author_test_set(size))
+    drawn = map_texture(generate_maps(1000, size, seed=3, version=1))
+    p = compare_textures(drawn, authors)
+    assert min(p.values()) >= 0.01, p
+    assert np.abs(drawn.component_shares - authors.component_shares).max() <= 0.02
+
+
+def test_version_0_28x28_texture_is_rejected():
+    # The reading that matched the density alone: its component histogram is far from the authors'.
+    from gridnav_env import vin_author_test_set
+    from gridnav_env.texture import compare_textures, map_texture
+
+    p = compare_textures(map_texture(generate_maps(500, 28, seed=3, version=0)), map_texture(vin_author_test_set(28)))
+    assert p["components"] < 1e-6 and p["maps_with_lone"] < 1e-6
+
+
+def test_version_1_shapes_are_the_authors_circles_and_rectangles():
+    from gridnav_env.generation import _paint_with_masks
+
+    def one(is_circle, extent, version):
+        s = settings_for(28, version)
+        return _paint_with_masks(28, np.array([is_circle]), np.array([[10, 10]]), np.array([extent]),
+                                 int(s.inclusive_rectangles), int(s.wide_circles), int(s.keep_empty_obstacles),
+                                 (1, 1))[1:-1, 1:-1].sum()
+
+    assert [one(True, [r, r], 1) for r in (0, 1, 2)] == [1, 5, 21]     # a cell, a plus, 5x5 less its corners
+    assert [one(True, [r, r], 0) for r in (0, 1, 2)] == [1, 5, 13]
+    assert [one(False, [h, w], 1) for h, w in ((1, 1), (1, 2), (2, 2))] == [1, 2, 4]
+    assert [one(False, [h, w], 0) for h, w in ((1, 1), (1, 2), (2, 2))] == [4, 6, 9]
+
+
+def test_version_1_keeps_maps_of_empty_obstacles_and_starts_that_reach_the_goal():
+    maps = generate_maps(2000, 8, seed=0, version=1)
+    empty = ~maps.obstacles[:, 1:-1, 1:-1].any(axis=(1, 2))
+    assert 0.05 < empty.mean() < 0.14                        # 9.4% of the authors' 8x8 maps
+    assert not generate_maps(2000, 8, seed=0, version=0).obstacles[:, 1:-1, 1:-1].any(axis=(1, 2)).all()
+    assert all(m.is_solvable() and m.start != m.goal for m in maps[:200])
+
+
+def test_both_versions_are_registered_and_v1_is_the_envs_default():
+    import gymnasium as gym
+
+    from gridnav_env import GridNavEnv
+
+    for size in (8, 16, 28):
+        for version in (0, 1):
+            env = gym.make(f"GridNav-{size}x{size}-v{version}")
+            assert env.unwrapped.generator_version == version
+    assert GridNavEnv(size=8).generator_version == 1
+    env = gym.make("GridNav-28x28-v1")
+    env.reset(seed=4)
+    first = generate_maps(1, 28, seed=0, version=1)  # the env draws from its own generator, the same rule
+    assert env.unwrapped.grid_map.obstacles.shape == first.obstacles[0].shape
+    with pytest.raises(ValueError, match="version must be one of"):
+        GridNavEnv(size=8, generator_version=2)

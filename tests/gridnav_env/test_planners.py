@@ -112,7 +112,10 @@ def test_protocol_slices_one_seeded_set():
     np.testing.assert_array_equal(held.obstacles, every.obstacles[200:230])
     np.testing.assert_array_equal(protocol.train_maps(20).starts, every.starts[:20])
     assert held.metadata["slice"] == [200, 230] and protocol.held_out_count == 100
-    assert protocol.describe_held_out(30) == "generate_maps(300, 8, 0)[200:230]"
+    assert protocol.describe_held_out(30) == "generate_maps(300, 8, 0, version=1)[200:230]"
+    v0 = MapProtocol(size=8, total=300, train=200, test=50, version=0)
+    every_v0 = generate_maps(300, 8, seed=0, version=0)
+    np.testing.assert_array_equal(v0.held_out_maps(30).obstacles, every_v0.obstacles[200:230])
     assert len(protocol.vin_validation_maps()) == 1_000
     with pytest.raises(ValueError, match="at most 100"):
         protocol.held_out_maps(101)
