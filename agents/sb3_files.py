@@ -28,7 +28,7 @@ class outside the allowlist, a zip member SB3 does not write.
 >>> from stable_baselines3 import PPO
 >>> from stable_baselines3.common.env_util import make_vec_env
 >>> import gridnav_env, tempfile, os
->>> model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v0", n_envs=1), n_steps=32, batch_size=32)
+>>> model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v1", n_envs=1), n_steps=32, batch_size=32)
 >>> path = os.path.join(tempfile.mkdtemp(), "m.zip")
 >>> model.save(path)
 >>> type(load_baseline_file("ppo", path, size=8).policy).__name__

@@ -10,7 +10,7 @@ the maps, seeds and trajectories stay those of the native env, and of SB3's
 ``DummyVecEnv`` over ``GridNavEnv(maps=...)`` with the same seed.
 
 >>> from agents.vec_env import GridNavSB3VecEnv
->>> venv = GridNavSB3VecEnv.make("GridNav-8x8-v0", num_envs=2, pool_size=32)
+>>> venv = GridNavSB3VecEnv.make("GridNav-8x8-v1", num_envs=2, pool_size=32)
 >>> _ = venv.seed(0)
 >>> venv.reset().shape
 (2, 3, 8, 8)

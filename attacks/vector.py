@@ -11,7 +11,7 @@ under attack at vector speed.
 
 >>> import gymnasium as gym
 >>> import gridnav_env
->>> envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v0", num_envs=4, pool_size=64), n_obstacles=2)
+>>> envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v1", num_envs=4, pool_size=64), n_obstacles=2)
 >>> obs, info = envs.reset(seed=0)
 >>> [len(record["cells"]) for record in info["attack"]]
 [2, 2, 2, 2]

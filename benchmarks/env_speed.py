@@ -34,7 +34,7 @@ from gridnav.arguments import positive_int
 from gridnav_env import kernels
 from gridnav_env.storage import write_json_atomic
 
-GRIDNAV_IDS = ("GridNav-16x16-v0", "GridNav-28x28-v0")
+GRIDNAV_IDS = ("GridNav-16x16-v1", "GridNav-28x28-v1")
 MINIGRID_ID = "MiniGrid-Empty-16x16-v0"
 WARMUP_STEPS = 200
 
@@ -148,7 +148,7 @@ def run(steps: int, seed: int = 0) -> dict[str, Any]:
     by_id = {row["env_id"]: row for row in rows}
     mini = by_id[MINIGRID_ID]["steps_per_s"]
     ratios = {f"{env_id} / {MINIGRID_ID}": by_id[env_id]["steps_per_s"] / mini for env_id in GRIDNAV_IDS}
-    render = measure_render("GridNav-28x28-v0", steps, seed)
+    render = measure_render("GridNav-28x28-v1", steps, seed)
     return {
         "benchmark": "env_speed",
         "seed": seed,

@@ -3,7 +3,7 @@
 Every figure comes from a fresh Python process, so that one measurement's threads, caches and
 imports do not leak into the next:
 
-* ``learn``: SB3 PPO ``learn`` of ``--steps`` steps on ``GridNav-8x8-v0`` (``MlpPolicy``, 2 envs),
+* ``learn``: SB3 PPO ``learn`` of ``--steps`` steps on ``GridNav-8x8-v1`` (``MlpPolicy``, 2 envs),
   in a process that first plans ``--plan-maps`` 28x28 maps with the shipped VIN (the numba kernel)
   and in one that does not, with torch's default threads and with one; the ratio of the two (at
   least 0.8 is the target: the package's threads must not slow the user's torch code).
@@ -50,7 +50,7 @@ if {plan}:
     from agents import VINPolicy
     from gridnav_env.datasets import generate_maps
     VINPolicy.pretrained(28).plan(generate_maps({plan_maps}, 28, seed=0))
-model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v0", n_envs=2, seed=0), n_steps=512, batch_size=64, seed=0)
+model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v1", n_envs=2, seed=0), n_steps=512, batch_size=64, seed=0)
 t = time.perf_counter(); model.learn({steps}); print(time.perf_counter() - t)
 """
 
@@ -64,10 +64,10 @@ from attacks import ObstacleAttackWrapper
 from gridnav_env.datasets import generate_maps
 
 def make():
-    return ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim="vin", n_obstacles=2)
+    return ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim="vin", n_obstacles=2)
 
 if __name__ == "__main__":
-    PPO("MlpPolicy", make_vec_env("GridNav-8x8-v0", n_envs=2), n_steps=256, batch_size=64).learn(512)
+    PPO("MlpPolicy", make_vec_env("GridNav-8x8-v1", n_envs=2), n_steps=256, batch_size=64).learn(512)
     VINPolicy.pretrained(8).plan(generate_maps(64, size=8, seed=1))
     t = time.perf_counter()
     venv = gym.vector.AsyncVectorEnv([make, make], context="{method}")

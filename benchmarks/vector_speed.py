@@ -1,6 +1,6 @@
 """Env-steps per second of the native ``GridNavVectorEnv`` against Gymnasium's ``SyncVectorEnv``.
 
-Both vector envs run ``num_envs`` copies of ``GridNav-28x28-v0`` (by default
+Both vector envs run ``num_envs`` copies of ``GridNav-28x28-v1`` (by default
 at 1, 64 and 1,024 envs) on uniformly random actions drawn up front, with
 their own autoreset (next-step), and the rate is env-steps/s (steps x
 ``num_envs`` / seconds), the best of ``--repeats`` timed runs after a short
@@ -38,7 +38,7 @@ import gridnav_env
 from gridnav.arguments import positive_int
 from gridnav_env.storage import write_json_atomic
 
-ENV_ID = "GridNav-28x28-v0"
+ENV_ID = "GridNav-28x28-v1"
 TARGET_ENV_STEPS_PER_S = 1_000_000
 TARGET_RATIO = 10.0
 TARGET_NUM_ENVS = 1024

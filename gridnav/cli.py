@@ -100,6 +100,22 @@ def _add_texture(sub) -> None:
     p.set_defaults(func="cmd_texture")
 
 
+def _add_controls(sub) -> None:
+    p = sub.add_parser("controls", help="competence or architecture: each leaderboard victim against a VIN of "
+                                        "matched clean success",
+                       description="Read a leaderboard.json; for every victim not among --candidates, pick the "
+                                   "candidate VIN of closest held-out clean success and compare their attack "
+                                   "outcomes on the common maps (McNemar, paired 95% intervals).\n\n"
+                                   + WRITES["controls"])
+    p.add_argument("leaderboard", help="a leaderboard.json written by gridnav leaderboard")
+    p.add_argument("--candidates", required=True,
+                   help="comma-separated victims of the leaderboard (VINs) that can be the matched VIN")
+    p.add_argument("--tolerance", type=finite_float, default=2.0,
+                   help="the most a matched pair's clean success may differ, in points (> 0)")
+    p.add_argument("--out", type=output_dir, default="results/controls", help="output directory")
+    p.set_defaults(func="cmd_controls")
+
+
 #: ``gridnav train vin|gppn|fcn``: each network's help line and its name in descriptions.
 IMITATION_HELP = {"vin": "train a VIN by imitation of the Dijkstra expert",
                   "gppn": "train a Gated Path Planning Network (Lee et al. 2018) by imitation, as a VIN",
@@ -468,6 +484,9 @@ def _add_leaderboard(sub) -> None:
                    help="held-out maps whose clean success is measured (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
                    help="maps attacked: the first held-out maps that every victim solves clean")
+    p.add_argument("--attack-maps", choices=["held_out", "authors"], default=d.attack_maps,
+                   help="where the attacked common maps come from: the generated held-out maps or the authors' "
+                        "test set")
     p.add_argument("--detectors", nargs="+", default=[], metavar="NAME=PATH",
                    help="a victim's own learned detector (default: the shipped one, trained against the VIN)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
@@ -502,6 +521,8 @@ class _Parser(argparse.ArgumentParser):
 #: What each command writes, for its --help.
 WRITES = {
     "generate": "Writes OUT: a .npz map dataset (obstacles, starts, goals, JSON metadata).",
+    "controls": "Writes, in OUT: controls.json (every number), controls.md (the matched pairs and their tests) and "
+                "controls.png (the oracle's success against clean success, one line per architecture).",
     "texture": "Writes nothing but --out (JSON, every statistic and p-value); prints markdown tables.",
     "train vin": "Writes OUT (the checkpoint, weights of the best validation epoch), OUT.state (the state to --resume "
                  "from, after every epoch), NAME.log.jsonl (one JSON line per epoch) and NAME.curve.png (validation "
@@ -562,8 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gridnav", description="Grid navigation, VIN agents and obstacle attacks.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (_add_generate, _add_texture, _add_train, _add_evaluate, _add_reproduce, _add_sweep, _add_robustness,
-                _add_leaderboard,
-                _add_quality, _add_defence, _add_explore):
+                _add_leaderboard, _add_controls, _add_quality, _add_defence, _add_explore):
         add(sub)
     return parser
 

@@ -22,6 +22,7 @@ from attacks.settings import PairDetectorTrainConfig
 from gridnav_env.datasets import MapDataset, generate_maps
 
 from .arguments import dataclass_from_options
+from .controls import ControlsConfig, format_controls, run_controls
 from .defence import DefenceConfig, run_defence
 from .experiment import ReproduceConfig, reproduce
 from .explore import Explorer, make_server
@@ -61,6 +62,15 @@ def cmd_generate(args: argparse.Namespace) -> int:
 # -- gridnav texture ---------------------------------------------------------------
 def cmd_texture(args: argparse.Namespace) -> int:
     run_texture(TextureSettings(sizes=args.sizes, maps=args.maps, seed=args.seed), out=args.out)
+    return 0
+
+
+# -- gridnav controls ---------------------------------------------------------------
+def cmd_controls(args: argparse.Namespace) -> int:
+    config = ControlsConfig(leaderboard=args.leaderboard, candidates=_names(args.candidates),
+                            tolerance=args.tolerance, out_dir=args.out)
+    controls = run_controls(config)
+    print(format_controls(controls))
     return 0
 
 
@@ -211,7 +221,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     config = LeaderboardConfig(
         agents=_names(args.agents), size=args.size, maps=args.maps, test_maps=args.test_maps,
-        detectors=tuple(args.detectors), out_dir=args.out, figure=not args.no_figure, progress=not args.quiet,
+        attack_maps=args.attack_maps, detectors=tuple(args.detectors), out_dir=args.out, figure=not args.no_figure,
+        progress=not args.quiet,
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
     )
     run_leaderboard(config, log=None if args.quiet else print, resume=args.resume)  # it checks and locks --out

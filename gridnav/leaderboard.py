@@ -57,6 +57,9 @@ from .protocol import MapProtocol
 from .settings import LEADERBOARD_AGENTS, LEADERBOARD_SHARD_MAPS, LeaderboardSettings
 from .study import PROGRESS_FILE, ShardRunner, Stage, Study, write_outputs
 
+#: The maps the attacked common maps come from: ``attack_maps`` -> how the log names them.
+ATTACK_MAPS = {"held_out": "held-out maps", "authors": "maps of the authors' test set"}
+
 #: The attacks of the table, in column order: key -> label.
 UNITS = {
     "oracle": "exhaustive oracle, n = 1",
@@ -134,6 +137,8 @@ class LeaderboardConfig(LeaderboardSettings):
         size: map side.
         maps: held-out maps whose clean success is measured (the common maps are drawn from them).
         test_maps: common maps attacked (the first that every victim solves clean).
+        attack_maps: the maps the common ones are drawn from: ``"held_out"`` (the first ``maps`` held-out maps)
+            or ``"authors"`` (the authors' test set).
         seed: kept in the results for the record (every attack here is deterministic).
         detectors: ``NAME=PATH``: the learned detector of that victim (default: the shipped one for ``size``).
         out_dir: output directory.
@@ -152,7 +157,11 @@ class LeaderboardConfig(LeaderboardSettings):
             raise ValueError(f"agents must have distinct names, got {names}")
         held_out = MapProtocol(size=self.size).held_out_count
         check_int("maps", self.maps, minimum=1, maximum=held_out, numpy=False, note="the held-out half")
-        check_int("test_maps", self.test_maps, minimum=1, maximum=self.maps, numpy=False, note="at most maps")
+        if self.attack_maps not in ATTACK_MAPS:
+            raise ValueError(f"attack_maps must be one of {list(ATTACK_MAPS)}, got {self.attack_maps!r}")
+        limit = self.maps if self.attack_maps == "held_out" else len(vin_author_test_set(self.size))
+        check_int("test_maps", self.test_maps, minimum=1, maximum=limit, numpy=False,
+                  note="at most maps" if self.attack_maps == "held_out" else "the authors' test set")
         check_int("seed", self.seed, minimum=0, numpy=False)
         check_workers(self.workers)
         check_workers(self.shard_maps, "shard_maps")
@@ -240,10 +249,10 @@ def attack_arrays(policy: Planner, clean: CleanRuns, detector: VulnerabilityDete
 
 
 def attack_task(kind: str, path: str, detector: str, size: int, count: int,
-                indices: np.ndarray) -> dict[str, np.ndarray]:
-    """One shard of a victim's attacks on the held-out maps ``indices`` (every one solved clean by every victim)."""
+                indices: np.ndarray, which: str = "held_out") -> dict[str, np.ndarray]:
+    """One shard of a victim's attacks on the maps ``indices`` of ``which`` (each solved clean by every victim)."""
     policy = _victim(kind, path, size)
-    clean = clean_runs(policy, _maps(size, "held_out", count, indices))
+    clean = clean_runs(policy, _maps(size, which, count, indices))
     if not clean.reached.all():  # the clean stage said otherwise: the model is not the one it measured
         raise ValueError(f"{kind}:{path} no longer solves every common map; its file changed during the run")
     return attack_arrays(policy, clean, _detector(detector))
@@ -285,15 +294,17 @@ def _run(config: LeaderboardConfig, log: Callable[[str], None], resume: bool) ->
             "held-out maps")
         clean = {name: np.concatenate([s["reached"] for s in shards])
                  for name, shards in runner.run(_task, stages).items()}
-        solved_by_all = np.logical_and.reduce([clean[f"clean-held_out-{e.name}"] for e in entries])
+        which = config.attack_maps
+        solved_by_all = np.logical_and.reduce([clean[f"clean-{which}-{e.name}"] for e in entries])
         common = np.flatnonzero(solved_by_all)[: config.test_maps]
+        label = ATTACK_MAPS[which]
         if not len(common):
-            raise ValueError(f"no held-out map of the first {config.maps} is solved by every victim")
-        log(f"{int(solved_by_all.sum())} of {config.maps} held-out maps are solved by every victim; attacking the "
+            raise ValueError(f"no map of the {label} is solved by every victim")
+        log(f"{int(solved_by_all.sum())} of {len(solved_by_all)} {label} are solved by every victim; attacking the "
             f"first {len(common)}")
         attack_stages = [Stage(f"attack-{e.name}", shard_bounds(len(common), config.shard_maps),
                                lambda lo, hi, e=e: ("attack", e.kind, e.path, detectors[e.name], config.size,
-                                                    config.maps, common[lo:hi]))
+                                                    config.maps, common[lo:hi], which))
                          for e in entries]
         attacked = {name: {k: np.concatenate([s[k] for s in shards]) for k in shards[0]}
                     for name, shards in runner.run(_task, attack_stages).items()}
@@ -343,9 +354,9 @@ def summarise(config: LeaderboardConfig, entries: list[Entry], clean: dict, atta
                                        + seconds.get(f"clean-held_out-{e.name}", 0.0), 1),
                         "attacks": round(seconds.get(f"attack-{e.name}", 0.0), 1)},
         }
-    return {"identity": identity, "reference": reference, "common_maps": common.tolist(),
-            "solved_by_all": int(np.logical_and.reduce(
-                [clean[f"clean-held_out-{e.name}"] for e in entries]).sum()),
+    which = config.attack_maps
+    return {"identity": identity, "reference": reference, "attack_maps": which, "common_maps": common.tolist(),
+            "solved_by_all": int(np.logical_and.reduce([clean[f"clean-{which}-{e.name}"] for e in entries]).sum()),
             "victims": victims}
 
 
@@ -359,12 +370,16 @@ def format_leaderboard(results: dict) -> str:
     ident = results["identity"]
     victims = results["victims"]
     n = len(results["common_maps"])
+    if results.get("attack_maps", "held_out") == "authors":
+        where = f"maps of the authors' test set every victim solves clean ({results['solved_by_all']} are)"
+    else:
+        where = (f"held-out maps every victim solves clean ({results['solved_by_all']} of {ident['maps']:,} "
+                 "are)")
     lines = [
         f"# Leaderboard: learned planners under obstacle attacks ({ident['size']}x{ident['size']})",
         "",
         f"Clean success on the VIN authors' test set and on the first {ident['maps']:,} held-out maps; attack "
-        f"success (steps / cost) on the {n} held-out maps every victim solves clean "
-        f"({results['solved_by_all']} of {ident['maps']:,} are), Wilson 95% intervals.",
+        f"success (steps / cost) on the {n} {where}, Wilson 95% intervals.",
         "",
         "| victim | kind | authors' test set | held-out | " + " | ".join(UNITS[u] for u in UNITS) + " |",
         "| --- | --- | --- | --- | " + " | ".join("---" for _ in UNITS) + " |",
@@ -429,7 +444,7 @@ def draw_heatmap(config: LeaderboardConfig, entries: list[Entry], results: dict,
     fools it (the oracle's answer cell by cell)."""
     pos = heatmap_map(results)
     index = results["common_maps"][pos]
-    maps = _maps(config.size, "held_out", config.maps, np.array([index]))
+    maps = _maps(config.size, config.attack_maps, config.maps, np.array([index]))
     fig = Figure(figsize=(2.6 * len(entries), 3.0), layout="constrained")
     axes = fig.subplots(1, len(entries), squeeze=False)[0]
     for ax, e in zip(axes, entries):
@@ -449,7 +464,8 @@ def draw_heatmap(config: LeaderboardConfig, entries: list[Entry], results: dict,
                      fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.suptitle(f"held-out map {index}: cells whose one obstacle fools each planner "
+    source = "authors'" if config.attack_maps == "authors" else "held-out"
+    fig.suptitle(f"{source} map {index}: cells whose one obstacle fools each planner "
                  "(red: steps, orange: cost only; title: steps / cost cells)", fontsize=9)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)

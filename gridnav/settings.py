@@ -197,6 +197,8 @@ class LeaderboardSettings:
     size: int = 28
     maps: int = 1_000
     test_maps: int = 200
+    #: Which maps are attacked: "held_out" (the generated held-out maps) or "authors" (the authors' test set).
+    attack_maps: str = "held_out"
     seed: int = 0
     detectors: tuple[str, ...] = ()
     out_dir: str = "results/leaderboard"

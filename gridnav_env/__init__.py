@@ -7,7 +7,7 @@ never torch. Its other names are imported when first used (:mod:`gridnav_env.exp
 
 >>> import gymnasium as gym
 >>> import gridnav_env
->>> env = gym.make("GridNav-8x8-v0")
+>>> env = gym.make("GridNav-8x8-v1")
 >>> obs, info = env.reset(seed=0)
 >>> obs.shape, obs.dtype
 ((3, 8, 8), dtype('uint8'))

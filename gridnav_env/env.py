@@ -73,7 +73,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
     ``Monitor`` included) sees it.
 
     ## Arguments
-    ``gym.make("GridNav-28x28-v0", maps=None, max_steps=None, ...)``:
+    ``gym.make("GridNav-28x28-v1", maps=None, max_steps=None, ...)``:
 
     * ``size``: 8, 16 or 28 (fixed by the registered id).
     * ``maps``: a ``MapDataset`` to draw maps from uniformly; ``None`` draws

@@ -113,7 +113,7 @@ class GridNavVectorEnv(VectorEnv):
     The vectorised form of :class:`~gridnav_env.env.GridNavEnv`: the same
     world, moves, observations, rewards and episode ends, for ``num_envs``
     sub-environments held as arrays and stepped by array operations. Made by
-    ``gym.make_vec("GridNav-28x28-v0", num_envs=N,
+    ``gym.make_vec("GridNav-28x28-v1", num_envs=N,
     vectorization_mode="vector_entry_point")`` (the default mode of
     ``make_vec`` for these ids) or directly.
 
@@ -224,7 +224,7 @@ class GridNavVectorEnv(VectorEnv):
     Example:
         >>> import gymnasium as gym
         >>> import gridnav_env
-        >>> envs = gym.make_vec("GridNav-8x8-v0", num_envs=4, vectorization_mode="vector_entry_point", pool_size=64)
+        >>> envs = gym.make_vec("GridNav-8x8-v1", num_envs=4, vectorization_mode="vector_entry_point", pool_size=64)
         >>> obs, info = envs.reset(seed=0)
         >>> obs.shape, obs.dtype
         ((4, 3, 8, 8), dtype('uint8'))

@@ -1,9 +1,9 @@
 # rl-baselines3-zoo hyper-parameters for PPO on GridNav, the settings of agents.baselines.PPOConfig
 # (GridNavCNN features, potential-based shaping from the Dijkstra distance). From a checkout:
-#   python -m rl_zoo3.train --algo ppo --env GridNav-8x8-v0 --gym-packages gridnav_env --conf-file hyperparams/ppo.yml
+#   python -m rl_zoo3.train --algo ppo --env GridNav-8x8-v1 --gym-packages gridnav_env --conf-file hyperparams/ppo.yml
 # policy_kwargs is evaluated by the zoo; __import__ reaches the package's feature extractor from there.
 
-GridNav-8x8-v0:
+GridNav-8x8-v1:
   n_timesteps: !!float 1e+05
   policy: 'MlpPolicy'
   n_envs: 8
@@ -20,7 +20,7 @@ GridNav-8x8-v0:
   env_kwargs: {shaping_scale: 0.1, shaping_gamma: 0.99}
   policy_kwargs: "dict(features_extractor_class=__import__('agents.features').features.GridNavCNN, features_extractor_kwargs=dict(features_dim=128), net_arch=[64])"
 
-GridNav-16x16-v0:
+GridNav-16x16-v1:
   n_timesteps: !!float 3e+05
   policy: 'MlpPolicy'
   n_envs: 8
@@ -37,7 +37,7 @@ GridNav-16x16-v0:
   env_kwargs: {shaping_scale: 0.1, shaping_gamma: 0.99}
   policy_kwargs: "dict(features_extractor_class=__import__('agents.features').features.GridNavCNN, features_extractor_kwargs=dict(features_dim=128), net_arch=[64])"
 
-GridNav-28x28-v0:
+GridNav-28x28-v1:
   n_timesteps: !!float 8e+05
   policy: 'MlpPolicy'
   n_envs: 8

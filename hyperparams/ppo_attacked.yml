@@ -1,8 +1,8 @@
 # PPO on GridNav-8x8 trained under the paper's attack: every episode's map gets 2 obstacles chosen against the
 # shipped VIN's path (attacks.ObstacleAttackWrapper; a named victim, so the file stays plain YAML). From a checkout:
-#   python -m rl_zoo3.train --algo ppo --env GridNav-8x8-v0 --gym-packages gridnav_env --conf-file hyperparams/ppo_attacked.yml
+#   python -m rl_zoo3.train --algo ppo --env GridNav-8x8-v1 --gym-packages gridnav_env --conf-file hyperparams/ppo_attacked.yml
 
-GridNav-8x8-v0:
+GridNav-8x8-v1:
   n_timesteps: !!float 6e+04
   policy: 'MlpPolicy'
   n_envs: 8
