@@ -107,12 +107,12 @@ register_kind(ModelKind("a2c", "agents", ".zip"))
 register_kind(ModelKind("gppn", "agents", ".pt", {
     (8, STANDARD): "47b80471530a3607389dfc8641cbde68ff4f936ccd13febd4aad2d8b2a3ebaf3",
     (16, STANDARD): "64bd057d0c7cfa9376820f23d596221d9c2662f6430d958aabdb101972afe6e6",
-    (28, STANDARD): "f497b7756979c861308d8265a24a3cc6fb78745f1bf635660aee645a07322bc4",
+    (28, STANDARD): "9fea7ad8fdd16583efbfdae0e943803adb5a9cc147e1e8f1cc281da2b6eb8172",
 }))
 register_kind(ModelKind("fcn", "agents", ".pt", {
     (8, STANDARD): "3538bd845e7acbbbe91e9eaf0afad189802d836660b4386978ba56a8620063b5",
     (16, STANDARD): "0b72ec3a9d1188f4eabe5648bf64185422e611ddae3c3cccb430fec500641275",
-    (28, STANDARD): "e2a333921e922ec161ae219150321ca44017548f310480c64783a34691db8e65",
+    (28, STANDARD): "c9a2cc7d4c76eb5b36ca469ce25ab39b5ee5a94ea02aa9fc2b40327e7f73f445",
 }))
 
 #: The shipped VIN variants and the sizes each ships for (``agents.policy.PRETRAINED_VARIANTS``).

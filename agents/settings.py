@@ -57,6 +57,9 @@ class VINTrainSettings:
     #: Planning iterations of a VIN or a GPPN; None: the paper's K for the size (VIN), the shipped GPPN's.
     k: int | None = None
     seed: int = 0
+    #: The generator version of the training and validation maps (``gridnav.protocol.MapProtocol``): 1, fitted to
+    #: the authors' texture (the default), or 0 (the maps every shipped network was trained on).
+    generator_version: int = 1
     #: torch CPU threads. The thread count changes the order of floating-point sums, so 1 and 2
     #: threads give different weights; the shipped VINs were trained with 1, the default. A count
     #: above the cores present is lowered to ``os.cpu_count()`` with a warning.

@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 
 from gridnav_env.checks import check_int, check_number, is_number
 from gridnav_env.datasets import MapDataset
-from gridnav_env.generation import check_size, settings_for
+from gridnav_env.generation import check_size, check_version, settings_for
 from gridnav_env.storage import check_output_file
 
 from .evaluation import evaluate_vin
@@ -53,6 +53,7 @@ class VINTrainConfig(VINTrainSettings):
             value = getattr(self, name)
             check_int(name, value, minimum=1, numpy=False)
         check_int("seed", self.seed, minimum=0, numpy=False)
+        check_version(self.generator_version, "generator_version")
         check_int("k", self.k, minimum=1, allow_none=True, numpy=False, expected="None or a positive int")
         if self.network not in IMITATION_NETWORKS:
             raise ValueError(f"network must be one of {IMITATION_NETWORKS}, got {self.network!r}")
@@ -388,7 +389,7 @@ def train_vin(
     policy.metadata = {
         "training": {
             **{k_: v for k_, v in asdict(config).items() if k_ not in ("out", "log", "progress", "resume", "device")},
-            "generator": settings_for(config.size).to_dict(),
+            "generator": maps.metadata.get("generator", settings_for(config.size, config.generator_version).to_dict()),
             "maps": {"count": len(maps), **maps.metadata},
             "val_maps": {"count": len(val_maps), **val_maps.metadata},
             "train_seconds": round(elapsed, 1),

@@ -137,6 +137,9 @@ def _add_imitation_options(t, d: VINTrainSettings, network: str) -> None:
     t.add_argument("--ema-decay", type=finite_float, default=d.ema_decay,
                    help="moving average of the weights, in [0, 1) (0: off)")
     t.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    t.add_argument("--generator-version", type=generator_version, default=d.generator_version,
+                   help="generator version of the training and validation maps: 1 (GridNav-*-v1) or 0 (the maps "
+                        "the shipped networks were trained on)")
     t.add_argument("--threads", type=thread_count, default=d.threads,
                    help=f"torch CPU threads, at most the cores present (default {d.threads}, as the shipped VINs)")
     t.add_argument("--device", default=d.device, choices=["cpu", "cuda"], help="torch device")

@@ -84,7 +84,7 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
     config = VINTrainConfig(
         size=args.size, network=network, **shape, starts_per_map=args.starts, epochs=args.epochs,
         maps_per_batch=args.batch_maps, max_grad_norm=args.max_grad_norm, ema_decay=args.ema_decay,
-        seed=args.seed, threads=args.threads, device=args.device,
+        seed=args.seed, generator_version=args.generator_version, threads=args.threads, device=args.device,
         out=args.out or checkpoint_name(network, args.size), progress=not args.quiet, resume=args.resume,
         keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, **adversarial,
         lr_stages=tuple(args.lr) if args.lr else (VINTrainConfig.lr_stages if network == "vin" else PLANNER_LR_STAGES),

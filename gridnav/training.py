@@ -50,7 +50,7 @@ def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> LearnedP
     config.validate()
     for path in vin_output_paths(config).values():
         check_output_file(path, "--out")
-    protocol = MapProtocol(size=config.size)
+    protocol = MapProtocol(size=config.size, version=config.generator_version)
     curve = curve_png(config.out)
     check_output_file(curve, "--out")
     with output_lock(config.out, is_dir=False):

@@ -64,3 +64,20 @@ def test_the_command_writes_its_outputs(tmp_path, capsys):
     with pytest.raises(ValueError, match="not a leaderboard.json"):
         run_controls(ControlsConfig(leaderboard=str(tmp_path / "bad.json"), candidates=("vin",),
                                     out_dir=str(tmp_path / "d")))
+
+
+def test_truncated_vins_example_writes_vins_that_plan_with_fewer_iterations(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from agents.policy import VINPolicy
+
+    root = Path(__file__).resolve().parents[2]
+    run = subprocess.run([sys.executable, str(root / "examples" / "truncated_vins.py"), "--size", "8", "--k", "3,5",
+                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert [VINPolicy.load(tmp_path / f"vin_k{k}.pt").vin.k for k in (3, 5)] == [3, 5]
+    bad = subprocess.run([sys.executable, str(root / "examples" / "truncated_vins.py"), "--k", "0"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--k must name iteration counts" in bad.stderr
