@@ -79,11 +79,17 @@ def _add_generate(sub) -> None:
     p.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
     p.add_argument("--n", type=int_at_most(MAX_GENERATED_MAPS), default=20_000, help="maps to draw")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
-    p.add_argument("--generator-version", type=generator_version, default=DEFAULT_GENERATOR_VERSION,
-                   help="generator version: 1 (fitted to the authors' texture, GridNav-*-v1) or 0 (GridNav-*-v0)")
+    _add_generator_version(p, "the maps")
     p.add_argument("--out", type=output_file, required=True, help="output .npz path")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func="cmd_generate")
+
+
+def _add_generator_version(p: argparse.ArgumentParser, what: str, default: int = DEFAULT_GENERATOR_VERSION) -> None:
+    """The ``--generator-version`` option of every command that draws maps."""
+    p.add_argument("--generator-version", type=generator_version, default=default,
+                   help=f"generator version of {what}: 1 (GridNav-*-v1, fitted to the authors' texture) or 0 "
+                        "(GridNav-*-v0, the maps every shipped model but the FCN was trained on)")
 
 
 def _add_texture(sub) -> None:
@@ -137,9 +143,7 @@ def _add_imitation_options(t, d: VINTrainSettings, network: str) -> None:
     t.add_argument("--ema-decay", type=finite_float, default=d.ema_decay,
                    help="moving average of the weights, in [0, 1) (0: off)")
     t.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
-    t.add_argument("--generator-version", type=generator_version, default=d.generator_version,
-                   help="generator version of the training and validation maps: 1 (GridNav-*-v1) or 0 (the maps "
-                        "the shipped networks were trained on)")
+    _add_generator_version(t, "the training and validation maps", d.generator_version)
     t.add_argument("--threads", type=thread_count, default=d.threads,
                    help=f"torch CPU threads, at most the cores present (default {d.threads}, as the shipped VINs)")
     t.add_argument("--device", default=d.device, choices=["cpu", "cuda"], help="torch device")
@@ -279,6 +283,7 @@ def _add_evaluate(sub) -> None:
                    help="parts of the detector's map seed, FIRST-LAST or a comma list (the shipped 28x28 detector "
                         "trained on parts 0-169)")
     d.add_argument("--seed", type=nonnegative_int, default=DETECTOR_SEED, help="the map seed of the parts")
+    _add_generator_version(d, "the parts' maps")
     d.add_argument("--json", action="store_true", help="also print the numbers as JSON")
     d.add_argument("--quiet", action="store_true", help="no labelling progress lines")
     d.set_defaults(func="cmd_evaluate_detector")
@@ -321,9 +326,7 @@ def _add_reproduce(sub) -> None:
                    help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
     _add_scorer_options(p, None)
     p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
-    p.add_argument("--generator-version", type=generator_version, default=d.generator_version,
-                   help="generator version of the maps: 1 (GridNav-*-v1, fitted to the authors' texture) or 0 "
-                        "(the maps of the first releases)")
+    _add_generator_version(p, "the maps", d.generator_version)
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")

@@ -155,7 +155,8 @@ def cmd_evaluate_detector(args: argparse.Namespace) -> int:
         detector = VulnerabilityDetector.pretrained(args.size)
     if detector.size != args.size:
         raise ValueError(f"--detector is for {detector.size}x{detector.size} maps, not --size {args.size}")
-    result = recall_on_parts(detector, args.labels, args.parts, seed=args.seed, log=None if args.quiet else print)
+    result = recall_on_parts(detector, args.labels, args.parts, seed=args.seed, log=None if args.quiet else print,
+                             generator_version=args.generator_version)
     print(format_detector_recall(result))
     if args.json:
         print(json.dumps(result, indent=2))
