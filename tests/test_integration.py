@@ -23,7 +23,7 @@ from agents.vec_env import GridNavSB3VecEnv
 from attacks import ObstacleAttackWrapper, VectorObstacleAttack
 from gridnav_env import GridNavVectorEnv, generate_maps
 
-ID = "GridNav-8x8-v0"
+ID = "GridNav-8x8-v1"
 
 
 @pytest.fixture(scope="module")

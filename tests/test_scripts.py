@@ -53,13 +53,13 @@ from gridnav_env.datasets import generate_maps
 
 
 def attacked():
-    return ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim="vin", n_obstacles=2)
+    return ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim="vin", n_obstacles=2)
 
 
 if __name__ == "__main__":
     method = sys.argv[1]
     # What an RL script does first: train a model, plan with the VIN (the numba kernel and torch on 2 threads).
-    model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v0", n_envs=2), n_steps=256, batch_size=64).learn(512)
+    model = PPO("MlpPolicy", make_vec_env("GridNav-8x8-v1", n_envs=2), n_steps=256, batch_size=64).learn(512)
     VINPolicy.pretrained(8).plan(generate_maps(64, size=8, seed=1))
 
     venv = gym.vector.AsyncVectorEnv([attacked, attacked], context=method)
@@ -68,7 +68,7 @@ if __name__ == "__main__":
     venv.step(venv.action_space.sample())
     venv.close()
 
-    sb3 = make_vec_env("GridNav-8x8-v0", n_envs=2, wrapper_class=ObstacleAttackWrapper,
+    sb3 = make_vec_env("GridNav-8x8-v1", n_envs=2, wrapper_class=ObstacleAttackWrapper,
                        wrapper_kwargs=dict(victim=model, n_obstacles=1, strategy="learned"),
                        vec_env_cls=SubprocVecEnv, vec_env_kwargs=dict(start_method=method))
     mean, _ = evaluate_policy(model, sb3, n_eval_episodes=4)

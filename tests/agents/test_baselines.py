@@ -220,14 +220,14 @@ def test_batched_attack_equals_the_wrapper_episode(models):
 
 def test_wrapper_with_sb3_make_vec_env_for_ppo(models):
     vin = VINPolicy.pretrained(8)
-    venv = make_vec_env("GridNav-8x8-v0", n_envs=2, seed=1, wrapper_class=ObstacleAttackWrapper,
+    venv = make_vec_env("GridNav-8x8-v1", n_envs=2, seed=1, wrapper_class=ObstacleAttackWrapper,
                         wrapper_kwargs={"victim": vin, "n_obstacles": 2, "strategy": "paper"})
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0,
                 policy_kwargs={"features_extractor_class": GridNavCNN})
     model.learn(32)
     assert model.num_timesteps >= 32
     # White-box against the PPO itself: the wrapper rolls the SB3 model out to find its path.
-    venv = make_vec_env("GridNav-8x8-v0", n_envs=2, seed=2, wrapper_class=ObstacleAttackWrapper,
+    venv = make_vec_env("GridNav-8x8-v1", n_envs=2, seed=2, wrapper_class=ObstacleAttackWrapper,
                         wrapper_kwargs={"victim": models["ppo"], "n_obstacles": 1, "strategy": "random-turning"})
     venv.reset()
     assert all(len(info["attack"]["cells"]) == 1 for info in venv.reset_infos)

@@ -90,7 +90,7 @@ def test_plan_arrays_equals_stepping_the_env_with_predict(kind, maps8, request):
     if kind == "trained-gppn":
         assert 0 < reached.sum() < len(maps8)  # both endings: the goal and the step budget
     assert trajectory.shape[0] == steps.shape[0] == reached.shape[0] == len(maps8)
-    env = gym.make("GridNav-8x8-v0")
+    env = gym.make("GridNav-8x8-v1")
     for i, grid_map in enumerate(maps8):
         obs, _ = env.reset(options={"map": grid_map})
         cells = [tuple(env.unwrapped.agent)]
@@ -294,7 +294,7 @@ def test_weights_of_another_shape_are_refused_in_one_line(tmp_path):
 @pytest.mark.parametrize("kind", ["gppn", "fcn"])
 def test_predict_single_batch_and_sampled(kind):
     policy = tiny_policy(kind)
-    envs = gym.make_vec("GridNav-8x8-v0", num_envs=5, vectorization_mode="sync")
+    envs = gym.make_vec("GridNav-8x8-v1", num_envs=5, vectorization_mode="sync")
     obs, _ = envs.reset(seed=0)
     envs.close()
     single, state = policy.predict(obs[0])

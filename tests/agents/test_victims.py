@@ -36,7 +36,7 @@ from attacks import ObstacleAttackWrapper, VectorObstacleAttack
 from gridnav.quality import parse_victim
 from gridnav_env import GridNavEnv, generate_maps
 
-ID = "GridNav-8x8-v0"
+ID = "GridNav-8x8-v1"
 ROOT = Path(__file__).resolve().parents[2]
 ALGOS = {"ppo": PPO, "a2c": A2C, "dqn": DQN}
 SMALL = {"ppo": dict(n_steps=64, batch_size=64, n_epochs=1), "a2c": dict(n_steps=8),

@@ -72,7 +72,7 @@ def test_forward_gathers_from_one_vi_pass():
 
 def test_plan_agrees_with_stepping_the_env_with_predict(maps8, random_policy8):
     rollouts = random_policy8.plan(maps8[:20])
-    env = gym.make("GridNav-8x8-v0")
+    env = gym.make("GridNav-8x8-v1")
     for grid_map, rollout in zip(maps8[:20], rollouts):
         obs, _ = env.reset(options={"map": grid_map})
         cells = [env.unwrapped.agent]
@@ -88,7 +88,7 @@ def test_plan_agrees_with_stepping_the_env_with_predict(maps8, random_policy8):
 
 
 def test_predict_batch(maps8, random_policy8):
-    env = gym.make_vec("GridNav-8x8-v0", num_envs=3, vectorization_mode="sync")
+    env = gym.make_vec("GridNav-8x8-v1", num_envs=3, vectorization_mode="sync")
     obs, _ = env.reset(seed=0)
     actions, _ = random_policy8.predict(obs)
     assert actions.shape == (3,) and actions.dtype == np.int64

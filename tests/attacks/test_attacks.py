@@ -161,7 +161,7 @@ def vin8():
 
 
 def test_wrapper_adds_cells_off_the_clean_path():
-    env = ObstacleAttackWrapper(gym.make("GridNav-16x16-v0"), n_obstacles=2, strategy="paper")
+    env = ObstacleAttackWrapper(gym.make("GridNav-16x16-v1"), n_obstacles=2, strategy="paper")
     for seed in range(10):
         obs, info = env.reset(seed=seed)
         attack = info["attack"]
@@ -176,8 +176,8 @@ def test_wrapper_adds_cells_off_the_clean_path():
 
 
 def test_wrapper_is_deterministic_under_a_seed(vin8):
-    a = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=vin8, strategy="random-turning")
-    b = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=vin8, strategy="random-turning")
+    a = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=vin8, strategy="random-turning")
+    b = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=vin8, strategy="random-turning")
     for seed in range(5):
         oa, ia = a.reset(seed=seed)
         ob, ib = b.reset(seed=seed)
@@ -186,7 +186,7 @@ def test_wrapper_is_deterministic_under_a_seed(vin8):
 
 
 def test_wrapper_passes_the_env_checker():
-    env = ObstacleAttackWrapper(gym.make("GridNav-16x16-v0"), n_obstacles=1)
+    env = ObstacleAttackWrapper(gym.make("GridNav-16x16-v1"), n_obstacles=1)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
@@ -196,7 +196,7 @@ def test_wrapper_passes_the_env_checker():
 
 
 def test_wrapper_recreates_from_spec():
-    env = gym.make("GridNav-16x16-v0")
+    env = gym.make("GridNav-16x16-v1")
     env = ObstacleAttackWrapper(env, n_obstacles=2, strategy="topk", theta1=2.0)
     again = gym.make(env.spec)
     assert isinstance(again, ObstacleAttackWrapper)
@@ -208,11 +208,11 @@ def test_wrapper_recreates_from_spec():
 
 
 def test_wrapper_under_make_vec_and_sb3(vin8):
-    vec = gym.make_vec("GridNav-8x8-v0", num_envs=2, vectorization_mode="sync",
+    vec = gym.make_vec("GridNav-8x8-v1", num_envs=2, vectorization_mode="sync",
                        wrappers=[lambda e: ObstacleAttackWrapper(e, victim=vin8)])
     obs, info = vec.reset(seed=0)
     assert obs.shape == (2, 3, 8, 8) and "attack" in info
-    sb3 = make_vec_env("GridNav-8x8-v0", n_envs=2, seed=0, wrapper_class=ObstacleAttackWrapper,
+    sb3 = make_vec_env("GridNav-8x8-v1", n_envs=2, seed=0, wrapper_class=ObstacleAttackWrapper,
                        wrapper_kwargs={"victim": vin8, "n_obstacles": 1})
     obs = sb3.reset()
     assert obs.shape == (2, 3, 8, 8)
@@ -234,8 +234,8 @@ def test_wrapper_with_a_predict_victim(vin8):
         def predict(self, obs, deterministic=True):
             return vin8.predict(obs, deterministic=deterministic)
 
-    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=PredictOnly())
-    env_plan = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=vin8)
+    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=PredictOnly())
+    env_plan = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=vin8)
     for seed in range(5):
         _, info = env.reset(seed=seed)
         _, info_plan = env_plan.reset(seed=seed)
@@ -244,12 +244,12 @@ def test_wrapper_with_a_predict_victim(vin8):
 
 def test_wrapper_refuses_bad_arguments():
     with pytest.raises(ValueError, match="strategy must be one of"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), strategy="nope")
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), strategy="nope")
     with pytest.raises(ValueError, match="n_obstacles"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), n_obstacles=0)
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), n_obstacles=0)
     with pytest.raises(TypeError, match="unknown scorer parameters"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), thta1=1.0)
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), thta1=1.0)
     with pytest.raises(TypeError, match="victim"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=object())
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=object())
     with pytest.raises(ValueError, match="theta1"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), theta1=-1.0)
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), theta1=-1.0)

@@ -275,7 +275,7 @@ def test_config_errors_name_the_field():
 
 # -- the wrapper, as SB3 and Gymnasium users write it ------------------------------------------------
 def test_wrapper_learned_strategy_with_sb3_and_gymnasium(vin8, detector8, tmp_path):
-    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=vin8, n_obstacles=2, strategy="learned")
+    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=vin8, n_obstacles=2, strategy="learned")
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*is different from the unwrapped version.*")  # a wrapped env
         check_env(env, skip_render_check=True)
@@ -292,20 +292,20 @@ def test_wrapper_learned_strategy_with_sb3_and_gymnasium(vin8, detector8, tmp_pa
     best, _ = detector8.rank(clean, [np.array(attack["clean_path"])], k=2)
     assert [tuple(c) for c in best[0].tolist()] == [tuple(c) for c in attack["cells"]]
     # Inside make_vec_env (every sub-env shares the victim and the detector), with evaluate_policy.
-    vec = make_vec_env("GridNav-8x8-v0", n_envs=2, seed=0, wrapper_class=ObstacleAttackWrapper,
+    vec = make_vec_env("GridNav-8x8-v1", n_envs=2, seed=0, wrapper_class=ObstacleAttackWrapper,
                        wrapper_kwargs={"victim": vin8, "strategy": "learned", "detector": detector8})
     rewards, lengths = evaluate_policy(vin8, vec, n_eval_episodes=6, return_episode_rewards=True)
     assert len(rewards) == 6
     # A detector named by its file keeps the spec JSON-serialisable; an object is held by reference.
     path = tmp_path / "d8.pt"
     detector8.save(path)
-    named = gym.make("GridNav-8x8-v0")
+    named = gym.make("GridNav-8x8-v1")
     named = ObstacleAttackWrapper(named, victim="vin", strategy="learned", detector=str(path))
     json.loads(named.spec.to_json())
-    held = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim="vin", strategy="learned", detector=detector8)
+    held = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim="vin", strategy="learned", detector=detector8)
     assert held.params.detector is detector8
     with pytest.raises(ValueError, match="strategy='learned' only"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), strategy="paper", detector=detector8)
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), strategy="paper", detector=detector8)
 
 
 def test_interrupted_training_resumes_to_the_same_detector(tmp_path, vin8):

@@ -244,7 +244,7 @@ def test_rank_by_gradient_orders_candidates():
 
 
 def test_gradient_strategy_through_the_wrapper(vin8):
-    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=vin8, n_obstacles=1, strategy="gradient")
+    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=vin8, n_obstacles=1, strategy="gradient")
     for seed in range(3):
         _, info = env.reset(seed=seed)
         attack = info["attack"]
@@ -256,7 +256,7 @@ def test_gradient_strategy_through_the_wrapper(vin8):
         clean_map = GridMap(clean_obstacles, base.grid_map.start, base.grid_map.goal)
         assert tuple(gradient_order(vin8, clean_map, attack["clean_path"])[0]) == attack["cells"][0]
     with pytest.raises(ValueError, match="must be a VINPolicy"):
-        ObstacleAttackWrapper(gym.make("GridNav-8x8-v0"), victim=None, strategy="gradient")
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=None, strategy="gradient")
     grid_map = generate_maps(1, 8, seed=0)[0]
     with pytest.raises(ValueError, match="needs the victim"):
         choose_cells(grid_map, [grid_map.start, grid_map.goal], 1, "gradient", rng=np.random.default_rng(0))

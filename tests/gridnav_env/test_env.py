@@ -20,7 +20,7 @@ from gridnav_env.planning import distances_to_goal, expert_actions
 from gridnav_env.rendering import AGENT
 from gridnav_env.rollouts import shortest_path
 
-IDS = ["GridNav-8x8-v0", "GridNav-16x16-v0", "GridNav-28x28-v0"]
+IDS = ["GridNav-8x8-v1", "GridNav-16x16-v1", "GridNav-28x28-v1"]
 SQRT2 = math.sqrt(2.0)
 
 #: The only warnings SB3's checker may give: the observation looks like an
@@ -76,7 +76,7 @@ def test_sb3_check_env_only_image_warnings(env_id):
 def test_registered_ids_and_module_prefix():
     for env_id in IDS:
         assert env_id in gym.registry
-    env = gym.make("gridnav_env:GridNav-28x28-v0")
+    env = gym.make("gridnav_env:GridNav-28x28-v1")
     obs, info = env.reset(seed=0)
     assert obs.shape == (3, 28, 28) and obs.dtype == np.uint8
     assert env.observation_space.contains(obs)
@@ -84,7 +84,7 @@ def test_registered_ids_and_module_prefix():
 
 
 def test_spec_json_round_trip():
-    env = gym.make("GridNav-16x16-v0", max_steps=7, step_penalty=0.02)
+    env = gym.make("GridNav-16x16-v1", max_steps=7, step_penalty=0.02)
     text = env.spec.to_json()
     spec = EnvSpec.from_json(text)
     assert spec == env.spec
@@ -93,12 +93,12 @@ def test_spec_json_round_trip():
     assert again.unwrapped.size == 16
     again.reset(seed=0)
     # and the registered spec itself
-    plain = gym.make(gym.spec("GridNav-16x16-v0"))
+    plain = gym.make(gym.spec("GridNav-16x16-v1"))
     assert plain.unwrapped.size == 16 and plain.unwrapped.max_steps is None
 
 
 def test_make_vec_sync():
-    envs = gym.make_vec("GridNav-8x8-v0", num_envs=3, vectorization_mode="sync")
+    envs = gym.make_vec("GridNav-8x8-v1", num_envs=3, vectorization_mode="sync")
     obs, info = envs.reset(seed=0)
     assert obs.shape == (3, 3, 8, 8) and obs.dtype == np.uint8
     rng = np.random.default_rng(0)
@@ -137,7 +137,7 @@ def _assert_same_runs(a, b):
                 assert u == v
 
 
-@pytest.mark.parametrize("env_id", ["GridNav-8x8-v0", "GridNav-28x28-v0"])
+@pytest.mark.parametrize("env_id", ["GridNav-8x8-v1", "GridNav-28x28-v1"])
 def test_seeded_determinism(env_id):
     actions = np.random.default_rng(1).integers(0, 8, size=300)
     first = _run(gym.make(env_id), 123, actions)
@@ -160,7 +160,7 @@ def _run_continue(env, actions) -> list:
 
 @pytest.mark.parametrize("wrapped", [True, False], ids=["gym.make", "bare"])
 def test_pickle_after_reset(wrapped):
-    env = gym.make("GridNav-16x16-v0") if wrapped else make(16)
+    env = gym.make("GridNav-16x16-v1") if wrapped else make(16)
     env.reset(seed=5)
     env.step(2)
     clone = pickle.loads(pickle.dumps(env))
@@ -197,7 +197,7 @@ def test_reset_with_explicit_map():
 
 def test_maps_dataset_and_map_index():
     maps = generate_maps(6, size=8, seed=9)
-    env = gym.make("GridNav-8x8-v0", maps=maps)
+    env = gym.make("GridNav-8x8-v1", maps=maps)
     for i in (0, 5, 3):
         obs, info = env.reset(options={"map_index": i})
         assert info["map_index"] == i
@@ -251,7 +251,7 @@ def test_default_budget_truncation():
 
 
 def test_fixed_max_steps_truncation():
-    env = gym.make("GridNav-8x8-v0", max_steps=3)
+    env = gym.make("GridNav-8x8-v1", max_steps=3)
     _, info = env.reset(seed=0, options={"map": open_map(8)})
     assert info["max_steps"] == 3
     results = [env.step(3)[3] for _ in range(3)]
@@ -432,7 +432,7 @@ def test_render_cell_size():
 
 
 def test_render_human_draws_a_matplotlib_window_without_pygame():
-    env = gym.make("GridNav-8x8-v0", render_mode="human")
+    env = gym.make("GridNav-8x8-v1", render_mode="human")
     assert env.reset(seed=0)[0].shape == (3, 8, 8)  # reset and step draw the window themselves
     env.step(0)
     viewer = env.unwrapped._viewer
@@ -446,7 +446,7 @@ def test_record_video_writes_a_file(tmp_path):
     pytest.importorskip("moviepy")
     from gymnasium.wrappers import RecordVideo
 
-    env = RecordVideo(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), str(tmp_path / "videos"),
+    env = RecordVideo(gym.make("GridNav-8x8-v1", render_mode="rgb_array"), str(tmp_path / "videos"),
                       episode_trigger=lambda e: True, disable_logger=True)
     env.reset(seed=0)
     for _ in range(5):
@@ -501,11 +501,11 @@ def test_bad_constructor_arguments(kwargs):
 
 def test_bad_arguments_through_make():
     with pytest.raises(ValueError):
-        gym.make("GridNav-8x8-v0", max_steps=0)
+        gym.make("GridNav-8x8-v1", max_steps=0)
 
 
 def test_package_docstring_example():
-    env = gym.make("GridNav-8x8-v0")
+    env = gym.make("GridNav-8x8-v1")
     obs, _ = env.reset(seed=0)
     assert obs.shape == (3, 8, 8)
     assert gridnav_env.__version__

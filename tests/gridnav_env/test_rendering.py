@@ -32,7 +32,7 @@ def cells_of(mask: np.ndarray) -> set[tuple[int, int]]:
 
 @pytest.mark.parametrize("seed", [0, 7])
 def test_attack_wrapper_frames_draw_added_obstacles_apart(seed):
-    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0", render_mode="rgb_array"), victim="vin", n_obstacles=2)
+    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1", render_mode="rgb_array"), victim="vin", n_obstacles=2)
     obs, info = env.reset(seed=seed)
     base = env.unwrapped
     added = {tuple(c) for c in info["attack"]["cells"]}
@@ -51,7 +51,7 @@ def test_attack_wrapper_frames_draw_added_obstacles_apart(seed):
 
 
 def test_attack_wrapper_text_marks_added_obstacles():
-    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v0", render_mode="ansi"), victim="vin", n_obstacles=2)
+    env = ObstacleAttackWrapper(gym.make("GridNav-8x8-v1", render_mode="ansi"), victim="vin", n_obstacles=2)
     _, info = env.reset(seed=0)
     rows = env.render().splitlines()
     chars = np.array([list(r) for r in rows])
@@ -161,7 +161,7 @@ def test_plot_map_refuses_cells_off_the_map(kwargs, message):
 def test_vector_attack_frames_draw_added_obstacles_apart(mode):
     from attacks import VectorObstacleAttack
 
-    envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v0", num_envs=3, render_mode=mode), victim="vin",
+    envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v1", num_envs=3, render_mode=mode), victim="vin",
                                 n_obstacles=2)
     _, info = envs.reset(seed=1)
     frames = envs.render()

@@ -17,7 +17,7 @@ from gridnav_env.grid import with_border
 from gridnav_env.planning import distances_to_goal, expert_actions
 from gridnav_env.rollouts import optimal_steps
 
-IDS = ["GridNav-8x8-v0", "GridNav-16x16-v0", "GridNav-28x28-v0"]
+IDS = ["GridNav-8x8-v1", "GridNav-16x16-v1", "GridNav-28x28-v1"]
 
 
 @pytest.fixture(scope="module")
@@ -86,8 +86,8 @@ def test_trajectories_equal_sync_vector_env(maps8, kwargs, monkeypatch):
 
 def test_trajectories_equal_on_author_maps_and_reseed():
     maps = gridnav_env.vin_author_test_set(16)[:50]
-    native = gym.make_vec("GridNav-16x16-v0", num_envs=3, vectorization_mode="vector_entry_point", maps=maps)
-    sync = gym.make_vec("GridNav-16x16-v0", num_envs=3, vectorization_mode="sync", maps=maps)
+    native = gym.make_vec("GridNav-16x16-v1", num_envs=3, vectorization_mode="vector_entry_point", maps=maps)
+    sync = gym.make_vec("GridNav-16x16-v1", num_envs=3, vectorization_mode="sync", maps=maps)
     for seed in (0, 5):  # a second seeded reset starts both over
         for a, b in run_both(native, sync, seed=seed, steps=150, action_seed=seed):
             assert_same_step(a, b)
@@ -204,7 +204,7 @@ def test_make_vec_vector_entry_point(env_id, size):
 
 
 def test_make_vec_defaults_to_vector_entry_point_and_default_pool():
-    envs = gym.make_vec("GridNav-8x8-v0", num_envs=2)
+    envs = gym.make_vec("GridNav-8x8-v1", num_envs=2)
     assert isinstance(envs, GridNavVectorEnv)
     assert len(envs.maps) == vector_module.DEFAULT_POOL_SIZE == 4096 and envs.pool_seed == 0
 
@@ -333,7 +333,7 @@ def test_sb3_vec_monitor_and_ppo_learn():
 
     from agents.vec_env import GridNavSB3VecEnv
 
-    venv = VecMonitor(GridNavSB3VecEnv.make("GridNav-8x8-v0", num_envs=4, pool_size=64))
+    venv = VecMonitor(GridNavSB3VecEnv.make("GridNav-8x8-v1", num_envs=4, pool_size=64))
     venv.seed(0)
     model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(256)
