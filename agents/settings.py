@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
+
 #: The attacks adversarial training can draw its maps from.
 ADVERSARIAL_ATTACKS = ("oracle", "learned", "greedy")
 
@@ -59,7 +61,7 @@ class VINTrainSettings:
     seed: int = 0
     #: The generator version of the training and validation maps (``gridnav.protocol.MapProtocol``): 1, fitted to
     #: the authors' texture (the default), or 0 (the maps every shipped network was trained on).
-    generator_version: int = 1
+    generator_version: int = DEFAULT_GENERATOR_VERSION
     #: torch CPU threads. The thread count changes the order of floating-point sums, so 1 and 2
     #: threads give different weights; the shipped VINs were trained with 1, the default. A count
     #: above the cores present is lowered to ``os.cpu_count()`` with a warning.

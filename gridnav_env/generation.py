@@ -37,7 +37,7 @@ from scipy import ndimage
 from tqdm.auto import tqdm
 
 from . import kernels
-from .grid import EIGHT_CONNECTED, with_border
+from .grid import EIGHT_CONNECTED, connected, with_border
 from .sizes import (
     AUTHOR_SETTINGS,
     DEFAULT_GENERATOR_VERSION,
@@ -143,12 +143,10 @@ def sample_free_start(rng: np.random.Generator, obstacles: np.ndarray, goal: tup
     if kernels.USE_NUMBA:
         cells = np.empty((obstacles.size, 2), dtype=np.int64)
         count = kernels.component_cells(np.ascontiguousarray(obstacles), goal[0], goal[1], cells)
-        reach = np.zeros(obstacles.shape, dtype=bool)
-        reach[cells[:count, 0], cells[:count, 1]] = True
+        reaches = bool(((cells[:count, 0] == r) & (cells[:count, 1] == c)).any())
     else:
-        labels, _ = ndimage.label(~obstacles, structure=EIGHT_CONNECTED)
-        reach = labels == labels[goal]
-    return (r, c) if reach[r, c] else None
+        reaches = connected(obstacles, (r, c), goal)
+    return (r, c) if reaches else None
 
 
 def sample_problem(

@@ -80,13 +80,12 @@ class Texture:
 
 def component_size_counts(obstacles: np.ndarray) -> np.ndarray:
     """Interior obstacle components (8-connected) of ``(N, H, W)`` maps per size bin, summed: int ``(8,)``."""
-    counts = np.zeros(len(COMPONENT_BINS), dtype=np.int64)
-    for grid in obstacles:
-        labels, n = ndimage.label(grid[1:-1, 1:-1], structure=EIGHT_CONNECTED)
-        if n:
-            sizes = np.bincount(labels.ravel())[1:]
-            counts += np.bincount(np.minimum(sizes, len(COMPONENT_BINS)) - 1, minlength=len(COMPONENT_BINS))
-    return counts
+    # One labelling of the whole stack: the structure joins cells within a map, never across maps.
+    structure = np.zeros((3, 3, 3), dtype=bool)
+    structure[1] = EIGHT_CONNECTED
+    labels, n = ndimage.label(np.asarray(obstacles, dtype=bool)[:, 1:-1, 1:-1], structure=structure)
+    sizes = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    return np.bincount(np.minimum(sizes, len(COMPONENT_BINS)) - 1, minlength=len(COMPONENT_BINS)).astype(np.int64)
 
 
 def lone_cell_mask(obstacles: np.ndarray) -> np.ndarray:
