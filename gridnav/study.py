@@ -43,6 +43,7 @@ from gridnav_env.storage import (
     check_output_file,
     output_lock,
     remove_stale_temporaries,
+    read_json,
     write_json_atomic,
     write_text_atomic,
 )
@@ -96,9 +97,9 @@ def file_digest(path: str | os.PathLike) -> str:
 def read_json_file(path: Path, what: str) -> dict:
     """A JSON object from ``path``; ``ValueError`` names the file when it is damaged."""
     try:
-        obj = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ValueError(f"{what} {str(path)!r} is damaged ({exc}); remove it or drop --resume") from None
+        obj = read_json(path, "")
+    except ValueError as exc:
+        raise ValueError(f"{what} is damaged ({exc}); remove it or drop --resume") from None
     if not isinstance(obj, dict):
         raise ValueError(f"{what} {str(path)!r} is damaged (not a JSON object); remove it or drop --resume")
     return obj

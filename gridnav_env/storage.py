@@ -229,6 +229,65 @@ def write_json_atomic(path: str | os.PathLike, obj: object) -> None:
     write_text_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+#: The largest JSON text :func:`loads_json` parses (records, requests, metadata): 64 MiB.
+MAX_JSON_BYTES = 64 * 2**20
+
+#: The deepest nesting of arrays and objects :func:`loads_json` accepts; gridnav's own files nest at most 8 deep.
+MAX_JSON_DEPTH = 64
+
+
+def _json_depth_exceeds(obj: object, limit: int) -> bool:
+    """Whether ``obj`` nests lists and dicts deeper than ``limit`` (an explicit stack: no recursion)."""
+    stack = [(obj, 1)]
+    while stack:
+        item, depth = stack.pop()
+        if isinstance(item, (list, dict)):
+            if depth > limit:
+                return True
+            stack.extend((v, depth + 1) for v in (item.values() if isinstance(item, dict) else item))
+    return False
+
+
+def loads_json(data: str | bytes, what: str, *, max_bytes: int = MAX_JSON_BYTES,
+               max_depth: int = MAX_JSON_DEPTH) -> object:
+    """Parse JSON text from an outside source with bounded size and depth; every failure is one ``ValueError``.
+
+    ``what`` names the source in the message (a file, a request). Text over
+    ``max_bytes``, nesting over ``max_depth``, bytes that are not UTF-8 and text
+    that is not JSON are all refused the same way, so a caller needs one
+    ``except ValueError`` (a nesting deep enough to exhaust Python's stack is
+    caught here as well, never raised as ``RecursionError``).
+    """
+    size = len(data)
+    if size > max_bytes:
+        raise ValueError(f"{what} is too large to be gridnav's JSON ({size:,} bytes; at most {max_bytes:,})")
+    try:
+        obj = json.loads(data)
+    except RecursionError:
+        raise ValueError(f"{what} is not valid JSON (nested deeper than {max_depth} levels)") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except ValueError as exc:  # json.JSONDecodeError
+        raise ValueError(f"{what} is not valid JSON ({exc})") from None
+    if _json_depth_exceeds(obj, max_depth):
+        raise ValueError(f"{what} is not valid JSON (nested deeper than {max_depth} levels)")
+    return obj
+
+
+def read_json(path: str | os.PathLike, what: str = "file", *, max_bytes: int = MAX_JSON_BYTES,
+              max_depth: int = MAX_JSON_DEPTH) -> object:
+    """:func:`loads_json` of a file's bytes; ``ValueError`` names the file (also when it cannot be read)."""
+    shown = f"{what} {str(path)!r}" if what else repr(str(path))
+    try:
+        size = os.stat(path).st_size
+        if size > max_bytes:
+            raise ValueError(f"{shown} is too large to be gridnav's JSON ({size:,} bytes; at most {max_bytes:,})")
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{shown} cannot be read ({exc.strerror or exc})") from None
+    return loads_json(data, shown, max_bytes=max_bytes, max_depth=max_depth)
+
+
 def lock_path_for(path: str | os.PathLike, is_dir: bool) -> Path:
     """The lock file of an output: ``DIR/.gridnav.lock`` for a directory, ``PARENT/.NAME.lock`` for a file."""
     target = Path(os.path.realpath(path))
@@ -268,7 +327,7 @@ def output_lock(path: str | os.PathLike, is_dir: bool) -> Iterator[Path]:
 
 
 __all__ = [
-    "OutputLockedError", "SYSTEM_DIRS", "TEMPORARY_FILE", "UnsafeOutputError", "atomic_path", "check_output_dir",
-    "check_output_file", "lock_path_for", "output_lock", "remove_stale_temporaries", "write_json_atomic",
+    "MAX_JSON_BYTES", "MAX_JSON_DEPTH", "OutputLockedError", "SYSTEM_DIRS", "TEMPORARY_FILE", "UnsafeOutputError", "atomic_path", "check_output_dir",
+    "check_output_file", "loads_json", "lock_path_for", "output_lock", "read_json", "remove_stale_temporaries", "write_json_atomic",
     "write_text_atomic",
 ]
