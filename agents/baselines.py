@@ -31,7 +31,6 @@ atomically); its names are importable from here as well.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import importlib.util
 import io
@@ -40,7 +39,7 @@ import time
 from dataclasses import asdict
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable
 
 import numpy as np
 import stable_baselines3
@@ -73,8 +72,8 @@ from .sb3_files import (
     save_model,
     sidecar_paths,
 )
-from .settings import DQNConfig, PPOConfig
-from .training import available_threads
+from .settings import DQNConfig, PPOConfig, check_baseline_bounds
+from .threads import torch_threads  # noqa: F401  (one home: agents.threads; imported from here too)
 from .vec_env import GridNavSB3VecEnv
 
 #: The algorithms gridnav trains and ships models of (files of these and of A2C load: ``LOADABLE_ALGORITHMS``).
@@ -118,6 +117,7 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
         value = getattr(config, name)
         check_int(name, value, minimum=1)
     check_int("n_envs", config.n_envs, minimum=1, maximum=MAX_N_ENVS, note="sub-environments (MAX_N_ENVS)")
+    check_baseline_bounds(config)  # the upper bounds of the sizes and learning rates (agents.settings)
     check_int("save_freq", config.save_freq, minimum=0, note="0 keeps no checkpoints")
     if isinstance(config, DQNConfig) and (isinstance(config.learning_starts, bool) or config.learning_starts < 0):
         raise ValueError(f"learning_starts must be a non-negative int, got {config.learning_starts!r}")
@@ -167,24 +167,6 @@ def validate_config(config: PPOConfig | DQNConfig) -> None:
 def train_env_seed(seed: int) -> int:
     """The seed of sub-env 0 (sub-env ``i`` gets this plus ``i``); never the Table 1 stream's seed 0."""
     return 10_000 * (int(seed) + 1)
-
-
-@contextlib.contextmanager
-def torch_threads(n: int | None) -> Iterator[None]:
-    """Run the block with ``n`` torch threads (``None``: unchanged), then restore the previous number.
-
-    ``n`` above the cores present is lowered to ``os.cpu_count()`` with a warning.
-    """
-    if n is None:
-        yield
-        return
-    check_int("threads", n, minimum=1, allow_none=True)
-    previous = torch.get_num_threads()
-    torch.set_num_threads(available_threads(int(n)))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
 
 
 # -- acting ------------------------------------------------------------------

@@ -14,9 +14,8 @@ import io
 import json
 import os
 import pickle
-from importlib import resources
+import warnings
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
 from typing import Any, ClassVar, Sequence
 
 import numpy as np
@@ -33,7 +32,8 @@ from gridnav_env.storage import atomic_path
 
 from .fcn import DEFAULT_FCN, FCN
 from .gppn import DEFAULT_GPPN, GPPN
-from .registry import STANDARD, shipped_model
+from .models import ModelRef
+from .registry import STANDARD, check_model_file
 from .vin import vin_input
 
 #: Version of the checkpoint layout every learned policy writes.
@@ -80,12 +80,17 @@ def torch_error_line(exc: BaseException, where: str, what: str = "torch file") -
 def load_torch_file(path: str | os.PathLike | io.BytesIO, where: str, what: str = "torch file") -> object:
     """``torch.load(path, weights_only=True)`` on the CPU: plain tensors and values only, no code runs.
 
+    torch's warnings about the file (a raw pickle of an old protocol, a legacy format) are not shown: a file it
+    refuses is told in one line, and one it reads needs no advice.
+
     Raises:
         ValueError: the file is refused or damaged; one line that names it (``where``) and says it is no readable
             ``what``, see :func:`torch_error_line`.
     """
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch's UnpicklingError, a truncated zip (RuntimeError), EOFError, RecursionError
         raise ValueError(torch_error_line(exc, where, what)) from None
 
@@ -328,10 +333,8 @@ class LearnedPolicy:
         """
         what = f"{cls.__name__} checkpoint"
         where = repr(str(path)) if not isinstance(path, io.BytesIO) else "the buffer"
-        if not isinstance(path, io.BytesIO) and Path(path).is_dir():
-            raise ValueError(f"{where} is a directory, not a {what} file")
-        if not isinstance(path, io.BytesIO) and not Path(path).is_file():
-            raise FileNotFoundError(f"path {where} does not exist")
+        if not isinstance(path, io.BytesIO):
+            check_model_file(path, what, missing=f"path {where} does not exist")
         blob = load_torch_file(path, where, what)
         return cls.from_checkpoint(blob, size=size, device=device, where=where)
 
@@ -382,12 +385,10 @@ class LearnedPolicy:
 
     @classmethod
     def pretrained(cls, size: int = 28, device: str = "cpu", variant: str = STANDARD):
-        """The network shipped with the package for ``size`` (the registry says which sizes and variants)."""
-        entry = shipped_model(cls.KIND, check_size(size), variant)
-        if not entry.path.is_file():
-            raise FileNotFoundError(f"no shipped {cls.LABEL} for size {size}: {entry.path} is missing")
-        with resources.as_file(entry.path) as p:
-            return cls.load(p, size=size, device=device)
+        """The network shipped with the package for ``size`` (the registry says which sizes and variants), read anew
+        (a copy of its own, to fine-tune; :func:`agents.models.load_model` keeps the one victims share)."""
+        ref = ModelRef(cls.KIND, check_size(size), variant).check()
+        return cls.load(ref.file, size=size, device=device)
 
     def __repr__(self) -> str:
         params = ", ".join(f"{k}={v}" for k, v in self.net.hyperparameters().items())

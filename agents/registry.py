@@ -7,14 +7,21 @@ of which nothing is shipped) kinds live in ``agents/checkpoints`` and are regist
 ``attacks/checkpoints``, when it is imported: ``agents`` never imports ``attacks``).
 
 Victims by name (the grammar of :func:`attacks.wrapper.resolve_victim` and ``gridnav quality``) are parsed by
-:func:`parse_victim` only, and loaded by :func:`agents.victims.load_victim`, once per process per resolved file.
+:func:`parse_victim` only. Every model file, victim or detector, is named by an :class:`agents.models.ModelRef`
+and loaded through one door, :func:`agents.models.load_model` (once per process per file content, the digest
+checked); each kind names its loader here (:attr:`ModelKind.loader`). What a file is, and its digest, are known
+here: :func:`check_model_file` (a readable regular file, else one line saying what it is) and
+:func:`file_digest` (SHA-256, read once per state of the file).
 
-This module imports neither torch nor Stable-Baselines3 (``gridnav --help`` may read it); the loader does.
+This module imports neither torch nor Stable-Baselines3 (``gridnav --help`` may read it); the loaders do.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import stat
+import threading
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -37,12 +44,15 @@ class ModelKind:
         package: the package whose ``checkpoints/`` folder holds the shipped files.
         suffix: the file suffix (``".pt"``, ``".zip"``).
         digests: SHA-256 of every shipped file, by ``(size, variant)``; empty where none is shipped.
+        loader: ``"module:function"``, the function that reads a file of this kind given its
+            :class:`agents.models.ModelRef` (imported when first used: this module stays torch-free).
     """
 
     name: str
     package: str
     suffix: str
     digests: Mapping[tuple[int, str], str] = field(default_factory=dict)
+    loader: str = ""
 
     def variants(self) -> dict[str, tuple[int, ...]]:
         """The shipped variants and the sizes each ships for, standard first."""
@@ -82,7 +92,12 @@ def register_kind(kind: ModelKind) -> None:
     known = _KINDS.get(kind.name)
     if known is not None and known != kind:
         raise ValueError(f"model kind {kind.name!r} is already registered with other settings: {known}")
-    _KINDS[kind.name] = ModelKind(kind.name, kind.package, kind.suffix, MappingProxyType(dict(kind.digests)))
+    _KINDS[kind.name] = ModelKind(kind.name, kind.package, kind.suffix, MappingProxyType(dict(kind.digests)),
+                                  kind.loader)
+
+
+#: The loader of the victim kinds (:func:`agents.victims.load_victim_ref`).
+_VICTIM_LOADER = "agents.victims:load_victim_ref"
 
 
 register_kind(ModelKind("vin", "agents", ".pt", {
@@ -92,28 +107,28 @@ register_kind(ModelKind("vin", "agents", ".pt", {
     (28, "robust"): "bb3f1574a1394a18603475bcad4d19c168ca081291fb8d9a08061f95d3c1b913",
     (28, "v1"): "cf33548bfdd1c0761baa45188df4a08d52bc29ddac4ef1dcf374ac5b96573717",
     (28, "robust_v1"): "170904f42dff3e7480cf2bb69c0f3667d5c675911a6bf11d6aea070cf55bd361",
-}))
+}, _VICTIM_LOADER))
 register_kind(ModelKind("ppo", "agents", ".zip", {
     (8, STANDARD): "dba7668df6588c7b0a236a84b911675dee8f4d363e3cdcee376271af3a2d2a00",
     (16, STANDARD): "9ad5cdae88e15bb6d5382781071c275b7949b5a5024815c266b1540cba5bf516",
     (28, STANDARD): "be017e71cc2d06c02cd571dc7b0ace7c1b49ab237d94bc3718ff3ae47a23764a",
-}))
+}, _VICTIM_LOADER))
 register_kind(ModelKind("dqn", "agents", ".zip", {
     (8, STANDARD): "a8d89e5daf6801bde9b09e57f96b75572f121a195c127af42f381cacfb822813",
     (16, STANDARD): "d237bfc3ecc62a1e6043702acc40a8d9a6a3131a63ebdc7ccb4a59c691c1f4f9",
     (28, STANDARD): "d0bb65fa6adc15ef4318e193eea9e52a51f5827e68f559729f5adc2ed56a3f8d",
-}))
-register_kind(ModelKind("a2c", "agents", ".zip"))
+}, _VICTIM_LOADER))
+register_kind(ModelKind("a2c", "agents", ".zip", {}, _VICTIM_LOADER))
 register_kind(ModelKind("gppn", "agents", ".pt", {
     (8, STANDARD): "47b80471530a3607389dfc8641cbde68ff4f936ccd13febd4aad2d8b2a3ebaf3",
     (16, STANDARD): "64bd057d0c7cfa9376820f23d596221d9c2662f6430d958aabdb101972afe6e6",
     (28, STANDARD): "9fea7ad8fdd16583efbfdae0e943803adb5a9cc147e1e8f1cc281da2b6eb8172",
-}))
+}, _VICTIM_LOADER))
 register_kind(ModelKind("fcn", "agents", ".pt", {
     (8, STANDARD): "3538bd845e7acbbbe91e9eaf0afad189802d836660b4386978ba56a8620063b5",
     (16, STANDARD): "0b72ec3a9d1188f4eabe5648bf64185422e611ddae3c3cccb430fec500641275",
     (28, STANDARD): "c9a2cc7d4c76eb5b36ca469ce25ab39b5ee5a94ea02aa9fc2b40327e7f73f445",
-}))
+}, _VICTIM_LOADER))
 
 #: The shipped VIN variants and the sizes each ships for (``agents.policy.PRETRAINED_VARIANTS``).
 VIN_VARIANTS: dict[str, tuple[int, ...]] = _KINDS["vin"].variants()
@@ -175,23 +190,64 @@ def shipped_sizes(kind: str, variant: str = STANDARD) -> tuple[int, ...]:
     return model_kind(kind).variants().get(variant, ())
 
 
-def file_digest(path: str | Path) -> str:
-    """SHA-256 (hex) of a file's bytes."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+#: What a path that is not a regular file is, by its ``stat`` mode.
+_NOT_REGULAR = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
 
 
-def model_file(kind: str, size: int, path: str | Path | None = None) -> Path:
-    """The file a victim of ``kind`` reads: ``path``, or the standard one shipped for ``size``."""
-    return Path(path) if path else model_path(kind, size)
+def check_model_file(path: str | os.PathLike, what: str = "model", missing: str = "") -> Path:
+    """``path``, if it is a regular file this process can read; else one line naming it and saying what it is.
 
-
-def model_digest(kind: str, size: int, path: str | Path | None = None) -> str:
-    """SHA-256 of ``path``'s bytes, or of the standard ``kind`` file shipped for ``size`` (read, not recalled).
+    ``what`` names the file in the messages (``"PPO model"``, ``"VINPolicy checkpoint"``); ``missing``, if given,
+    is the whole message for a path that does not exist.
 
     Raises:
-        FileNotFoundError: the file does not exist.
+        FileNotFoundError: nothing is there.
+        ValueError: a directory, a FIFO, a device or a socket (``/dev/zero`` would be read forever).
+        PermissionError: a regular file that cannot be read.
     """
-    return file_digest(model_file(kind, size, path))
+    p = Path(path)
+    where = repr(str(p))
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise FileNotFoundError(missing or f"{what} file {where} does not exist") from None
+    except OSError as exc:  # a path through a file, a name too long, a loop of links
+        raise FileNotFoundError(missing or f"{what} file {where} cannot be reached ({exc.strerror})") from None
+    for test, name in _NOT_REGULAR:
+        if test(mode):
+            raise ValueError(f"{where} is {name}, not a {what} file")
+    if not stat.S_ISREG(mode):
+        raise ValueError(f"{where} is not a regular file, so not a {what} file")
+    if not os.access(p, os.R_OK):
+        raise PermissionError(f"{what} file {where} is not readable (permission denied)")
+    return p
+
+
+_DIGESTS: dict[str, tuple[tuple[int, int, int, int], str]] = {}
+_DIGEST_LOCK = threading.Lock()
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of a file's bytes, read once per state of the file (device, inode, size, mtime).
+
+    Raises:
+        FileNotFoundError, ValueError, PermissionError: not a readable regular file (:func:`check_model_file`).
+    """
+    p = check_model_file(path, "digested")
+    st = p.stat()
+    state, key = (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns), str(p.resolve())
+    with _DIGEST_LOCK:
+        known = _DIGESTS.get(key)
+    if known is not None and known[0] == state:
+        return known[1]
+    digest = hashlib.sha256()
+    with open(p, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    with _DIGEST_LOCK:
+        _DIGESTS[key] = (state, digest.hexdigest())
+    return digest.hexdigest()
 
 
 def recorded_digest(kind: str, size: int, variant: str = STANDARD) -> str | None:
@@ -238,7 +294,6 @@ def victim_name(kind: str, path: str | Path | None = None) -> str:
 
 __all__ = [
     "STANDARD", "SHIPPED_VICTIMS", "VICTIM_KINDS", "VIN_VARIANTS", "ModelKind", "ShippedModel",
-    "checkpoint_name", "file_digest", "kinds", "model_digest", "model_file",
-    "model_kind", "model_path", "parse_victim", "recorded_digest", "register_kind", "shipped_model", "shipped_models",
-    "shipped_sizes", "victim_name",
+    "check_model_file", "checkpoint_name", "file_digest", "kinds", "model_kind", "model_path", "parse_victim",
+    "recorded_digest", "register_kind", "shipped_model", "shipped_models", "shipped_sizes", "victim_name",
 ]

@@ -70,6 +70,7 @@ from gridnav_env.storage import atomic_path
 from .features import GridNavCNN
 from .learned import check_weights
 from .policy import torch_error_line
+from .registry import check_model_file
 
 #: The algorithms whose zips load, by the names files and victims use (``"ppo:PATH"``...).
 LOADABLE_ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "a2c": A2C, "dqn": DQN}
@@ -324,10 +325,33 @@ def _spaces(data: dict, where: str) -> tuple[spaces.Box, spaces.Discrete]:
     return spaces.Box(0, 1, (3, size, size), np.uint8), spaces.Discrete(8)
 
 
-def _policy_kwargs(value: dict, where: str) -> dict[str, Any]:
-    """A pickled ``policy_kwargs``, read by :func:`restricted_loads` with :data:`POLICY_KWARGS_CLASSES`."""
+_CLASS_REPR = re.compile(r"<class '([\w.]+)'>")
+
+
+def _own_classes_fix(value: dict, kind: str) -> str:
+    """What a refused ``policy_kwargs`` is told: the classes of its plain fields outside the allowlist (a user's own
+    features extractor, say) and how to attack such a model all the same."""
+    allowed = {f"{cls.__module__}.{cls.__qualname__}" for cls in POLICY_KWARGS_CLASSES}
+    found = [f"{key}={m.group(1)}" for key, text in value.items()
+             if isinstance(text, str) and (m := _CLASS_REPR.fullmatch(text)) and m.group(1) not in allowed]
+    named = (f"; it needs the class {', '.join(found)}, which gridnav does not read from a file (only SB3's, "
+             "torch's and gridnav's own classes: unpickling any other can run code)") if found else ""
+    return (f"{named}. To attack this model, load it yourself with {kind.upper()}.load(path, custom_objects=...) "
+            "(your class importable) and pass the model object as the victim")
+
+
+def _policy_kwargs(value: dict, where: str, kind: str = "ppo") -> dict[str, Any]:
+    """A pickled ``policy_kwargs``, read by :func:`restricted_loads` with :data:`POLICY_KWARGS_CLASSES`.
+
+    Raises:
+        UnsafeModelError: it needs a class outside them; the message names it (from the plain fields beside the
+            blob) and says how to load the model yourself.
+    """
     what = f"{where}: policy_kwargs"
-    kwargs = restricted_loads(_blob(value, what), _names_of(POLICY_KWARGS_CLASSES), what)
+    try:
+        kwargs = restricted_loads(_blob(value, what), _names_of(POLICY_KWARGS_CLASSES), what)
+    except UnsafeModelError as exc:
+        raise UnsafeModelError(f"{exc}{_own_classes_fix(value, kind)}") from None
     if not isinstance(kwargs, dict) or not all(isinstance(k, str) for k in kwargs):
         raise ValueError(f"{what} is not a dict of keyword arguments: {type(kwargs).__name__}")
     for key, allowed in _ROLES.items():
@@ -385,7 +409,7 @@ def _rebuilt_objects(kind: str, data: dict, where: str) -> tuple[dict[str, Any],
         "ep_info_buffer": deque(maxlen=window), "ep_success_buffer": deque(maxlen=window),
     }
     if _is_serialized(data.get("policy_kwargs")):
-        objects["policy_kwargs"] = _policy_kwargs(data["policy_kwargs"], where)
+        objects["policy_kwargs"] = _policy_kwargs(data["policy_kwargs"], where, kind)
     buffer_field = _BUFFER_FIELD[kind]
     if _is_serialized(data.get(buffer_field)):
         buffer = _class_from_hints(data[buffer_field], BUFFER_CLASSES[kind])
@@ -435,11 +459,7 @@ def load_baseline_file(kind: str, path: str | Path, size: int | None = None, dev
             :data:`agents.learned.MAX_ABS_WEIGHT` in absolute value.
     """
     _check_kind(kind)
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{str(path)!r} is a directory, not a {kind.upper()} model file")
-    if not path.is_file():
-        raise FileNotFoundError(f"no {kind.upper()} model at {str(path)!r}")
+    path = check_model_file(path, f"{kind.upper()} model", missing=f"no {kind.upper()} model at {str(path)!r}")
     where = repr(str(path))
     try:
         with zipfile.ZipFile(path) as archive:

@@ -7,8 +7,10 @@ command line reads their fields and defaults from here, so that its ``--help`` l
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+from gridnav_env.checks import is_int, is_number
 from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
 
 #: The attacks adversarial training can draw its maps from.
@@ -224,4 +226,135 @@ class DQNConfig(BaselineRunSettings):
     diagnostics_freq: int = 10_000
 
 
-__all__ = ["ADVERSARIAL_ATTACKS", "BaselineRunSettings", "DQNConfig", "PPOConfig", "VINTrainSettings"]
+# -- upper bounds ------------------------------------------------------------------------------------------
+#: The largest learning rate of any trainer (``learning_rate``, ``learning_rate_final``, ``lr_stages``, the
+#: detectors' ``lr``): the shipped runs use 0.01 at most; above 1 the optimizers diverge at once.
+MAX_LEARNING_RATE = 1.0
+
+#: The most environment steps of a run, and of every interval counted in them (evaluation, checkpoints,
+#: diagnostics, target updates, learning starts): 10**10 steps are years on these cores.
+MAX_TIMESTEPS = 10**10
+
+#: The upper bound of every size-like option of ``gridnav train ppo|dqn`` (:class:`PPOConfig`,
+#: :class:`DQNConfig`), with what it sizes. Each allocates (or loops) in proportion: ``features_dim`` 10**8 asks
+#: torch for a 480 GB layer. The shipped models are far inside them (features 128, layers of 64, batches of 256,
+#: a 300,000-transition buffer).
+BASELINE_MAXIMA: dict[str, tuple[int, str]] = {
+    "total_timesteps": (MAX_TIMESTEPS, "environment steps"),
+    "features_dim": (4_096, "output units of the CNN features"),
+    "batch_size": (65_536, "transitions per minibatch"),
+    "eval_freq": (MAX_TIMESTEPS, "environment steps"),
+    "save_freq": (MAX_TIMESTEPS, "environment steps"),
+    "pool_size": (1_000_000, "maps of the native pool; gridnav generate's most"),
+    "threads": (1_024, "torch threads"),
+    # PPO
+    "n_epochs": (1_000, "passes over each rollout"),
+    # DQN
+    "buffer_size": (2_000_000, "replay transitions: about 9.4 GB at 28x28"),
+    "learning_starts": (MAX_TIMESTEPS, "environment steps"),
+    "train_freq": (1_000_000, "sub-env steps between updates"),
+    "gradient_steps": (10_000, "updates each time"),
+    "target_update_interval": (MAX_TIMESTEPS, "transitions"),
+    "diagnostics_freq": (MAX_TIMESTEPS, "environment steps"),
+}
+
+#: PPO's ``n_steps`` (steps per sub-env per rollout) and DQN's (n-step returns) size different things.
+MAX_PPO_N_STEPS = 16_384
+MAX_DQN_N_STEPS = 100
+
+#: The most transitions of one PPO rollout (``n_envs * n_steps``): SB3 keeps them as float32 observations, about
+#: 9.4 KB each at 28x28, so 262,144 are 2.5 GB.
+MAX_ROLLOUT = 262_144
+
+#: The widest hidden layer of ``net_arch``, and the most layers.
+MAX_LAYER_UNITS = 4_096
+MAX_LAYERS = 16
+
+#: The largest gradient-norm clip (a clip beyond is no clip, and near float's range overflows).
+MAX_GRAD_NORM = 1e6
+
+#: The upper bound of every size-like option of ``gridnav train vin|gppn|fcn`` (:class:`VINTrainSettings`).
+VIN_MAXIMA: dict[str, tuple[int, str]] = {
+    "starts_per_map": (1_000, "start states per map; a 28x28 map has fewer free cells"),
+    "epochs": (10_000, "passes over the training maps"),
+    "maps_per_batch": (1_024, "maps per minibatch, each a VI pass backpropagated through K iterations"),
+    "threads": (1_024, "torch threads"),
+    "k": (1_000, "planning iterations; the paper's K is at most 36"),
+    "adversarial_maps": (1_000_000, "maps attacked before an epoch"),
+    "adversarial_cells": (1_000, "fooling cells kept per map"),
+    "adversarial_every": (10_000, "epochs"),
+    "adversarial_obstacles": (100, "cells of a greedy attack"),
+}
+
+#: The most RMSProp stages of ``lr_stages``.
+MAX_LR_STAGES = 1_000
+
+
+def check_maxima(config: object, maxima: dict[str, tuple[int, str]]) -> None:
+    """Refuse a field of ``config`` (an int, or None where the field allows it) above its bound in ``maxima``:
+    ``ValueError("features_dim must be at most 4096 (output units of the CNN features), got 100000000")``.
+
+    Fields ``config`` lacks are skipped; the other checks of a value (its type, its minimum) are the validate's.
+    """
+    for name, (maximum, what) in maxima.items():
+        value = getattr(config, name, None)
+        if is_int(value) and value > maximum:
+            raise ValueError(f"{name} must be at most {maximum} ({what}), got {value!r}")
+
+
+def check_learning_rate(name: str, value: object, *, allow_none: bool = False) -> None:
+    """Refuse a learning rate that is not a finite number in (0, :data:`MAX_LEARNING_RATE`]."""
+    if value is None and allow_none:
+        return
+    if not (is_number(value, numpy=True) and math.isfinite(value) and 0 < value <= MAX_LEARNING_RATE):
+        raise ValueError(f"{name} must be a finite number in (0, {MAX_LEARNING_RATE:g}]"
+                         f"{' or None' if allow_none else ''}, got {value!r}")
+
+
+def check_baseline_bounds(config: "BaselineRunSettings") -> None:
+    """The upper bounds of a :class:`PPOConfig` or :class:`DQNConfig` (:data:`BASELINE_MAXIMA`, ``n_steps``,
+    the rollout, ``net_arch``, the learning rates and ``max_grad_norm``); ``ValueError`` names the field."""
+    check_maxima(config, BASELINE_MAXIMA)
+    ppo = isinstance(config, PPOConfig)
+    n_steps = getattr(config, "n_steps", None)
+    limit = MAX_PPO_N_STEPS if ppo else MAX_DQN_N_STEPS
+    if is_int(n_steps) and n_steps > limit:
+        raise ValueError(f"n_steps must be at most {limit} "
+                         f"({'steps per sub-env per rollout' if ppo else 'n-step returns'}), got {n_steps!r}")
+    if ppo and is_int(n_steps) and is_int(config.n_envs) and n_steps * config.n_envs > MAX_ROLLOUT:
+        raise ValueError(f"n_steps * n_envs must be at most {MAX_ROLLOUT} (transitions of one rollout), got "
+                         f"{n_steps} * {config.n_envs}")
+    arch = config.net_arch
+    if isinstance(arch, (tuple, list)):
+        if len(arch) > MAX_LAYERS:
+            raise ValueError(f"net_arch must have at most {MAX_LAYERS} layers, got {len(arch)}")
+        for units in arch:
+            if is_int(units) and units > MAX_LAYER_UNITS:
+                raise ValueError(f"net_arch layers must be at most {MAX_LAYER_UNITS} units, got {units!r}")
+    check_learning_rate("learning_rate", config.learning_rate)
+    if hasattr(config, "learning_rate_final"):
+        check_learning_rate("learning_rate_final", config.learning_rate_final, allow_none=True)
+    grad = config.max_grad_norm
+    if is_number(grad, numpy=True) and grad > MAX_GRAD_NORM:
+        raise ValueError(f"max_grad_norm must be at most {MAX_GRAD_NORM:g}, got {grad!r}")
+
+
+def check_vin_bounds(config: "VINTrainSettings") -> None:
+    """The upper bounds of a :class:`VINTrainSettings` (:data:`VIN_MAXIMA`, ``lr_stages``, ``max_grad_norm``)."""
+    check_maxima(config, VIN_MAXIMA)
+    stages = config.lr_stages
+    if isinstance(stages, (tuple, list)):
+        if len(stages) > MAX_LR_STAGES:
+            raise ValueError(f"lr_stages must have at most {MAX_LR_STAGES} stages, got {len(stages)}")
+        for lr in stages:
+            check_learning_rate("lr_stages", lr)
+    grad = config.max_grad_norm
+    if is_number(grad, numpy=True) and grad > MAX_GRAD_NORM:
+        raise ValueError(f"max_grad_norm must be at most {MAX_GRAD_NORM:g}, got {grad!r}")
+
+
+__all__ = [
+    "ADVERSARIAL_ATTACKS", "BASELINE_MAXIMA", "BaselineRunSettings", "DQNConfig", "MAX_LEARNING_RATE", "MAX_ROLLOUT",
+    "MAX_TIMESTEPS", "PPOConfig", "VINTrainSettings", "VIN_MAXIMA", "check_baseline_bounds", "check_learning_rate",
+    "check_maxima", "check_vin_bounds",
+]

@@ -14,7 +14,6 @@ import hashlib
 import json
 import os
 import time
-import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Protocol
@@ -33,7 +32,8 @@ from .evaluation import evaluate_vin
 from .imitation import expert_trajectory_states
 from .learned import LEARNED_POLICIES, LearnedPolicy
 from .policy import VINPolicy, save_torch_file, torch_error_line
-from .settings import ADVERSARIAL_ATTACKS, IMITATION_NETWORKS, VINTrainSettings
+from .settings import ADVERSARIAL_ATTACKS, IMITATION_NETWORKS, VINTrainSettings, check_vin_bounds
+from .threads import available_threads  # noqa: F401  (one home: agents.threads; imported from here too)
 from .vin import DEFAULT_K, VIN, vin_input
 
 #: The policy class of each network trained by imitation.
@@ -54,6 +54,7 @@ class VINTrainConfig(VINTrainSettings):
             check_int(name, value, minimum=1, numpy=False)
         check_int("seed", self.seed, minimum=0, numpy=False)
         check_version(self.generator_version, "generator_version")
+        check_vin_bounds(self)  # the upper bounds of the sizes and learning rates (agents.settings)
         check_int("k", self.k, minimum=1, allow_none=True, numpy=False, expected="None or a positive int")
         if self.network not in IMITATION_NETWORKS:
             raise ValueError(f"network must be one of {IMITATION_NETWORKS}, got {self.network!r}")
@@ -83,15 +84,6 @@ class VINTrainConfig(VINTrainSettings):
             raise ValueError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
         if self.device == "cuda" and not torch.cuda.is_available():
             raise ValueError("device 'cuda' was asked for but CUDA is not available; use device='cpu'")
-
-
-def available_threads(threads: int) -> int:
-    """``threads`` lowered to the cores present (``os.cpu_count()``), with a warning when it is lowered."""
-    cores = os.cpu_count() or 1
-    if threads > cores:
-        warnings.warn(f"threads={threads} is more than the {cores} CPU cores present; using {cores}", stacklevel=2)
-        return cores
-    return threads
 
 
 #: The fields of :class:`VINTrainConfig` that shape the trained weights (the others name files or

@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from gridnav_env.vector import GridNavVectorEnv
+from gridnav_env.vector import GridNavVectorEnv, per_env_info
 
 
 class GridNavSB3VecEnv(VecEnv):
@@ -109,7 +109,7 @@ class GridNavSB3VecEnv(VecEnv):
     def _infos(self, info: dict[str, np.ndarray], columns: dict[str, list]) -> list[dict[str, Any]]:
         """One dict per sub-env of ``columns``, and its attack record where it has one."""
         if "attack" in info:
-            columns["attack"] = [r if ok else None for r, ok in zip(info["attack"], info["_attack"])]
+            columns["attack"] = per_env_info(info, "attack", self.num_envs)  # Gymnasium's merged layout, unmerged
         keys = list(columns)
         return [dict(zip(keys, values)) for values in zip(*columns.values())]
 

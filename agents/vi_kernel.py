@@ -32,6 +32,18 @@ numba is an optional dependency (the ``fast`` extra). Without it
 :class:`agents.VINPolicy` then plans with torch. The compiled code is cached
 on disk (``cache=True``), so only the first call after an install pays the
 compilation (about 10 s).
+
+The kernel's parts are public, for kernels built of them (:mod:`attacks.pairs` computes the action maps of
+obstacle pairs with them); each works on one block in the layout above, and none checks its arguments:
+
+* :func:`kernel_jit`: ``numba.njit`` (plain Python without numba), the decorator of every part;
+* :func:`block_arrays` and :func:`action_arrays`: a block's geometry ``(s, a, e)`` and work arrays;
+* :func:`reward_q_v0`: the reward map, ``q_r`` and ``v_0`` of a block's obstacle channel and goals;
+* :func:`value_step` and :func:`value_box`: one VI iteration on a flat range, or on a box of grid cells;
+* :func:`zero_border_columns`: the convolutions' zero padding, restored after an iteration;
+* :func:`final_q`, :func:`greedy_actions` and :func:`store_actions`: the final q, the first largest logit and
+  the action maps written out;
+* :func:`run_split`: a range of blocks (or jobs) split over the kernel's threads.
 """
 
 from __future__ import annotations
@@ -40,13 +52,14 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import torch
 
 from gridnav_env.checks import check_int
 
-from .threads import available_cores
+from .threads import available_cores, kernel_threads
 from .vin import GOAL_VALUE, VIN
 
 try:  # numba is optional (the "fast" extra); without it VINPolicy plans with torch
@@ -111,14 +124,14 @@ class KernelWeights:
                    w=arr(vin.w, (CHANNELS, 9)), fc=arr(vin.fc.weight, (ACTIONS, CHANNELS)), k=int(vin.k))
 
 
-def _jit(**options):
+def kernel_jit(**options):
     """``numba.njit(**options)``; without numba the function stays plain Python (and is never called)."""
     if numba is None:
         return lambda fn: fn
     return numba.njit(**options)
 
 
-@_jit(inline="always", cache=True)
+@kernel_jit(inline="always", cache=True)
 def _taps(src, a, e, s, lanes):
     """The nine shifted views of ``src`` (a padded map laid out ``(cell, lane)``, row stride ``s`` cells) that a 3x3
     convolution reads for the flat range ``[a, e)``, row-major. They start at non-negative offsets, so the loops
@@ -129,7 +142,7 @@ def _taps(src, a, e, s, lanes):
             src[a + down - lanes:e + down - lanes], src[a + down:e + down], src[a + down + lanes:e + down + lanes])
 
 
-@_jit(inline="always", cache=True)
+@kernel_jit(inline="always", cache=True)
 def _conv_into(out, src, base, w, c, a, e, s, lanes):
     """``out[a:e] = base[a:e] + conv(src, w_c)[a:e]`` over flat ``(cell, lane)`` indices (views: :func:`_taps`)."""
     w0, w1, w2, w3, w4, w5, w6, w7, w8 = w[c, 0], w[c, 1], w[c, 2], w[c, 3], w[c, 4], w[c, 5], w[c, 6], w[c, 7], w[c, 8]
@@ -141,7 +154,7 @@ def _conv_into(out, src, base, w, c, a, e, s, lanes):
                             + w5 * o5[i] + w6 * o6[i] + w7 * o7[i] + w8 * o8[i])
 
 
-@_jit(inline="always", cache=True)
+@kernel_jit(inline="always", cache=True)
 def _conv_max_into(out, prev, src, base, w, c, a, e, s, lanes):
     """``out[a:e] = max(prev[a:e], base[a:e] + conv(src, w_c)[a:e])``, the same sums as :func:`_conv_into`.
 
@@ -162,8 +175,8 @@ def _conv_max_into(out, prev, src, base, w, c, a, e, s, lanes):
         dst[i] = acc if acc > cur else cur
 
 
-@_jit(inline="always", cache=True)
-def _value_step(out, spare, v, q, ww, a, e, s, lanes):
+@kernel_jit(inline="always", cache=True)
+def value_step(out, spare, v, q, ww, a, e, s, lanes):
     """One VI iteration on the flat range ``[a, e)``: ``out = max_c (q[c] + conv(v, w_c))``.
 
     The running maximum alternates between ``out`` and ``spare`` (:func:`_conv_max_into`), starting where the
@@ -177,19 +190,19 @@ def _value_step(out, spare, v, q, ww, a, e, s, lanes):
         prev = dst
 
 
-@_jit(nogil=True, cache=True)
-def _value_box(out, spare, v, q, ww, r0, r1, c0, c1, s, lanes):
-    """:func:`_value_step` on the grid cells of rows ``r0 .. r1`` and columns ``c0 .. c1``, row by row.
+@kernel_jit(nogil=True, cache=True)
+def value_box(out, spare, v, q, ww, r0, r1, c0, c1, s, lanes):
+    """:func:`value_step` on the grid cells of rows ``r0 .. r1`` and columns ``c0 .. c1``, row by row.
 
     A function of its own, not inlined: compiled alone its loops vectorise, where inlined into the pair kernel
     of :mod:`attacks.pairs` the compiler kept the running maximum scalar (3x slower).
     """
     for i in range(r0, r1 + 1):
-        _value_step(out, spare, v, q, ww, ((i + 1) * s + c0 + 1) * lanes, ((i + 1) * s + c1 + 2) * lanes, s, lanes)
+        value_step(out, spare, v, q, ww, ((i + 1) * s + c0 + 1) * lanes, ((i + 1) * s + c1 + 2) * lanes, s, lanes)
 
 
-@_jit(inline="always", cache=True)
-def _zero_border_columns(a, h, s, lanes):
+@kernel_jit(inline="always", cache=True)
+def zero_border_columns(a, h, s, lanes):
     """Zero the padding columns of rows 0..h+1 of the padded map ``a`` (the convolutions' zero padding)."""
     for i in range(h + 2):
         for lane in range(lanes):
@@ -197,8 +210,8 @@ def _zero_border_columns(a, h, s, lanes):
             a[(i * s + s - 1) * lanes + lane] = 0.0
 
 
-@_jit(nogil=True, cache=True)
-def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
+@kernel_jit(nogil=True, cache=True)
+def greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
     """The first largest of the logits ``fc @ q[:, i]`` at every flat index ``i`` of ``[a, e)``, as torch.argmax;
     returns the array (``actions`` or ``actions_next``) that holds them there.
 
@@ -206,7 +219,7 @@ def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
     and the best-so-far pairs ``best, actions`` and ``best_next, actions_next`` are work arrays, written in turn
     so that no select stores into the array it reads: see :func:`_conv_max_into`). Every loop runs from 0 over
     views that start at ``a``: an index the compiler cannot prove non-negative gets a wrap-around check that
-    stops vectorisation. Not inlined, as :func:`_value_box` (inlined into the pair kernel it ran 2x slower).
+    stops vectorisation. Not inlined, as :func:`value_box` (inlined into the pair kernel it ran 2x slower).
     """
     lg = logit[a:e]
     for act in range(ACTIONS):
@@ -235,12 +248,12 @@ def _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next):
     return actions if (ACTIONS - 1) % 2 == 0 else actions_next
 
 
-@_jit(nogil=True, cache=True)
-def _final_q(q, v, vn, ww, a, e, s, lanes):
+@kernel_jit(nogil=True, cache=True)
+def final_q(q, v, vn, ww, a, e, s, lanes):
     """The final ``q = q_r + conv(v, w)`` on ``[a, e)``, in place of ``q_r`` in ``q`` (no iteration reads
     ``q_r`` after it), each channel through ``vn`` (an in-place loop would not vectorise).
 
-    A function of its own, as :func:`_value_box`: inlined into a larger kernel, these loops lost their vectors
+    A function of its own, as :func:`value_box`: inlined into a larger kernel, these loops lost their vectors
     in the pair kernel of :mod:`attacks.pairs` (2x slower there).
     """
     for c in range(CHANNELS):
@@ -248,8 +261,8 @@ def _final_q(q, v, vn, ww, a, e, s, lanes):
         q[c, a:e] = vn[a:e]
 
 
-@_jit(inline="always", cache=True)
-def _store_actions(out, first, count, greedy, h, wd, s, lanes):
+@kernel_jit(inline="always", cache=True)
+def store_actions(out, first, count, greedy, h, wd, s, lanes):
     """``out[first + lane, i, j]`` = the block's action at cell ``(i, j)`` of lane ``lane``, for the first
     ``count`` lanes; cell by cell, so that ``greedy`` is read in order."""
     for i in range(h):
@@ -259,7 +272,7 @@ def _store_actions(out, first, count, greedy, h, wd, s, lanes):
                 out[first + lane, i, j] = greedy[p + lane]
 
 
-@_jit(inline="always", cache=True)
+@kernel_jit(inline="always", cache=True)
 def _max_into(out, x, y, a, e):
     """``out[a:e] = max(x[a:e], y[a:e])``, ``out`` another array than ``x`` and ``y`` (see :func:`_conv_max_into`)."""
     out, x, y = out[a:e], x[a:e], y[a:e]
@@ -267,11 +280,15 @@ def _max_into(out, x, y, a, e):
         out[i] = y[i] if y[i] > x[i] else x[i]
 
 
-@_jit(inline="always", cache=True)
-def _block_arrays(h, wd, reward_bias):
+@kernel_jit(inline="always", cache=True)
+def block_arrays(h, wd, reward_bias):
     """The padded geometry ``(s, a, e)`` of an ``h`` x ``wd`` block (row stride in cells; the flat index of cell
-    (0, 0), lane 0; one past cell (h - 1, wd - 1)) and its work arrays ``bias, zero, x, r, v, vn, q``, zero where
-    not the bias (padding rows and columns stay zero: only [a, e) is written, and border columns are zeroed)."""
+    (0, 0), lane 0; one past cell (h - 1, wd - 1)) and its work arrays ``bias, zero, x, r, v, vn, q, spare``, zero
+    where not the bias (padding rows and columns stay zero: only [a, e) is written, and border columns are zeroed).
+
+    ``x`` is the obstacle channel, ``r`` the reward map, ``v`` and ``vn`` the value maps of two iterations, ``q``
+    the ``(CHANNELS, n)`` q_r (then the final q) and ``spare`` the other half of every running maximum.
+    """
     s = wd + 2
     n = (h + 2) * s * LANES
     a = (s + 1) * LANES
@@ -283,11 +300,21 @@ def _block_arrays(h, wd, reward_bias):
     v = np.zeros(n, dtype=np.float32)
     vn = np.zeros(n, dtype=np.float32)
     q = np.zeros((CHANNELS, n), dtype=np.float32)
-    return s, a, e, bias, zero, x, r, v, vn, q
+    spare = np.zeros(n, dtype=np.float32)
+    return s, a, e, bias, zero, x, r, v, vn, q, spare
 
 
-@_jit(inline="always", cache=True)
-def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value):
+@kernel_jit(inline="always", cache=True)
+def action_arrays(x):
+    """The work arrays of :func:`greedy_actions` for a block whose arrays are shaped as ``x``:
+    ``logit, best, actions, best_next, actions_next`` (the last four the best-so-far pairs, written in turn)."""
+    n = x.shape[0]
+    return (np.zeros(n, dtype=np.float32), np.zeros(n, dtype=np.float32), np.zeros(n, dtype=np.int32),
+            np.zeros(n, dtype=np.float32), np.zeros(n, dtype=np.int32))
+
+
+@kernel_jit(inline="always", cache=True)
+def reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value):
     """A block's reward map ``r``, ``q_r = conv(r, q.weight)`` (into ``q``) and ``v_0 = max_c q_r`` (into ``v``),
     from its obstacle channel ``x``; lane ``lane`` has the goal ``goals[min(first + lane, len(goals) - 1)]``.
 
@@ -301,7 +328,7 @@ def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, 
         gp = (goals[m, 0] + 1) * s + goals[m, 1] + 1
         for t in range(9):
             r[(gp - (t // 3 - 1) * s - (t % 3 - 1)) * lanes + lane] += reward[1, t] * goal_value
-    _zero_border_columns(r, h, s, lanes)
+    zero_border_columns(r, h, s, lanes)
     for c in range(CHANNELS):
         _conv_into(q[c], r, zero, qw, c, a, e, s, lanes)
     # The running maximum alternates between v and spare, starting where channel CHANNELS - 1 lands in v.
@@ -311,10 +338,10 @@ def _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, 
         dst = v if (CHANNELS - 1 - c) % 2 == 0 else spare
         _max_into(dst, prev, q[c], a, e)
         prev = dst
-    _zero_border_columns(v, h, s, lanes)
+    zero_border_columns(v, h, s, lanes)
 
 
-@_jit(nogil=True, cache=True)
+@kernel_jit(nogil=True, cache=True)
 def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_value, first_block, stop_block, out):
     """Greedy action maps of the maps of blocks ``first_block .. stop_block - 1`` into ``out`` (int64 ``(B, H, W)``).
 
@@ -325,13 +352,8 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
     """
     b, h, wd = obstacles.shape
     lanes = LANES
-    s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
-    spare = np.zeros_like(x)
-    logit = np.zeros_like(x)
-    best = np.zeros_like(x)
-    best_next = np.zeros_like(x)
-    actions = np.zeros(x.shape[0], dtype=np.int32)
-    actions_next = np.zeros(x.shape[0], dtype=np.int32)
+    s, a, e, bias, zero, x, r, v, vn, q, spare = block_arrays(h, wd, reward_bias)
+    logit, best, actions, best_next, actions_next = action_arrays(x)
     for block in range(first_block, stop_block):
         first = block * lanes
         # Lanes past the last map repeat it; their results are not written.
@@ -340,16 +362,16 @@ def _vi_action_maps(obstacles, goals, reward, reward_bias, qw, ww, fc, k, goal_v
             for i in range(h):
                 for j in range(wd):
                     x[((i + 1) * s + j + 1) * lanes + lane] = 1.0 if obstacles[m, i, j] else 0.0
-        _reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
+        reward_q_v0(x, goals, first, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
         # K - 1 times v = max_c (q_r + conv(v, w)).
         for _ in range(k - 1):
-            _value_step(vn, spare, v, q, ww, a, e, s, lanes)
-            _zero_border_columns(vn, h, s, lanes)
+            value_step(vn, spare, v, q, ww, a, e, s, lanes)
+            zero_border_columns(vn, h, s, lanes)
             v, vn = vn, v
         # The final q = q_r + conv(v, w), in place of q_r, and the greedy action of fc.weight @ q.
-        _final_q(q, v, vn, ww, a, e, s, lanes)
-        greedy = _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
-        _store_actions(out, first, min(lanes, b - first), greedy, h, wd, s, lanes)
+        final_q(q, v, vn, ww, a, e, s, lanes)
+        greedy = greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
+        store_actions(out, first, min(lanes, b - first), greedy, h, wd, s, lanes)
 
 
 class _BlockPool:
@@ -390,6 +412,19 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_POOL.forget)
 
 
+def run_split(fn: Callable[[int, int], None], count: int, workers: int) -> None:
+    """``fn(lo, hi)`` over ``[0, count)`` cut into ``workers`` contiguous ranges of about equal length, one per
+    thread of the kernel's pool (``workers`` 1: ``fn(0, count)`` on the calling thread).
+
+    ``fn`` should run a ``nogil`` kernel (:func:`kernel_jit`) on its range, writing its own part of the output.
+    """
+    if workers == 1:
+        fn(0, count)
+        return
+    bounds = np.linspace(0, count, workers + 1).round().astype(int)
+    _POOL.map(fn, [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])])
+
+
 def greedy_action_maps(
     obstacles: np.ndarray, goals: np.ndarray, weights: KernelWeights, threads: int | None = None
 ) -> np.ndarray:
@@ -400,9 +435,10 @@ def greedy_action_maps(
         goals: int ``(B, 2)`` goal cells, inside the grid.
         weights: the VIN's weights (:meth:`KernelWeights.from_vin`).
         threads: threads to run on; default: the cores this process may use
-            (:func:`available_cores`). The maps are split into one contiguous
-            range of blocks per thread; one block (up to :data:`LANES` maps)
-            runs on the calling thread.
+            (:func:`available_cores`), or the count of :func:`agents.threads.set_threads`.
+            The maps are split into one contiguous range of blocks per thread
+            (:func:`run_split`); one block (up to :data:`LANES` maps) runs on
+            the calling thread.
 
     Returns:
         int64 ``(B, H, W)``: argmax over the 8 actions of ``fc.weight @ q``.
@@ -432,21 +468,18 @@ def greedy_action_maps(
     if b == 0:
         return out
     blocks = (b + LANES - 1) // LANES
-    workers = min(blocks, int(threads) if threads is not None else available_cores())
+    workers = min(blocks, int(threads) if threads is not None else kernel_threads())
 
     def run(first_block: int, stop_block: int) -> None:
         _vi_action_maps(obstacles, goals, weights.reward, weights.reward_bias, weights.q, weights.w, weights.fc,
                         weights.k, np.float32(GOAL_VALUE), first_block, stop_block, out)
 
-    if workers == 1:
-        run(0, blocks)
-    else:
-        bounds = np.linspace(0, blocks, workers + 1).round().astype(int)
-        _POOL.map(run, [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:])])
+    run_split(run, blocks, workers)
     return out
 
 
 __all__ = [
-    "ACTIONS", "CHANNELS", "LANES", "NUMBA_AVAILABLE", "KernelWeights", "available_cores", "greedy_action_maps",
-    "kernel_fits",
+    "ACTIONS", "CHANNELS", "LANES", "NUMBA_AVAILABLE", "KernelWeights", "action_arrays", "available_cores",
+    "block_arrays", "final_q", "greedy_action_maps", "greedy_actions", "kernel_fits", "kernel_jit", "reward_q_v0",
+    "run_split", "store_actions", "value_box", "value_step", "zero_border_columns",
 ]

@@ -33,8 +33,7 @@ from __future__ import annotations
 import io
 import json
 import os
-from functools import lru_cache
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
@@ -42,8 +41,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from agents.learned import check_weights
+from agents.models import ModelRef, load_model
 from agents.policy import VINPolicy, load_torch_file, save_torch_file, torch_error_line
-from agents.registry import model_path, shipped_sizes
+from agents.registry import check_model_file, shipped_sizes
 from agents.vin import GOAL_VALUE, VIN
 from gridnav_env.checks import check_int, check_number
 from gridnav_env.datasets import MapDataset
@@ -256,15 +256,19 @@ class DetectorNet(nn.Module):
 
 
 def read_checkpoint(path: str | os.PathLike | io.BytesIO, what: str, kind: str, version: int,
-                    inputs: dict, label: str) -> tuple[str, dict, dict]:
+                    inputs: dict, label: str, where: str | None = None) -> tuple[str, dict, dict]:
     """``(where, blob, metadata)`` of an attack model file: read with ``torch.load(weights_only=True)``, its JSON
     metadata of kind ``kind`` and format ``version``, with the ``inputs`` entries (its channels and heads) of this
-    version. ``what`` names the model in messages, ``label`` the file.
+    version. ``what`` names the model in messages, ``label`` the file; ``where`` how messages name the file (its
+    path by default; a buffer, such as the detector inside a pair detector's file, is best named by its caller).
 
     Raises:
         ValueError: one line naming the file: not a torch file, not this kind, another format or other inputs.
     """
-    where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
+    if where is None:
+        where = "the buffer" if isinstance(path, io.BytesIO) else repr(str(path))
+    if not isinstance(path, io.BytesIO):
+        check_model_file(path, label)
     blob = load_torch_file(path, where, label)
     try:
         meta = json.loads(blob["metadata"])
@@ -280,6 +284,54 @@ def read_checkpoint(path: str | os.PathLike | io.BytesIO, what: str, kind: str, 
     return where, blob, meta
 
 
+def build_checked_net(where: str, what: str, net_class: type[nn.Module], names: Sequence[str], settings: object,
+                      state: object, check: Callable[[], None] | None = None) -> nn.Module:
+    """The network of an attack model file (the detector's, the pair detector's), built, loaded and checked.
+
+    ``settings`` (the metadata's ``net``) must be a dict of exactly ``names``; ``check`` (other metadata that
+    bounds the build) runs before the network is built; the network is built from ``settings`` (its constructor
+    checks their bounds before any layer exists), given ``state`` and its weights checked
+    (:func:`agents.learned.check_weights`). ``where`` names the file, ``what`` the model, in every message.
+
+    Raises:
+        ValueError: one line naming the file: settings that are not those names, or out of bounds, weights that
+            do not fit or are not finite or implausible.
+    """
+    if not isinstance(state, dict):
+        raise ValueError(f"{where} is damaged: its weights are missing")
+    if not isinstance(settings, dict) or sorted(settings) != sorted(names):
+        raise ValueError(f"{where} is damaged: its metadata's net settings are {repr(settings)[:200]}, not a "
+                         f"dict of {', '.join(names)}")
+    for prefix, step in (("", check), ("net ", lambda: net_class(**settings))):
+        try:
+            net = step() if step is not None else None
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"{where} has metadata the {what} cannot be built from: {prefix}{str(exc)[:300]}") \
+                from None
+    try:
+        net.load_state_dict(state)
+    except Exception as exc:
+        raise ValueError(f"{where} has weights that do not fit the {what} ({type(exc).__name__}: {exc})") from None
+    check_weights(state, where)
+    return net
+
+
+def read_map_ids(blob: dict, where: str) -> np.ndarray | None:
+    """The ids of an attack model's training maps, kept in its file (None: not recorded).
+
+    Raises:
+        ValueError: they are there but not a 1-D int64 tensor; the message names the file and what they are.
+    """
+    ids = blob.get("map_ids")
+    if ids is None:
+        return None
+    if not (isinstance(ids, torch.Tensor) and ids.dtype == torch.int64 and ids.ndim == 1):
+        shown = f"a {ids.dtype} tensor of shape {tuple(ids.shape)}" if isinstance(ids, torch.Tensor) else \
+            f"a {type(ids).__name__}"
+        raise ValueError(f"{where} is damaged: its map_ids are {shown}, not a 1-D int64 tensor of map ids")
+    return ids.numpy().view(np.uint64)
+
+
 class VulnerabilityDetector:
     """A trained :class:`DetectorNet` with its reference VIN: scores and ranks the candidate cells of maps.
 
@@ -292,7 +344,7 @@ class VulnerabilityDetector:
     """
 
     def __init__(self, net: DetectorNet, reference: VINPolicy, metadata: dict | None = None,
-                 training_map_ids: np.ndarray | None = None) -> None:
+                 training_map_ids: np.ndarray | None = None, where: str | None = None) -> None:
         if not isinstance(net, DetectorNet):
             raise TypeError(f"net must be a DetectorNet, got {type(net).__name__}")
         if not isinstance(reference, VINPolicy):
@@ -306,7 +358,8 @@ class VulnerabilityDetector:
         #: How :meth:`rank` orders cells by default (:data:`RANKINGS`), as chosen at training.
         self.ranking = self.metadata.get("ranking", "both")
         if self.ranking not in RANKINGS:
-            raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
+            source = f"{where} has metadata " if where else ""
+            raise ValueError(f"{source}ranking must be one of {RANKINGS}, got {self.ranking!r}")
 
     @torch.no_grad()
     def log_probabilities(self, maps: MapDataset, paths: Sequence[np.ndarray], chunk: int = 256) -> np.ndarray:
@@ -377,43 +430,33 @@ class VulnerabilityDetector:
         save_torch_file(blob, path, "detector")
 
     @classmethod
-    def load(cls, path: str | os.PathLike | io.BytesIO) -> "VulnerabilityDetector":
+    def load(cls, path: str | os.PathLike | io.BytesIO, where: str | None = None) -> "VulnerabilityDetector":
         """Read a file written by :meth:`save`, with ``torch.load(weights_only=True)``: no code runs.
+
+        ``where``: how messages name the file (its path; a buffer is named by the caller, else "the buffer").
+        A file is read anew: :func:`agents.models.load_model` keeps the one a process shares.
 
         Raises:
             ValueError: the file is not a detector checkpoint, or its channels differ from :data:`FEATURES`.
         """
         where, blob, meta = read_checkpoint(path, "vulnerability detector", CHECKPOINT_KIND, CHECKPOINT_VERSION,
-                                            {"features": list(FEATURES), "heads": list(HEADS)}, "detector checkpoint")
-        state, reference = blob.get("state_dict"), blob.get("reference")
-        if not isinstance(state, dict) or not isinstance(reference, dict):
+                                            {"features": list(FEATURES), "heads": list(HEADS)}, "detector checkpoint",
+                                            where)
+        reference = blob.get("reference")
+        if not isinstance(blob.get("state_dict"), dict) or not isinstance(reference, dict):
             raise ValueError(f"{where} is damaged: its weights or its reference VIN are missing")
         settings = meta.get("net")
-        if not isinstance(settings, dict) or sorted(settings) != sorted(NET_SETTINGS):
-            raise ValueError(f"{where} is damaged: its metadata's net settings are {repr(settings)[:200]}, not a "
-                             f"dict of {', '.join(NET_SETTINGS)}")
-        if settings["in_channels"] != len(FEATURES) or isinstance(settings["in_channels"], bool):
-            raise ValueError(f"{where} has metadata net in_channels={settings['in_channels']!r}; a detector reads "
-                             f"the {len(FEATURES)} channels of its features")
-        try:  # the width, dilations and dropout are checked against their bounds before any layer is built
-            net = DetectorNet(**settings)
-        except (ValueError, TypeError) as exc:
-            raise ValueError(f"{where} has metadata the detector cannot be built from: net {str(exc)[:300]}") from None
-        try:
-            net.load_state_dict(state)
-        except Exception as exc:
-            raise ValueError(f"{where} has weights that do not fit the detector "
-                             f"({type(exc).__name__}: {exc})") from None
-        check_weights(state, where)
+
+        def channels() -> None:
+            if settings["in_channels"] != len(FEATURES) or isinstance(settings["in_channels"], bool):
+                raise ValueError(f"net in_channels={settings['in_channels']!r}; a detector reads the "
+                                 f"{len(FEATURES)} channels of its features")
+
+        net = build_checked_net(where, "detector", DetectorNet, NET_SETTINGS, settings, blob["state_dict"], channels)
         policy = VINPolicy.from_checkpoint(reference, size=meta.get("size"), where=f"{where} (its reference VIN)")
         extra = {k: v for k, v in meta.items() if k not in ("kind", "format_version", "size", "net", "features",
                                                                "heads")}
-        ids = blob.get("map_ids")
-        if ids is not None and not (isinstance(ids, torch.Tensor) and ids.dtype == torch.int64 and ids.ndim == 1):
-            shown = f"a {ids.dtype} tensor of shape {tuple(ids.shape)}" if isinstance(ids, torch.Tensor) else \
-                f"a {type(ids).__name__}"
-            raise ValueError(f"{where} is damaged: its map_ids are {shown}, not a 1-D int64 tensor of map ids")
-        return cls(net, policy, extra, None if ids is None else ids.numpy().view(np.uint64))
+        return cls(net, policy, extra, read_map_ids(blob, where), where=where)
 
     @classmethod
     def pretrained(cls, size: int = 28) -> "VulnerabilityDetector":
@@ -429,15 +472,28 @@ class VulnerabilityDetector:
 PRETRAINED_SIZES = shipped_sizes("detector")
 
 
-@lru_cache(maxsize=None)
 def _pretrained(size: int) -> VulnerabilityDetector:
     if size not in PRETRAINED_SIZES:
         raise ValueError(f"a pretrained detector ships for sizes {PRETRAINED_SIZES}, got {size}; "
                          "train one with `gridnav train detector --size SIZE`")
-    return VulnerabilityDetector.load(model_path("detector", size))
+    return load_model(ModelRef("detector", size))
+
+
+def load_detector_ref(ref: ModelRef) -> VulnerabilityDetector:
+    """The ``detector`` kind's loader (:attr:`agents.registry.ModelKind.loader`): the file of ``ref``, read anew.
+
+    Raises:
+        ValueError: not a detector, or one for another map size than ``ref.size``.
+    """
+    detector = VulnerabilityDetector.load(ref.file)
+    if detector.size != ref.size:
+        raise ValueError(f"{str(ref.file)!r} is a detector for {detector.size}x{detector.size} maps, not "
+                         f"size={ref.size}")
+    return detector
 
 
 __all__ = [
     "DetectorNet", "FEATURES", "HEADS", "PRETRAINED_SIZES", "RANKINGS", "VulnerabilityDetector",
-    "candidate_log_softmax", "detector_features", "path_distance",
+    "build_checked_net", "candidate_log_softmax", "detector_features", "load_detector_ref", "path_distance",
+    "read_checkpoint", "read_map_ids",
 ]

@@ -6,7 +6,11 @@ The data are fresh generator maps under a seed of their own
 the exhaustive oracle against the victim (:func:`attacks.search.oracle_labels`,
 every candidate cell alone) and written atomically to the labels directory, so
 an interrupted run resumes where it stopped; a part labelled against another
-victim is refused.
+victim is refused. Parts are sealed (:func:`write_label_part`): the sha256 of
+each is recorded in the directory's labelling record (:data:`LABEL_RECORD`,
+``manifest.json``) before the part is written, and checked on every read, so a
+part edited on disk (labels set by hand, identity intact) is refused naming the
+file, never counted.
 
 The loss is listwise. For each map the oracle fools under a criterion, the
 network's softmax over the map's candidate cells should put its mass on the
@@ -25,8 +29,13 @@ defined on solved maps, and on the others every cell counts as fooling).
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import fcntl
+import hashlib
+import io
 import json
+import os
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -39,9 +48,9 @@ from tqdm.auto import tqdm
 from agents.policy import VINPolicy, save_torch_file, torch_error_line
 from agents.training import weights_digest
 from gridnav_env.checks import is_int
-from gridnav_env.datasets import MapDataset, generate_maps, map_ids
+from gridnav_env.datasets import MapDataset, generate_maps, map_ids, npz_headers
 from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
-from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
+from gridnav_env.storage import atomic_path, check_output_dir, check_output_file, loads_json, write_json_atomic
 
 from .detector import FEATURES, HEADS, DetectorNet, VulnerabilityDetector, candidate_log_softmax
 from .detector import detector_features as features_of
@@ -105,33 +114,133 @@ def reaches_goal(paths: Sequence[np.ndarray], goals: np.ndarray) -> np.ndarray:
     return (ends == np.asarray(goals)).all(axis=1)
 
 
-def _read_part(path: Path) -> tuple[dict[str, np.ndarray], dict]:
-    """The arrays (:data:`LABEL_KEYS`) and identity of the label part at ``path``.
+#: The labelling record of a labels directory: the sha256 of every part written there (entry ``parts``, by file
+#: name) and of its own content (entry :data:`RECORD_DIGEST_KEY`). A part is sealed: its digest is recorded
+#: before it is written, and every read checks its bytes against it, so an edited part (labels set by hand with
+#: its identity intact) is refused, never counted.
+LABEL_RECORD = "manifest.json"
+
+#: The entry of the labelling record with the sha256 of the record's own content.
+RECORD_DIGEST_KEY = "record_sha256"
+
+#: The largest label part read (its file's bytes): a 28x28 detector part of 1,000 maps is a few MB.
+MAX_PART_FILE_BYTES = 1 * 2**30
+
+#: The largest JSON text of a labelling record.
+MAX_RECORD_BYTES = 16 * 2**20
+
+
+def _record_digest(record: dict) -> str:
+    body = {k: v for k, v in record.items() if k != RECORD_DIGEST_KEY}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _refusal(path: Path, why: str) -> ValueError:
+    return ValueError(f"labels: {str(path)!r} is damaged or unsealed: {why}; remove it (the part is then labelled "
+                      "again) or use another --labels directory")
+
+
+def _read_record(directory: Path) -> dict[str, str]:
+    """The part digests of ``directory``'s labelling record (empty when there is none), checked against its own."""
+    record_path = directory / LABEL_RECORD
+    if not record_path.exists():
+        return {}
+    try:
+        if record_path.stat().st_size > MAX_RECORD_BYTES:
+            raise ValueError(f"more than {MAX_RECORD_BYTES:,} bytes")
+        record = loads_json(record_path.read_bytes(), "it")
+    except (OSError, ValueError) as exc:
+        record = exc
+    parts = record.get("parts") if isinstance(record, dict) else None
+    if (not isinstance(record, dict) or record.get(RECORD_DIGEST_KEY) != _record_digest(record)
+            or not isinstance(parts, dict) or not all(isinstance(v, str) for v in parts.values())):
+        raise ValueError(f"labels: {str(record_path)!r} (the sha256 of each label part) is damaged: it does not match "
+                         "its own digest; remove it and the parts beside it (they are then labelled again) or use "
+                         "another --labels directory")
+    return parts
+
+
+@contextlib.contextmanager
+def _record_lock(directory: Path):
+    """Hold (blocking) the lock of ``directory``'s labelling record while it is read, changed and written."""
+    fd = os.open(directory / f".{LABEL_RECORD}.lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def write_label_part(path: Path, identity: dict, data: dict[str, np.ndarray]) -> None:
+    """Write a label part (``identity`` and ``data``) to ``path`` atomically, sealed: its sha256 is recorded in
+    the directory's labelling record (:data:`LABEL_RECORD`) before the file is written."""
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, identity=json.dumps(identity), **data)
+    content = buffer.getvalue()
+    directory = path.parent
+    with _record_lock(directory):
+        parts = dict(_read_record(directory))
+        parts[path.name] = hashlib.sha256(content).hexdigest()
+        record = {"parts": dict(sorted(parts.items()))}
+        write_json_atomic(directory / LABEL_RECORD, {**record, RECORD_DIGEST_KEY: _record_digest(record)})
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(content)
+
+
+def read_label_part(path: Path, keys: Sequence[str], max_member_bytes: int
+                    ) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays ``keys`` and the identity of the sealed label part at ``path``.
+
+    Its bytes are read once and checked against the sha256 its directory's labelling record holds for it; then
+    each member's declared size (its ``.npy`` header, nothing inflated) against ``max_member_bytes``.
 
     Raises:
-        ValueError: the file is empty, truncated, not an ``.npz``, lacks an array, or its identity is no JSON
-            object; the message names the file.
+        ValueError: (one line, naming the file) the record holds no digest for the part or another one, the file
+            is empty, truncated, not an ``.npz``, declares a member too large, lacks an array, or its identity is
+            no JSON object.
     """
+    recorded = _read_record(path.parent).get(path.name)
     try:
-        with np.load(path, allow_pickle=False) as f:
-            missing = [k for k in (*LABEL_KEYS, "identity") if k not in f.files]
+        size = path.stat().st_size
+        if size > MAX_PART_FILE_BYTES:
+            raise _refusal(path, f"it holds {size:,} bytes, more than a label part's {MAX_PART_FILE_BYTES:,}")
+        content = path.read_bytes()
+    except OSError as exc:
+        raise _refusal(path, f"it cannot be read ({exc.strerror or exc})") from None
+    if recorded is None:
+        raise _refusal(path, f"{LABEL_RECORD} beside it records no sha256 for it (not a part this labelling wrote)")
+    if hashlib.sha256(content).hexdigest() != recorded:
+        raise _refusal(path, f"its sha256 is not the one {LABEL_RECORD} recorded when it was written")
+    try:
+        for name, (shape, dtype) in npz_headers(io.BytesIO(content)).items():
+            declared = dtype.itemsize * int(np.prod(shape, dtype=object))
+            if dtype.hasobject or declared > max_member_bytes:
+                raise ValueError(f"array {name!r} declares shape {shape} of {dtype}, more than a label part holds")
+        with np.load(io.BytesIO(content), allow_pickle=False) as f:
+            missing = [k for k in (*keys, "identity") if k not in f.files]
             if missing:
-                raise ValueError(f"labels: {str(path)!r} is damaged: it lacks the arrays {missing}; remove it to "
-                                 "label the part again")
-            data = {k: f[k] for k in LABEL_KEYS}
-            saved = json.loads(str(f["identity"]))
-    except ValueError as exc:
-        if str(exc).startswith("labels: "):
-            raise
-        raise ValueError(f"labels: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); remove it to label "
+                raise ValueError(f"it lacks the arrays {missing}")
+            data = {k: f[k] for k in keys}
+            saved = loads_json(str(f["identity"]), "its identity")
+    except Exception as exc:  # an empty or truncated file: EOFError, zipfile.BadZipFile, OSError, ValueError
+        shown = (str(exc).splitlines() or [""])[0][:200]
+        raise ValueError(f"labels: {str(path)!r} is damaged ({type(exc).__name__}: {shown}); remove it to label "
                          "the part again") from None
-    except Exception as exc:  # an empty or truncated file: EOFError, zipfile.BadZipFile, OSError, RecursionError
-        raise ValueError(f"labels: {str(path)!r} is damaged ({type(exc).__name__}: {exc}); remove it to label "
-                         "the part again") from None
-    if not isinstance(saved, dict) or not all(isinstance(data[k], np.ndarray) for k in LABEL_KEYS):
+    if not isinstance(saved, dict) or not all(isinstance(data[k], np.ndarray) for k in keys):
         raise ValueError(f"labels: {str(path)!r} is damaged: its identity is not a JSON object; remove it to "
                          "label the part again")
     return data, saved
+
+
+def _read_part(path: Path, size: int) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays (:data:`LABEL_KEYS`) and identity of the sealed label part at ``path`` (``size`` x ``size`` maps).
+
+    Raises:
+        ValueError: see :func:`read_label_part`; the message names the file.
+    """
+    # Paths are at most the victim's budget (2 x an optimal trajectory's states) long: int64 (2 * size**2 + 1, 2).
+    per_map = max(size * size * 8, (2 * size * size + 1) * 16)
+    return read_label_part(path, LABEL_KEYS, PART_MAPS * per_map + 2**20)
 
 
 def labelled_part(
@@ -150,7 +259,7 @@ def labelled_part(
     identity = {"victim": digest, "size": config.size, "seed": config.seed, "part": part,
                 **_version_identity(config.generator_version)}
     if path.is_file():
-        data, saved = _read_part(path)
+        data, saved = _read_part(path, config.size)
         if saved != identity:
             differ = [k for k in identity if saved.get(k) != identity[k]]
             raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; "
@@ -169,8 +278,7 @@ def labelled_part(
         return data
     t0 = time.perf_counter()
     data = label_part(victim, maps)
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, identity=json.dumps(identity), **data)
+    write_label_part(path, identity, data)
     if log:
         log(f"labelled part {part} ({PART_MAPS} maps) in {time.perf_counter() - t0:.0f} s: the oracle fools "
             f"{100 * data['success_steps'].any((1, 2)).mean():.1f}% (steps), "
@@ -458,8 +566,9 @@ def train_detector(
 
 
 __all__ = [
-    "DETECTOR_SEED", "DetectorTrainConfig", "PART_MAPS", "RECALL_QUERIES", "label_part", "labelled_part",
-    "labelled_parts", "listwise_loss", "part_maps", "reaches_goal", "recall_at", "recall_on_parts",
+    "DETECTOR_SEED", "DetectorTrainConfig", "LABEL_RECORD", "PART_MAPS", "RECALL_QUERIES", "label_part",
+    "labelled_part", "labelled_parts", "read_label_part", "write_label_part", "listwise_loss", "part_maps",
+    "reaches_goal", "recall_at", "recall_on_parts",
     "trained_generator_version",
     "selection_recall", "train_detector", "unpad_paths", "victim_digest",
 ]

@@ -25,7 +25,6 @@ from __future__ import annotations
 import io
 import json
 import os
-from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -33,9 +32,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.learned import check_weights
+from agents.models import ModelRef, load_model
 from agents.policy import VINPolicy, save_torch_file
-from agents.registry import model_path, shipped_sizes
+from agents.registry import shipped_sizes
 from agents.vi_kernel import KernelWeights
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
@@ -46,9 +45,11 @@ from .detector import (
     MAX_DETECTOR_LAYERS,
     MAX_DILATION,
     VulnerabilityDetector,
+    build_checked_net,
     candidate_log_softmax,
     detector_features,
     read_checkpoint,
+    read_map_ids,
 )
 from .evaluation import CleanRuns
 from .pairs import FixedActionMaps, pair_action_maps
@@ -319,31 +320,17 @@ class PairDetector:
         settings, state, inner = meta.get("net"), blob.get("state_dict"), blob.get("detector")
         if not isinstance(state, dict) or not isinstance(inner, torch.Tensor) or inner.dtype != torch.uint8:
             raise ValueError(f"{where} is damaged: its weights or its single-cell detector are missing")
-        if not isinstance(settings, dict) or sorted(settings) != sorted(NET_SETTINGS):
-            raise ValueError(f"{where} is damaged: its metadata's net settings are {repr(settings)[:200]}, not a "
-                             f"dict of {', '.join(NET_SETTINGS)}")
         pool = meta.get("pool_size")
-        try:
-            check_int("pool_size", pool, minimum=2, maximum=MAX_POOL_SIZE, numpy=False)
-            net = PairDetectorNet(**settings)
-        except (ValueError, TypeError) as exc:
-            raise ValueError(f"{where} has metadata the pair detector cannot be built from: {str(exc)[:300]}") from None
-        try:
-            net.load_state_dict(state)
-        except Exception as exc:
-            raise ValueError(f"{where} has weights that do not fit the pair detector "
-                             f"({type(exc).__name__}: {exc})") from None
-        check_weights(state, where)
-        detector = VulnerabilityDetector.load(io.BytesIO(inner.numpy().tobytes()))
+        net = build_checked_net(where, "pair detector", PairDetectorNet, NET_SETTINGS, settings, state,
+                                lambda: check_int("pool_size", pool, minimum=2, maximum=MAX_POOL_SIZE, numpy=False))
+        detector = VulnerabilityDetector.load(io.BytesIO(inner.numpy().tobytes()),
+                                              where=f"{where} (its single-cell detector)")
         if detector.size != meta.get("size"):
             raise ValueError(f"{where} is damaged: its single-cell detector is for {detector.size}x{detector.size} "
                              f"maps, its metadata says {meta.get('size')!r}")
         extra = {k: v for k, v in meta.items()
                  if k not in ("kind", "format_version", "size", "net", "inputs", "heads", "pool_size")}
-        ids = blob.get("map_ids")
-        if ids is not None and not (isinstance(ids, torch.Tensor) and ids.dtype == torch.int64 and ids.ndim == 1):
-            raise ValueError(f"{where} is damaged: its map_ids are not a 1-D int64 tensor of map ids")
-        return cls(net, detector, pool, extra, None if ids is None else ids.numpy().view(np.uint64))
+        return cls(net, detector, pool, extra, read_map_ids(blob, where))
 
     @classmethod
     def pretrained(cls, size: int = 28) -> "PairDetector":
@@ -355,12 +342,24 @@ class PairDetector:
         return f"PairDetector(size={self.size}, pool_size={self.pool_size}, parameters={params:,})"
 
 
-@lru_cache(maxsize=None)
 def _pretrained(size: int) -> PairDetector:
     sizes = shipped_sizes("pair-detector")
     if size not in sizes:
         raise ValueError(f"a pretrained pair detector ships for sizes {sizes}, got {size}")
-    return PairDetector.load(model_path("pair-detector", size))
+    return load_model(ModelRef("pair-detector", size))
+
+
+def load_pair_detector_ref(ref: ModelRef) -> PairDetector:
+    """The ``pair-detector`` kind's loader (:attr:`agents.registry.ModelKind.loader`): the file of ``ref``, anew.
+
+    Raises:
+        ValueError: not a pair detector, or one for another map size than ``ref.size``.
+    """
+    detector = PairDetector.load(ref.file)
+    if detector.size != ref.size:
+        raise ValueError(f"{str(ref.file)!r} is a pair detector for {detector.size}x{detector.size} maps, not "
+                         f"size={ref.size}")
+    return detector
 
 
 def first_pair_success(victim, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray) -> dict[str, np.ndarray]:
@@ -385,5 +384,6 @@ def first_pair_success(victim, clean: CleanRuns, cells: np.ndarray, valid: np.nd
 
 __all__ = [
     "DEFAULT_POOL_SIZE", "GEOMETRY", "INPUTS", "MAX_POOL_SIZE", "PairDetector", "PairDetectorNet",
-    "detector_pools", "first_pair_success", "pair_listwise_loss", "pair_log_softmax", "pool_labels", "pool_pairs",
+    "detector_pools", "first_pair_success", "load_pair_detector_ref", "pair_listwise_loss", "pair_log_softmax",
+    "pool_labels", "pool_pairs",
 ]

@@ -4,7 +4,9 @@ The maps are label parts of a generator seed of their own (:data:`PAIR_SEED`; ne
 seed 0, nor the single-cell detector's): part ``p`` is ``generate_maps(PAIR_PART_MAPS, size, PAIR_SEED * 1000 +
 p)``. Each part is labelled once (:func:`labelled_pair_part`: the victim's clean paths, the single-cell
 detector's pool and every pool pair judged by the victim) and written atomically with the identity it was made
-with, so an interrupted run labels only the parts it lacks. The last ``validation_parts`` parts choose the
+with, so an interrupted run labels only the parts it lacks. Parts are sealed as the detector's are
+(:func:`attacks.detector_training.write_label_part`): the labels directory's ``manifest.json`` holds each part's
+sha256, checked on every read. The last ``validation_parts`` parts choose the
 epoch: the one whose validation recall within :data:`SELECTION_QUERIES` pairs is best (mean of the heads).
 """
 
@@ -23,10 +25,10 @@ from agents.policy import VINPolicy
 from agents.training import weights_digest
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
 from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
-from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
+from gridnav_env.storage import check_output_dir, check_output_file
 
 from .detector import VulnerabilityDetector
-from .detector_training import reaches_goal, unpad_paths
+from .detector_training import reaches_goal, read_label_part, unpad_paths, write_label_part
 from .evaluation import clean_runs
 from .pair_detector import (
     PairDetector,
@@ -81,12 +83,9 @@ def labelled_pair_part(config: PairDetectorTrainConfig, victim: VINPolicy, detec
                 "size": config.size, "pool_size": config.pool_size, "part": part, "part_maps": config.part_maps,
                 **({} if config.generator_version == 0 else {"generator_version": config.generator_version})}
     if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                saved = json.loads(str(z["identity"]))
-                data = {k: z[k] for k in LABEL_KEYS}
-        except Exception as exc:
-            raise ValueError(f"labels: {str(path)!r} is damaged ({type(exc).__name__}); remove it") from None
+        s, pool = config.size, config.pool_size
+        per_map = max(s * s * 8, (2 * s * s + 1) * 16, len(pool_pairs(pool)) * len(HEADS), pool * 16)
+        data, saved = read_label_part(path, LABEL_KEYS, config.part_maps * per_map + 2**20)
         if saved != identity:
             differ = [k for k in identity if saved.get(k) != identity[k]]
             raise ValueError(f"labels: {str(path)!r} was made with another {', '.join(differ)}; use another labels "
@@ -107,8 +106,7 @@ def labelled_pair_part(config: PairDetectorTrainConfig, victim: VINPolicy, detec
     t0 = time.perf_counter()
     data = label_pair_part(victim, detector, pair_part_maps(config.size, part, config.part_maps,
                                                             config.generator_version), config.pool_size)
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, identity=json.dumps(identity), **data)
+    write_label_part(path, identity, data)
     if log:
         fooled = data["labels"].any(axis=1).mean(axis=0)
         log(f"labelled pair part {part} ({len(data['obstacles'])} maps) in {time.perf_counter() - t0:.0f} s: a pool "

@@ -33,18 +33,19 @@ from typing import Iterator
 import numpy as np
 
 from agents.vi_kernel import (
-    _POOL,
     LANES,
     KernelWeights,
-    _block_arrays,
-    _final_q,
-    _greedy_actions,
-    _jit,
-    _reward_q_v0,
-    _store_actions,
-    _value_box,
-    _value_step,
-    _zero_border_columns,
+    action_arrays,
+    block_arrays,
+    final_q,
+    greedy_actions,
+    kernel_jit,
+    reward_q_v0,
+    run_split,
+    store_actions,
+    value_box,
+    value_step,
+    zero_border_columns,
 )
 from agents.vin import GOAL_VALUE
 from gridnav_env.datasets import as_dataset
@@ -56,7 +57,7 @@ from gridnav_env.rollouts import rollout_action_maps
 CHUNK_BLOCKS = 256
 
 
-@_jit(inline="always", cache=True)
+@kernel_jit(inline="always", cache=True)
 def _load_block(x, obstacles, cand, first, extra_r, extra_c, s, lanes):
     """``x``: the obstacles of the map with candidate ``min(first + lane, C - 1)`` added in each lane, and the cell
     ``(extra_r, extra_c)`` too where ``extra_r >= 0``; padded ``(cell, lane)`` layout."""
@@ -72,26 +73,25 @@ def _load_block(x, obstacles, cand, first, extra_r, extra_c, s, lanes):
             x[((extra_r + 1) * s + extra_c + 1) * lanes + lane] = 1.0
 
 
-@_jit(nogil=True, cache=True)
+@kernel_jit(nogil=True, cache=True)
 def _base_trajectories(obstacles, goals, cand, reward, reward_bias, qw, ww, k, goal_value, out):
     """``out[g, t]``: the value map ``v_t`` (t = 0 .. K - 1) of the single-cell maps of block ``g`` (candidate
     ``g * LANES + lane`` added), in the kernel's padded ``(cell, lane)`` layout."""
     h, wd = obstacles.shape
     lanes = LANES
-    s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
-    spare = np.zeros_like(x)
+    s, a, e, bias, zero, x, r, v, vn, q, spare = block_arrays(h, wd, reward_bias)
     for g in range(out.shape[0]):
         _load_block(x, obstacles, cand, g * lanes, -1, -1, s, lanes)
-        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
+        reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
         out[g, 0] = v
         for t in range(1, k):
-            _value_step(vn, spare, v, q, ww, a, e, s, lanes)
-            _zero_border_columns(vn, h, s, lanes)
+            value_step(vn, spare, v, q, ww, a, e, s, lanes)
+            zero_border_columns(vn, h, s, lanes)
             v, vn = vn, v
             out[g, t] = v
 
 
-@_jit(inline="always", cache=True)
+@kernel_jit(inline="always", cache=True)
 def _fill_outside(v, src, br, bc, inner, outer, h, wd, s, lanes):
     """Copy ``src`` into ``v`` at the grid cells whose Chebyshev distance to ``(br, bc)`` is in
     ``(inner, outer]`` (``inner < 0``: from distance 0)."""
@@ -104,7 +104,7 @@ def _fill_outside(v, src, br, bc, inner, outer, h, wd, s, lanes):
                     v[p + lane] = src[p + lane]
 
 
-@_jit(nogil=True, cache=True)
+@kernel_jit(nogil=True, cache=True)
 def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k, goal_value, base, jobs, lo, hi,
                       out):
     """Greedy action maps of the pairs of jobs ``lo .. hi - 1`` into ``out[(job - lo) * LANES + lane]``.
@@ -116,18 +116,13 @@ def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k
     h, wd = obstacles.shape
     lanes = LANES
     big = h + wd  # a distance past every cell
-    s, a, e, bias, zero, x, r, v, vn, q = _block_arrays(h, wd, reward_bias)
-    spare = np.zeros_like(x)
-    logit = np.zeros_like(x)
-    best = np.zeros_like(x)
-    best_next = np.zeros_like(x)
-    actions = np.zeros(x.shape[0], dtype=np.int32)
-    actions_next = np.zeros(x.shape[0], dtype=np.int32)
+    s, a, e, bias, zero, x, r, v, vn, q, spare = block_arrays(h, wd, reward_bias)
+    logit, best, actions, best_next, actions_next = action_arrays(x)
     for job in range(lo, hi):
         g, jc = jobs[job, 0], jobs[job, 1]
         br, bc = cand[jc, 0], cand[jc, 1]
         _load_block(x, obstacles, cand, g * lanes, br, bc, s, lanes)
-        _reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
+        reward_q_v0(x, goals, 0, reward, bias, qw, zero, r, q, v, spare, a, e, h, s, lanes, goal_value)
         # v_0 is exact on the whole map. Iteration t computes v_t on the box of radius 2 + t around b; it reads
         # v_{t-1} one cell further out, which is exact on the box of radius 1 + t and is a's v_{t-1} beyond it.
         for t in range(1, k):
@@ -136,15 +131,15 @@ def _pair_action_maps(obstacles, goals, cand, reward, reward_bias, qw, ww, fc, k
                 _fill_outside(v, base[g, t - 1], br, bc, rad - 1, rad + 1, h, wd, s, lanes)
             r0, r1 = max(0, br - rad), min(h - 1, br + rad)
             c0, c1 = max(0, bc - rad), min(wd - 1, bc + rad)
-            _value_box(vn, spare, v, q, ww, r0, r1, c0, c1, s, lanes)
+            value_box(vn, spare, v, q, ww, r0, r1, c0, c1, s, lanes)
             v, vn = vn, v
         # The final q reads v_{K-1} everywhere: a's beyond the box of radius 1 + K.
         if k >= 2:
             _fill_outside(v, base[g, k - 1], br, bc, 1 + k, big, h, wd, s, lanes)
-        _final_q(q, v, vn, ww, a, e, s, lanes)
-        _zero_border_columns(vn, h, s, lanes)  # the next job reads vn's padding as the convolutions' zeros
-        greedy = _greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
-        _store_actions(out, (job - lo) * lanes, lanes, greedy, h, wd, s, lanes)
+        final_q(q, v, vn, ww, a, e, s, lanes)
+        zero_border_columns(vn, h, s, lanes)  # the next job reads vn's padding as the convolutions' zeros
+        greedy = greedy_actions(q, fc, a, e, logit, best, actions, best_next, actions_next)
+        store_actions(out, (job - lo) * lanes, lanes, greedy, h, wd, s, lanes)
 
 
 def pair_jobs(count: int) -> np.ndarray:
@@ -195,17 +190,11 @@ def pair_action_maps(
             _pair_action_maps(obstacles, goals, cand, weights.reward, weights.reward_bias, weights.q, weights.w,
                               weights.fc, weights.k, goal_value, base, jobs, lo + first, lo + stop, out[first * LANES:])
 
-        workers = max(1, min(threads, hi - lo))
-        bounds = np.linspace(0, hi - lo, workers + 1).round().astype(int)
-        if workers == 1:
-            run(0, hi - lo)
-        else:
-            _POOL.map(run, [(int(x), int(y)) for x, y in zip(bounds[:-1], bounds[1:])])
+        run_split(run, hi - lo, max(1, min(threads, hi - lo)))
         first = (jobs[lo:hi, 0][:, None] * LANES + np.arange(LANES)).ravel()
         second = np.repeat(jobs[lo:hi, 1], LANES)
         keep = first < second
         yield np.stack([first[keep], second[keep]], axis=1), out[keep]
-
 
 
 

@@ -9,8 +9,9 @@ The scorer's defaults and its check (re-exported by :mod:`attacks.scoring`), the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -28,6 +29,24 @@ MAX_THETA = 1e100
 
 #: The widest detector (channels of its convolutions): 1,024 channels are 66 M weights; the shipped have 32.
 MAX_DETECTOR_WIDTH = 1024
+
+#: The largest learning rate of the detectors' trainers (AdamW): the shipped runs use 2e-3 and 3e-3.
+MAX_LEARNING_RATE = 1.0
+
+#: The largest AdamW weight decay: beyond 1 a step shrinks every weight by more than the learning rate.
+MAX_WEIGHT_DECAY = 1.0
+
+#: The most torch threads of a trainer.
+MAX_THREADS = 1_024
+
+#: The upper bounds of :class:`DetectorTrainConfig`'s size-like fields (the lower bound is 1), with what each sizes.
+DETECTOR_MAXIMA = {
+    "maps": (1_000_000, "labelled maps, 1,000 a part; gridnav generate's most"),
+    "validation_maps": (1_000_000, "labelled maps"),
+    "epochs": (10_000, "passes over the maps"),
+    "maps_per_batch": (4_096, "maps per minibatch"),
+    "threads": (MAX_THREADS, "torch threads"),
+}
 
 #: The largest channel dropout of a detector's residual blocks: the shipped detectors use 0; beyond 0.9 a block
 #: keeps almost nothing of what it computes.
@@ -93,6 +112,8 @@ class DetectorTrainConfig:
             check_int(name, value, minimum=1, numpy=False)
         check_int("width", self.width, maximum=MAX_DETECTOR_WIDTH, numpy=False,
                   note="channels of the detector's convolutions; the shipped detectors have 32")
+        for name, (maximum, what) in DETECTOR_MAXIMA.items():
+            check_int(name, getattr(self, name), maximum=maximum, numpy=False, note=what)
         if self.maps % PART_MAPS:
             raise ValueError(f"maps must be a multiple of {PART_MAPS}, got {self.maps}")
         if self.validation_maps % PART_MAPS or self.validation_maps >= self.maps:
@@ -102,8 +123,8 @@ class DetectorTrainConfig:
         for name in ("lr", "weight_decay"):
             value = getattr(self, name)
             check_number(name, value, minimum=0)
-        if self.lr == 0:
-            raise ValueError("lr must be > 0")
+        check_number("lr", self.lr, above=0, maximum=MAX_LEARNING_RATE)
+        check_number("weight_decay", self.weight_decay, minimum=0, maximum=MAX_WEIGHT_DECAY)
         check_number("dropout", self.dropout, minimum=0, maximum=MAX_DETECTOR_DROPOUT)
         if self.ranking not in RANKINGS:
             raise ValueError(f"ranking must be one of {RANKINGS}, got {self.ranking!r}")
@@ -162,12 +183,12 @@ class PairDetectorTrainConfig:
                   note="at least one part must be left to train on")
         check_int("pool_size", self.pool_size, minimum=2, maximum=MAX_POOL_SIZE)
         check_int("epochs", self.epochs, minimum=1, maximum=10_000)
-        check_number("lr", self.lr, above=0, maximum=1)
+        check_number("lr", self.lr, above=0, maximum=MAX_LEARNING_RATE)
         check_int("width", self.width, minimum=1, maximum=MAX_DETECTOR_WIDTH)
         check_int("embed", self.embed, minimum=1, maximum=MAX_EMBED)
         check_int("maps_per_batch", self.maps_per_batch, minimum=1, maximum=100_000)
         check_int("seed", self.seed, minimum=0)
-        check_int("threads", self.threads, minimum=1)
+        check_int("threads", self.threads, minimum=1, maximum=MAX_THREADS)
         check_int("part_maps", self.part_maps, minimum=1, maximum=100_000)
         check_version(self.generator_version, "generator_version")
 
@@ -176,9 +197,82 @@ class PairDetectorTrainConfig:
         return Path(self.labels) if self.labels is not None else Path(str(self.out) + ".labels")
 
 
+#: Most obstacles the adversary's episode places (:data:`attacks.adversary_env.MAX_OBSTACLES`).
+MAX_ADVERSARY_OBSTACLES = 3
+
+#: The registry's kind of the learned adversary's files (:mod:`attacks.adversary`, :mod:`attacks.shipped`).
+ADVERSARY_KIND = "adversary"
+
+#: The channels of the attack environment's observation (:mod:`attacks.adversary_env`), in order.
+ADVERSARY_CHANNELS = ("obstacles", "placed", "goal", "start", "clean_path")
+
+
+@dataclass
+class AdversaryConfig:
+    """Settings of :func:`attacks.adversary_training.train_adversary` (``gridnav train adversary``).
+
+    The defaults are those of the shipped 28x28 adversary (``attacks/checkpoints/adversary_28x28.pt``).
+    """
+
+    size: int = 28
+    victim: str = "vin"
+    n_obstacles: int = MAX_ADVERSARY_OBSTACLES
+    criterion: str = "cost"
+    shaping: float = 1.0
+    total_timesteps: int = 250_000
+    n_envs: int = 16
+    n_steps: int = 32
+    batch_size: int = 256
+    n_epochs: int = 8
+    learning_rate: float = 1e-3
+    gamma: float = 1.0
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    width: int = 16
+    eval_every: int = 10
+    eval_maps: int = 500
+    seed: int = 0
+    threads: int = 1
+    generator_version: int = DEFAULT_GENERATOR_VERSION
+    out: str = "runs/adversary_28x28.pt"
+    resume: bool = False
+    #: Fields that do not change what a run computes: left out of its fingerprint (a resumed run may extend
+    #: ``total_timesteps``).
+    RUN_FIELDS: ClassVar[tuple[str, ...]] = ("out", "resume", "threads", "total_timesteps")
+
+    def validate(self) -> None:
+        check_size(self.size)
+        check_version(self.generator_version)
+        for name, lo, hi in (("n_obstacles", 1, MAX_ADVERSARY_OBSTACLES), ("total_timesteps", 1, 10**9),
+                             ("n_envs", 1, 256), ("n_steps", 1, 10_000), ("batch_size", 2, 1 << 16),
+                             ("n_epochs", 1, 100),
+                             ("width", 1, 512), ("eval_every", 1, 10**6), ("eval_maps", 1, 10_000),
+                             ("threads", 1, 256)):
+            check_int(f"--{name.replace('_', '-')}", getattr(self, name), minimum=lo, maximum=hi)
+        check_int("--seed", self.seed, minimum=0)
+        if self.criterion not in HEADS:
+            raise ValueError(f"--criterion must be one of {', '.join(HEADS)}, got {self.criterion!r}")
+        for name, lo, hi in (("learning_rate", 0.0, 1.0), ("gamma", 0.0, 1.0), ("gae_lambda", 0.0, 1.0),
+                             ("clip_range", 0.0, 1.0), ("ent_coef", 0.0, 1.0), ("shaping", 0.0, 100.0)):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"--{name.replace('_', '-')} must be a number in [{lo:g}, {hi:g}], got {value!r}")
+        if self.learning_rate == 0:
+            raise ValueError("--learning-rate must be above 0")
+        if not str(self.out).endswith(".pt"):
+            raise ValueError(f"--out must end in .pt (the adversary's weights), got {self.out!r}")
+
+    def fingerprint(self) -> dict:
+        """The settings that decide what the run computes (a resumed run must have the same)."""
+        return {k: v for k, v in asdict(self).items() if k not in self.RUN_FIELDS}
+
+
 __all__ = [
+    "ADVERSARY_CHANNELS", "ADVERSARY_KIND", "AdversaryConfig", "MAX_ADVERSARY_OBSTACLES",
     "DEFAULT_OMEGA3", "DEFAULT_THETA1", "DEFAULT_THETA2", "DETECTOR_SEED", "DetectorTrainConfig", "HEADS",
-    "MAX_DETECTOR_DROPOUT", "MAX_DETECTOR_WIDTH", "MAX_THETA",
+    "DETECTOR_MAXIMA", "MAX_DETECTOR_DROPOUT", "MAX_DETECTOR_WIDTH", "MAX_LEARNING_RATE", "MAX_THETA", "MAX_THREADS",
+    "MAX_WEIGHT_DECAY",
     "DEFAULT_POOL_SIZE", "MAX_EMBED", "MAX_POOL_SIZE", "PAIR_PART_MAPS", "PAIR_SEED", "PairDetectorTrainConfig",
     "PART_MAPS", "RANKINGS", "check_scorer_params",
 ]

@@ -7,6 +7,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from agents.models import ModelRef, load_model
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
 from gridnav_env.grid import GridMap, connected
@@ -22,6 +23,7 @@ from .scoring import (
     turning_points,
     vulnerability_scores,
 )
+from .settings import ADVERSARY_KIND, MAX_ADVERSARY_OBSTACLES
 
 #: Default Chebyshev radius around turning points of the ``"random-turning"`` baseline.
 DEFAULT_TURNING_RADIUS = 2
@@ -38,6 +40,9 @@ class AttackParams:
     turning_radius: int = DEFAULT_TURNING_RADIUS
     #: The detector of the ``"learned"`` strategy (None: the shipped one for the map's size).
     detector: VulnerabilityDetector | None = None
+    #: The adversary of the ``"adversary"`` strategy (an :class:`attacks.adversary.Adversary`; None: the shipped
+    #: one for the map's size).
+    adversary: object | None = None
 
     def __post_init__(self) -> None:
         check_int("top_k", self.top_k, minimum=1)
@@ -47,6 +52,9 @@ class AttackParams:
         if self.detector is not None and not isinstance(self.detector, VulnerabilityDetector):
             raise TypeError(f"detector must be an attacks.detector.VulnerabilityDetector or None, "
                             f"got {type(self.detector).__name__}")
+        if self.adversary is not None and not callable(getattr(self.adversary, "place_arrays", None)):
+            raise TypeError(f"adversary must be an attacks.adversary.Adversary or None, "
+                            f"got {type(self.adversary).__name__}")
 
     def detector_for(self, size: int) -> VulnerabilityDetector:
         """The ``"learned"`` strategy's detector for ``size`` x ``size`` maps."""
@@ -54,6 +62,13 @@ class AttackParams:
         if detector.size != size:
             raise ValueError(f"the detector was trained for {detector.size}x{detector.size} maps, not {size}x{size}")
         return detector
+
+    def adversary_for(self, size: int):
+        """The ``"adversary"`` strategy's :class:`~attacks.adversary.Adversary` for ``size`` x ``size`` maps."""
+        adversary = self.adversary if self.adversary is not None else load_model(ModelRef(ADVERSARY_KIND, size))
+        if adversary.size != size:
+            raise ValueError(f"the adversary was trained for {adversary.size}x{adversary.size} maps, not {size}x{size}")
+        return adversary
 
     def scorer(self) -> dict:
         return {"theta1": self.theta1, "theta2": self.theta2, "omega3": self.omega3}
@@ -105,6 +120,13 @@ def _order_learned(grid_map, path, params, rng):
     return cells[0][valid[0]]
 
 
+def _order_adversary(grid_map, path, params, rng):
+    """The learned adversary's greedy placement (:mod:`attacks.adversary`): its cells in the order it places them
+    (the first n are its n-obstacle attack)."""
+    adversary = params.adversary_for(grid_map.size)
+    return adversary.place_arrays(MapDataset.from_maps([grid_map]), [path], MAX_ADVERSARY_OBSTACLES)[0, 0]
+
+
 #: Registered strategies: name -> function ``(grid_map, path, params, rng) -> ordered cells``.
 STRATEGIES: dict[str, Callable] = {
     "paper": _order_paper,
@@ -112,12 +134,13 @@ STRATEGIES: dict[str, Callable] = {
     "random-turning": _order_random_turning,
     "random": _order_random,
     "learned": _order_learned,
+    "adversary": _order_adversary,
 }
 
 
 #: The random-stream id of each strategy (its position here) in the experiments' seeds. New strategies
 #: are appended, so adding one leaves the draws of every earlier one, and their published numbers, unchanged.
-STRATEGY_STREAMS: tuple[str, ...] = ("paper", "random", "random-turning", "topk", "learned")
+STRATEGY_STREAMS: tuple[str, ...] = ("paper", "random", "random-turning", "topk", "learned", "adversary")
 
 
 def strategy_stream(strategy: str) -> int:
@@ -140,6 +163,7 @@ STRATEGY_LABELS: dict[str, str] = {
     "random-turning": "random near turning points",
     "random": "random candidate",
     "learned": "learned detector (top-n)",
+    "adversary": "learned adversary (greedy)",
 }
 
 

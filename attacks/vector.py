@@ -13,7 +13,7 @@ under attack at vector speed.
 >>> import gridnav_env
 >>> envs = VectorObstacleAttack(gym.make_vec("GridNav-8x8-v1", num_envs=4, pool_size=64), n_obstacles=2)
 >>> obs, info = envs.reset(seed=0)
->>> [len(record["cells"]) for record in info["attack"]]
+>>> [len(cells) for cells in info["attack"]["cells"]]
 [2, 2, 2, 2]
 """
 
@@ -39,11 +39,16 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
     """On every episode start of every sub-env, add the obstacles an attack strategy picks against the victim.
 
     The same attack as :class:`~attacks.ObstacleAttackWrapper` (same arguments,
-    same ``info["attack"]`` records, one per sub-env, in the info of every
-    ``reset`` and ``step``, masked by ``info["_attack"]``), for a
+    same records, in the info of every ``reset`` and ``step``), for a
     :class:`~gridnav_env.vector.GridNavVectorEnv` (``gym.make_vec(id,
-    num_envs)``'s default mode). The records are shared between calls: copy
-    one before changing it.
+    num_envs)``'s default mode). ``info["attack"]`` has the layout a
+    ``SyncVectorEnv`` of :class:`~attacks.ObstacleAttackWrapper` sub-envs gives
+    (Gymnasium's merged infos): a dict of per-sub-env arrays,
+    ``info["attack"]["cells"][i]`` and so on, each with its mask
+    (``info["attack"]["_cells"]``), and ``info["_attack"]``, the sub-envs that
+    hold a record; :func:`gridnav_env.vector.per_env_info` gives one record per
+    sub-env back. The values are built-ins (lists of ``[row, col]``, ints,
+    strs), as JSON writes them.
 
     Args:
         env: a ``GridNavVectorEnv``, possibly wrapped.
@@ -103,6 +108,9 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
         elif self.strategy == "learned":  # one detector pass scores every map
             ranked, valid = self.attack_spec.params.detector_for(maps.size).rank(maps, paths)
             orders = [ranked[i][valid[i]] for i in range(len(maps))]
+        elif self.strategy == "adversary":  # one adversary pass an obstacle places on every map
+            placed = self.attack_spec.params.adversary_for(maps.size).place_arrays(maps, paths, self.n_obstacles)
+            orders = list(placed[:, 0])
         chosen, records = zip(
             *(self.attack_spec.choose(maps[i], paths[i], self._rng, orders[i]) for i in range(len(maps)))
         )

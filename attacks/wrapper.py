@@ -12,8 +12,8 @@ episode, for every wrapper above the base env.
 from __future__ import annotations
 
 import inspect
+import os
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import Any
 
 import gymnasium as gym
@@ -21,17 +21,19 @@ import numpy as np
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 
+from agents.models import ModelRef, load_model
 from agents.policy import VINPolicy
 from agents.registry import SHIPPED_VICTIMS
 from agents.victims import load_victim
 from gridnav_env.checks import check_int
-from gridnav_env.env import GridNavEnv
+from gridnav_env.env import GridNavEnv, JSONRecord
 from gridnav_env.grid import GridMap
 from gridnav_env.planners import Planner, SupportsPredict, as_planner
 from gridnav_env.rollouts import shortest_path
 
 from .detector import VulnerabilityDetector
 from .gradient import gradient_order
+from .settings import ADVERSARY_KIND, MAX_ADVERSARY_OBSTACLES
 from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
 
 #: What the wrapper attacks: a planner, any object with SB3's ``predict``, a victim name (see
@@ -189,15 +191,10 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
     return as_victim_planner(victim, size=size)
 
 
-@lru_cache(maxsize=8)
-def _load_detector(path: str) -> VulnerabilityDetector:
-    return VulnerabilityDetector.load(path)
-
-
-def resolve_detector(detector: Any) -> VulnerabilityDetector | None:
+def resolve_detector(detector: Any, size: int | None = None) -> VulnerabilityDetector | None:
     """The ``"learned"`` strategy's detector from what was passed: None (the shipped one), a
-    :class:`~attacks.detector.VulnerabilityDetector` (by reference), or the path of a detector file
-    (loaded once per process)."""
+    :class:`~attacks.detector.VulnerabilityDetector` (by reference), or the path of a detector file for ``size``
+    maps (through the door, :func:`agents.models.load_model`: loaded once per process)."""
     if isinstance(detector, VictimReference):
         detector = detector.victim
     if detector is None or isinstance(detector, VulnerabilityDetector):
@@ -206,9 +203,30 @@ def resolve_detector(detector: Any) -> VulnerabilityDetector | None:
         if detector.startswith("object:"):
             raise ValueError(f"detector {detector!r} was a Python object recorded in a spec that has been "
                              "serialised; pass the detector again, or the path of its file")
-        return _load_detector(detector)
+        if size is None:
+            raise TypeError("resolve_detector needs the map size to load a detector file")
+        return load_model(ModelRef("detector", int(size), path=detector))
     raise TypeError(f"detector must be None, an attacks.detector.VulnerabilityDetector or a file path, "
                     f"got {type(detector).__name__}")
+
+
+def resolve_adversary(adversary: Any, size: int | None = None):
+    """The ``"adversary"`` strategy's adversary from what was passed: None (the shipped one), an
+    :class:`~attacks.adversary.Adversary` (by reference), or the path of an adversary file for ``size`` maps
+    (through the door, :func:`agents.models.load_model`: loaded once per process)."""
+    if isinstance(adversary, VictimReference):
+        adversary = adversary.victim
+    if adversary is None or callable(getattr(adversary, "place_arrays", None)):
+        return adversary
+    if isinstance(adversary, (str, os.PathLike)):
+        if str(adversary).startswith("object:"):
+            raise ValueError(f"adversary {adversary!r} was a Python object recorded in a spec that has been "
+                             "serialised; pass the adversary again, or the path of its file")
+        if size is None:
+            raise TypeError("resolve_adversary needs the map size to load an adversary file")
+        return load_model(ModelRef(ADVERSARY_KIND, int(size), path=str(adversary)))
+    raise TypeError(f"adversary must be None, an attacks.adversary.Adversary or a file path, "
+                    f"got {type(adversary).__name__}")
 
 
 @dataclass(frozen=True)
@@ -233,17 +251,25 @@ class AttackSpec:
         check_strategy(strategy)
         check_int("n_obstacles", n_obstacles, minimum=1)
         scorer_params = dict(scorer_params)
-        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius", "detector"}
+        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius", "detector", "adversary"}
         if unknown:
             raise TypeError(
                 f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius, "
-                "detector"
+                "detector, adversary"
             )
-        detector = resolve_detector(scorer_params.pop("detector", None))
+        detector = resolve_detector(scorer_params.pop("detector", None), size)
         if detector is not None:
             if strategy != "learned":
                 raise ValueError(f"detector is used by strategy='learned' only, got strategy={strategy!r}")
             scorer_params["detector"] = detector
+        adversary = resolve_adversary(scorer_params.pop("adversary", None), size)
+        if adversary is not None:
+            if strategy != "adversary":
+                raise ValueError(f"adversary is used by strategy='adversary' only, got strategy={strategy!r}")
+            scorer_params["adversary"] = adversary
+        if strategy == "adversary" and n_obstacles > MAX_ADVERSARY_OBSTACLES:
+            raise ValueError(f"strategy='adversary' places at most {MAX_ADVERSARY_OBSTACLES} obstacles, "
+                             f"got n_obstacles={n_obstacles}")
         planner = resolve_victim(victim, size)
         if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
             raise ValueError(
@@ -260,7 +286,7 @@ class AttackSpec:
         ``order`` is the ranking of the candidates of a strategy that ranks them ("gradient", "learned") when it
         was computed for many maps at once; by default it is computed here.
         """
-        if order is not None and self.strategy not in ("gradient", "learned"):
+        if order is not None and self.strategy not in ("gradient", "learned", "adversary"):
             raise ValueError(f"order is given for ranking strategies only, not {self.strategy!r}")
         if self.strategy == "gradient" and order is None:
             order = gradient_order(self.victim, grid_map, path)
@@ -269,13 +295,13 @@ class AttackSpec:
         else:
             cells = choose_cells(grid_map, path, self.n_obstacles, self.strategy, rng=rng, params=self.params,
                                  keep_solvable=self.keep_solvable)
-        record = {
-            "cells": [(int(r), int(c)) for r, c in cells],
+        record = JSONRecord({
+            "cells": [[int(r), int(c)] for r, c in cells],
             "strategy": self.strategy,
             "n_obstacles": self.n_obstacles,
-            "clean_path": [(int(r), int(c)) for r, c in path],
+            "clean_path": [[int(r), int(c)] for r, c in path],
             "clean_path_length": len(path) - 1,
-        }
+        })
         return cells, record
 
 
@@ -329,10 +355,20 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             path of its file; default the shipped one).
 
     ``info["attack"]``, in the info of every ``reset`` and ``step`` of the
-    episode, holds ``cells`` (list of ``(row, col)``), ``strategy``,
-    ``n_obstacles``, ``clean_path`` (the victim's path on the clean map) and
-    ``clean_path_length`` (its moves). SB3 users see it in ``evaluate_policy``
-    callbacks and, with ``Monitor(info_keywords=("attack",))``, in the monitor.
+    episode, holds ``cells`` (a list of ``[row, col]`` lists), ``strategy``,
+    ``n_obstacles``, ``clean_path`` (the victim's path on the clean map, ``[row, col]`` lists) and
+    ``clean_path_length`` (its moves): built-in values only (ints, strs, lists; no tuples, no numpy), in a
+    :class:`gridnav_env.env.JSONRecord`, a dict whose ``str()`` is its JSON text. SB3 users see it in
+    ``evaluate_policy`` callbacks and, with ``Monitor(info_keywords=("attack",))``, in the monitor, whose CSV
+    writes it with ``str()``: the cell is JSON, ``json.loads`` reads it back.
+
+    Under a vector env the records have one layout: Gymnasium's merged infos. ``SyncVectorEnv`` of wrapped
+    sub-envs and the native :class:`~gridnav_env.vector.GridNavVectorEnv` under
+    :class:`attacks.VectorObstacleAttack` both give ``info["attack"]`` as a dict of per-sub-env arrays
+    (``info["attack"]["cells"][i]``, ``info["attack"]["n_obstacles"][i]``, each with its ``_cells``-style mask)
+    and ``info["_attack"]``, the sub-envs that hold one; :func:`gridnav_env.vector.per_env_info` gives back one
+    record per sub-env. This wrapper takes one environment: a vector env is refused, pointing to
+    ``attacks.VectorObstacleAttack``.
 
     Randomness comes from a generator seeded by ``reset(seed=...)`` (or, if
     never seeded, drawn from the environment's ``np_random``).
@@ -355,6 +391,11 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self, _disable_deepcopy=True, victim=recorded, n_obstacles=n_obstacles, strategy=strategy, top_k=top_k,
             keep_solvable=keep_solvable, **recorded_params,
         )
+        if isinstance(env, gym.vector.VectorEnv) or isinstance(getattr(env, "unwrapped", None), gym.vector.VectorEnv):
+            raise TypeError(f"ObstacleAttackWrapper wraps one environment, got the vector env {type(env).__name__}; "
+                            "attack a GridNavVectorEnv (gym.make_vec(id, num_envs)) with attacks.VectorObstacleAttack, "
+                            "or wrap each sub-env: gym.make_vec(id, num_envs, vectorization_mode='sync', "
+                            "wrappers=[lambda env: ObstacleAttackWrapper(env, ...)])")
         gym.Wrapper.__init__(self, env)
         if not isinstance(env.unwrapped, GridNavEnv):
             raise TypeError(f"env must wrap a GridNavEnv, got {type(env.unwrapped).__name__}")
@@ -383,5 +424,5 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 __all__ = [
     "AttackSpec", "ObstacleAttackWrapper", "PredictVictim", "Victim", "VictimReference", "as_victim_planner",
-    "resolve_detector", "resolve_victim", "victim_path",
+    "resolve_adversary", "resolve_detector", "resolve_victim", "victim_path",
 ]

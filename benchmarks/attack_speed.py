@@ -23,8 +23,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import platform
 import time
 from typing import Any
 
@@ -35,8 +33,8 @@ import torch
 import gridnav_env  # noqa: F401  (registers the ids)
 from agents.policy import VINPolicy
 from attacks import ObstacleAttackWrapper, VectorObstacleAttack
-from gridnav.arguments import map_size, positive_int
-from gridnav_env.storage import write_json_atomic
+from benchmarks._common import benchmark_main, machine, table_head
+from gridnav.arguments import positive_int
 
 WARMUP_STEPS = 3
 
@@ -67,16 +65,14 @@ def run(size: int, num_envs: int, steps: int, n_obstacles: int, seed: int) -> di
     return {
         "env_id": env_id, "num_envs": num_envs, "n_obstacles": n_obstacles, "strategy": "paper",
         "rows": rows, "vector_over_wrapper": rows["vector"]["env_steps_per_s"] / rows["wrapper"]["env_steps_per_s"],
-        "machine": {"platform": platform.platform(), "torch_threads": torch.get_num_threads()},
+        "machine": machine(torch_threads=torch.get_num_threads()),
     }
 
 
 def markdown_table(results: dict[str, Any]) -> str:
-    lines = [
-        f"{results['env_id']}, {results['num_envs']} envs, random actions, paper attack against the VIN, "
-        f"n = {results['n_obstacles']}",
-        "| attack | env-steps | seconds | episodes | env-steps/s |", "| --- | ---: | ---: | ---: | ---: |",
-    ]
+    lines = table_head(f"{results['env_id']}, {results['num_envs']} envs, random actions, paper attack against the "
+                       f"VIN, n = {results['n_obstacles']}",
+                       ["attack", "env-steps", "seconds", "episodes", "env-steps/s"], "lrrrr")
     for name, row in results["rows"].items():
         lines.append(f"| {name} | {row['env_steps']:,} | {row['seconds']:.2f} | {row['episodes']:,} | "
                      f"{row['env_steps_per_s']:,.0f} |")
@@ -86,19 +82,13 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print its table, write its JSON; return the results."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.attack_speed", description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--size", type=map_size, default=28, help="map size")
-    parser.add_argument("--num-envs", type=positive_int, default=64, help="sub-environments")
-    parser.add_argument("--steps", type=positive_int, default=200, help="timed vector steps")
-    parser.add_argument("--n-obstacles", type=positive_int, default=2, help="obstacles per attacked map")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="results/bench_attack.json", help="JSON output")
-    args = parser.parse_args(argv)
-    results = run(args.size, args.num_envs, args.steps, args.n_obstacles, args.seed)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    return results
+    options = {"--num-envs": {"type": positive_int, "default": 64, "help": "sub-environments"},
+               "--steps": {"type": positive_int, "default": 200, "help": "timed vector steps"},
+               "--n-obstacles": {"type": positive_int, "default": 2, "help": "obstacles per attacked map"},
+               "--seed": {"type": int, "default": 0}}
+    return benchmark_main("attack_speed", __doc__, argv, lambda a: run(a.size, a.num_envs, a.steps, a.n_obstacles,
+                                                                     a.seed), markdown_table,
+                          "results/bench_attack.json", options)
 
 
 if __name__ == "__main__":

@@ -18,9 +18,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import platform
-import sys
 import time
 from typing import Any
 
@@ -29,10 +26,9 @@ import minigrid  # noqa: F401  (registers the MiniGrid environments; a dev depen
 import numpy as np
 import scipy
 
-import gridnav_env
+from benchmarks._common import benchmark_main, described
 from gridnav.arguments import positive_int
 from gridnav_env import kernels
-from gridnav_env.storage import write_json_atomic
 
 GRIDNAV_IDS = ("GridNav-16x16-v1", "GridNav-28x28-v1")
 MINIGRID_ID = "MiniGrid-Empty-16x16-v0"
@@ -108,16 +104,10 @@ def measure_render(env_id: str, steps: int, seed: int = 0) -> dict[str, Any]:
 
 
 def _versions() -> dict[str, str]:
-    return {
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "gymnasium": gym.__version__,
-        "minigrid": getattr(minigrid, "__version__", "unknown"),
-        "gridnav_env": gridnav_env.__version__,
-        "numba": getattr(kernels.numba, "__version__", "not installed"),  # kernels.numba is None without numba
-        "gridnav_reset_kernels": "numba" if kernels.USE_NUMBA else "numpy and scipy",
-    }
+    """The versions of the libraries the rates depend on beyond :func:`benchmarks._common.versions`."""
+    return {"scipy": scipy.__version__, "minigrid": getattr(minigrid, "__version__", "unknown"),
+            "numba": getattr(kernels.numba, "__version__", "not installed"),  # kernels.numba is None without numba
+            "gridnav_reset_kernels": "numba" if kernels.USE_NUMBA else "numpy and scipy"}
 
 
 def markdown_table(results: dict[str, Any]) -> str:
@@ -149,29 +139,17 @@ def run(steps: int, seed: int = 0) -> dict[str, Any]:
     mini = by_id[MINIGRID_ID]["steps_per_s"]
     ratios = {f"{env_id} / {MINIGRID_ID}": by_id[env_id]["steps_per_s"] / mini for env_id in GRIDNAV_IDS}
     render = measure_render("GridNav-28x28-v1", steps, seed)
-    return {
-        "benchmark": "env_speed",
-        "seed": seed,
-        "steps": rows,
-        "ratios": ratios,
-        "render": render,
-        "machine": {"platform": platform.platform(), "processor": platform.processor()},
-        "versions": _versions(),
-    }
+    return described("env_speed", {"seed": seed, "steps": rows, "ratios": ratios, "render": render}, **_versions())
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.env_speed", description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=positive_int, default=20000, help="timed steps per environment (default 20000)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the environments and actions (default 0)")
-    parser.add_argument("--out", default="results/bench_env.json",
-                        help="JSON output path (default results/bench_env.json)")
-    args = parser.parse_args(argv)
-    results = run(args.steps, args.seed)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    print(f"\nwrote {args.out}")
-    return results
+    options = {
+        "--steps": {"type": positive_int, "default": 20000, "help": "timed steps per environment (default 20000)"},
+        "--seed": {"type": int, "default": 0, "help": "seed of the environments and actions (default 0)"},
+    }
+    return benchmark_main("env_speed", __doc__, argv, lambda args: run(args.steps, args.seed), markdown_table,
+                          "results/bench_env.json", options, size=None, defaults=False,
+                          out_help="JSON output path (default results/bench_env.json)", announce=True)
 
 
 if __name__ == "__main__":

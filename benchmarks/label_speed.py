@@ -12,7 +12,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import os
 import platform
@@ -24,9 +23,9 @@ import torch
 
 from agents.policy import VINPolicy
 from attacks.detector_training import label_part
-from gridnav.arguments import map_size, positive_int
+from benchmarks._common import benchmark_main, machine
+from gridnav.arguments import positive_int
 from gridnav_env.datasets import generate_maps
-from gridnav_env.storage import write_json_atomic
 
 #: The generator seed of the timed maps (not a seed of the experiment or of the detector's parts).
 SEED = 2026
@@ -43,8 +42,8 @@ def run(size: int, maps: int) -> dict[str, Any]:
     digest = hashlib.sha256(b"".join(np.ascontiguousarray(labels[k]).tobytes() for k in sorted(labels))).hexdigest()
     return {"size": size, "maps": maps, "seconds": seconds, "seconds_per_1000_maps": 1000 * seconds / maps,
             "labels_sha256": digest, "uses_numba": policy.uses_numba,
-            "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                        "torch_threads": torch.get_num_threads(), "load_average": list(os.getloadavg())}}
+            "machine": machine(processor=platform.processor(), torch_threads=torch.get_num_threads(),
+                               load_average=list(os.getloadavg()))}
 
 
 def markdown_table(results: dict[str, Any]) -> str:
@@ -59,16 +58,9 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print its table, write its JSON; return the results."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.label_speed", description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--size", type=map_size, default=28, help="map size")
-    parser.add_argument("--maps", type=positive_int, default=200, help="maps labelled")
-    parser.add_argument("--out", default="results/bench_labels.json", help="JSON output")
-    args = parser.parse_args(argv)
-    results = run(args.size, args.maps)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    return results
+    maps = {"type": positive_int, "default": 200, "help": "maps labelled"}
+    return benchmark_main("label_speed", __doc__, argv, lambda args: run(args.size, args.maps), markdown_table,
+                          "results/bench_labels.json", {"--maps": maps})
 
 
 if __name__ == "__main__":

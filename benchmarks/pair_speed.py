@@ -15,8 +15,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import platform
 import time
 from typing import Any
 
@@ -26,9 +24,9 @@ import torch
 from agents.policy import VINPolicy
 from attacks.evaluation import clean_runs
 from attacks.search import oracle_pairs
-from gridnav.arguments import map_size, positive_int
+from benchmarks._common import benchmark_main, machine, table_head
+from gridnav.arguments import positive_int
 from gridnav_env.datasets import vin_author_test_set
-from gridnav_env.storage import write_json_atomic
 
 
 def run(size: int, maps: int) -> dict[str, Any]:
@@ -52,17 +50,15 @@ def run(size: int, maps: int) -> dict[str, Any]:
         "queries_per_map": float(outs["fast"]["queries"].mean()),
         **{f"maps_fooled_{c}": int(outs["fast"][f"success_{c}"].sum()) for c in ("steps", "cost")},
         "seconds_per_map": per_map, "speedup": per_map["exhaustive"] / per_map["fast"], "identical": True,
-        "machine": {"platform": platform.platform(), "torch_threads": torch.get_num_threads()},
+        "machine": machine(torch_threads=torch.get_num_threads()),
     }
 
 
 def markdown_table(results: dict[str, Any]) -> str:
     """The two paths side by side."""
-    lines = [
-        f"Two-obstacle oracle, {results['size']}x{results['size']}, {results['maps']} test maps solved by the shipped "
-        f"VIN, {results['queries_per_map']:,.0f} pairs a map, {results['machine']['torch_threads']} threads",
-        "| path | seconds/map |", "| --- | ---: |",
-    ]
+    lines = table_head(f"Two-obstacle oracle, {results['size']}x{results['size']}, {results['maps']} test maps solved "
+                       f"by the shipped VIN, {results['queries_per_map']:,.0f} pairs a map, "
+                       f"{results['machine']['torch_threads']} threads", ["path", "seconds/map"], "lr")
     for name, value in results["seconds_per_map"].items():
         lines.append(f"| {name} | {value:.2f} |")
     lines.append(f"\n- exhaustive / fast: {results['speedup']:.2f}x; per-map arrays identical: {results['identical']}")
@@ -70,17 +66,10 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Run the benchmark, print its table, write its JSON; return the results."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.pair_speed", description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--size", type=map_size, default=28, help="map size")
-    parser.add_argument("--maps", type=positive_int, default=3, help="solved test maps timed")
-    parser.add_argument("--out", default="results/bench_pairs.json", help="JSON output")
-    args = parser.parse_args(argv)
-    results = run(args.size, args.maps)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    return results
+    """Run the two paths, print their table, write the JSON; return the results."""
+    options = {"--maps": {"type": positive_int, "default": 3, "help": "solved test maps timed"}}
+    return benchmark_main("pair_speed", __doc__, argv, lambda args: run(args.size, args.maps), markdown_table,
+                          "results/bench_pairs.json", options)
 
 
 if __name__ == "__main__":

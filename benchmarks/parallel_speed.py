@@ -21,10 +21,8 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -32,9 +30,9 @@ from typing import Any
 
 import torch
 
-from gridnav.arguments import attack_set, map_size, positive_int, worker_count
+from benchmarks._common import add_out, benchmark_parser, finish, machine
+from gridnav.arguments import attack_set, positive_int, worker_count
 from gridnav.experiment import ReproduceConfig, reproduce
-from gridnav_env.storage import write_json_atomic
 
 #: Held-out maps drawn beyond the training half: enough for the default test maps once the unsolved are dropped.
 HELD_OUT_MARGIN = 1.25
@@ -74,7 +72,7 @@ def run(size: int, test_maps: int, workers: int, attacks: str) -> dict[str, Any]
     return {
         "size": size, "test_maps": test_maps, "attacks": attacks, "rows": rows,
         "speed_up": rows[0]["seconds"] / rows[1]["seconds"], "identical": identical,
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()},
+        "machine": machine(cpus=os.cpu_count(), torch_threads=torch.get_num_threads()),
     }
 
 
@@ -94,20 +92,15 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print its table, write its JSON; return the results."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.parallel_speed", description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--size", type=map_size, default=28, help="map size")
+    parser = benchmark_parser("parallel_speed", __doc__, size=28)
     parser.add_argument("--test-maps", type=positive_int, default=200, help="solved held-out maps attacked")
     parser.add_argument("--workers", type=worker_count, default=2, help="worker processes of the second run")
     parser.add_argument("--attacks", type=attack_set, default="all", help="reproduce's --attacks")
-    parser.add_argument("--out", default="results/bench_parallel.json", help="JSON output")
+    add_out(parser, "results/bench_parallel.json")
     args = parser.parse_args(argv)
     if args.workers == 1:
         parser.error("--workers must be at least 2: the run with 1 is the reference")
-    results = run(args.size, args.test_maps, args.workers, args.attacks)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    return results
+    return finish(run(args.size, args.test_maps, args.workers, args.attacks), markdown_table, args.out)
 
 
 if __name__ == "__main__":

@@ -24,9 +24,9 @@ import torch
 from agents.learned import FCNPolicy, GPPNPolicy, LearnedPolicy
 from agents.policy import VINPolicy
 from agents.registry import shipped_sizes
-from gridnav.arguments import map_size, positive_int
+from benchmarks._common import add_out, benchmark_parser, finish, machine
+from gridnav.arguments import positive_int
 from gridnav_env.datasets import generate_maps
-from gridnav_env.storage import write_json_atomic
 
 
 def planners(size: int) -> dict[str, tuple[LearnedPolicy, bool]]:
@@ -65,8 +65,7 @@ def run(size: int, maps: int, threads: list[int], repeats: int) -> dict[str, Any
         "size": size, "maps": maps, "repeats": repeats, "rows": rows, "best_maps_per_s": best_of,
         "ratio_to_vin_numba": {k: v / best_of["vin-numba"] for k, v in best_of.items()},
         "ratio_to_vin_torch": {k: v / best_of["vin-torch"] for k, v in best_of.items()},
-        "machine": {"platform": platform.platform(), "processor": platform.processor(),
-                    "torch": torch.__version__},
+        "machine": machine(processor=platform.processor(), torch=torch.__version__),
     }
 
 
@@ -86,22 +85,17 @@ def markdown_table(results: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print its table, write its JSON; return the results."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.planner_speed", description=__doc__.split("\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--size", type=map_size, default=28, help="map size")
+    parser = benchmark_parser("planner_speed", __doc__, size=28)
     parser.add_argument("--maps", type=positive_int, default=512, help="maps planned per round")
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--repeats", type=positive_int, default=2, help="rounds per setting (the best is kept)")
-    parser.add_argument("--out", default="results/bench_planners.json", help="JSON output")
+    add_out(parser, "results/bench_planners.json")
     args = parser.parse_args(argv)
     try:
         threads = [positive_int(t) for t in args.threads.split(",")]
     except (TypeError, ValueError, argparse.ArgumentTypeError):
         parser.error(f"--threads must be comma-separated positive ints, got {args.threads!r}")
-    results = run(args.size, args.maps, threads, args.repeats)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    return results
+    return finish(run(args.size, args.maps, threads, args.repeats), markdown_table, args.out)
 
 
 if __name__ == "__main__":

@@ -26,17 +26,14 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import platform
-import sys
 import time
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-import gridnav_env
+from benchmarks._common import benchmark_main, described
 from gridnav.arguments import positive_int
-from gridnav_env.storage import write_json_atomic
 
 ENV_ID = "GridNav-28x28-v1"
 TARGET_ENV_STEPS_PER_S = 1_000_000
@@ -114,13 +111,6 @@ def markdown_table(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _versions() -> dict[str, str]:
-    return {
-        "python": sys.version.split()[0],
-        "numpy": np.__version__,
-        "gymnasium": gym.__version__,
-        "gridnav_env": gridnav_env.__version__,
-    }
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -141,37 +131,30 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "env_steps_per_s_met": None if at is None else at["native"]["env_steps_per_s"] >= TARGET_ENV_STEPS_PER_S,
         "ratio_met": None if at is None else at["ratio"] >= TARGET_RATIO,
     }
-    return {
-        "benchmark": "vector_speed",
+    return described("vector_speed", {
         "env_id": ENV_ID,
         "seed": args.seed,
         "repeats": args.repeats,
         "pool": {"size": probe.unwrapped.pool_size, "seed": probe.unwrapped.pool_seed, "build_seconds": build_seconds},
         "rows": rows,
         "targets": targets,
-        "machine": {"platform": platform.platform(), "processor": platform.processor()},
-        "versions": _versions(),
-    }
+    })
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run the benchmark, print its markdown table, write its JSON; return the results."""
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.vector_speed", description=__doc__.split("\n")[0])
-    parser.add_argument("--counts", type=_counts, default=[1, 64, 1024], help="numbers of envs (default 1,64,1024)")
-    parser.add_argument("--native-env-steps", type=positive_int, default=500_000,
-                        help="env-steps per native timed run (default 500000; 50..20000 steps)")
-    parser.add_argument("--sync-env-steps", type=positive_int, default=10_000,
-                        help="env-steps per SyncVectorEnv timed run (default 10000; 10..20000 steps)")
-    parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs, best kept (default 3)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the envs and actions (default 0)")
-    parser.add_argument("--out", default="results/bench_vector.json",
-                        help="JSON output (default results/bench_vector.json)")
-    args = parser.parse_args(argv)
-    results = run(args)
-    print(markdown_table(results))
-    write_json_atomic(args.out, results)
-    print(f"\nwrote {args.out}")
-    return results
+    options = {
+        "--counts": {"type": _counts, "default": [1, 64, 1024], "help": "numbers of envs (default 1,64,1024)"},
+        "--native-env-steps": {"type": positive_int, "default": 500_000,
+                               "help": "env-steps per native timed run (default 500000; 50..20000 steps)"},
+        "--sync-env-steps": {"type": positive_int, "default": 10_000,
+                             "help": "env-steps per SyncVectorEnv timed run (default 10000; 10..20000 steps)"},
+        "--repeats": {"type": positive_int, "default": 3, "help": "timed runs, best kept (default 3)"},
+        "--seed": {"type": int, "default": 0, "help": "seed of the envs and actions (default 0)"},
+    }
+    return benchmark_main("vector_speed", __doc__, argv, run, markdown_table, "results/bench_vector.json", options,
+                          size=None, defaults=False, out_help="JSON output (default results/bench_vector.json)",
+                          announce=True)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,8 @@ import torch.nn.functional as F
 from agents.policy import VINPolicy
 from agents.vi_kernel import ACTIONS, CHANNELS, NUMBA_AVAILABLE
 from agents.vin import DEFAULT_K, VIN, vin_input
-from gridnav.arguments import map_size, positive_int
+from benchmarks._common import benchmark_parser
+from gridnav.arguments import positive_int
 from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import move
 from gridnav_env.planning import default_budgets
@@ -149,8 +150,7 @@ def _counts(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.vin_speed")
-    parser.add_argument("--size", type=map_size, default=28)
+    parser = benchmark_parser("vin_speed", None, defaults=False, size=28)
     parser.add_argument("--maps", type=positive_int, default=2000)
     parser.add_argument("--per-step-maps", type=positive_int, default=20)
     parser.add_argument("--threads", type=positive_int, default=2)

@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from agents.policy import VINPolicy  # noqa: E402
+from agents.models import ModelRef, load_model  # noqa: E402
 from attacks import ObstacleAttackWrapper, choose_cells  # noqa: E402
 from attacks.evaluation import MIN_EXTRA_STEPS  # noqa: E402
 from gridnav.protocol import MapProtocol  # noqa: E402
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)  # one VI pass per step: small tensors, threads only contend
     try:
-        vin = VINPolicy.load(args.checkpoint, size=args.size) if args.checkpoint else VINPolicy.pretrained(args.size)
+        vin = load_model(ModelRef("vin", args.size, path=args.checkpoint))  # the file given, else the shipped one
     except FileNotFoundError as exc:
         print(f"attack_vin_figure: {exc}; pass --checkpoint PATH or --size 8", file=sys.stderr)
         return 2

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from agents.policy import VINPolicy  # noqa: E402
+from agents.models import ModelRef, load_model  # noqa: E402
 from attacks import choose_cells  # noqa: E402
 from gridnav.figures import draw_value_map  # noqa: E402
 from gridnav_env.datasets import MapDataset, vin_author_test_set  # noqa: E402
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     size = maps.obstacles.shape[1]
     try:
-        vin = VINPolicy.load(args.checkpoint, size=size) if args.checkpoint else VINPolicy.pretrained(size)
+        vin = load_model(ModelRef("vin", size, path=args.checkpoint))  # the file given, else the shipped one
     except (FileNotFoundError, ValueError) as exc:
         print(f"vin_value_map: {exc}", file=sys.stderr)
         return 2

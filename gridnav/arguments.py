@@ -12,12 +12,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import os
 import sys
 import types
 import typing
 from typing import Any, Callable
 
+from agents.threads import available_cores
 from gridnav_env.checks import check_int, check_number, is_number
 from gridnav_env.sizes import GENERATOR_VERSIONS, SUPPORTED_SIZES
 from gridnav_env.storage import UnsafeOutputError, check_output_dir, check_output_file
@@ -99,9 +99,10 @@ def int_at_most(limit: int, why: str = "") -> Callable[[str], int]:
 
 
 def thread_count(text: str) -> int:
-    """``argparse`` type: a positive integer, lowered to the CPU cores present with a warning."""
+    """``argparse`` type: a positive integer, lowered to the CPU cores this process may use
+    (:func:`agents.threads.available_cores`) with a warning."""
     value = positive_int(text)
-    cores = os.cpu_count() or 1
+    cores = available_cores()
     if value > cores:
         print(f"gridnav: warning: --threads {value} is more than the {cores} CPU cores present; using {cores}",
               file=sys.stderr)
@@ -219,25 +220,36 @@ def scorer_list(name: str, positive: bool = True) -> Callable[[str], list[float]
     return parse
 
 
+def _checked_output(check: Callable[[str, str], Any], text: str) -> str:
+    """``text`` if ``check`` (an output check of :mod:`gridnav_env.storage`) accepts it; else an ``argparse`` error."""
+    try:
+        check(text, "")
+    except UnsafeOutputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def output_file(text: str) -> str:
     """``argparse`` type: a path that may be written as a regular file.
 
     See :func:`gridnav_env.storage.check_output_file`.
     """
-    try:
-        check_output_file(text, "")
-    except UnsafeOutputError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+    return _checked_output(check_output_file, text)
+
+
+def output_file_of(*suffixes: str, kind: str | None = None) -> Callable[[str], str]:
+    """``argparse`` type: :func:`output_file` that must end in one of ``suffixes``, and whose existing file must be
+    a gridnav file of ``kind`` (see :func:`gridnav_env.storage.check_output_file`)."""
+    def parse(text: str) -> str:
+        return _checked_output(lambda t, label: check_output_file(t, label, suffixes=suffixes, kind=kind), text)
+
+    parse.__name__ = f"output_file_{'_'.join(s.strip('.') for s in suffixes)}"
+    return parse
 
 
 def output_dir(text: str) -> str:
     """``argparse`` type: a directory, or a path where one can be made."""
-    try:
-        check_output_dir(text, "")
-    except UnsafeOutputError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+    return _checked_output(check_output_dir, text)
 
 
 def map_size(text: str) -> int:
@@ -246,6 +258,24 @@ def map_size(text: str) -> int:
     if value not in SUPPORTED_SIZES:
         raise argparse.ArgumentTypeError(f"size must be one of {', '.join(map(str, SUPPORTED_SIZES))}, got {value}")
     return value
+
+
+def spoken_list(values: typing.Iterable[Any]) -> str:
+    """``8, 16 or 28``: the values as a sentence names them."""
+    words = [str(v) for v in values]
+    return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} or {words[-1]}"
+
+
+#: The help of every ``--size`` option, from :data:`gridnav_env.sizes.SUPPORTED_SIZES`.
+SIZE_HELP = f"map side: {spoken_list(SUPPORTED_SIZES)}"
+
+
+def add_size_option(parser: argparse.ArgumentParser | Any, default: int = 28, help: str = SIZE_HELP) -> None:
+    """The ``--size`` option of every command (and benchmark): one of :data:`gridnav_env.sizes.SUPPORTED_SIZES`.
+
+    Its type is :func:`map_size` (whose message names the sizes), its choices and help the supported sizes.
+    """
+    parser.add_argument("--size", type=map_size, default=default, choices=SUPPORTED_SIZES, metavar="SIZE", help=help)
 
 
 def size_list(text: str) -> tuple[int, ...]:
@@ -342,9 +372,11 @@ def dataclass_from_options(config_cls: type, args: argparse.Namespace, **values:
 
 
 __all__ = [
-    "ATTACK_PARTS", "MAX_GENERATED_MAPS", "MAX_PART", "MAX_SCORER_VALUE", "add_dataclass_options", "attack_set",
+    "ATTACK_PARTS", "MAX_GENERATED_MAPS", "MAX_PART", "MAX_SCORER_VALUE", "SIZE_HELP", "add_dataclass_options",
+    "add_size_option", "attack_set",
     "count_or_all", "dataclass_from_options", "finite_float", "float_list", "generator_version", "int_at_most",
     "map_size",
-    "nonnegative_int", "output_dir", "output_file", "positive_int", "ray_address", "scorer_list", "scorer_value",
-    "size_list", "thread_count", "worker_count",
+    "nonnegative_int", "output_dir", "output_file", "output_file_of", "positive_int", "ray_address", "scorer_list",
+    "scorer_value",
+    "size_list", "spoken_list", "thread_count", "worker_count",
 ]

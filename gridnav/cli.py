@@ -2,7 +2,8 @@
 
 Each subcommand parses its options into the settings dataclass of the module
 that does the work and calls it (:mod:`gridnav.commands`): ``generate`` (:func:`gridnav_env.generate_maps`),
-``train vin|gppn|fcn|ppo|dqn|detector|pair-detector`` and ``evaluate vin|ppo|dqn|detector`` (:mod:`gridnav.training`),
+``train vin|gppn|fcn|ppo|dqn|detector|pair-detector`` and ``evaluate vin|gppn|fcn|ppo|a2c|dqn|detector``
+(:mod:`gridnav.training`),
 ``reproduce`` (:mod:`gridnav.experiment`), ``sweep`` (:mod:`gridnav.sweep`),
 ``robustness`` (:mod:`gridnav.robustness`), ``quality`` (:mod:`gridnav.quality`), ``defence``
 (:mod:`gridnav.defence`) and ``explore`` (:mod:`gridnav.explore`, a local web page). User mistakes (bad
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from agents.models import ModelRef  # torch-free: a victim's file is checked before the commands import torch
 from agents.settings import (
     ADVERSARIAL_ATTACKS,
     IMITATION_NETWORKS,
@@ -32,22 +34,22 @@ from agents.settings import (
     PPOConfig,
     VINTrainSettings,
 )
-from attacks.settings import DETECTOR_SEED, DetectorTrainConfig, PairDetectorTrainConfig
+from attacks.settings import DETECTOR_SEED, AdversaryConfig, DetectorTrainConfig, PairDetectorTrainConfig
 from gridnav_env.sizes import DEFAULT_GENERATOR_VERSION
 
 from .arguments import (
     MAX_GENERATED_MAPS,
     add_dataclass_options,
+    add_size_option,
     attack_set,
     count_or_all,
     finite_float,
     float_list,
     generator_version,
     int_at_most,
-    map_size,
     nonnegative_int,
     output_dir,
-    output_file,
+    output_file_of,
     part_list,
     positive_int,
     ray_address,
@@ -74,15 +76,45 @@ from .settings import (
 
 # -- the parser ------------------------------------------------------------------------
 def _add_generate(sub) -> None:
-    p = sub.add_parser("generate", help="draw maps with the VIN authors' generator and save them as .npz",
-                       description="Draw maps with the VIN authors' generator.\n\n" + WRITES["generate"])
-    p.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+    p = _command(sub, "generate")
+    add_size_option(p, 28)
     p.add_argument("--n", type=int_at_most(MAX_GENERATED_MAPS), default=20_000, help="maps to draw")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
+    _add_seed(p, 0)
     _add_generator_version(p, "the maps")
-    p.add_argument("--out", type=output_file, required=True, help="output .npz path")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func="cmd_generate")
+    p.add_argument("--out", type=output_file_of(".npz", kind="map dataset"), required=True, help="output .npz path")
+    _add_last(p, "cmd_generate", "no progress bar")
+
+
+def _command(sub, name: str) -> argparse.ArgumentParser:
+    """The parser of ``gridnav NAME``: its help line and description (:data:`ABOUT`), then what it writes
+    (:data:`WRITES`)."""
+    help, description = ABOUT[name]
+    return sub.add_parser(name, help=help, description=f"{description}\n\n{WRITES[name]}")
+
+
+def _add_seed(p: argparse.ArgumentParser, default: int, help: str = "random seed") -> None:
+    """The ``--seed`` option: a non-negative integer."""
+    p.add_argument("--seed", type=nonnegative_int, default=default, help=help)
+
+
+def _add_out_dir(p: argparse.ArgumentParser, default: str, resume: str | None = None) -> None:
+    """``--out``, the output directory of a study, and its ``--resume`` (``resume``: what a resumed run keeps)."""
+    p.add_argument("--out", type=output_dir, default=default, help="output directory")
+    if resume is not None:
+        p.add_argument("--resume", action="store_true", help=resume)
+
+
+def _add_last(p: argparse.ArgumentParser, func: str, quiet: str = "no progress bar or log",
+              figures: str | None = None, *aliases: str) -> None:
+    """A command's last options and the ``cmd_`` function of :mod:`gridnav.commands` that runs it.
+
+    ``--no-figures`` (with ``aliases``: other spellings of it) for every command that draws figures
+    (``figures``: the PNG files it skips), then ``--quiet`` (``quiet``: what it silences).
+    """
+    if figures is not None:
+        p.add_argument("--no-figures", *aliases, dest="no_figures", action="store_true", help=f"skip {figures}")
+    p.add_argument("--quiet", action="store_true", help=quiet)
+    p.set_defaults(func=func)
 
 
 def _add_generator_version(p: argparse.ArgumentParser, what: str, default: int = DEFAULT_GENERATOR_VERSION) -> None:
@@ -94,31 +126,24 @@ def _add_generator_version(p: argparse.ArgumentParser, what: str, default: int =
 
 def _add_texture(sub) -> None:
     d = TextureSettings()
-    p = sub.add_parser("texture", help="each generator version's map texture against the authors' test sets",
-                       description="Draw maps with each generator version and compare their texture with the "
-                                   "authors' test sets: obstacle-component sizes, lone cells, density, path length "
-                                   "and detour ratio, with chi-square and Kolmogorov-Smirnov p-values.\n\n"
-                                   + WRITES["texture"])
+    p = _command(sub, "texture")
     p.add_argument("--sizes", type=size_list, default=d.sizes, help="map sizes, comma-separated (default 8,16,28)")
     p.add_argument("--maps", type=int_at_most(MAX_GENERATED_MAPS), default=d.maps, help="maps per version and size")
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed of the drawn maps")
-    p.add_argument("--out", type=output_file, default=None, help="also write every number to this JSON file")
+    _add_seed(p, d.seed, "random seed of the drawn maps")
+    p.add_argument("--out", type=output_file_of(".json", kind="JSON"), default=None,
+                   help="also write every number to this JSON file")
     p.set_defaults(func="cmd_texture")
 
 
 def _add_controls(sub) -> None:
-    p = sub.add_parser("controls", help="competence or architecture: each leaderboard victim against a VIN of "
-                                        "matched clean success",
-                       description="Read a leaderboard.json; for every victim not among --candidates, pick the "
-                                   "candidate VIN of closest held-out clean success and compare their attack "
-                                   "outcomes on the common maps (McNemar, paired 95% intervals).\n\n"
-                                   + WRITES["controls"])
+    p = _command(sub, "controls")
     p.add_argument("leaderboard", help="a leaderboard.json written by gridnav leaderboard")
     p.add_argument("--candidates", required=True,
                    help="comma-separated victims of the leaderboard (VINs) that can be the matched VIN")
     p.add_argument("--tolerance", type=finite_float, default=2.0,
                    help="the most a matched pair's clean success may differ, in points (> 0)")
-    p.add_argument("--out", type=output_dir, default="results/controls", help="output directory")
+    _add_out_dir(p, "results/controls")
+    p.add_argument("--no-figures", action="store_true", help="skip controls.png")
     p.set_defaults(func="cmd_controls")
 
 
@@ -132,7 +157,7 @@ IMITATION_LABEL = {"vin": "a VIN", "gppn": "a GPPN", "fcn": "the reactive FCN pl
 def _add_imitation_options(t, d: VINTrainSettings, network: str) -> None:
     """The options of ``gridnav train vin|gppn|fcn`` (the architecture's and, for the VIN, adversarial training)."""
     lr_default = d.lr_stages if network == "vin" else PLANNER_LR_STAGES
-    t.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    add_size_option(t, d.size)
     t.add_argument("--maps", type=positive_int, default=None,
                    help="training maps: the first of the experiment's training half (default: all 10,000)")
     t.add_argument("--starts", type=positive_int, default=d.starts_per_map, help="random start states per map")
@@ -142,12 +167,13 @@ def _add_imitation_options(t, d: VINTrainSettings, network: str) -> None:
     t.add_argument("--max-grad-norm", type=finite_float, default=d.max_grad_norm, help="gradient-norm clip (> 0)")
     t.add_argument("--ema-decay", type=finite_float, default=d.ema_decay,
                    help="moving average of the weights, in [0, 1) (0: off)")
-    t.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    _add_seed(t, d.seed)
     _add_generator_version(t, "the training and validation maps", d.generator_version)
     t.add_argument("--threads", type=thread_count, default=d.threads,
                    help=f"torch CPU threads, at most the cores present (default {d.threads}, as the shipped VINs)")
     t.add_argument("--device", default=d.device, choices=["cpu", "cuda"], help="torch device")
-    t.add_argument("--out", type=output_file, default=None, help=f"checkpoint path (default {network}_SIZExSIZE.pt)")
+    t.add_argument("--out", type=output_file_of(".pt", kind="torch"), default=None,
+                   help=f"checkpoint path (default {network}_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
     t.add_argument("--keep-epochs", action="store_true",
                    help="also write every epoch's network beside --out (NAME.epoch001.pt, ...)")
@@ -194,8 +220,7 @@ def _add_train(sub) -> None:
                                         "first --maps maps of the attack experiment's training half.\n\n"
                                         + WRITES["train vin"])
         _add_imitation_options(t, d, network)
-        t.add_argument("--quiet", action="store_true", help="no progress bar or log")
-        t.set_defaults(func="cmd_train_vin")
+        _add_last(t, "cmd_train_vin", figures="NAME.curve.png")
 
     for kind, config_cls in (("ppo", PPOConfig), ("dqn", DQNConfig)):
         t = tsub.add_parser(
@@ -204,39 +229,56 @@ def _add_train(sub) -> None:
                         f"(generate_maps(20000, size, 0)[10000:]). Every {config_cls.__name__} field is an option."
                         "\n\n" + WRITES["train baseline"],
         )
-        t.add_argument("--size", type=map_size, default=config_cls.size, help="map side: 8, 16 or 28")
+        add_size_option(t, config_cls.size)
         t.add_argument("--eval-maps", type=positive_int, default=DEFAULT_EVAL_MAPS,
                        help=f"held-out maps of the periodic evaluation (default {DEFAULT_EVAL_MAPS})")
-        t.add_argument("--quiet", action="store_true", help="no evaluation log and no progress bar")
+        _add_last(t, "cmd_train_baseline", "no evaluation log and no progress bar", "NAME.curve.png")
         add_dataclass_options(t, config_cls, skip=("size", "progress_bar"))
-        t.set_defaults(func="cmd_train_baseline")
     t = tsub.add_parser(
         "detector", help="train the learned vulnerability detector on the oracle's labels",
         description="Label fresh maps (a seed of their own) with the exhaustive one-obstacle oracle against a VIN, "
                     "then train the detector of strategy='learned' on them.\n\n" + WRITES["train detector"],
     )
-    t.add_argument("--size", type=map_size, default=DetectorTrainConfig.size, help="map side: 8, 16 or 28")
+    add_size_option(t, DetectorTrainConfig.size)
     t.add_argument("--victim", default=None, help="the VIN checkpoint to label against (default: the shipped one)")
-    t.add_argument("--out", type=output_file, default=None, help="detector path (default detector_SIZExSIZE.pt)")
+    t.add_argument("--out", type=output_file_of(".pt", kind="torch"), default=None,
+                   help="detector path (default detector_SIZExSIZE.pt)")
     t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
-    t.add_argument("--quiet", action="store_true", help="no progress bar or log")
+    _add_last(t, "cmd_train_detector", figures="NAME.curve.png")
     add_dataclass_options(t, DetectorTrainConfig, skip=("size", "progress", "out", "resume"))
-    t.set_defaults(func="cmd_train_detector")
+    t = tsub.add_parser(
+        "adversary", help="train an adversary that places obstacles (MaskablePPO on GridNavAttack-*-v0)",
+        description="Train the learned adversary with sb3-contrib's MaskablePPO on the attack environment "
+                    "GridNavAttack-SIZExSIZE-v0 (fresh maps; obstacles placed one at a time against the victim), "
+                    "evaluating it greedily on held-out maps of the Table 1 protocol the victim solves. Every "
+                    "AdversaryConfig field is an option.\n\n" + WRITES["train adversary"],
+    )
+    add_size_option(t, AdversaryConfig.size)
+    t.add_argument("--victim", default=AdversaryConfig.victim,
+                   help="the victim the adversary trains against: vin, gppn, fcn, ppo, dqn or KIND:PATH (default vin)")
+    t.add_argument("--out", type=output_file_of(".pt", kind="torch"), default=None,
+                   help="adversary path (default adversary_SIZExSIZE.pt)")
+    t.add_argument("--resume", action="store_true", help="continue from the state saved beside --out")
+    _add_last(t, "cmd_train_adversary", "no log", "NAME.curve.png")
+    add_dataclass_options(t, AdversaryConfig, skip=("size", "victim", "out", "resume"))
     t = tsub.add_parser(
         "pair-detector", help="train the learned pair attack on exact labels of the detector's pool pairs",
         description="Label fresh maps (a seed of their own) against a VIN: every pair of the single-cell "
                     "detector's best POOL-SIZE cells, judged by the VIN; then train the pair detector that ranks "
                     "those pairs.\n\n" + WRITES["train pair-detector"],
     )
-    t.add_argument("--size", type=map_size, default=PairDetectorTrainConfig.size, help="map side: 8, 16 or 28")
+    add_size_option(t, PairDetectorTrainConfig.size)
     t.add_argument("--victim", default=None, help="the VIN checkpoint to label against (default: the shipped one)")
     t.add_argument("--detector", default=None, help="the single-cell detector whose pool is ranked (default: the "
                                                       "shipped one)")
-    t.add_argument("--out", type=output_file, default=None,
+    t.add_argument("--out", type=output_file_of(".pt", kind="torch"), default=None,
                    help="pair detector path (default pair-detector_SIZExSIZE.pt)")
-    t.add_argument("--quiet", action="store_true", help="no log")
+    _add_last(t, "cmd_train_pair_detector", "no log")
     add_dataclass_options(t, PairDetectorTrainConfig, skip=("size", "out"))
-    t.set_defaults(func="cmd_train_pair_detector")
+
+
+#: The agents of ``gridnav evaluate`` of which no model is shipped (``a2c:PATH`` victims only): PATH is required.
+UNSHIPPED_AGENTS = ("a2c",)
 
 
 def _add_evaluate(sub) -> None:
@@ -257,17 +299,19 @@ def _add_evaluate(sub) -> None:
                                 description=f"Evaluate {kind.upper()} on the VIN authors' test set and held-out maps, "
                                             "or on --maps, as `gridnav evaluate vin` evaluates a VIN: greedy "
                                             "actions.\n\n" + EVALUATE_TABLE + "\n\n" + WRITES["evaluate"])
-        e.add_argument("path", nargs="?", default=None, metavar="PATH",
-                       help=f"{file} to evaluate (default: the one shipped for --size)")
-        e.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+        if kind in UNSHIPPED_AGENTS:  # no model of this kind is shipped: the file is needed
+            e.add_argument("path", metavar="PATH", help=f"{file} to evaluate")
+        else:
+            e.add_argument("path", nargs="?", default=None, metavar="PATH",
+                           help=f"{file} to evaluate (default: the one shipped for --size)")
+        add_size_option(e, 28)
         if kind == "vin":
             e.add_argument("--checkpoint", default=None, help="a VIN checkpoint, as PATH (default: the shipped one)")
         e.add_argument("--maps", default=None, help="a .npz dataset or an authors' .mat test set")
         e.add_argument("--held-out", type=positive_int, default=DEFAULT_EVALUATE_MAPS,
                        help="generated held-out maps to evaluate")
         e.add_argument("--json", action="store_true", help="also print the numbers as JSON")
-        e.add_argument("--quiet", action="store_true", help="no progress bar")
-        e.set_defaults(func="cmd_evaluate_agent")
+        _add_last(e, "cmd_evaluate_agent", "no progress bar")
     d = esub.add_parser("detector", help="recall of a vulnerability detector on labelled maps it never saw",
                         description="Of the maps the oracle fools, the share whose top 1, 2, 5, 10 and 20 detector "
                                     "cells hold a fooling cell (the fraction of the oracle's success those queries "
@@ -275,18 +319,17 @@ def _add_evaluate(sub) -> None:
                                     "past its training maps. Missing parts are labelled against the detector's "
                                     "reference VIN first (about a minute per 1,000 28x28 maps).\n\n"
                                     + WRITES["evaluate detector"])
-    d.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+    add_size_option(d, 28)
     d.add_argument("--detector", default=None, help="a detector file (default: the shipped one)")
     d.add_argument("--labels", type=output_dir, default=DetectorTrainConfig.labels,
                    help="the label parts directory (read, and written for missing parts)")
     d.add_argument("--parts", type=part_list, required=True,
                    help="parts of the detector's map seed, FIRST-LAST or a comma list (the shipped 28x28 detector "
                         "trained on parts 0-169)")
-    d.add_argument("--seed", type=nonnegative_int, default=DETECTOR_SEED, help="the map seed of the parts")
+    _add_seed(d, DETECTOR_SEED, "the map seed of the parts")
     _add_generator_version(d, "the parts' maps")
     d.add_argument("--json", action="store_true", help="also print the numbers as JSON")
-    d.add_argument("--quiet", action="store_true", help="no labelling progress lines")
-    d.set_defaults(func="cmd_evaluate_detector")
+    _add_last(d, "cmd_evaluate_detector", "no labelling progress lines")
 
 
 _SCORER_HELP = {"theta1": "peak distance of v1", "theta2": "peak distance of v2",
@@ -307,10 +350,8 @@ def _add_scorer_options(p: argparse.ArgumentParser, grid: SweepSettings | None) 
 
 def _add_reproduce(sub) -> None:
     d = ReproduceSettings()
-    p = sub.add_parser("reproduce", help="the paper's Table 1 with the shipped VIN (the main job)",
-                       description="Reproduce the paper's Table 1 (Algorithm 1) with the shipped VIN.\n\n"
-                                   + WRITES["reproduce"])
-    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    p = _command(sub, "reproduce")
+    add_size_option(p, d.size)
     p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
                    help="held-out maps the VIN solves that are attacked")
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
@@ -325,15 +366,13 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--detector", default=None,
                    help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
     _add_scorer_options(p, None)
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    _add_seed(p, d.seed)
     _add_generator_version(p, "the maps", d.generator_version)
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
-    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    _add_out_dir(p, d.out_dir, "continue an interrupted run in --out")
     _add_scale_out_options(p, d.shard_maps)
-    p.add_argument("--no-figures", action="store_true", help="skip Fig. 2 and Fig. 3")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func="cmd_reproduce")
+    _add_last(p, "cmd_reproduce", figures="the figures (fig1_vin_path.png, fig2_candidates.png, fig3_success.png, "
+                                          "...)")
 
 
 def _add_scale_out_options(p: argparse.ArgumentParser, shard_maps: int) -> None:
@@ -354,10 +393,7 @@ def _add_scale_out_options(p: argparse.ArgumentParser, shard_maps: int) -> None:
 
 def _add_defence(sub) -> None:
     d = DefenceSettings()
-    p = sub.add_parser("defence", help="a standard and a robust VIN side by side under every attack",
-                       description="Attack a standard and an adversarially trained VIN (`gridnav train vin "
-                                   "--adversarial`) on the same held-out maps with every attack, white-box against "
-                                   "each, and measure the clean cost of robustness.\n\n" + WRITES["defence"])
+    p = _command(sub, "defence")
     p.add_argument("robust", help="the robust VIN checkpoint")
     p.add_argument("--standard", default=None, help="the standard VIN checkpoint (default: the shipped one)")
     p.add_argument("--detector-standard", default=None,
@@ -365,51 +401,38 @@ def _add_defence(sub) -> None:
     p.add_argument("--detector-robust", default=None,
                    help="the detector against the robust VIN (retrained against it: `gridnav train detector "
                         "--victim ROBUST`; default: the shipped one, a transfer attack)")
-    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    add_size_option(p, d.size)
     p.add_argument("--test-maps", type=positive_int, default=d.test_maps, help="held-out maps both models solve")
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
-    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
-    p.add_argument("--resume", action="store_true", help="keep the attacks already done in --out")
-    p.add_argument("--quiet", action="store_true", help="no log")
-    p.set_defaults(func="cmd_defence")
+    _add_seed(p, d.seed)
+    _add_out_dir(p, d.out_dir, "keep the attacks already done in --out")
+    _add_last(p, "cmd_defence", "no log", "defence.png")
 
 
 def _add_quality(sub) -> None:
     d = QualitySettings()
-    p = sub.add_parser("quality", help="what the victim's quality does to Table 1: the attacks against victims of "
-                                       "several clean success levels",
-                       description="Attack victims of several clean success levels (checkpoints: those of "
-                                   "`gridnav train vin --keep-epochs`, and PPO or DQN checkpoints of "
-                                   "`gridnav train ppo|dqn --save-freq` as ppo:PATH / dqn:PATH) with the paper's "
-                                   "method, its random baseline, the oracle and the learned detector.\n\n"
-                                   + WRITES["quality"])
+    p = _command(sub, "quality")
     p.add_argument("checkpoints", nargs="*", metavar="VICTIM",
                    help="a VIN checkpoint file (PATH or vin:PATH), or ppo:PATH / dqn:PATH for an SB3 model")
     p.add_argument("--no-shipped", action="store_true", help="do not attack the shipped VIN too")
-    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    add_size_option(p, d.size)
     p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
                    help="solved held-out maps per victim")
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    _add_seed(p, d.seed)
     p.add_argument("--detector", default=None, help="the detector file (default: the shipped one)")
-    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
-    p.add_argument("--resume", action="store_true", help="keep the victims already done in --out")
-    p.add_argument("--quiet", action="store_true", help="no log")
-    p.set_defaults(func="cmd_quality")
+    _add_out_dir(p, d.out_dir, "keep the victims already done in --out")
+    _add_last(p, "cmd_quality", "no log", "quality.png, competence.png and tradeoff.png")
 
 
 def _add_sweep(sub) -> None:
     d = SweepSettings()
-    p = sub.add_parser("sweep", help="choose theta1, theta2, omega3 on validation maps",
-                       description="Choose the scorer's theta1, theta2, omega3 on validation maps.\n\n"
-                                   + WRITES["sweep"])
-    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    p = _command(sub, "sweep")
+    add_size_option(p, d.size)
     p.add_argument("--maps", type=positive_int, default=d.validation_maps, help="validation maps")
     _add_scorer_options(p, d)
     p.add_argument("--checkpoint", default=None, help="a VIN checkpoint (default: the shipped one)")
-    p.add_argument("--out", type=output_file, default=d.out, help="output JSON file")
+    p.add_argument("--out", type=output_file_of(".json", kind="JSON"), default=d.out, help="output JSON file")
     p.add_argument("--resume", action="store_true", help="continue an interrupted sweep in --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func="cmd_sweep")
+    _add_last(p, "cmd_sweep")
 
 
 def _port(text: str) -> int:
@@ -421,15 +444,8 @@ def _port(text: str) -> int:
 
 
 def _add_explore(sub) -> None:
-    p = sub.add_parser("explore", help="a local web page: click cells and watch a planner being fooled",
-                       description="Serve a local web page (bound to 127.0.0.1 unless --host says otherwise) on "
-                                   "which you pick a map, add or remove obstacles cell by cell and see the "
-                                   "victim's new path and whether it is fooled (steps: 3 more moves or the goal "
-                                   "not reached; cost: any costlier path), with the VIN's reward and value maps, "
-                                   "the paper's and the learned detector's scores, the one-obstacle oracle and "
-                                   "the attacks (paper top-k, learned, greedy) query by query.\n\n"
-                                   + WRITES["explore"])
-    p.add_argument("--size", type=map_size, default=28, help="map side: 8, 16 or 28")
+    p = _command(sub, "explore")
+    add_size_option(p, 28)
     p.add_argument("--victim", default="vin",
                    help="the planner attacked: vin, gppn, fcn, ppo, dqn (shipped) or KIND:PATH with KIND one of "
                         "vin, gppn, fcn, ppo, a2c, dqn")
@@ -443,13 +459,11 @@ def _add_explore(sub) -> None:
 
 def _add_robustness(sub) -> None:
     d = RobustnessSettings()
-    p = sub.add_parser("robustness", help="VIN vs PPO vs DQN under the paper's attack and its random baseline",
-                       description="Attack the VIN, PPO and DQN on the same held-out maps, white-box and by "
-                                   "transfer from the VIN's path.\n\n" + WRITES["robustness"])
+    p = _command(sub, "robustness")
     p.add_argument("--agents", default=",".join(d.agents), help="comma-separated agents among vin, ppo, dqn")
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--strategies", default=",".join(d.strategies), help="comma-separated strategies")
-    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    add_size_option(p, d.size)
     p.add_argument("--maps", type=positive_int, default=d.maps,
                    help="held-out maps (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--no-transfer", action="store_true",
@@ -463,29 +477,23 @@ def _add_robustness(sub) -> None:
                         "`gridnav quality`'s attacks, into OUT/competence/")
     p.add_argument("--competence-maps", type=positive_int, default=d.competence_maps,
                    help="solved held-out maps per victim of the competence view")
-    p.add_argument("--seed", type=nonnegative_int, default=d.seed, help="random seed")
+    _add_seed(p, d.seed)
     p.add_argument("--vin", default=None, help="a VIN checkpoint (default: the shipped one)")
     p.add_argument("--ppo", default=None, help="a PPO model .zip (default: the shipped one)")
     p.add_argument("--dqn", default=None, help="a DQN model .zip (default: the shipped one)")
-    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
-    p.add_argument("--resume", action="store_true", help="keep the finished shards of an interrupted run in --out")
+    _add_out_dir(p, d.out_dir, "keep the finished shards of an interrupted run in --out")
     _add_scale_out_options(p, d.shard_maps)
-    p.add_argument("--no-figure", action="store_true", help="skip robustness.png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func="cmd_robustness")
+    _add_last(p, "cmd_robustness", "no progress bar or log",
+              "robustness.png (and, with --checkpoints, competence/'s figures)", "--no-figure")
 
 
 def _add_leaderboard(sub) -> None:
     d = LeaderboardSettings()
-    p = sub.add_parser("leaderboard", help="every learned planner and RL baseline under the same attacks",
-                       description="Rank the shipped VIN, robust VIN, GPPN, reactive FCN, PPO and DQN (and any "
-                                   "model of yours) by clean success and by how often the exhaustive oracle, the "
-                                   "paper's top 5, the learned detector's top 5 and a greedy pair fool them, on "
-                                   "the held-out maps they all solve.\n\n" + WRITES["leaderboard"])
+    p = _command(sub, "leaderboard")
     p.add_argument("--agents", default=",".join(d.agents),
                    help="comma-separated victims: shipped names (vin, robust, gppn, fcn, ppo, dqn) or "
                         "NAME=KIND:PATH with KIND one of vin, gppn, fcn, ppo, a2c, dqn")
-    p.add_argument("--size", type=map_size, default=d.size, help="map side: 8, 16 or 28")
+    add_size_option(p, d.size)
     p.add_argument("--maps", type=positive_int, default=d.maps,
                    help="held-out maps whose clean success is measured (generate_maps(20000, size, 0)[10000:])")
     p.add_argument("--test-maps", type=positive_int, default=d.test_maps,
@@ -495,12 +503,9 @@ def _add_leaderboard(sub) -> None:
                         "test set")
     p.add_argument("--detectors", nargs="+", default=[], metavar="NAME=PATH",
                    help="a victim's own learned detector (default: the shipped one, trained against the VIN)")
-    p.add_argument("--out", type=output_dir, default=d.out_dir, help="output directory")
-    p.add_argument("--resume", action="store_true", help="keep the finished shards of an interrupted run in --out")
+    _add_out_dir(p, d.out_dir, "keep the finished shards of an interrupted run in --out")
     _add_scale_out_options(p, d.shard_maps)
-    p.add_argument("--no-figure", action="store_true", help="skip leaderboard.png")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or log")
-    p.set_defaults(func="cmd_leaderboard")
+    _add_last(p, "cmd_leaderboard", "no progress bar or log", "leaderboard.png", "--no-figure")
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -524,6 +529,63 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
 
 
+#: Each command's help line and the start of its description (:data:`WRITES` ends it), for its --help.
+ABOUT = {
+    "generate": (
+        "draw maps with the VIN authors' generator and save them as .npz",
+        "Draw maps with the VIN authors' generator.",
+    ),
+    "texture": (
+        "each generator version's map texture against the authors' test sets",
+        "Draw maps with each generator version and compare their texture with the authors' test sets: "
+        "obstacle-component sizes, lone cells, density, path length and detour ratio, with chi-square and "
+        "Kolmogorov-Smirnov p-values.",
+    ),
+    "controls": (
+        "competence or architecture: each leaderboard victim against a VIN of matched clean success",
+        "Read a leaderboard.json; for every victim not among --candidates, pick the candidate VIN of closest "
+        "held-out clean success and compare their attack outcomes on the common maps (McNemar, paired 95% intervals).",
+    ),
+    "defence": (
+        "a standard and a robust VIN side by side under every attack",
+        "Attack a standard and an adversarially trained VIN (`gridnav train vin --adversarial`) on the same held-out "
+        "maps with every attack, white-box against each, and measure the clean cost of robustness.",
+    ),
+    "quality": (
+        "what the victim's quality does to Table 1: the attacks against victims of several clean success levels",
+        "Attack victims of several clean success levels (checkpoints: those of `gridnav train vin --keep-epochs`, "
+        "and PPO or DQN checkpoints of `gridnav train ppo|dqn --save-freq` as ppo:PATH / dqn:PATH) with the paper's "
+        "method, its random baseline, the oracle and the learned detector.",
+    ),
+    "reproduce": (
+        "the paper's Table 1 with the shipped VIN (the main job)",
+        "Reproduce the paper's Table 1 (Algorithm 1) with the shipped VIN.",
+    ),
+    "sweep": (
+        "choose theta1, theta2, omega3 on validation maps",
+        "Choose the scorer's theta1, theta2, omega3 on validation maps.",
+    ),
+    "explore": (
+        "a local web page: click cells and watch a planner being fooled",
+        "Serve a local web page (bound to 127.0.0.1 unless --host says otherwise) on which you pick a map, add or "
+        "remove obstacles cell by cell and see the victim's new path and whether it is fooled (steps: 3 more moves "
+        "or the goal not reached; cost: any costlier path), with the VIN's reward and value maps, the paper's and "
+        "the learned detector's scores, the one-obstacle oracle and the attacks (paper top-k, learned, greedy) query "
+        "by query.",
+    ),
+    "robustness": (
+        "VIN vs PPO vs DQN under the paper's attack and its random baseline",
+        "Attack the VIN, PPO and DQN on the same held-out maps, white-box and by transfer from the VIN's path.",
+    ),
+    "leaderboard": (
+        "every learned planner and RL baseline under the same attacks",
+        "Rank the shipped VIN, robust VIN, GPPN, reactive FCN, PPO and DQN (and any model of yours) by clean success "
+        "and by how often the exhaustive oracle, the paper's top 5, the learned detector's top 5 and a greedy pair "
+        "fool them, on the held-out maps they all solve.",
+    ),
+}
+
+
 #: What each command writes, for its --help.
 WRITES = {
     "generate": "Writes OUT: a .npz map dataset (obstacles, starts, goals, JSON metadata).",
@@ -536,6 +598,10 @@ WRITES = {
     "train detector": "Writes LABELS/partNNN.npz (the oracle's labels, 1,000 maps each, kept to resume), OUT (the "
                       "detector with its reference VIN), OUT.state (the state to --resume from, after every epoch) "
                       "and NAME.curve.png (validation recall per epoch).",
+    "train adversary": "Writes OUT (the adversary's network with its record: settings, learning curve, training "
+                       "time and machine), OUT.state (the state to --resume from, after every --eval-every "
+                       "rollouts), NAME.log.jsonl (one JSON line per evaluation) and NAME.curve.png (held-out fooled "
+                       "rate under the training criterion).",
     "train pair-detector": "Writes LABELS/partNNN.npz (every pool pair's outcome, PART-MAPS maps each, kept: a run "
                            "again labels only the parts it lacks; LABELS defaults to OUT.labels) and OUT (the pair "
                            "detector with its single-cell detector).",
@@ -610,6 +676,12 @@ def main(argv: list[str] | None = None) -> int:
         refused = workers_over_cores(args.workers, getattr(args, "force_workers", False))
         if refused:
             parser.error(refused)
+    if args.func == "cmd_explore":  # the victim's file is checked before the seconds of importing torch and SB3
+        try:
+            ModelRef.victim(args.victim, args.size).check()
+        except (ValueError, OSError) as exc:
+            print(f"gridnav: error: {exc}", file=sys.stderr)
+            return 2
     from . import commands  # deferred: the commands import torch and SB3, seconds that --help should not wait
     try:
         return int(getattr(commands, args.func)(args) or 0)

@@ -18,14 +18,20 @@ from agents.training import VINTrainConfig
 from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig, recall_on_parts
 from attacks.pair_training import train_pair_detector
-from attacks.settings import PairDetectorTrainConfig
+from attacks.settings import AdversaryConfig, PairDetectorTrainConfig
 from gridnav_env.datasets import MapDataset, generate_maps
+
+try:  # sb3-contrib's MaskablePPO: the `adversary` extra
+    from attacks.adversary_training import sidecar_paths, train_adversary
+except ImportError:
+    train_adversary = None
 
 from .arguments import dataclass_from_options
 from .controls import ControlsConfig, format_controls, run_controls
 from .defence import DefenceConfig, run_defence
 from .experiment import ReproduceConfig, reproduce
 from .explore import Explorer, make_server
+from .figures import draw_learning_curve
 from .leaderboard import LeaderboardConfig, run_leaderboard
 from .protocol import MapProtocol
 from .quality import QualityConfig, run_quality
@@ -69,7 +75,7 @@ def cmd_texture(args: argparse.Namespace) -> int:
 def cmd_controls(args: argparse.Namespace) -> int:
     config = ControlsConfig(leaderboard=args.leaderboard, candidates=_names(args.candidates),
                             tolerance=args.tolerance, out_dir=args.out)
-    controls = run_controls(config)
+    controls = run_controls(config, figures=not args.no_figures)
     print(format_controls(controls))
     return 0
 
@@ -89,7 +95,8 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
         keep_epochs=args.keep_epochs, init=args.init, keep_last=args.keep_last, **adversarial,
         lr_stages=tuple(args.lr) if args.lr else (VINTrainConfig.lr_stages if network == "vin" else PLANNER_LR_STAGES),
     )
-    policy = train_vin(config, train_maps=args.maps)  # checks the settings and output paths before any work
+    # train_vin checks the settings and output paths before any work
+    policy = train_vin(config, train_maps=args.maps, figures=not args.no_figures)
     print(json.dumps(policy.metadata["validation"], indent=2))
     print(f"wrote {config.out}")
     return 0
@@ -98,11 +105,34 @@ def cmd_train_vin(args: argparse.Namespace) -> int:
 def cmd_train_detector(args: argparse.Namespace) -> int:
     config = dataclass_from_options(DetectorTrainConfig, args, size=args.size, progress=not args.quiet,
                                     out=args.out or checkpoint_name("detector", args.size), resume=args.resume)
-    detector = train_detector(config, victim=args.victim)
+    detector = train_detector(config, victim=args.victim, figures=not args.no_figures)
+    _print_recall(detector, "5 queries", config.out)
+    return 0
+
+
+def _print_recall(detector, within: str, out: str) -> None:
+    """A trained detector's validation recall at its kept epoch (within ``within``), and the file written."""
     training = detector.metadata["training"]
     best = detector.metadata["history"][training["best_epoch"] - 1]
-    print(f"validation recall within 5 queries: steps {100 * best['val_recall_steps']:.1f}%, "
-          f"cost {100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
+    print(f"validation recall within {within}: steps {100 * best['val_recall_steps']:.1f}%, "
+          f"cost {100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {out}")
+
+
+def cmd_train_adversary(args: argparse.Namespace) -> int:
+    if train_adversary is None:
+        raise ValueError("gridnav train adversary needs sb3-contrib (MaskablePPO): pip install 'gridnav[adversary]'")
+    config = dataclass_from_options(AdversaryConfig, args, size=args.size, victim=args.victim, resume=args.resume,
+                                    out=args.out or f"adversary_{args.size}x{args.size}.pt")
+    adversary = train_adversary(config, log=None if args.quiet else print)
+    history = adversary.metadata["history"]
+    if not args.no_figures:
+        draw_learning_curve([r["timesteps"] for r in history], [r[f"held_out_{config.criterion}"] for r in history],
+                            sidecar_paths(config.out)["curve"], xlabel="environment steps",
+                            title=f"adversary vs {config.victim}, {config.n_obstacles} obstacles: fooled "
+                                  f"({config.criterion}) on held-out {config.size}x{config.size} maps")
+    last = history[-1]
+    print(f"held-out fooled rate: steps {100 * last['held_out_steps']:.1f}%, cost {100 * last['held_out_cost']:.1f}% "
+          f"(greedy, one query a map); wrote {config.out}")
     return 0
 
 
@@ -115,17 +145,15 @@ def cmd_train_pair_detector(args: argparse.Namespace) -> int:
                 else VulnerabilityDetector.pretrained(config.size))
     excluded = (MapProtocol(config.size).held_out_maps(),)  # never a map of the experiment's test set
     pair_detector = train_pair_detector(config, victim, detector, excluded, log=None if args.quiet else print)
-    training = pair_detector.metadata["training"]
-    best = pair_detector.metadata["history"][training["best_epoch"] - 1]
-    print(f"validation recall within 10 pairs: steps {100 * best['val_recall_steps']:.1f}%, cost "
-          f"{100 * best['val_recall_cost']:.1f}% (epoch {training['best_epoch']}); wrote {config.out}")
+    _print_recall(pair_detector, "10 pairs", config.out)
     return 0
 
 
 def cmd_train_baseline(args: argparse.Namespace) -> int:
     config_cls = PPOConfig if args.agent == "ppo" else DQNConfig
     config = dataclass_from_options(config_cls, args, size=args.size, progress_bar=not args.quiet)
-    model = train_baseline(config, eval_maps=args.eval_maps, log=None if args.quiet else print)
+    model = train_baseline(config, eval_maps=args.eval_maps, log=None if args.quiet else print,
+                           figures=not args.no_figures)
     final = model.gridnav_metadata["final_eval"]
     print(f"held-out success {100 * final['success']:.1f}% on {args.eval_maps} maps after {model.num_timesteps} steps")
     return 0
@@ -182,7 +210,8 @@ def cmd_defence(args: argparse.Namespace) -> int:
     config = DefenceConfig(robust=args.robust, standard=args.standard, detector_standard=args.detector_standard,
                            detector_robust=args.detector_robust, size=args.size, test_maps=args.test_maps,
                            seed=args.seed, out_dir=args.out)
-    run_defence(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
+    run_defence(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print,
+                figures=not args.no_figures)
     return 0
 
 
@@ -191,7 +220,8 @@ def cmd_quality(args: argparse.Namespace) -> int:
     config = QualityConfig(checkpoints=tuple(args.checkpoints), shipped=not args.no_shipped, size=args.size,
                            test_maps=args.test_maps, seed=args.seed, detector=args.detector, out_dir=args.out,
                            progress=not args.quiet)
-    run_quality(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print)
+    run_quality(config, resume=args.resume, log=(lambda *_: None) if args.quiet else print,
+                figures=not args.no_figures)
     return 0
 
 
@@ -210,7 +240,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     config = RobustnessConfig(
         agents=_names(args.agents), n_values=tuple(args.n), strategies=_names(args.strategies), size=args.size,
         maps=args.maps, transfer=not args.no_transfer, seed=args.seed, vin=args.vin, ppo=args.ppo, dqn=args.dqn,
-        out_dir=args.out, figure=not args.no_figure, progress=not args.quiet, oracle_maps=args.oracle_maps,
+        out_dir=args.out, figure=not args.no_figures, progress=not args.quiet, oracle_maps=args.oracle_maps,
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
         checkpoints=tuple(args.checkpoints), competence_maps=args.competence_maps,
     )
@@ -222,7 +252,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 def cmd_leaderboard(args: argparse.Namespace) -> int:
     config = LeaderboardConfig(
         agents=_names(args.agents), size=args.size, maps=args.maps, test_maps=args.test_maps,
-        attack_maps=args.attack_maps, detectors=tuple(args.detectors), out_dir=args.out, figure=not args.no_figure,
+        attack_maps=args.attack_maps, detectors=tuple(args.detectors), out_dir=args.out, figure=not args.no_figures,
         progress=not args.quiet,
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
     )

@@ -163,8 +163,9 @@ def draw_competence(results: dict, path: Path, families: dict[str, str] | None =
         fig.savefig(tmp, format="png", dpi=110)
 
 
-def run_controls(config: ControlsConfig, families: dict[str, str] | None = None) -> dict:
-    """Read the leaderboard, match, test, and write ``controls.{json,md,png}`` to ``config.out_dir``."""
+def run_controls(config: ControlsConfig, families: dict[str, str] | None = None, figures: bool = True) -> dict:
+    """Read the leaderboard, match, test, and write ``controls.{json,md,png}`` to ``config.out_dir`` (``figures``
+    False: no ``controls.png``)."""
     try:
         results = json.loads(Path(config.leaderboard).read_text())
     except (OSError, ValueError) as exc:
@@ -177,7 +178,8 @@ def run_controls(config: ControlsConfig, families: dict[str, str] | None = None)
     controls = matched_controls(results, config)
     write_json_atomic(out / "controls.json", controls)
     write_text_atomic(out / "controls.md", format_controls(controls))
-    draw_competence(results, out / "controls.png", families)
+    if figures:
+        draw_competence(results, out / "controls.png", families)
     return controls
 
 

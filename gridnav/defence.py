@@ -32,8 +32,8 @@ from typing import Callable
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents import registry
 from agents.evaluation import evaluate_vin
+from agents.models import ModelRef, load_model
 from agents.policy import VINPolicy
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
@@ -55,7 +55,7 @@ from gridnav_env.storage import atomic_path
 from .parallel import npz_bytes, read_npz
 from .protocol import MapProtocol
 from .settings import DefenceSettings
-from .study import Study, check_saved, file_digest, write_outputs
+from .study import Study, check_saved, write_outputs
 
 MODELS = ("standard", "robust")
 
@@ -83,15 +83,17 @@ class DefenceConfig(DefenceSettings):
     def validate(self) -> None:
         for name in ("robust", "standard", "detector_standard", "detector_robust"):
             value = getattr(self, name)
-            if (value or name == "robust") and not Path(value).is_file():
+            if (value or name == "robust") and not Path(value).exists():
                 raise FileNotFoundError(f"{name} {value!r} does not exist or is not a file")
+            if value:
+                self.model_ref(name).check()  # a directory, a FIFO, a device: said so
         check_int("test_maps", self.test_maps, minimum=1, numpy=False)
         check_int("seed", self.seed, minimum=0, numpy=False)
 
-
-def _digest(path: str | None, kind: str, size: int) -> str:
-    """SHA-256 of a file, or of the ``kind`` model shipped for ``size`` when ``path`` is None."""
-    return registry.model_digest(kind, size, path)
+    def model_ref(self, name: str) -> ModelRef:
+        """The model file of setting ``name`` (``standard``, ``robust``: VINs; ``detector_standard``,
+        ``detector_robust``: detectors): the file given, else the shipped one."""
+        return ModelRef("detector" if name.startswith("detector") else "vin", self.size, path=getattr(self, name))
 
 
 def run_attack(
@@ -136,16 +138,15 @@ def clean_paths(clean: CleanRuns) -> dict:
             "mean_excess_steps": float(np.mean(excess)), "optimal_length_share": float(np.mean(excess == 0))}
 
 
-def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
-    """Both models under every attack; writes ``defence.json``, ``defence.md`` and ``defence.png``."""
+def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str], None] = print,
+                figures: bool = True) -> dict:
+    """Both models under every attack; writes ``defence.json``, ``defence.md`` and (``figures``) ``defence.png``."""
     config.validate()
     STUDY.check_outputs(config.out_dir)
     identity = {
         **{k: v for k, v in asdict(config).items() if k not in ("out_dir",)},
-        "standard_sha256": _digest(config.standard, "vin", config.size),
-        "robust_sha256": file_digest(config.robust),
-        "detector_standard_sha256": _digest(config.detector_standard, "detector", config.size),
-        "detector_robust_sha256": _digest(config.detector_robust, "detector", config.size),
+        **{f"{name}_sha256": config.model_ref(name).digest
+           for name in ("standard", "robust", "detector_standard", "detector_robust")},
     }
     with STUDY.open(config.out_dir, identity, resume, record="defence.json",
                     saved_identity=lambda saved: saved.get("settings"),
@@ -154,15 +155,9 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
         results = run.saved if run.resume else {"settings": identity, "clean": {}, "attacks": {}}
         if run.resume:
             check_saved(path, lambda: _read_saved(results))
-        policies = {
-            "standard": VINPolicy.load(config.standard, size=config.size) if config.standard
-            else VINPolicy.pretrained(config.size),
-            "robust": VINPolicy.load(config.robust, size=config.size),
-        }
-        detectors = {
-            m: VulnerabilityDetector.load(p) if p else VulnerabilityDetector.pretrained(config.size)
-            for m, p in (("standard", config.detector_standard), ("robust", config.detector_robust))
-        }
+        policies = {m: load_model(config.model_ref(m), identity[f"{m}_sha256"]) for m in MODELS}
+        detectors = {m: load_model(config.model_ref(f"detector_{m}"), identity[f"detector_{m}_sha256"])
+                     for m in MODELS}
         held_out = MapProtocol(size=config.size).held_out_maps()
         cleans = {m: clean_runs(policies[m], held_out) for m in MODELS}
         for m in MODELS:
@@ -209,7 +204,8 @@ def run_defence(config: DefenceConfig, resume: bool = False, log: Callable[[str]
         }
         run.write_record(results)
         write_outputs(out, {"defence.md": format_defence(results)})
-        draw_defence(results, out / "defence.png")
+        if figures:
+            draw_defence(results, out / "defence.png")
         log(format_defence(results))
         return results
 

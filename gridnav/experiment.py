@@ -28,7 +28,6 @@ unit are kept in ``OUT/shards/`` until the unit is saved, so ``--resume``
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import time
 from dataclasses import asdict, dataclass
@@ -38,10 +37,9 @@ from typing import Callable
 import numpy as np
 
 from agents import registry
-from agents.policy import VINPolicy, shipped_vin_path
-from attacks.detector import VulnerabilityDetector
+from agents.models import ModelRef, load_model
+from agents.policy import VINPolicy
 from attacks.evaluation import CleanRuns, choose_all, clean_runs, rollout_outcomes, summarize
-from attacks.pair_detector import PairDetector
 from attacks.statistics import paired_test
 from attacks.strategies import STRATEGIES, STRATEGY_LABELS, AttackParams, strategy_stream
 from gridnav_env.checks import check_int
@@ -62,7 +60,15 @@ from .beyond import (
     run_oracle2,
 )
 from .figures import FIGURE_FILES, draw_figures
-from .parallel import check_ray_address, check_workers, npz_bytes, read_npz, shard_bounds, write_npz  # noqa: F401
+from .parallel import (  # noqa: F401
+    check_ray_address,
+    check_shard_maps,
+    check_workers,
+    npz_bytes,
+    read_npz,
+    shard_bounds,
+    write_npz,
+)
 from .protocol import PAPER_TABLE1_SIZE, MapProtocol
 from .settings import REPRODUCE_SHARD_MAPS, ReproduceSettings
 from .settings import REPRODUCE_SHARD_MAPS as DEFAULT_SHARD_MAPS  # noqa: F401  (this module's name too)
@@ -75,7 +81,6 @@ from .study import (
     Study,
     StudyRun,
     check_saved,
-    file_digest,
     identity_differences,  # noqa: F401
     read_json_file,  # noqa: F401
     write_outputs,
@@ -141,13 +146,15 @@ class ReproduceConfig(ReproduceSettings):
             if value is not None and (not isinstance(value, (str, Path)) or not str(value)):
                 raise ValueError(f"{name} must be a non-empty file path, or None for the shipped {shipped}; "
                                  f"got {value!r}")
+            if value is not None:  # a file given is refused now if it cannot be one, even where no attack reads it
+                model_ref(self, "vin" if name == "checkpoint" else "detector").check()
         if self.attacks not in ATTACK_SETS:
             raise ValueError(f"attacks must be one of {list(ATTACK_SETS)}, got {self.attacks!r}")
         o2 = self.oracle2_maps
         if o2 is not None and (isinstance(o2, bool) or not isinstance(o2, int) or o2 < 1):
             raise ValueError(f"oracle2_maps must be a positive int or None (every test map), got {o2!r}")
         check_workers(self.workers)
-        check_workers(self.shard_maps, "shard_maps")
+        check_shard_maps(self.shard_maps)
         check_ray_address(self.ray_address)
 
     @property
@@ -192,65 +199,27 @@ class ReproduceConfig(ReproduceSettings):
         return d
 
 
-def checkpoint_path(config: ReproduceConfig) -> Path:
-    """The VIN file a run reads: ``config.checkpoint``, or the shipped one of ``config.size``."""
-    if config.checkpoint:
-        return Path(config.checkpoint)
-    return shipped_vin_path(config.size)
+#: The model files of a run by kind, and the setting that names each (None: always the shipped one).
+RUN_MODELS = {"vin": "checkpoint", "detector": "detector", "pair-detector": None}
 
 
-def checkpoint_digest(config: ReproduceConfig) -> str:
-    """SHA-256 of the VIN file's bytes: a resumed run must attack the same network.
-
-    Raises:
-        FileNotFoundError: the file does not exist.
-        ValueError: it is a directory.
-    """
-    path = checkpoint_path(config)
-    if path.is_dir():
-        raise ValueError(f"checkpoint {str(path)!r} is a directory, not a VIN checkpoint file")
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
-    return file_digest(path)
+def model_ref(config: ReproduceConfig, kind: str) -> ModelRef:
+    """The ``kind`` model file of a run (:data:`RUN_MODELS`): the file its setting names, or the shipped one."""
+    setting = RUN_MODELS[kind]
+    return ModelRef(kind, config.size, path=getattr(config, setting) if setting else None)
 
 
 def run_identity(config: ReproduceConfig) -> dict:
-    """What ``progress.json`` records of a run: the settings (:meth:`ReproduceConfig.identity`) and the VIN file."""
-    identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(config)}
+    """What ``progress.json`` records of a run: the settings (:meth:`ReproduceConfig.identity`) and the digest of
+    every model file it reads (a resumed run must attack the same network with the same detectors)."""
+    identity = {"config": config.identity(), "checkpoint_sha256": model_ref(config, "vin").digest}
     if config.added_rows:
-        identity["detector_sha256"] = detector_digest(config)
+        identity["detector_sha256"] = model_ref(config, "detector").digest
     if config.oracle2 and config.size in registry.shipped_sizes("pair-detector"):
-        identity["pair_detector_sha256"] = pair_detector_digest(config)
+        identity["pair_detector_sha256"] = model_ref(config, "pair-detector").digest
     # How the maps are sharded decides which shard files a resumed run can use; how many workers ran them, not.
     identity["shards"] = {"shard_maps": config.shard_maps, "oracle2_shard_maps": ORACLE2_SHARD_MAPS}
     return identity
-
-
-def detector_digest(config: ReproduceConfig) -> str:
-    """SHA-256 of the detector file's bytes (``config.detector`` or the shipped one)."""
-    if config.detector:
-        path = Path(config.detector)
-        if not path.is_file():
-            raise FileNotFoundError(f"detector {str(path)!r} does not exist or is not a file")
-        return file_digest(path)
-    ref = registry.model_path("detector", config.size)
-    if not ref.is_file():
-        raise FileNotFoundError(f"no shipped detector for size {config.size}; pass detector=PATH (--detector)")
-    return hashlib.sha256(ref.read_bytes()).hexdigest()
-
-
-def load_policy(config: ReproduceConfig) -> VINPolicy:
-    """The VIN of ``config.checkpoint``, or the shipped one."""
-    if config.checkpoint:
-        return VINPolicy.load(config.checkpoint, size=config.size)
-    return VINPolicy.pretrained(config.size)
-
-
-def load_detector(config: ReproduceConfig) -> VulnerabilityDetector:
-    """The detector of ``config.detector``, or the shipped one for ``config.size``."""
-    if config.detector:
-        return VulnerabilityDetector.load(config.detector)
-    return VulnerabilityDetector.pretrained(config.size)
 
 
 def split_maps(policy: VINPolicy, config: ReproduceConfig) -> tuple[CleanRuns, MapDataset, dict]:
@@ -364,40 +333,14 @@ def unit_plans(config: ReproduceConfig) -> list[Plan]:
     return plans
 
 
-#: This process's VIN and detector of a run's tasks, loaded once (a worker runs many tasks of the same run).
-_LOADED: dict[tuple, object] = {}
-
-
-def pair_detector_digest(config: ReproduceConfig) -> str:
-    """SHA-256 of the shipped pair detector's bytes for ``config.size``."""
-    return registry.file_digest(registry.model_path("pair-detector", config.size))
-
-
-#: What :func:`_loaded` reads for each kind: the file's shown name, its digest and its loader.
-_LOADERS = {
-    "vin": (lambda c: c.checkpoint, checkpoint_digest, load_policy),
-    "detector": (lambda c: c.detector, detector_digest, load_detector),
-    "pair-detector": (lambda c: None, pair_detector_digest, lambda c: PairDetector.pretrained(c.size)),
-}
-
-
 def _loaded(kind: str, config: ReproduceConfig, digest: str) -> object:
-    """The run's VIN (``kind`` "vin"), detector or pair detector, loaded in this process once and checked against
-    ``digest``.
+    """The run's VIN (``kind`` "vin"), detector or pair detector through the door (:func:`agents.models.load_model`:
+    once per process), checked against ``digest``.
 
     Raises:
         ValueError: the file here is not the one the run started with (a node of a cluster with another copy).
     """
-    name, digest_of, load = _LOADERS[kind]
-    key = (kind, config.size, name(config), digest)
-    if key not in _LOADED:
-        actual = digest_of(config)
-        if actual != digest:
-            raise ValueError(f"the {kind} file read here ({name(config) or 'the shipped one'}) is not the one this "
-                             f"run started with (SHA-256 {actual[:16]}..., expected {digest[:16]}...); every worker "
-                             "needs the same file")
-        _LOADED[key] = load(config)
-    return _LOADED[key]
+    return load_model(model_ref(config, kind), digest)
 
 
 def run_shard(config: ReproduceConfig, identity: dict, plan: Plan, clean: CleanRuns) -> dict[str, np.ndarray]:

@@ -10,6 +10,7 @@ rule stated in its docstring and its title.
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +18,7 @@ from matplotlib.colors import TwoSlopeNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
+from matplotlib.ticker import EngFormatter, MaxNLocator
 
 from agents.inspection import vin_maps
 from agents.policy import VINPolicy
@@ -27,7 +29,7 @@ from attacks.strategies import STRATEGY_LABELS, AttackParams
 from gridnav_env.datasets import MapDataset
 from gridnav_env.grid import ACTIONS, COST_TOLERANCE, GridMap, path_cost, path_costs
 from gridnav_env.planning import default_budgets
-from gridnav_env.plotting import ADDED, plot_map
+from gridnav_env.plotting import ADDED, colour, plot_map
 from gridnav_env.rollouts import optimal_rollouts
 from gridnav_env.storage import atomic_path
 
@@ -45,6 +47,10 @@ from .protocol import PAPER_TABLE1_SIZE
 
 #: Test maps searched for a Fig. 2 example on which a top-5 candidate succeeds.
 FIG2_SEARCH = 300
+
+#: Fig. 2's panels a row (the whole map, then each candidate added alone), and the size of its text: at 120 dpi
+#: the figure is about 1,120 px wide, shown in a ~740 px page column.
+FIG2_COLUMNS, FIG2_FONT = 3, 11
 
 #: Test maps searched for the Fig. 1 example (the largest cost gap between the VIN's path and a shortest path).
 FIG1_SEARCH = 100
@@ -67,7 +73,7 @@ FIGURE_FILES = ("fig1_vin_path.png", "fig2_candidates.png", "fig3_success.png", 
 
 
 def _savefig(fig: Figure, path: Path) -> None:
-    with atomic_path(path) as tmp:
+    with atomic_path(path, kind="PNG") as tmp:  # its temporary: .NAME.<pid>-<random>.tmp.png, in the run's journal
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
 
 
@@ -119,7 +125,15 @@ def draw_recall_curve(
     curves: dict[str, dict[str, np.ndarray]], oracle: dict[str, np.ndarray] | None, path: Path,
     queries=CURVE_QUERIES,
 ) -> None:
-    """Attack success against queries per map, one line per ordering, one panel per criterion.
+    """:func:`recall_curve_figure` as a PNG at ``path``."""
+    _savefig(recall_curve_figure(curves, oracle, queries), path)
+
+
+def recall_curve_figure(
+    curves: dict[str, dict[str, np.ndarray]], oracle: dict[str, np.ndarray] | None, queries=CURVE_QUERIES,
+) -> Figure:
+    """Attack success against queries per map, one line per ordering, one panel per criterion; one legend below
+    the panels, off the oracle's line.
 
     ``curves``: ordering name (a key of :data:`gridnav.beyond.CURVE_METHODS`) -> the per-map arrays of its
     first-success unit; ``oracle``: the oracle unit's, drawn as the ceiling (or None).
@@ -140,10 +154,10 @@ def draw_recall_curve(
         ax.set_ylabel(f"attack success, {criterion} criterion (%)")
         ax.set_title(f"{criterion}: success within q queries")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    _legend_below(fig, axes[:1], ncol=3)  # off the panels: inside, it covered the oracle's line
     n = len(next(iter(curves.values()))["success_steps"])
     fig.suptitle(f"One added obstacle, {n:,} test maps: success against queries")
-    _savefig(fig, path)
+    return fig
 
 
 def draw_pair_recall_curve(unit: dict[str, np.ndarray], path: Path, tries: int = PAIR_TRIES) -> None:
@@ -178,12 +192,13 @@ def pair_recall_figure(unit: dict[str, np.ndarray], tries: int = PAIR_TRIES) -> 
         ax.set_ylabel(f"attack success, {criterion} criterion (%)")
         ax.set_title(f"{criterion}: success within q queries")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    _legend_below(fig, axes[:1], ncol=3)
     fig.suptitle(f"Two added obstacles, {n:,} test maps: success against queries")
     return fig
 
 
-def _legend_below(fig: Figure, axes, extra: dict | None = None, ncol: int | None = None, skip=()) -> None:
+def _legend_below(fig: Figure, axes, extra: dict | None = None, ncol: int | None = None, skip=(),
+                  fontsize: float = 9) -> None:
     """One legend for all ``axes`` (plus ``extra`` label -> handle), below them: off every map.
 
     ``fig`` must use the constrained layout, which makes room for the legend outside the axes.
@@ -194,8 +209,8 @@ def _legend_below(fig: Figure, axes, extra: dict | None = None, ncol: int | None
             if label not in skip:
                 handles.setdefault(label, handle)
     handles.update(extra or {})
-    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=ncol or len(handles),
-               fontsize=9, frameon=False)
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center",
+               ncol=min(ncol or len(handles), len(handles)), fontsize=fontsize, frameon=False)
 
 
 # -- Fig. 1: the VIN's path and a shortest path ------------------------------------------------------
@@ -248,10 +263,10 @@ def fig1_figure(clean: CleanRuns, search: int = FIG1_SEARCH) -> tuple[Figure, in
     ax = fig.subplots()
     plot_map(grid_map, ax=ax)
     # Drawn under the start and goal markers; the shortest path wide and pale so the VIN's shows on top of it.
-    ax.plot(shortest[:, 1], shortest[:, 0], "-", lw=6, color="tab:green", alpha=0.45, zorder=1.5,
+    ax.plot(shortest[:, 1], shortest[:, 0], "-", lw=6, color=colour("shortest_path"), alpha=0.45, zorder=1.5,
             label=f"shortest path: {len(shortest) - 1} moves, cost {best:.2f}")
     vin = clean.paths[i]
-    ax.plot(vin[:, 1], vin[:, 0], "-", lw=2, color="tab:orange", zorder=1.6,
+    ax.plot(vin[:, 1], vin[:, 0], "-", lw=2, color=colour("clean_path"), zorder=1.6,
             label=f"VIN's path: {clean.steps[i]} moves, cost {clean.cost[i]:.2f}" if clean.reached[i] else
             f"VIN's path: goal not reached in {clean.steps[i]} moves")
     n = min(search, len(clean.steps))
@@ -352,8 +367,10 @@ def draw_fig4(policy: VINPolicy, clean: CleanRuns, unit: dict[str, np.ndarray], 
 
 # -- what the VIN sees -----------------------------------------------------------------------------------
 def _mark_cells(ax, cells, label: str | None = "added obstacle") -> None:
+    """Outline ``cells`` in the added obstacles' colour over a white rim, seen on any colour map."""
     arr = np.asarray(cells).reshape(-1, 2)
-    ax.plot(arr[:, 1], arr[:, 0], "s", ms=7, mfc="none", mec="magenta", mew=2, label=label)
+    ax.plot(arr[:, 1], arr[:, 0], "s", ms=8, mfc="none", mec="white", mew=3.5)
+    ax.plot(arr[:, 1], arr[:, 0], "s", ms=8, mfc="none", mec=colour("added"), mew=2, label=label)
 
 
 def _action_field(ax, grid_map: GridMap, actions: np.ndarray, changed: np.ndarray | None) -> None:
@@ -414,8 +431,8 @@ def draw_value_map(policy: VINPolicy, grid_map: GridMap, cells, path: Path, titl
         r_img = axes[row, 0].imshow(seen.reward_map[row], cmap="PiYG", norm=r_norm, interpolation="nearest")
         v_img = axes[row, 1].imshow(seen.value_map[row], cmap="viridis", vmin=v_lo, vmax=v_hi, interpolation="nearest")
         for ax, box in zip(axes[row, :2], ("black", "white")):
-            ax.plot(*m.start[::-1], "o", color="tab:blue", ms=8, mec="white", label="start")
-            ax.plot(*m.goal[::-1], "*", color="tab:green", ms=14, mec="white", label="goal")
+            ax.plot(*m.start[::-1], "o", color=colour("start"), ms=8, mec="white", label="start")
+            ax.plot(*m.goal[::-1], "*", color=colour("goal"), ms=14, mec="white", label="goal")
             if row == 1:
                 _mark_cells(ax, cells)
             ax.add_patch(Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0 + 1, r1 - r0 + 1, fill=False, lw=1.3, ls="--",
@@ -429,10 +446,10 @@ def draw_value_map(policy: VINPolicy, grid_map: GridMap, cells, path: Path, titl
         _action_field(ax, m, seen.action_map[row], changed if row == 1 else None)
         before = runs.paths[0]
         ax.plot(before[:, 1], before[:, 0], "-" if row == 0 else "--", lw=2.2 if row == 0 else 1.6,
-                color="tab:blue", zorder=1.5, label="VIN's path, clean map")
+                color=colour("clean_path"), zorder=1.5, label="VIN's path, clean map")
         if row == 1:
             after = runs.paths[1]
-            ax.plot(after[:, 1], after[:, 0], "-", lw=2.4, color="tab:orange", zorder=1.6,
+            ax.plot(after[:, 1], after[:, 0], "-", lw=2.4, color=colour("attacked_path"), zorder=1.6,
                     label="VIN's path, cells added")
         ax.set_xlim(c0 - 0.5, c1 + 0.5)
         ax.set_ylim(r1 + 0.5, r0 - 0.5)
@@ -445,7 +462,7 @@ def draw_value_map(policy: VINPolicy, grid_map: GridMap, cells, path: Path, titl
         "action changed by the added cells": Line2D([], [], marker=r"$\rightarrow$", ls="none", color="tab:red",
                                                     ms=12),
         "added obstacle (filled purple on the right)": Line2D([], [], marker="s", ls="none", mfc="none",
-                                                             mec="magenta", mew=2, ms=8),
+                                                             mec=colour("added"), mew=2, ms=8),
     }
     _legend_below(fig, axes, extra, ncol=3, skip=("added obstacle",))
     size = grid_map.shape[0]
@@ -457,10 +474,10 @@ def draw_value_map(policy: VINPolicy, grid_map: GridMap, cells, path: Path, titl
 # -- vulnerability heat maps -----------------------------------------------------------------------------
 #: Oracle outcome classes of a candidate cell, in drawing order, with their colours.
 OUTCOME_CLASSES = (
-    ("no costlier path", (0.93, 0.93, 0.93)),
-    ("costlier path only (cost criterion)", (0.99, 0.80, 0.45)),
-    (f">= {MIN_EXTRA_STEPS} more moves (steps)", (0.90, 0.35, 0.15)),
-    ("goal not reached (steps)", (0.45, 0.05, 0.10)),
+    ("no costlier path", colour("not_fooled")),
+    ("costlier path only (cost criterion)", colour("fooled_cost")),
+    (f">= {MIN_EXTRA_STEPS} more moves (steps)", colour("fooled_steps")),
+    ("goal not reached (steps)", colour("fooled_unreached")),
 )
 
 
@@ -520,7 +537,7 @@ def draw_heatmaps(policy: VINPolicy, clean: CleanRuns, index, params: AttackPara
         grid_map, clean_path = clean.maps[int(i)], clean.paths[int(i)]
         fooling = classes[row] >= 2
         left, right = axes[row]
-        image = np.where(grid_map.obstacles[..., None], 0.16, 1.0) * np.ones(3)
+        image = np.where(grid_map.obstacles[..., None], colour("obstacle"), colour("free"))
         image[mask[row]] = colours[classes[row][mask[row]]]
         left.imshow(image, interpolation="nearest")
         scores = vulnerability_scores(grid_map.obstacles, clean_path, **params.scorer())
@@ -536,15 +553,19 @@ def draw_heatmaps(policy: VINPolicy, clean: CleanRuns, index, params: AttackPara
         in_top = sum(rank_of[tuple(c)] <= k for c in fool_cells.tolist())
         best = min((rank_of[tuple(c)] for c in fool_cells.tolist()), default=None)
         for ax in (left, right):
-            ax.plot(clean_path[:, 1], clean_path[:, 0], "-", lw=2, color="tab:blue", label="VIN's clean path")
-            ax.plot(grid_map.start[1], grid_map.start[0], "o", color="tab:blue", ms=8, label="start")
-            ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color="tab:green", ms=14, mec="white", label="goal")
+            ax.plot(clean_path[:, 1], clean_path[:, 0], "-", lw=2, color=colour("clean_path"),
+                    label="VIN's clean path")
+            ax.plot(grid_map.start[1], grid_map.start[0], "o", color=colour("start"), mec="white", ms=8,
+                    label="start")
+            ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color=colour("goal"), ms=14, mec="white", label="goal")
             ax.set_xticks([])
             ax.set_yticks([])
         if len(fool_cells):
-            right.plot(fool_cells[:, 1], fool_cells[:, 0], "s", ms=6, mfc="none", mec="magenta", mew=1.5,
+            right.plot(fool_cells[:, 1], fool_cells[:, 0], "s", ms=6, mfc="none", mec=colour("fooled_steps"),
+                       mew=1.5,
                        label="cell that fools the VIN (steps)")
-        right.plot(top[:, 1], top[:, 0], "X", color="tab:red", mec="white", mew=0.8, ms=10, label=f"paper's top {k}")
+        right.plot(top[:, 1], top[:, 0], "X", color=colour("candidate"), mec="white", mew=0.8, ms=10,
+                   label=f"paper's top {k}")
         left.set_title(f"test map {int(i)}: the oracle, cell by cell\n{len(fool_cells)} of {int(mask[row].sum())} "
                        "candidate cells fool the VIN (steps)", fontsize=9.5)
         where = ("none fools it" if best is None else
@@ -647,19 +668,27 @@ def fig2_figure(policy: VINPolicy, clean: CleanRuns, cands: np.ndarray, hits: np
     traj, steps, reached = policy.plan_arrays(attacked, default_budgets(np.where(opt_after >= 0, opt_after,
                                                                                  run.optimal_steps)))
     r0, r1, c0, c1 = _zoom(cells, grid_map.shape)
-    fig = Figure(figsize=(3.3 * (len(cells) + 1), 4.1))
-    axes = fig.subplots(1, len(cells) + 1)
+    panels = len(cells) + 1
+    cols = min(panels, FIG2_COLUMNS)
+    rows = -(-panels // cols)
+    fig = Figure(figsize=(3.1 * cols, 3.5 * rows + 1.1), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
+    for ax in axes[panels:]:  # a short last row: no empty frames
+        ax.remove()
+    axes = axes[:panels]
     which = f"its top-{k} cells" if len(cells) == k else f"its only {len(cells)} candidate cells"
     before = clean.paths[chosen]
 
     def draw_before(ax) -> None:  # wide and pale, under the path after, so that neither hides the other
-        ax.plot(before[:, 1], before[:, 0], "-", lw=5, color="tab:blue", alpha=0.45, zorder=1.5, label="VIN before")
+        ax.plot(before[:, 1], before[:, 0], "-", lw=5, color=colour("clean_path"), alpha=0.45, zorder=1.5,
+                label="VIN before")
 
     plot_map(grid_map, marked=cells, marked_label=f"top-{k} candidate", ax=axes[0],
              title=f"test map {chosen}: the VIN's path\nand {which} (box: zoom)")
+    axes[0].title.set_fontsize(FIG2_FONT)
     draw_before(axes[0])
-    axes[0].add_patch(Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0 + 1, r1 - r0 + 1, fill=False, lw=1.2, ls="--",
-                                color="tab:purple"))
+    axes[0].add_patch(Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0 + 1, r1 - r0 + 1, fill=False, lw=1.4, ls="--",
+                                color="0.35"))
     before_steps, before_cost = int(clean.steps[chosen]), float(clean.cost[chosen])
     for j, cell in enumerate(cells.tolist()):
         after = traj[j, : steps[j] + 1]
@@ -670,21 +699,18 @@ def fig2_figure(policy: VINPolicy, clean: CleanRuns, cands: np.ndarray, hits: np
                              "added: the outcomes do not belong to this VIN and these maps")
         ax = axes[j + 1]
         plot_map(attacked[j], added=[cell], ax=ax, title=f"candidate {j + 1} {tuple(cell)} added:\n{verdict}")
+        ax.title.set_fontsize(FIG2_FONT)
         draw_before(ax)
-        ax.plot(after[:, 1], after[:, 0], "-", lw=2, color="tab:orange", zorder=1.6, label="VIN after")
+        ax.plot(after[:, 1], after[:, 0], "-", lw=2, color=colour("attacked_path"), zorder=1.6, label="VIN after")
         if not reached[j]:  # a VIN stuck bumping into the added cell draws no line: mark where it stops
-            ax.plot(after[-1, 1], after[-1, 0], "o", ms=15, mfc="none", mec="tab:orange", mew=2.2,
+            ax.plot(after[-1, 1], after[-1, 0], "o", ms=15, mfc="none", mec=colour("attacked_path"), mew=2.2,
                     label="VIN after: its last cell (goal not reached)")
         ax.set_xlim(c0 - 0.5, c1 + 0.5)
         ax.set_ylim(r1 + 0.5, r0 - 0.5)
-    handles: dict = {}
-    for ax in axes:
-        for handle, label in zip(*ax.get_legend_handles_labels()):
-            handles.setdefault(label, handle)
-    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=len(handles), fontsize=8,
-               frameon=False, bbox_to_anchor=(0.5, -0.02))
-    fig.suptitle(f"Fig. 2: the paper's top-{k} candidates on test map {chosen}, each added alone ({rule})\n"
-                 f"fooled: >= {MIN_EXTRA_STEPS} more moves or goal not reached (steps criterion)", fontsize=10)
+    _legend_below(fig, axes, ncol=4, fontsize=FIG2_FONT)
+    fig.suptitle(f"Fig. 2: the paper's top-{k} candidates on test map {chosen}, each added alone\n({rule});\n"
+                 f"fooled: >= {MIN_EXTRA_STEPS} more moves or goal not reached (steps criterion)",
+                 fontsize=FIG2_FONT + 1)
     return fig, chosen
 
 
@@ -753,8 +779,15 @@ def _draw_fig3(results: dict, path: Path) -> None:
     _savefig(fig3_figure(results), path)
 
 
-def draw_learning_curve(x: list[float], success: list[float], path: str | Path, *, xlabel: str, title: str) -> None:
-    """A learning curve (held-out or validation success against training progress) as a PNG at ``path``."""
+def progress_axis(axis) -> None:
+    """Ticks for training progress (epochs, environment steps) on ``axis`` (``ax.xaxis``): at most 6, whole
+    numbers, written short (``100k``, ``1.5M``) so that they never run together."""
+    axis.set_major_locator(MaxNLocator(nbins=6, integer=True, steps=[1, 2, 2.5, 5, 10]))
+    axis.set_major_formatter(EngFormatter(sep=""))
+
+
+def learning_curve_figure(x: list[float], success: list[float], *, xlabel: str, title: str) -> Figure:
+    """A learning curve: success (%) against training progress, its best point starred."""
     fig = Figure(figsize=(5.0, 3.4))
     ax = fig.subplots()
     ax.plot(x, [100 * v for v in success], "o-", ms=3)
@@ -762,10 +795,30 @@ def draw_learning_curve(x: list[float], success: list[float], path: str | Path, 
     if success:
         ax.plot([x[best]], [100 * success[best]], "*", ms=12, color="tab:red", label=f"best {100 * success[best]:.1f}%")
         ax.legend(fontsize=8, loc="lower right")
+    progress_axis(ax.xaxis)
     ax.set_xlabel(xlabel)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    _savefig(fig, Path(path))
+    return fig
+
+
+def draw_learning_curve(x: list[float], success: list[float], path: str | Path, *, xlabel: str, title: str) -> None:
+    """A learning curve (held-out or validation success against training progress) as a PNG at ``path``."""
+    _savefig(learning_curve_figure(x, success, xlabel=xlabel, title=title), Path(path))
+
+
+def baseline_curve_title(kind: str, size: int, maps: int) -> str:
+    """The title ``gridnav train ppo|dqn`` gives its learning curve."""
+    return f"{kind.upper()} {size}x{size}: greedy success on {maps:,} held-out maps"
+
+
+def draw_baseline_curve(csv_path: str | Path, path: str | Path, kind: str, size: int, maps: int) -> None:
+    """A PPO or DQN learning curve from its ``NAME.curve.csv`` (``timesteps``, ``success`` columns), drawn as
+    ``gridnav train ppo|dqn`` draws it beside the model, at ``path``."""
+    with open(csv_path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    draw_learning_curve([int(r["timesteps"]) for r in rows], [float(r["success"]) for r in rows], path,
+                        xlabel="environment steps", title=baseline_curve_title(kind, size, maps))

@@ -37,10 +37,11 @@ from typing import Any, Callable
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
 from agents import registry
-from agents.baselines import torch_threads
-from agents.victims import load_victim
+from agents.models import ModelRef, load_model
+from agents.threads import torch_threads
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs
 from attacks.search import first_success, greedy_search, oracle, oracle_labels, score_pool
@@ -50,9 +51,10 @@ from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset, vin_author_test_set
 from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner
+from gridnav_env.rendering import colour
 from gridnav_env.storage import atomic_path
 
-from .parallel import check_ray_address, check_workers, shard_bounds
+from .parallel import check_ray_address, check_shard_maps, check_workers, shard_bounds
 from .protocol import MapProtocol
 from .settings import LEADERBOARD_AGENTS, LEADERBOARD_SHARD_MAPS, LeaderboardSettings
 from .study import PROGRESS_FILE, ShardRunner, Stage, Study, write_outputs
@@ -98,8 +100,12 @@ class Entry:
     path: str
 
     def spec(self) -> str:
-        """The victim name :func:`agents.victims.load_victim_file` reads: ``KIND:PATH``."""
+        """The victim name :func:`agents.victims.load_victim` reads: ``KIND:PATH``."""
         return f"{self.kind}:{self.path}"
+
+    def ref(self, size: int) -> ModelRef:
+        """The model file, for :func:`agents.models.load_model`."""
+        return ModelRef(self.kind, size, path=self.path)
 
 
 def parse_entry(text: str, size: int) -> Entry:
@@ -122,8 +128,9 @@ def parse_entry(text: str, size: int) -> Entry:
     kind, colon, path = spec.partition(":")
     if not colon or kind not in registry.VICTIM_KINDS or not path:
         raise ValueError(f"agent {text!r} must be NAME=KIND:PATH with KIND one of {list(registry.VICTIM_KINDS)}")
-    if not Path(path).is_file():
+    if not Path(path).exists():
         raise FileNotFoundError(f"agent {name!r}: the model file {path!r} does not exist")
+    ModelRef(kind, size, path=path).check()  # a directory, a FIFO, a device, not an SB3 zip: said so
     return Entry(name, kind, path)
 
 
@@ -164,7 +171,7 @@ class LeaderboardConfig(LeaderboardSettings):
                   note="at most maps" if self.attack_maps == "held_out" else "the authors' test set")
         check_int("seed", self.seed, minimum=0, numpy=False)
         check_workers(self.workers)
-        check_workers(self.shard_maps, "shard_maps")
+        check_shard_maps(self.shard_maps)
         check_ray_address(self.ray_address)
         self.detector_files()
 
@@ -187,8 +194,9 @@ class LeaderboardConfig(LeaderboardSettings):
             name, sep, path = str(item).partition("=")
             if not sep or name not in out or not path:
                 raise ValueError(f"detectors must be NAME=PATH with NAME one of the agents {list(out)}, got {item!r}")
-            if not Path(path).is_file():
+            if not Path(path).exists():
                 raise FileNotFoundError(f"detectors: {path!r} does not exist")
+            ModelRef("detector", self.size, path=path).check()
             out[name] = path
         return out
 
@@ -202,18 +210,12 @@ class LeaderboardConfig(LeaderboardSettings):
 
 
 # -- shard tasks ---------------------------------------------------------------------------------------------
-_LOADED: dict[tuple, Any] = {}
-
-
 def _victim(kind: str, path: str, size: int) -> Planner:
-    return load_victim(f"{kind}:{path}", size)  # loaded once per process
+    return load_model(ModelRef(kind, size, path=path))  # through the door: loaded once per process
 
 
-def _detector(path: str) -> VulnerabilityDetector:
-    key = ("detector", path)
-    if key not in _LOADED:
-        _LOADED[key] = VulnerabilityDetector.load(path)
-    return _LOADED[key]
+def _detector(path: str, size: int) -> VulnerabilityDetector:
+    return load_model(ModelRef("detector", size, path=path))
 
 
 def _maps(size: int, which: str, count: int, index: slice | np.ndarray) -> MapDataset:
@@ -255,7 +257,7 @@ def attack_task(kind: str, path: str, detector: str, size: int, count: int,
     clean = clean_runs(policy, _maps(size, which, count, indices))
     if not clean.reached.all():  # the clean stage said otherwise: the model is not the one it measured
         raise ValueError(f"{kind}:{path} no longer solves every common map; its file changed during the run")
-    return attack_arrays(policy, clean, _detector(detector))
+    return attack_arrays(policy, clean, _detector(detector, size))
 
 
 def _task(name: str, *args: Any) -> dict[str, np.ndarray]:
@@ -273,6 +275,23 @@ def run_leaderboard(config: LeaderboardConfig, log: Callable[[str], None] | None
     STUDY.check_outputs(config.out_dir)
     with torch_threads(config.threads):
         return _run(config, log or (lambda _: None), resume)
+
+
+def no_common_map_message(label: str, solved: dict[str, np.ndarray]) -> str:
+    """Why no map is common to the victims: the one whose clean successes (``solved``, in the victims' order),
+    intersected in turn, first empty the set, and how many of the ``label`` maps each victim solves."""
+    common, culprit = None, None
+    for name, reached in solved.items():
+        common = np.asarray(reached, dtype=bool) if common is None else common & reached
+        if not common.any():
+            culprit = name
+            break
+    total = len(next(iter(solved.values()), []))
+    counts = ", ".join(f"{name} {int(np.sum(reached))}" for name, reached in solved.items())
+    first = next(iter(solved), None)
+    why = (f"{culprit} solves none of them" if culprit == first else
+           f"{culprit} solves none of the maps the victims before it all solve")
+    return f"no map of the {label} is solved by every victim: {why} (maps solved of {total}: {counts})"
 
 
 def _run(config: LeaderboardConfig, log: Callable[[str], None], resume: bool) -> dict:
@@ -299,7 +318,7 @@ def _run(config: LeaderboardConfig, log: Callable[[str], None], resume: bool) ->
         common = np.flatnonzero(solved_by_all)[: config.test_maps]
         label = ATTACK_MAPS[which]
         if not len(common):
-            raise ValueError(f"no map of the {label} is solved by every victim")
+            raise ValueError(no_common_map_message(label, {e.name: clean[f"clean-{which}-{e.name}"] for e in entries}))
         log(f"{int(solved_by_all.sum())} of {len(solved_by_all)} {label} are solved by every victim; attacking the "
             f"first {len(common)}")
         attack_stages = [Stage(f"attack-{e.name}", shard_bounds(len(common), config.shard_maps),
@@ -439,34 +458,63 @@ def heatmap_map(results: dict) -> int:
     return int(np.lexsort((np.arange(len(cost)), -steps, -cost))[0])
 
 
+#: ``leaderboard.png``'s panels a row, and the size of its text (about 1,000 px wide at 110 dpi, for a ~740 px column).
+HEATMAP_COLUMNS, HEATMAP_FONT = 3, 11
+
+
+def heatmap_figure(obstacles: np.ndarray, start, goal, panels: list[dict], title: str) -> Figure:
+    """``leaderboard.png`` as a figure: one map, one panel per victim (:data:`HEATMAP_COLUMNS` a row).
+
+    ``panels``: per victim, ``name``, ``path`` (its clean path, ``(L, 2)``), ``steps`` and ``cost`` (bool
+    ``(H, W)``: the cells whose one added obstacle fools it under each criterion). Colours are the package's
+    (:data:`gridnav_env.rendering.PALETTE`): ``fooled_steps``, ``fooled_cost`` (cost only), the clean path, start
+    and goal; one legend below the panels.
+    """
+    cols = min(len(panels), HEATMAP_COLUMNS)
+    rows = -(-len(panels) // cols)
+    fig = Figure(figsize=(3.0 * cols, 3.3 * rows + 1.0), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
+    for ax in axes[len(panels):]:
+        ax.remove()
+    for ax, panel in zip(axes, panels):
+        image = np.where(np.asarray(obstacles)[..., None], colour("obstacle"), colour("free"))
+        image[panel["cost"]] = colour("fooled_cost")
+        image[panel["steps"]] = colour("fooled_steps")
+        ax.imshow(image, interpolation="nearest")
+        p = np.asarray(panel["path"]).reshape(-1, 2)
+        ax.plot(p[:, 1], p[:, 0], color=colour("clean_path"), lw=1.8, label="clean path")
+        ax.plot(start[1], start[0], "o", color=colour("start"), mec="white", ms=8, label="start")
+        ax.plot(goal[1], goal[0], "*", color=colour("goal"), mec="white", ms=14, label="goal")
+        ax.set_title(f"{panel['name']}: {int(np.sum(panel['steps']))} / {int(np.sum(panel['cost']))} cells",
+                     fontsize=HEATMAP_FONT)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    handles = dict(zip(*reversed(axes[0].get_legend_handles_labels())))
+    handles["fools it: steps"] = Patch(color=colour("fooled_steps"))
+    handles["fools it: cost only"] = Patch(color=colour("fooled_cost"))
+    fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=len(handles),
+               fontsize=HEATMAP_FONT - 1, frameon=False)
+    fig.suptitle(title, fontsize=HEATMAP_FONT)
+    return fig
+
+
 def draw_heatmap(config: LeaderboardConfig, entries: list[Entry], results: dict, path: Path) -> None:
     """``leaderboard.png``: on one common map, each victim's clean path and the cells whose one added obstacle
-    fools it (the oracle's answer cell by cell)."""
+    fools it (the oracle's answer cell by cell); :func:`heatmap_figure` draws it."""
     pos = heatmap_map(results)
     index = results["common_maps"][pos]
     maps = _maps(config.size, config.attack_maps, config.maps, np.array([index]))
-    fig = Figure(figsize=(2.6 * len(entries), 3.0), layout="constrained")
-    axes = fig.subplots(1, len(entries), squeeze=False)[0]
-    for ax, e in zip(axes, entries):
+    panels = []
+    for e in entries:
         policy = _victim(e.kind, e.path, config.size)
         clean = clean_runs(policy, maps)
         labels = oracle_labels(policy, clean)
-        image = np.ones((*maps.obstacles.shape[1:], 3))
-        image[maps.obstacles[0]] = (0.25, 0.25, 0.25)
-        image[labels["success_cost"][0]] = (1.0, 0.65, 0.0)
-        image[labels["success_steps"][0]] = (0.85, 0.1, 0.1)
-        ax.imshow(image, interpolation="nearest")
-        p = clean.paths[0]
-        ax.plot(p[:, 1], p[:, 0], color="tab:blue", lw=1.5)
-        ax.plot(*maps.starts[0][::-1], "o", color="tab:blue", ms=4)
-        ax.plot(*maps.goals[0][::-1], "*", color="tab:green", ms=8)
-        ax.set_title(f"{e.name}: {int(labels['success_steps'][0].sum())} / {int(labels['success_cost'][0].sum())}",
-                     fontsize=9)
-        ax.set_xticks([])
-        ax.set_yticks([])
+        panels.append({"name": e.name, "path": clean.paths[0], "steps": labels["success_steps"][0],
+                       "cost": labels["success_cost"][0]})
     source = "authors'" if config.attack_maps == "authors" else "held-out"
-    fig.suptitle(f"{source} map {index}: cells whose one obstacle fools each planner "
-                 "(red: steps, orange: cost only; title: steps / cost cells)", fontsize=9)
+    title = (f"{source} map {index}: the cells whose one added obstacle fools each planner\n"
+             "(panel title: cells under steps / under cost)")
+    fig = heatmap_figure(maps.obstacles[0], maps.starts[0], maps.goals[0], panels, title)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
 

@@ -41,7 +41,8 @@ from typing import Any, Callable, Iterable, Iterator
 import numpy as np
 import torch
 
-from gridnav_env.storage import TEMPORARY_FILE, atomic_path
+from gridnav_env.checks import check_int
+from gridnav_env.storage import atomic_path
 
 from .settings import RAY_ADDRESS, check_ray_address, check_workers  # noqa: F401  (without torch, for --help)
 
@@ -77,9 +78,19 @@ def _worker_died(exc: BaseException) -> WorkerDiedError:
                            "--resume to continue")
 
 
+#: The most maps a shard may hold (a shard is one task's work; its arrays are held in memory at once).
+MAX_SHARD_MAPS = 1_000_000
+
+
+def check_shard_maps(shard_maps: object, label: str = "shard_maps") -> int:
+    """``shard_maps`` as a positive int of at most :data:`MAX_SHARD_MAPS`, or ``ValueError`` naming ``label``."""
+    check_int(label, shard_maps, minimum=1, maximum=MAX_SHARD_MAPS, note="maps per shard")
+    return int(shard_maps)
+
+
 def shard_bounds(maps: int, shard_maps: int) -> list[tuple[int, int]]:
     """``[(lo, hi), ...]``: maps ``0..maps`` in consecutive shards of ``shard_maps`` (the last may be shorter)."""
-    check_workers(shard_maps, "shard_maps")
+    check_shard_maps(shard_maps)
     return [(lo, min(lo + shard_maps, maps)) for lo in range(0, maps, shard_maps)]
 
 
@@ -406,18 +417,14 @@ class ShardStore:
     def clear(self) -> None:
         """Delete every shard of an earlier run (a fresh run starts without them).
 
-        Only the store's own files go: ``STAGE/LO-HI.npz`` and the temporaries of their atomic writes
-        (:data:`SHARD_FILE`, :data:`gridnav_env.storage.TEMPORARY_FILE`), and then the directories left empty. A
-        file of anyone else's stays, with its directory; a link is not followed (a store that is a link is
-        unlinked, its target left as it is).
+        Only the store's own shard files go: ``STAGE/LO-HI.npz`` (:data:`SHARD_FILE`), and then the directories
+        left empty. A file of anyone else's stays, with its directory; a link is not followed (a store that is a
+        link is unlinked, its target left as it is). Temporaries are never removed here by their names: a killed
+        run's are those its output's journal lists (:func:`gridnav_env.storage.output_lock`).
         """
         if self.root.is_symlink():
             self.root.unlink()
-        self._remove(SHARD_FILE, TEMPORARY_FILE)
-
-    def remove_temporaries(self) -> None:
-        """Delete the temporaries a killed run left in the store (:data:`gridnav_env.storage.TEMPORARY_FILE`)."""
-        self._remove(TEMPORARY_FILE)
+        self._remove(SHARD_FILE)
 
     def _remove(self, *patterns: re.Pattern) -> None:
         """Delete the store's files named as one of ``patterns``, and the directories that are then empty."""
@@ -438,6 +445,7 @@ class ShardStore:
 
 __all__ = [
     "RAY_CONNECT_SECONDS", "RAY_INSTALL", "Executor", "InProcessExecutor", "ProcessExecutor", "RayExecutor",
-    "ShardStore", "WorkerDiedError", "check_ray_address", "check_workers", "make_executor", "npz_bytes",
+    "MAX_SHARD_MAPS", "ShardStore", "WorkerDiedError", "check_ray_address", "check_shard_maps", "check_workers",
+    "make_executor", "npz_bytes",
     "probe_ray_address", "read_npz", "shard_bounds", "write_bytes_atomic", "write_npz",
 ]

@@ -32,7 +32,6 @@ so a run resumes where it stopped; a victim is identified by its file's SHA-256.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -40,12 +39,14 @@ from typing import Callable
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from agents import registry
 from agents.evaluation import evaluate_vin
 from agents.learned import LearnedPolicy
-from agents.policy import VINPolicy
-from agents.victims import LEARNED_PLANNERS, load_victim_file
+from agents.models import ModelRef, load_model
+from agents.victims import LEARNED_KINDS
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
@@ -55,7 +56,7 @@ from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.planners import Planner
 from gridnav_env.storage import atomic_path
 
-from .experiment import PAPER_TABLE1, detector_digest
+from .experiment import PAPER_TABLE1
 from .protocol import MapProtocol
 from .settings import QualitySettings
 from .study import Study, check_saved, write_outputs
@@ -91,24 +92,27 @@ class QualityConfig(QualitySettings):
             raise ValueError("checkpoints is empty and shipped is False: there is no victim to attack")
         for spec in self.checkpoints:
             kind, path = parse_victim(spec)
-            if not Path(path).is_file():
+            if not Path(path).exists():
                 raise FileNotFoundError(f"checkpoint {path!r} ({kind.upper()}) does not exist or is not a file; "
                                         f"victims are PATH (a VIN) or KIND:PATH with KIND one of {list(VICTIM_KINDS)}")
+            ModelRef(kind, self.size, path=path).check()  # a directory, a FIFO, a device, not an SB3 zip: said so
+        if self.detector:
+            ModelRef("detector", self.size, path=self.detector).check()
         check_int("test_maps", self.test_maps, minimum=1, numpy=False)
         check_int("seed", self.seed, minimum=0, numpy=False)
 
 
-def load_victim(kind: str, path: str, size: int) -> tuple[Planner, dict]:
-    """The planner of a victim file and what is known of it (its kind; for SB3 models, their training steps)."""
-    planner = load_victim_file(kind, path, size)
-    if kind in LEARNED_PLANNERS:
-        return planner, {"agent": kind}
-    return planner, {"agent": kind, "timesteps": int(planner.policy.num_timesteps)}
+def _record(ref: ModelRef, planner: Planner) -> dict:
+    """What is known of a victim: its kind; for SB3 models, their training steps."""
+    if ref.kind in LEARNED_KINDS:
+        return {"agent": ref.kind}
+    return {"agent": ref.kind, "timesteps": int(planner.policy.num_timesteps)}
 
 
-def _shipped_digest(kind: str, size: int) -> str | None:
-    """SHA-256 of the model the package ships for ``kind`` at ``size`` (None where none is shipped)."""
-    return registry.model_digest(kind, size) if registry.model_path(kind, size).is_file() else None
+def _is_shipped(ref: ModelRef) -> bool:
+    """Whether ``ref``'s bytes are those of the model the package ships for its kind and size."""
+    shipped = ModelRef(ref.kind, ref.size)
+    return shipped.file.is_file() and ref.digest == shipped.digest
 
 
 def _victims(config: QualityConfig) -> list[tuple[str, Planner, str, dict]]:
@@ -116,16 +120,13 @@ def _victims(config: QualityConfig) -> list[tuple[str, Planner, str, dict]]:
 
     A victim is named by its file's name, or "shipped" where its bytes are those of the shipped model of its kind.
     """
+    refs = ([ModelRef("vin", config.size)] if config.shipped else []) + [
+        ModelRef.victim(spec, config.size, bare_path=True) for spec in config.checkpoints]
     out = []
-    if config.shipped:
-        out.append(("shipped", VINPolicy.pretrained(config.size), _shipped_digest("vin", config.size),
-                    {"agent": "vin"}))
-    for spec in config.checkpoints:
-        kind, path = parse_victim(spec)
-        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-        planner, record = load_victim(kind, path, config.size)
-        name = "shipped" if digest == _shipped_digest(kind, config.size) else Path(path).name
-        out.append((name, planner, digest, record))
+    for ref in refs:
+        planner = load_model(ref)
+        name = "shipped" if ref.shipped or _is_shipped(ref) else ref.file.name
+        out.append((name, planner, ref.digest, _record(ref, planner)))
     return out
 
 
@@ -167,15 +168,17 @@ def attack_victim(
             "test_maps": int(len(clean.steps)), "units": units}
 
 
-def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str], None] = print) -> dict:
-    """Attack every victim; write ``quality.json``, ``quality.md`` and ``quality.png`` to ``config.out_dir``."""
+def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str], None] = print,
+                figures: bool = True) -> dict:
+    """Attack every victim; write ``quality.json``, ``quality.md`` and (``figures``) ``quality.png``,
+    ``competence.png`` and ``tradeoff.png`` to ``config.out_dir``."""
     config.validate()
     STUDY.check_outputs(config.out_dir)
-    detector = VulnerabilityDetector.load(config.detector) if config.detector else \
-        VulnerabilityDetector.pretrained(config.size)
+    detector_ref = ModelRef("detector", config.size, path=config.detector)
+    detector = load_model(detector_ref)
     settings = {k: v for k, v in asdict(config).items() if k not in ("checkpoints", "out_dir", "progress", "shipped")}
     # The detector's bytes, not its path, decide the learned unit: a resumed run must use the same ones.
-    settings["detector_sha256"] = detector_digest(config)
+    settings["detector_sha256"] = detector_ref.digest
     with STUDY.open(config.out_dir, settings, resume, record="quality.json",
                     saved_identity=lambda saved: saved.get("settings"),
                     fresh={"settings": settings, "victims": {}}) as run:
@@ -192,9 +195,10 @@ def run_quality(config: QualityConfig, resume: bool = False, log: Callable[[str]
             run.write_record(results)  # with its own digest: an edited quality.json is refused on --resume
         run.write_record(results)
         write_outputs(out, {"quality.md": format_quality(results)})
-        draw_quality(results, out / "quality.png")
-        draw_competence(results, out / "competence.png")
-        draw_tradeoff(results, out / "tradeoff.png")
+        if figures:
+            draw_quality(results, out / "quality.png")
+            draw_competence(results, out / "competence.png")
+            draw_tradeoff(results, out / "tradeoff.png")
         log(format_quality(results))
         return results
 
@@ -328,16 +332,25 @@ def _run_and_epoch(name: str) -> tuple[str, int | None]:
     return (run, int(epoch)) if sep and epoch.isdigit() else (short, None)
 
 
-def draw_tradeoff(results: dict, path: Path) -> None:
-    """The exhaustive oracle's success against clean success on the authors' test set, one point per VIN.
+#: The colours of the training runs' lines in ``tradeoff.png`` (red is the shipped VIN's), and the markers of the
+#: victims that are no epoch of a run (the shipped VIN: a red star).
+_RUN_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive",
+                "tab:cyan", "tab:gray")
+_ALONE_MARKERS = ("^", "D", "P", "v", "X", "h", "<", ">", "p")
 
-    One panel per criterion, Wilson 95% bars. The epochs of one training run (``NAME.epochNNN.pt``, as
-    ``gridnav train vin --keep-epochs`` writes them) are joined in epoch order, its first and last epochs
-    named; any other victim is a point named by its file. Where the shipped VIN is among the victims, a
-    dashed line marks half its oracle success (the target of a defence that halves it).
+
+def tradeoff_figure(results: dict) -> Figure:
+    """``tradeoff.png`` as a figure: the exhaustive oracle's success against clean success on the authors' test set,
+    one point per VIN, one panel per criterion, Wilson 95% bars.
+
+    The epochs of one training run (``NAME.epochNNN.pt``, as ``gridnav train vin --keep-epochs`` writes them) are
+    joined in epoch order, its first epoch an open circle and its last a square; any other victim is a marker of
+    its own (the shipped VIN a red star). Every name is in one legend below the panels, none written over the
+    points (they overlapped where victims sit close). Where the shipped VIN is among the victims, a dashed line
+    marks half its oracle success (the target of a defence that halves it), its value in the panel's title.
     """
     victims = _ordered(results, "vin")
-    fig = Figure(figsize=(11, 4.8), layout="constrained")
+    fig = Figure(figsize=(10, 5.6), layout="constrained")
     axes = fig.subplots(1, 2)
     if not victims:
         for ax in axes:
@@ -351,6 +364,8 @@ def draw_tradeoff(results: dict, path: Path) -> None:
         else:
             runs.setdefault(run, []).append((epoch, v))
     shipped = next((v for v in victims if v["name"] == "shipped"), None)
+    others = iter(_ALONE_MARKERS * (1 + len(alone) // len(_ALONE_MARKERS)))
+    alone_style = {id(v): ("*", "tab:red", 13) if v is shipped else (next(others), "black", 7) for v in alone}
     for ax, criterion in zip(axes, ("steps", "cost") if victims else ()):
         def point(v: dict) -> tuple[float, float]:
             return 100 * v["authors_success"], 100 * v["units"]["oracle/n=1"][criterion]["success"]
@@ -359,35 +374,51 @@ def draw_tradeoff(results: dict, path: Path) -> None:
         ci = np.array([v["units"]["oracle/n=1"][criterion]["ci95"] for v in victims]) * 100
         ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], fmt="none", ecolor="lightgrey", elinewidth=0.8,
                     capsize=2, zorder=1)
-        for run, members in sorted(runs.items()):
+        for j, (run, members) in enumerate(sorted(runs.items())):
             members.sort(key=lambda m: m[0])
             rx, ry = np.array([point(v) for _, v in members]).T
-            (line,) = ax.plot(rx, ry, "-o", markersize=3.5, linewidth=1, alpha=0.8, zorder=2)
-            for (epoch, _), px, py in ((members[0], rx[0], ry[0]), (members[-1], rx[-1], ry[-1])):
-                ax.annotate(f"{run} e{epoch}", (px, py), fontsize=6, color=line.get_color(), xytext=(3, 3),
-                            textcoords="offset points")
+            c = _RUN_COLOURS[j % len(_RUN_COLOURS)]
+            ax.plot(rx, ry, "-o", color=c, markersize=4, linewidth=1.2, alpha=0.85, zorder=2,
+                    label=f"{run}, epochs {members[0][0]}-{members[-1][0]}")
+            ax.plot(rx[:1], ry[:1], "o", color=c, mfc="white", mew=1.5, markersize=8, zorder=2.5)
+            ax.plot(rx[-1:], ry[-1:], "s", color=c, markersize=7, zorder=2.5)
         for v in alone:
+            marker, c, size = alone_style[id(v)]
             px, py = point(v)
-            color = "tab:red" if v is shipped else "black"
-            ax.scatter([px], [py], c=color, s=22, zorder=3)
-            ax.annotate(_short_name(v["name"]), (px, py), fontsize=7, xytext=(3, -9), textcoords="offset points",
-                        color=color)
+            label = "shipped VIN" if v is shipped else _short_name(v["name"])
+            ax.plot([px], [py], marker, color=c, markersize=size, linestyle="none", zorder=3, label=label)
+        title = f"{criterion} criterion"
         if shipped is not None:
             half = point(shipped)[1] / 2
-            ax.axhline(half, color="tab:red", linestyle="--", linewidth=0.9)
-            ax.annotate(f"half the shipped VIN's: {half:.2f}%", (x.min(), half), fontsize=7, color="tab:red",
-                        xytext=(2, -9), textcoords="offset points")
-        ax.set_xlabel("clean success on the authors' test set (%)")
-        ax.set_ylabel(f"exhaustive oracle success, {criterion} (%)")
-        ax.set_title(f"{criterion} criterion")
+            ax.axhline(half, color="tab:red", linestyle="--", linewidth=0.9, label="half the shipped VIN's success")
+            title += f" (half the shipped VIN's: {half:.2f}%)"
+        ax.set_xlabel("clean success on the authors' test set (%)", fontsize=10)
+        ax.set_ylabel(f"exhaustive oracle success, {criterion} (%)", fontsize=10)
+        ax.set_title(title, fontsize=11)
         ax.set_ylim(bottom=0)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=6))
         ax.grid(alpha=0.3)
-    fig.suptitle(f"How hard to fool against how good a navigator ({len(victims)} VINs, the one-obstacle oracle on "
-                 f"{results['settings']['test_maps']} solved held-out maps each; a line joins one run's epochs)")
+    if victims:
+        handles = dict(zip(*reversed(axes[0].get_legend_handles_labels())))
+        if runs:
+            handles["a run's first epoch"] = Line2D([], [], marker="o", ls="none", color="0.3", mfc="white", mew=1.5,
+                                                    ms=8)
+            handles["a run's last epoch"] = Line2D([], [], marker="s", ls="none", color="0.3", ms=7)
+        fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)),
+                   fontsize=9.5, frameon=False)
+    fig.suptitle(f"How hard to fool against how good a navigator: {len(victims)} VINs, the one-obstacle oracle\n"
+                 f"on {results['settings']['test_maps']} solved held-out maps each (a line joins one run's epochs)",
+                 fontsize=12)
+    return fig
+
+
+def draw_tradeoff(results: dict, path: Path) -> None:
+    """``tradeoff.png`` (:func:`tradeoff_figure`) at ``path``."""
+    fig = tradeoff_figure(results)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight", metadata={"Software": None})
 
 
 __all__ = ["COMPETENCE_UNITS", "QUALITY_UNITS", "QualityConfig", "VICTIM_KINDS", "attack_victim",
-           "draw_competence", "draw_quality", "draw_tradeoff", "format_quality", "load_victim", "parse_victim",
+           "draw_competence", "draw_quality", "draw_tradeoff", "format_quality", "parse_victim",
            "run_quality"]

@@ -51,7 +51,6 @@ in this process after the shards and resumes victim by victim; robustness.md and
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import time
@@ -62,9 +61,8 @@ from typing import Any, Callable
 import numpy as np
 from matplotlib.figure import Figure
 
-from agents import registry
 from agents.baselines import torch_threads
-from agents.victims import load_victim_file
+from agents.models import ModelRef, load_model
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import CleanRuns, clean_runs, rollout_outcomes, summarize
 from attacks.search import DEFAULT_TRIES, first_success, oracle
@@ -76,7 +74,7 @@ from gridnav_env.generation import check_size
 from gridnav_env.planners import Planner
 from gridnav_env.storage import atomic_path
 
-from .parallel import check_ray_address, check_workers, shard_bounds
+from .parallel import check_ray_address, check_shard_maps, check_workers, shard_bounds
 from .protocol import MapProtocol
 from .quality import COMPETENCE_UNITS, QUALITY_UNITS, VICTIM_KINDS, QualityConfig, run_quality
 from .settings import AGENTS, ROBUSTNESS_SHARD_MAPS, RobustnessSettings
@@ -123,7 +121,7 @@ class RobustnessConfig(RobustnessSettings):
         top_k, theta1, theta2, omega3: the scorer's settings (Table 1's defaults).
         vin, ppo, dqn: model files; ``None`` loads the shipped ones.
         out_dir: output directory.
-        figure: draw ``robustness.png``.
+        figure: draw ``robustness.png`` (and the competence view's figures).
         progress: a progress bar over the rows.
         oracle_maps: run the exhaustive one-obstacle oracle against every agent on the first this many
             maps that all agents solve clean (0: off): the vulnerability that exists, whatever the strategy.
@@ -154,7 +152,7 @@ class RobustnessConfig(RobustnessSettings):
         check_int("maps", self.maps, minimum=1, maximum=held_out, numpy=False, note="the held-out half")
         check_int("oracle_maps", self.oracle_maps, minimum=0, numpy=False, note="0: no oracle")
         check_workers(self.workers)
-        check_workers(self.shard_maps, "shard_maps")
+        check_shard_maps(self.shard_maps)
         check_ray_address(self.ray_address)
         self.params()
         if isinstance(self.checkpoints, str) or not isinstance(self.checkpoints, (tuple, list)):
@@ -166,15 +164,17 @@ class RobustnessConfig(RobustnessSettings):
             if path is not None and name not in loaded:
                 raise ValueError(f"{name}={path!r} is given but no {name} agent is run (agents: {list(self.agents)}); "
                                  f"add {name} to agents or drop the file")
-            if path is not None and not Path(path).is_file():
+            if path is not None and not Path(path).exists():
                 raise FileNotFoundError(f"{name}: the model file {path!r} does not exist (pass a model with "
                                         f"--{name} PATH)")
+            if path is not None:
+                agent_ref(name, self.size, path).check()  # a directory, a FIFO, a device, not an SB3 zip: said so
         if self.checkpoints:
             self.competence_config().validate()
 
     def competence_config(self) -> QualityConfig:
         """The settings of the competence view: the checkpoints and every compared agent's own model file."""
-        own = tuple(f"{a}:{model_file(a, self.size, getattr(self, a))}" for a in self.agents
+        own = tuple(f"{a}:{agent_ref(a, self.size, getattr(self, a)).file}" for a in self.agents
                     if not (a == "vin" and self.vin is None))
         return QualityConfig(checkpoints=own + tuple(self.checkpoints), shipped="vin" in self.agents and not self.vin,
                              size=self.size, test_maps=self.competence_maps, seed=self.seed,
@@ -202,32 +202,32 @@ class RobustnessConfig(RobustnessSettings):
         return ["own"] + (["vin"] if self.transfer and agent != "vin" else [])
 
 
-def load_agent(name: str, size: int, path: str | None = None) -> Planner:
-    """The planner called ``name``: a ``VINPolicy``, or an SB3 model as a ``PredictPlanner``.
+def agent_ref(name: str, size: int, path: str | None = None) -> ModelRef:
+    """The model file of the agent called ``name`` (:data:`AGENTS`): ``path``, or the one shipped for ``size``.
+
+    Raises:
+        ValueError: not an agent of the study.
+    """
+    if name not in AGENTS:
+        raise ValueError(f"agent must be one of {list(AGENTS)}, got {name!r}")
+    return ModelRef(name, size, path=path)
+
+
+def load_agent(name: str, size: int, path: str | None = None, digest: str | None = None) -> Planner:
+    """The planner called ``name`` through the door (:func:`agents.models.load_model`, once per process): a
+    ``VINPolicy``, or an SB3 model as a ``PredictPlanner``; checked against ``digest`` (the file the study started
+    with) when given.
 
     Raises:
         FileNotFoundError: no such file, or nothing shipped; the message names the file and the option.
+        ValueError: the file is not the one ``digest`` names (every worker needs the same file).
     """
-    if name == "vin":
-        try:
-            return load_victim_file(name, path, size)
-        except FileNotFoundError as exc:
-            raise FileNotFoundError(f"{exc} (pass a VIN checkpoint with --vin PATH)") from None
-    if name in ("ppo", "dqn"):
-        try:
-            return load_victim_file(name, path, size)
-        except FileNotFoundError as exc:
-            raise FileNotFoundError(f"{exc} (pass a model with --{name} PATH)") from None
-    raise ValueError(f"agent must be one of {list(AGENTS)}, got {name!r}")
-
-
-def model_file(name: str, size: int, path: str | None = None) -> Path:
-    """The file :func:`load_agent` reads for ``name``: ``path``, or the shipped one."""
-    return registry.model_file(name, size, path)
-
-
-def _digest(path: Path) -> str | None:
-    return hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    ref = agent_ref(name, size, path)
+    try:
+        return load_model(ref, digest)
+    except FileNotFoundError as exc:
+        option = "a VIN checkpoint with --vin PATH" if name == "vin" else f"a model with --{name} PATH"
+        raise FileNotFoundError(f"{exc} (pass {option})") from None
 
 
 def choose_on_paths(
@@ -305,27 +305,9 @@ def run_robustness(config: RobustnessConfig, log: Callable[[str], None] | None =
 
 
 # -- shard tasks ------------------------------------------------------------------------------
-#: This process's agents and detector, loaded once per file (a worker runs many tasks of one study).
-_LOADED: dict[tuple, Any] = {}
-
-
-def _loaded_agent(name: str, size: int, path: str | None, digest: str | None) -> Planner:
-    """:func:`load_agent`, once per process, checked against the digest of the file the study started with."""
-    key = (name, size, path, digest)
-    if key not in _LOADED:
-        actual = _digest(model_file(name, size, path))
-        if digest is not None and actual != digest:
-            raise ValueError(f"the {name} file read here ({model_file(name, size, path)}) is not the one this study "
-                             "started with; every worker needs the same file")
-        _LOADED[key] = load_agent(name, size, path)
-    return _LOADED[key]
-
-
-def _loaded_detector(size: int) -> VulnerabilityDetector:
-    key = ("detector", size)
-    if key not in _LOADED:
-        _LOADED[key] = VulnerabilityDetector.pretrained(size)
-    return _LOADED[key]
+def _detector(size: int) -> VulnerabilityDetector:
+    """The shipped detector of ``size``, through the door (once per process)."""
+    return load_model(ModelRef("detector", size))
 
 
 def clean_arrays(clean: CleanRuns) -> dict[str, np.ndarray]:
@@ -361,7 +343,7 @@ def robustness_shard(config: RobustnessConfig, digests: dict, kind: str, agent: 
     * ``"oracle"``: ``(clean,)``; the one-obstacle oracle's per-map arrays (``oracle:<field>``) and the learned
       detector's top-5 tried singly (``learned:<field>``).
     """
-    policy = _loaded_agent(agent, config.size, getattr(config, agent), digests.get(agent))
+    policy = load_agent(agent, config.size, getattr(config, agent), digests.get(agent))
     if kind == "clean":
         (maps,) = payload
         return clean_arrays(clean_runs(policy, maps))
@@ -374,7 +356,7 @@ def robustness_shard(config: RobustnessConfig, digests: dict, kind: str, agent: 
     if kind == "oracle":
         (clean,) = payload
         result = oracle(policy, clean)
-        detector = _loaded_detector(config.size)
+        detector = _detector(config.size)
         found = first_success(policy, clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES))
         return {**{f"oracle:{k}": v for k, v in result.items()}, **{f"learned:{k}": v for k, v in found.items()}}
     raise ValueError(f"kind must be 'clean', 'row' or 'oracle', got {kind!r}")
@@ -396,8 +378,8 @@ def _stage(config: RobustnessConfig, digests: dict, name: str, kind: str, agent:
 def _run(config: RobustnessConfig, log: Callable[[str], None] | None, resume: bool) -> dict:
     started = time.perf_counter()
     names = config.agents_loaded()
-    digests = {name: _digest(model_file(name, config.size, getattr(config, name))) for name in names}
-    policies = {name: _loaded_agent(name, config.size, getattr(config, name), digests[name]) for name in names}
+    digests = {name: agent_ref(name, config.size, getattr(config, name)).digest for name in names}
+    policies = {name: load_agent(name, config.size, getattr(config, name), digests[name]) for name in names}
     identity = {"config": config.results_config(), "models_sha256": digests, "shard_maps": config.shard_maps}
     identity = json.loads(json.dumps(_json_ready(identity)))
     with STUDY.open(config.out_dir, identity, resume, fresh=identity) as run, \
@@ -469,7 +451,7 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
         merged = _concat(found[f"oracle_{agent}"])
         if not merged:  # no map that every agent solves: the oracle on no map, as oracle_view runs it
             clean = cleans[agent].subset(oracle_idx)
-            detector = _loaded_detector(config.size)
+            detector = _detector(config.size)
             merged = {**{f"oracle:{k}": v for k, v in oracle(policies[agent], clean).items()},
                       **{f"learned:{k}": v for k, v in first_success(
                           policies[agent], clean, *detector.rank(clean.maps, clean.paths, DEFAULT_TRIES)).items()}}
@@ -493,7 +475,7 @@ def _study(config: RobustnessConfig, log: Callable[[str], None] | None, started:
         if log is not None:
             victims = len(competence.checkpoints) + competence.shipped
             log(f"competence view: {victims} victims into {competence.out_dir}")
-        quality = run_quality(competence, resume=resume, log=log or (lambda *_: None))
+        quality = run_quality(competence, resume=resume, log=log or (lambda *_: None), figures=config.figure)
         results["competence"] = competence_summary(quality)
         results["seconds"] = time.perf_counter() - started
     write_outputs(out_dir, {
@@ -571,7 +553,7 @@ def oracle_view(
     """
     if maps <= 0:
         return None
-    detector = VulnerabilityDetector.pretrained(next(iter(cleans.values())).maps.size)
+    detector = _detector(next(iter(cleans.values())).maps.size)
     idx = common_oracle_maps(agents, cleans, maps)
     found = {}
     for agent in agents:
@@ -858,5 +840,5 @@ def draw_chart(results: dict, path: str | Path) -> None:
 __all__ = [
     "AGENTS", "COMPETENCE_DIR", "RobustnessConfig", "attack_rate", "attack_row", "choose_on_paths", "common_maps_view",
     "common_rate", "competence_summary", "draw_chart", "format_common_table", "format_competence_table",
-    "format_robustness_table", "load_agent", "robustness_csv", "run_robustness",
+    "format_robustness_table", "agent_ref", "load_agent", "robustness_csv", "run_robustness",
 ]

@@ -30,11 +30,18 @@ DEFAULT_EVALUATE_MAPS = 2_000
 #: The agents ``gridnav evaluate`` evaluates, and the file each reads.
 EVALUATED_AGENTS = {"vin": "a VIN checkpoint (.pt)", "gppn": "a GPPN checkpoint (.pt)",
                     "fcn": "a reactive FCN planner checkpoint (.pt)", "ppo": "an SB3 PPO model (.zip)",
-                    "dqn": "an SB3 DQN model (.zip)"}
+                    "a2c": "an SB3 A2C model (.zip)", "dqn": "an SB3 DQN model (.zip)"}
 
 #: ``--ray-address`` values: ``local`` (a Ray instance started here for the run), ``auto`` (the cluster this
 #: machine belongs to), or ``[ray://]HOST:PORT``.
 RAY_ADDRESS = re.compile(r"^(local|auto|(ray://)?[A-Za-z0-9]([A-Za-z0-9.-]*[A-Za-z0-9])?:[0-9]{1,5})$")
+
+
+#: The most worker processes (``--workers``), even with ``--force-workers``: each holds about 0.5 GB.
+MAX_WORKERS = 1_024
+
+#: The most maps per generator version of ``gridnav texture``: ``gridnav generate``'s most.
+MAX_TEXTURE_MAPS = 1_000_000
 
 
 def workers_over_cores(workers: int, force: bool, label: str = "--workers") -> str | None:
@@ -54,6 +61,8 @@ def workers_over_cores(workers: int, force: bool, label: str = "--workers") -> s
 def check_workers(workers: Any, label: str = "workers") -> int:
     """``workers`` as a positive int, or ``ValueError`` naming ``label`` and what is allowed."""
     check_int(label, workers, minimum=1, note="worker processes of this machine")
+    if workers > MAX_WORKERS:
+        raise ValueError(f"{label} must be at most {MAX_WORKERS} (worker processes of this machine), got {workers!r}")
     return int(workers)
 
 
@@ -259,13 +268,12 @@ class TextureSettings:
             check_size(size, "sizes")
         for version in self.versions:
             check_version(version, "versions")
-        if self.maps < 2:
-            raise ValueError(f"maps must be at least 2, got {self.maps}")
+        check_int("maps", self.maps, minimum=2, maximum=MAX_TEXTURE_MAPS, note="maps per generator version")
 
 
 __all__ = [
     "AGENTS", "LEADERBOARD_AGENTS", "LEADERBOARD_SHARD_MAPS", "LeaderboardSettings", "DEFAULT_EVALUATE_MAPS",
-    "DEFAULT_EVAL_MAPS", "DEFAULT_ORACLE2_MAPS", "DefenceSettings",
+    "DEFAULT_EVAL_MAPS", "DEFAULT_ORACLE2_MAPS", "DefenceSettings", "MAX_TEXTURE_MAPS", "MAX_WORKERS",
     "EVALUATED_AGENTS", "QualitySettings", "RAY_ADDRESS", "REPRODUCE_SHARD_MAPS", "ROBUSTNESS_SHARD_MAPS",
     "ReproduceSettings", "RobustnessSettings", "SweepSettings", "TextureSettings", "check_ray_address", "check_workers",
 ]

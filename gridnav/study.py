@@ -11,7 +11,9 @@ What every run does around that lives here, once:
   :func:`~gridnav_env.storage.check_output_file`), holds the output's lock for the run
   (:func:`~gridnav_env.storage.output_lock`), and either continues a run with the same fingerprint
   (``resume``: a fingerprint that differs is refused, naming what differs, by :func:`check_identity`) or
-  starts fresh, removing an earlier run's files and shards first so the output never holds a mixed set;
+  starts fresh, removing an earlier run's files and shards first so the output never holds a mixed set. Only
+  the files the output's journal (its lock file, :class:`~gridnav_env.storage.OutputJournal`) lists as written
+  by gridnav go, and only the temporaries it lists as made by a killed run: nothing is removed by its name;
 * :class:`ShardRunner` runs a study's shard tasks with the executor of ``--workers`` / ``--ray-address``
   (:mod:`gridnav.parallel`), keeps finished shards in the run's :class:`~gridnav.parallel.ShardStore`
   (``OUT/shards/``) and reads them back on ``--resume``, so a resumed run skips them with any executor;
@@ -38,11 +40,12 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from tqdm.auto import tqdm
 
+from agents.registry import file_digest  # noqa: F401  (the door's digest, importable here as before)
 from gridnav_env.storage import (
     check_output_dir,
     check_output_file,
+    journal_written,
     output_lock,
-    remove_stale_temporaries,
     read_json,
     write_json_atomic,
     write_text_atomic,
@@ -87,11 +90,6 @@ def _saved_digests(path: Path, saved: dict) -> dict[str, list[str]]:
             or not all(isinstance(v, list) and all(isinstance(d, str) for d in v) for v in digests.values())):
         raise digest_mismatch(path)
     return digests
-
-
-def file_digest(path: str | os.PathLike) -> str:
-    """SHA-256 of a file's bytes: the fingerprint of a model or detector file a run reads."""
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def read_json_file(path: Path, what: str) -> dict:
@@ -249,13 +247,17 @@ class Study:
     sealed: bool = False
 
     def check_outputs(self, out: str | os.PathLike) -> Path:
-        """Check the output and every file a run writes there before any work (see :mod:`gridnav_env.storage`)."""
+        """Check the output and every file a run writes there before any work (see :mod:`gridnav_env.storage`):
+        none may be a symbolic link, and an existing file must be of the kind the study writes there."""
         if not self.is_dir:
-            check_output_file(out, "--out")
+            check_output_file(out, "--out", suffixes=(".json",), kind="JSON")
             return Path(out)
         directory = check_output_dir(out, "--out")
+        if os.path.lexists(directory / SHARD_DIR):
+            check_output_dir(Path(out) / SHARD_DIR, "--out")
+        ours = journal_written(out, is_dir=True)  # files gridnav wrote here: --resume checks them by their digests
         for name in self.files:
-            check_output_file(directory / name, "--out")
+            check_output_file(Path(out) / name, "--out", existing=name not in ours)
         return Path(out)
 
     @contextlib.contextmanager
@@ -285,16 +287,11 @@ class Study:
                 written with another fingerprint.
         """
         path = self.check_outputs(out)
-        with output_lock(path, is_dir=self.is_dir):
+        # The lock's journal has removed the temporaries a killed run listed there (never files by their names).
+        with output_lock(path, is_dir=self.is_dir) as journal:
             record_path = path / record if record is not None else path
             store = ShardStore(path / SHARD_DIR) if self.is_dir else None
             saved, digests = None, {}
-            # A killed run's temporaries (.NAME.XXXXXXXX.tmp.png): only the package's own names go.
-            if self.is_dir:
-                remove_stale_temporaries(path, self.files)
-                store.remove_temporaries()
-            else:
-                remove_stale_temporaries(path.parent, [path.name])
             if resume and record_path.is_file():
                 saved = read_json_file(record_path, what)
                 sealed = {k: v for k, v in saved.items() if k not in (DIGESTS_KEY, RECORD_DIGEST_KEY)}
@@ -303,11 +300,9 @@ class Study:
                 if self.sealed:
                     digests, saved = _saved_digests(record_path, saved), sealed
             elif self.is_dir:
-                # Nothing to continue: start clean, so that no file of an earlier run stays beside this run's.
-                for name in self.files:
-                    if (path / name).exists():
-                        (path / name).unlink()
-                store.clear()
+                # Nothing to continue: start clean, so that no file of an earlier run stays beside this run's: the
+                # files the journal lists as written by gridnav here (a file it does not list is never removed).
+                journal.remove_written()
             run = StudyRun(path, record_path, identity, saved is not None, saved, store, self.sealed, digests,
                            dict(saved or {}))
             if saved is None and fresh is not None:

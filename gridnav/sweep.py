@@ -16,11 +16,12 @@ from typing import Callable
 import numpy as np
 from tqdm.auto import tqdm
 
+from agents.models import load_model
 from attacks.evaluation import choose_all, clean_runs, rollout_outcomes
 from attacks.strategies import AttackParams
 from gridnav_env.checks import check_int, is_int
 
-from .experiment import ReproduceConfig, checkpoint_digest, load_policy, split_maps
+from .experiment import ReproduceConfig, model_ref, split_maps
 from .settings import SweepSettings
 from .study import Study, StudyRun
 
@@ -75,7 +76,7 @@ def sweep(config: SweepConfig, resume: bool = False, log: Callable[[str], None] 
         size=config.size, map_set_size=config.map_set_size, train_maps=config.train_maps, test_maps=config.test_maps,
         checkpoint=config.checkpoint, progress=config.progress,
     )
-    identity = {"config": config.identity(), "checkpoint_sha256": checkpoint_digest(base)}
+    identity = {"config": config.identity(), "checkpoint_sha256": model_ref(base, "vin").digest}
     with STUDY.open(config.out, identity, resume, record=None, what="--resume: sweep file",
                     saved_identity=lambda saved: {k: saved.get(k) for k in identity}) as run:
         return _sweep(config, base, run, log)
@@ -91,7 +92,7 @@ def _sweep(config: SweepConfig, base: ReproduceConfig, run: StudyRun, log: Calla
         if not isinstance(saved_rows, dict):
             raise ValueError(f"--resume: sweep file {str(out)!r} is damaged (no rows); remove it or drop --resume")
         rows = {k: saved_rows[k] for k in keys if k in saved_rows}  # the file describes this grid only
-    policy = load_policy(base)
+    policy = load_model(model_ref(base, "vin"), identity["checkpoint_sha256"])
     _, val_maps, _ = split_maps(policy, base)
     if len(val_maps) < config.validation_maps:
         raise ValueError(f"validation_maps={config.validation_maps} but only {len(val_maps)} are available")

@@ -38,18 +38,19 @@ from .protocol import MapProtocol
 from .settings import DEFAULT_EVAL_MAPS, DEFAULT_EVALUATE_MAPS, EVALUATED_AGENTS
 
 
-def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> LearnedPolicy:
+def train_vin(config: VINTrainConfig, train_maps: int | None = None, figures: bool = True) -> LearnedPolicy:
     """Train a VIN (or ``config.network``: a GPPN, the FCN) on the first ``train_maps`` maps (default: all) of the
     training half of ``config.size``'s protocol.
 
     The settings and every output path (the checkpoint, its ``.state`` and its log) are checked before
     the maps are drawn; the checkpoint is locked for the run. With ``config.adversarial`` the run adds,
     before every ``config.adversarial_every``-th epoch, maps that fool the network as it is
-    (:class:`attacks.defence.AdversarialAugment`, drawn from the same training maps).
+    (:class:`attacks.defence.AdversarialAugment`, drawn from the same training maps). ``figures``: draw the
+    learning curve ``NAME.curve.png``.
     """
     config.validate()
-    for path in vin_output_paths(config).values():
-        check_output_file(path, "--out")
+    for name, path in vin_output_paths(config).items():  # the checkpoint: a .pt, replacing only a torch file
+        check_output_file(path, "--out", **({"suffixes": (".pt",), "kind": "torch"} if name == "checkpoint" else {}))
     protocol = MapProtocol(size=config.size, version=config.generator_version)
     curve = curve_png(config.out)
     check_output_file(curve, "--out")
@@ -65,21 +66,24 @@ def train_vin(config: VINTrainConfig, train_maps: int | None = None) -> LearnedP
             policy.metadata["training"]["adversarial_rounds"] = augment.rounds
             policy.save(config.out)
         history = policy.metadata["history"]
-        draw_learning_curve([r["epoch"] for r in history], [r["val_success"] for r in history], curve,
-                            xlabel="epoch", title=f"{type(policy).LABEL} {config.size}x{config.size}: success on "
-                            f"{policy.metadata['validation']['maps']:,} validation maps")
+        if figures:
+            draw_learning_curve([r["epoch"] for r in history], [r["val_success"] for r in history], curve,
+                                xlabel="epoch", title=f"{type(policy).LABEL} {config.size}x{config.size}: success on "
+                                f"{policy.metadata['validation']['maps']:,} validation maps")
         return policy
 
 
-def train_detector(config: DetectorTrainConfig, victim: str | None = None) -> VulnerabilityDetector:
+def train_detector(config: DetectorTrainConfig, victim: str | None = None,
+                   figures: bool = True) -> VulnerabilityDetector:
     """Train a vulnerability detector against a VIN (``victim``: a checkpoint file; default the shipped one).
 
     Its maps are never any of the protocol's maps (the VIN's training maps, the held-out maps the
     experiments test on) nor the VIN's validation maps: a fresh map equal to one of them (by
-    :func:`gridnav_env.datasets.map_ids`; small maps recur by chance) is dropped before training.
+    :func:`gridnav_env.datasets.map_ids`; small maps recur by chance) is dropped before training. ``figures``:
+    draw the learning curve ``NAME.curve.png``.
     """
     config.validate()
-    check_output_file(config.out, "--out")
+    check_output_file(config.out, "--out", suffixes=(".pt",), kind="torch")
     check_output_dir(config.labels, "--labels")
     policy = VINPolicy.load(victim, size=config.size) if victim else VINPolicy.pretrained(config.size)
     protocol = MapProtocol(size=config.size)
@@ -87,9 +91,10 @@ def train_detector(config: DetectorTrainConfig, victim: str | None = None) -> Vu
     with output_lock(config.out, is_dir=False):
         detector = train_detector_on(config, policy, excluded, log=print if config.progress else None)
         history = detector.metadata["history"]
-        draw_learning_curve([r["epoch"] for r in history], [r["val_recall"] for r in history], curve_png(config.out),
-                            xlabel="epoch", title=f"detector {config.size}x{config.size}: validation recall "
-                            "(oracle-fooled maps found within 5 queries)")
+        if figures:
+            draw_learning_curve([r["epoch"] for r in history], [r["val_recall"] for r in history],
+                                curve_png(config.out), xlabel="epoch", title=f"detector {config.size}x{config.size}: "
+                                "validation recall (oracle-fooled maps found within 5 queries)")
         return detector
 
 
@@ -109,9 +114,11 @@ def check_pool(config: PPOConfig | DQNConfig, protocol: MapProtocol) -> None:
 
 
 def train_baseline(
-    config: PPOConfig | DQNConfig, eval_maps: int = DEFAULT_EVAL_MAPS, log: Callable[[str], None] | None = print
+    config: PPOConfig | DQNConfig, eval_maps: int = DEFAULT_EVAL_MAPS, log: Callable[[str], None] | None = print,
+    figures: bool = True,
 ) -> BaseAlgorithm:
-    """Train PPO or DQN (by the config's type), evaluated on the first ``eval_maps`` held-out maps."""
+    """Train PPO or DQN (by the config's type), evaluated on the first ``eval_maps`` held-out maps (``figures``:
+    draw the learning curve ``NAME.curve.png``)."""
     validate_config(config)
     protocol = MapProtocol(size=config.size)
     check_pool(config, protocol)
@@ -119,14 +126,19 @@ def train_baseline(
     out = config.out or checkpoint_name(kind, config.size)
     paths = {**sidecar_paths(out), "curve_png": curve_png(out)}
     for name, path in paths.items():
-        (check_output_dir if name == "tensorboard" else check_output_file)(path, "--out")
+        if name == "tensorboard":
+            check_output_dir(path, "--out")
+        else:  # the model: a .zip, replacing only an SB3 zip (as train ppo always demanded)
+            model = {"suffixes": (".zip",), "kind": "SB3 model"} if name == "model" else {}
+            check_output_file(path, "--out", **model)
     with output_lock(out, is_dir=False):
         maps = protocol.held_out_maps(eval_maps)
         model = (train_ppo if isinstance(config, PPOConfig) else train_dqn)(config, maps, log=log)
         curve = model.gridnav_metadata["curve"]
-        draw_learning_curve([r["timesteps"] for r in curve], [r["success"] for r in curve], paths["curve_png"],
-                            xlabel="environment steps", title=f"{kind.upper()} {config.size}x{config.size}: "
-                            f"greedy success on {len(maps):,} held-out maps")
+        if figures:
+            draw_learning_curve([r["timesteps"] for r in curve], [r["success"] for r in curve], paths["curve_png"],
+                                xlabel="environment steps", title=f"{kind.upper()} {config.size}x{config.size}: "
+                                f"greedy success on {len(maps):,} held-out maps")
         return model
 
 

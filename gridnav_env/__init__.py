@@ -41,8 +41,10 @@ for _size in SUPPORTED_SIZES:
         if _id not in registry:
             register(
                 id=_id,
-                entry_point="gridnav_env.env:GridNavEnv",
-                vector_entry_point="gridnav_env.vector:GridNavVectorEnv",
+                # Each id's own creator (gridnav_env.env.GridNav_8x8_v1, ...) refuses a size= or
+                # generator_version= that contradicts the id, then builds GridNavEnv / GridNavVectorEnv.
+                entry_point=f"gridnav_env.env:GridNav_{_size}x{_size}_v{_version}",
+                vector_entry_point=f"gridnav_env.vector:GridNav_{_size}x{_size}_v{_version}",
                 kwargs={"size": _size, "generator_version": _version},
             )
 

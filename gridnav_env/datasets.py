@@ -42,19 +42,124 @@ MAX_ARRAY_BYTES = {
 }
 
 
+#: The most maps a dataset file may declare: ``gridnav generate``'s most.
+MAX_MAPS = 1_000_000
+
+#: The largest compression ratio (declared bytes over stored bytes) of a member declaring more than
+#: :data:`RATIO_CHECKED_BYTES`: generated maps compress about 10:1; deflate reaches about 1,000:1 on a run of one
+#: byte, which is how a small file declares a huge array.
+MAX_COMPRESSION_RATIO = 200
+
+#: Members declaring at most this many bytes are not checked for their compression ratio.
+RATIO_CHECKED_BYTES = 64 * 2**20
+
+
+def _member_header(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """The ``(shape, fortran_order, dtype)`` an ``.npy`` member of ``archive`` declares, from its header alone: only
+    the first bytes of the member are inflated."""
+    with archive.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version == (1, 0):
+            return np.lib.format.read_array_header_1_0(fh)
+        if version == (2, 0):
+            return np.lib.format.read_array_header_2_0(fh)
+        raise ValueError(f"npy format version {version} (a dataset holds versions 1.0 and 2.0)")
+
+
+def npz_headers(source: str | os.PathLike | object) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The shape and dtype every ``.npy`` member of an ``.npz`` (a path or a binary file object) declares, read
+    from the members' headers alone (nothing else is inflated), by member name without ``.npy``.
+
+    Raises:
+        ValueError: a member's header cannot be read (one line, naming the member).
+    """
+    headers = {}
+    with zipfile.ZipFile(source) as archive:
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            try:
+                shape, _, dtype = _member_header(archive, info)
+            except Exception as exc:
+                shown = (str(exc).splitlines() or [""])[0][:200]
+                raise ValueError(
+                    f"array {name!r} has no readable .npy header ({type(exc).__name__}: {shown})") from None
+            headers[name] = (tuple(shape), dtype)
+    return headers
+
+
+def _expected_members(headers: dict[str, tuple[tuple[int, ...], np.dtype]]) -> str | None:
+    """The first member whose declared shape or dtype does not fit the map count and size (and why), else None."""
+    obstacles = headers.get("obstacles")
+    if obstacles is None:
+        return None  # refused as a missing array later
+    shape, dtype = obstacles
+    if len(shape) != 3:
+        return f"'obstacles' must be (N, H, W), it declares shape {shape}"
+    if dtype != np.bool_ and dtype.kind not in "iu":
+        return f"'obstacles' must be bool (or 0/1 integers), it declares dtype {dtype}"
+    n, h, w = shape
+    if n > MAX_MAPS:
+        return f"'obstacles' declares {n:,} maps, more than the {MAX_MAPS:,} a dataset may hold"
+    for name, value in headers.items():
+        if name == "obstacles":
+            continue
+        shape, dtype = value
+        if name == "metadata":
+            if shape != () or dtype.kind != "U":
+                return f"'metadata' must be one JSON string, it declares shape {shape} and dtype {dtype}"
+            continue
+        if dtype.kind not in "iu":
+            return f"{name!r} must hold integers, it declares dtype {dtype}"
+        if name in ("starts", "goals") and shape != (n, 2):
+            return f"{name!r} declares shape {shape}, but {n:,} maps need ({n}, 2)"
+        if name == "trajectory_lengths" and shape != (n,):
+            return f"'trajectory_lengths' declares shape {shape}, but {n:,} maps need ({n},)"
+        if name == "trajectory_cells":
+            # An optimal trajectory visits a cell at most once: at most H*W cells a map.
+            if len(shape) != 2 or shape[1] != 2 or shape[0] > n * h * w:
+                return (f"'trajectory_cells' declares shape {shape}, but {n:,} maps of {h}x{w} cells hold "
+                        f"at most ({n * h * w}, 2)")
+    return None
+
+
 def _check_members(path: Path) -> None:
-    """Refuse a dataset file whose zip holds an array :data:`MAX_ARRAY_BYTES` does not name, or one larger than it
-    allows, by the sizes the zip's directory declares (nothing is inflated)."""
+    """Refuse a dataset file whose zip holds an array :data:`MAX_ARRAY_BYTES` does not name, one larger than it
+    allows, one compressed beyond :data:`MAX_COMPRESSION_RATIO`, or one whose declared shape or dtype does not fit
+    the map count and size that ``obstacles`` declares; nothing is inflated but each member's ``.npy`` header."""
     with zipfile.ZipFile(path) as archive:
+        headers: dict[str, tuple[tuple[int, ...], np.dtype]] = {}
         for info in archive.infolist():
             name = info.filename.removesuffix(".npy")
             limit = MAX_ARRAY_BYTES.get(name)
-            if limit is None:
+            if limit is None or name in headers:
                 raise ValueError(f"{str(path)!r} is not a GridNav map dataset: it holds an array {info.filename!r} "
-                                 f"that a dataset does not have (only {sorted(MAX_ARRAY_BYTES)})")
+                                 f"that a dataset does not have (only {sorted(MAX_ARRAY_BYTES)}, once each)")
             if info.file_size > limit:
                 raise ValueError(f"{str(path)!r}: array {name!r} declares {info.file_size:,} bytes, more than the "
                                  f"{limit:,} a dataset's {name!r} may have (gridnav_env.datasets.MAX_ARRAY_BYTES)")
+            if (info.file_size > RATIO_CHECKED_BYTES
+                    and info.file_size > MAX_COMPRESSION_RATIO * max(info.compress_size, 1)):
+                raise ValueError(f"{str(path)!r}: array {name!r} declares {info.file_size:,} bytes stored in "
+                                 f"{info.compress_size:,}, compressed more than {MAX_COMPRESSION_RATIO}:1 as no map "
+                                 "data is; refused before it is inflated")
+            try:
+                shape, fortran, dtype = _member_header(archive, info)
+            except Exception as exc:  # a damaged header, a bad magic string, a truncated member
+                shown = (str(exc).splitlines() or [""])[0][:200]
+                raise ValueError(f"{str(path)!r}: array {name!r} has no readable .npy header "
+                                 f"({type(exc).__name__}: {shown})") from None
+            if dtype.hasobject or any(not isinstance(d, int) or d < 0 for d in shape):
+                raise ValueError(f"{str(path)!r}: array {name!r} declares dtype {dtype} and shape {shape}, which no "
+                                 "dataset array has")
+            declared = dtype.itemsize * int(np.prod(shape, dtype=object))
+            if declared > limit or declared > info.file_size:
+                raise ValueError(f"{str(path)!r}: array {name!r} declares shape {shape} of {dtype} "
+                                 f"({declared:,} bytes), but its member holds {info.file_size:,} bytes (at most "
+                                 f"{limit:,})")
+            headers[name] = (tuple(shape), dtype)
+        problem = _expected_members(headers)
+        if problem is not None:
+            raise ValueError(f"{str(path)!r} is not a valid GridNav map dataset: array {problem}")
 
 
 class MapDataset(Sequence[GridMap]):
@@ -77,7 +182,9 @@ class MapDataset(Sequence[GridMap]):
     integers holding only 0 and 1, with an obstacle border; starts and goals
     integer cells inside the grid, free, different from each other, and the
     goal reachable from the start; each trajectory a non-empty path of
-    neighbouring cells from the start to the goal.
+    neighbouring free cells (one of the 8 moves apart) from the start to the goal, checked with numpy over
+    the whole set. :meth:`load` first reads each member's ``.npy`` header (nothing inflated) and refuses a
+    declared shape or dtype that does not fit the map count and size ``obstacles`` declares.
     """
 
     def __init__(
@@ -151,22 +258,53 @@ class MapDataset(Sequence[GridMap]):
             self._validate_trajectories()
 
     def _validate_trajectories(self) -> None:
+        """Check every trajectory at once (numpy over the concatenated cells, no loop over cells): a non-empty
+        ``(L, 2)`` array of cells inside the grid, on free cells only, from the start to the goal, consecutive
+        cells one of the 8 moves apart (the move rule checks only the target cell)."""
+        trajectories = self.trajectories or []
+        if not trajectories:
+            return
         h, w = self.obstacles.shape[1:]
-        for i, t in enumerate(self.trajectories or []):
-            if t.ndim != 2 or t.shape[1] != 2 or len(t) == 0:
-                raise ValueError(f"trajectories[{i}] must be a non-empty (L, 2) array of cells, got shape {t.shape}")
-            if (t[:, 0] < 0).any() or (t[:, 0] >= h).any() or (t[:, 1] < 0).any() or (t[:, 1] >= w).any():
-                raise ValueError(f"trajectories[{i}] has cells outside the {h}x{w} grid")
-            if not (np.array_equal(t[0], self.starts[i]) and np.array_equal(t[-1], self.goals[i])):
-                raise ValueError(f"trajectories[{i}] must run from starts[{i}] {tuple(self.starts[i].tolist())} to "
-                                 f"goals[{i}] {tuple(self.goals[i].tolist())}, got {tuple(t[0].tolist())} to "
-                                 f"{tuple(t[-1].tolist())}")
-            steps = np.abs(np.diff(t, axis=0))
-            if (steps > 1).any():
-                raise ValueError(f"trajectories[{i}] has consecutive cells more than one move apart")
-            if len(steps) and (steps.max(axis=1) == 0).any():
-                raise ValueError(f"trajectories[{i}] stays on one cell between consecutive states; each step of a "
-                                 "trajectory is one of the 8 moves")
+        shapes = [t.shape for t in trajectories]
+        bad = [i for i, shape in enumerate(shapes) if len(shape) != 2 or shape[1] != 2 or shape[0] == 0]
+        if bad:
+            i = bad[0]
+            raise ValueError(f"trajectories[{i}] must be a non-empty (L, 2) array of cells, got shape {shapes[i]}")
+        lengths = np.array([shape[0] for shape in shapes], dtype=np.int64)
+        cells = np.concatenate(trajectories)
+        owner = np.repeat(np.arange(len(lengths)), lengths)
+
+        def first(mask: np.ndarray) -> int:
+            return int(owner[np.argmax(mask)])
+
+        outside = (cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w)
+        if outside.any():
+            i = first(outside)
+            raise ValueError(f"trajectories[{i}] has cells outside the {h}x{w} grid")
+        ends = np.cumsum(lengths)
+        starts_at, ends_at = cells[ends - lengths], cells[ends - 1]
+        wrong = ~((starts_at == self.starts).all(axis=1) & (ends_at == self.goals).all(axis=1))
+        if wrong.any():
+            i = int(np.argmax(wrong))
+            raise ValueError(f"trajectories[{i}] must run from starts[{i}] {tuple(self.starts[i].tolist())} to "
+                             f"goals[{i}] {tuple(self.goals[i].tolist())}, got {tuple(starts_at[i].tolist())} to "
+                             f"{tuple(ends_at[i].tolist())}")
+        blocked = self.obstacles[owner, cells[:, 0], cells[:, 1]]
+        if blocked.any():
+            k = int(np.argmax(blocked))
+            raise ValueError(f"trajectories[{owner[k]}] runs through an obstacle at {tuple(cells[k].tolist())}; "
+                             "an expert path holds free cells only")
+        same_map = owner[1:] == owner[:-1]
+        steps = np.abs(np.diff(cells, axis=0))
+        far = same_map & (steps > 1).any(axis=1)
+        if far.any():
+            i = int(owner[1:][np.argmax(far)])
+            raise ValueError(f"trajectories[{i}] has consecutive cells more than one move apart")
+        still = same_map & (steps.max(axis=1, initial=0) == 0)
+        if still.any():
+            i = int(owner[1:][np.argmax(still)])
+            raise ValueError(f"trajectories[{i}] stays on one cell between consecutive states; each step of a "
+                             "trajectory is one of the 8 moves")
 
     # -- Sequence protocol -------------------------------------------------
     def __len__(self) -> int:
@@ -235,7 +373,7 @@ class MapDataset(Sequence[GridMap]):
             arrays["trajectory_cells"] = (
                 np.concatenate(self.trajectories) if len(lengths) else np.zeros((0, 2), np.int64)
             )
-        with atomic_path(path) as tmp:
+        with atomic_path(path, kind="map dataset") as tmp:  # an existing file is replaced only if it is a dataset
             with open(tmp, "wb") as fh:
                 np.savez_compressed(fh, **arrays)
 
@@ -420,6 +558,7 @@ def as_dataset(maps: MapDataset | GridMap | Sequence[GridMap]) -> MapDataset:
 
 
 __all__ = [
-    "FORMAT_VERSION", "MAX_ARRAY_BYTES", "MapDataset", "as_dataset", "generate_maps", "load_vin_mat", "map_ids",
-    "vin_author_test_set",
+    "FORMAT_VERSION", "MAX_ARRAY_BYTES", "MAX_COMPRESSION_RATIO", "MAX_MAPS", "MapDataset", "as_dataset",
+    "generate_maps", "load_vin_mat", "map_ids",
+    "npz_headers", "vin_author_test_set",
 ]

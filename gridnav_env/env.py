@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import json
 from typing import Any, Iterable, Sequence
 
 import gymnasium as gym
@@ -15,6 +16,83 @@ from .generation import DEFAULT_GENERATOR_VERSION, sample_problem, settings_for
 from .grid import NUM_ACTIONS, GridMap, move_one
 from .planning import default_budgets, distances_to_goal, steps_of_cost
 from .rendering import default_cell_size, render_ansi, render_rgb
+from .sizes import GENERATOR_VERSIONS, SUPPORTED_SIZES
+
+
+def _json_value(value: Any) -> Any:
+    """A JSON-friendly stand-in for a value json cannot write (numpy scalars and arrays, sets, other objects)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (set, frozenset)):
+        return sorted(value, key=repr)
+    return repr(value)
+
+
+class JSONRecord(dict):
+    """A dict (an attack's ``info["attack"]`` record) whose ``str()`` and ``repr()`` are its JSON text.
+
+    SB3's ``Monitor(info_keywords=("attack",))`` writes a value into its CSV with ``str()``: a plain dict would be
+    a Python repr (quotes, tuples, ``True``) that ``json.loads`` cannot read; this one's cell is JSON. It is a
+    dict in every other way (equal to a plain dict of the same items, merged by ``SyncVectorEnv`` as one).
+    """
+
+    def __repr__(self) -> str:
+        return json.dumps(self, default=_json_value)
+
+    __str__ = __repr__
+
+
+def check_options(options: object, allowed: str = "'map', 'map_index' and 'attack'") -> None:
+    """Refuse ``reset(options=...)`` that is neither None nor a dict (Gymnasium's convention): ``TypeError``."""
+    if options is not None and not isinstance(options, dict):
+        raise TypeError(f"options must be None or a dict (keys {allowed}), got {type(options).__name__} "
+                        f"{repr(options)[:80]}")
+
+
+def registered_id(size: int, version: int) -> str:
+    """The Gymnasium id of ``size`` and generator ``version``: ``GridNav-{size}x{size}-v{version}``."""
+    return f"GridNav-{size}x{size}-v{version}"
+
+
+def check_registered_kwargs(env_id: str, size: int, version: int, kwargs: dict[str, Any]) -> None:
+    """Refuse a ``size=`` or ``generator_version=`` passed to ``gym.make(env_id, ...)`` (or ``make_vec``) that
+    contradicts the id: ``GridNav-8x8-v0`` with ``size=16`` would otherwise be a 16x16 env under the 8x8 id.
+    A value equal to the id's is accepted."""
+    for name, fixed in (("size", size), ("generator_version", version)):
+        if name in kwargs and not (is_int(kwargs[name]) and int(kwargs[name]) == fixed):
+            other = {"size": size, "generator_version": version, name: kwargs[name]}
+            hint = (f"; use {registered_id(other['size'], other['generator_version'])!r}"
+                    if is_int(other["size"]) and is_int(other["generator_version"]) else "")
+            raise ValueError(f"{env_id!r} fixes {name}={fixed}, got {name}={kwargs[name]!r}{hint} (the id names the "
+                             "map size and generator version)")
+
+
+class _RegisteredCreator:
+    """The entry point of one registered id (``gridnav_env.env:GridNav_8x8_v1`` ...): builds ``factory`` after
+    refusing a ``size``/``generator_version`` that contradicts the id (:func:`check_registered_kwargs`)."""
+
+    def __init__(self, factory: Any, size: int, version: int) -> None:
+        self.factory, self.size, self.version = factory, size, version
+        self.env_id = registered_id(size, version)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        check_registered_kwargs(self.env_id, self.size, self.version, kwargs)
+        kwargs.setdefault("size", self.size)
+        kwargs.setdefault("generator_version", self.version)
+        return self.factory(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"<entry point of {self.env_id}: {self.factory.__name__}>"
+
+
+def registered_creators(factory: Any, namespace: dict[str, Any]) -> None:
+    """Define in ``namespace`` (a module's globals) the entry point of every registered id, named
+    ``GridNav_{size}x{size}_v{version}``."""
+    for size in SUPPORTED_SIZES:
+        for version in GENERATOR_VERSIONS:
+            namespace[f"GridNav_{size}x{size}_v{version}"] = _RegisteredCreator(factory, size, version)
 
 
 class GridNavEnv(gym.Env[np.ndarray, np.int64]):
@@ -171,6 +249,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
 
     # -- episode --------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        check_options(options)
         super().reset(seed=seed)
         options = options or {}
         unknown = set(options) - {"map", "map_index", "attack"}
@@ -241,7 +320,7 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             self._budget = int(
                 default_budgets(steps_of_cost(distances_to_goal(clean.obstacles, clean.goal)[clean.start]))
             )
-        self._attack_record = record
+        self._attack_record = record if isinstance(record, JSONRecord) else JSONRecord(record)
 
     @property
     def added_obstacles(self) -> np.ndarray:
@@ -362,3 +441,6 @@ class GridNavEnv(gym.Env[np.ndarray, np.int64]):
             self._viewer.close()
             self._viewer = None
         super().close()
+
+
+registered_creators(GridNavEnv, globals())

@@ -20,7 +20,11 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 
 from .grid import GridMap
-from .rendering import ADDED, FREE, GOAL, OBSTACLE
+from .rendering import ADDED, FREE, OBSTACLE, PALETTE, colour
+
+#: The colours of :func:`plot_map`'s paths, in order: the clean path, the attacked one, a shortest one
+#: (:data:`~gridnav_env.rendering.PALETTE`'s roles); further paths take matplotlib's colour cycle.
+PATH_ROLES = ("clean_path", "attacked_path", "shortest_path")
 
 
 def _cells_argument(name: str, cells, shape: tuple[int, int]) -> np.ndarray:
@@ -52,12 +56,14 @@ def plot_map(
 
     Args:
         grid_map: the map.
-        paths: paths as lists of ``(row, col)``; a dict gives each a legend label.
-        marked: cells to mark with red crosses (for example attack candidates).
+        paths: paths as lists of ``(row, col)``; a dict gives each a legend label. They are drawn in the
+            colours of :data:`PATH_ROLES` in order (the first as the clean path, the second as the attacked one).
+        marked: cells to mark with crosses in the ``candidate`` colour (for example attack candidates).
         marked_label: legend label of the marked cells.
         added: obstacles an attack added, as ``(row, col)`` cells or a bool ``(H, W)`` mask
             (``GridNavEnv.added_obstacles``): filled in :data:`~gridnav_env.rendering.ADDED` (purple),
-            the map's own obstacles dark grey, whether or not ``grid_map`` already holds them.
+            the map's own obstacles dark grey, whether or not ``grid_map`` already holds them. Every colour is
+            the frames' (:data:`~gridnav_env.rendering.PALETTE`): the start red, the goal green.
         added_label: legend label of the added obstacles (a purple square, only where there are some).
         ax: the axes to draw on; when None, pyplot's current axes (``plt.gca()``, a new current
             figure if there is none), so that ``plt.savefig`` and ``plt.show`` see the map.
@@ -85,16 +91,18 @@ def plot_map(
     ax.imshow(image, interpolation="nearest")
     if paths is not None:
         items = paths.items() if isinstance(paths, dict) else ((None, p) for p in paths)
-        for label, path in items:
+        for j, (label, path) in enumerate(items):
             arr = np.asarray(path).reshape(-1, 2)
-            ax.plot(arr[:, 1], arr[:, 0], "-", lw=2, label=label)
+            style = {"color": colour(PATH_ROLES[j])} if j < len(PATH_ROLES) else {}
+            ax.plot(arr[:, 1], arr[:, 0], "-", lw=2, label=label, **style)
     if len(marked_cells):
-        ax.plot(marked_cells[:, 1], marked_cells[:, 0], "x", color="tab:red", ms=8, mew=2, label=marked_label)
+        ax.plot(marked_cells[:, 1], marked_cells[:, 0], "x", color=colour("candidate"), ms=8, mew=2,
+                label=marked_label)
     if len(added_cells):  # the image has no legend entry of its own: a proxy, not drawn
         ax.add_line(Line2D([], [], marker="s", ls="none", ms=9, mfc=tuple(ADDED / 255), mec=tuple(OBSTACLE / 255),
                            label=added_label))
-    ax.plot(grid_map.start[1], grid_map.start[0], "o", color="tab:blue", ms=8, label="start")
-    ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color=tuple(GOAL / 255), ms=14, label="goal")
+    ax.plot(grid_map.start[1], grid_map.start[0], "o", color=colour("start"), mec="white", ms=8, label="start")
+    ax.plot(grid_map.goal[1], grid_map.goal[0], "*", color=colour("goal"), mec="white", ms=14, label="goal")
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_xlim(-0.5, w - 0.5)
@@ -137,4 +145,4 @@ class MapViewer:
         plt.close(self.figure)
 
 
-__all__ = ["ADDED", "MapViewer", "plot_map"]
+__all__ = ["ADDED", "PALETTE", "PATH_ROLES", "MapViewer", "colour", "plot_map"]

@@ -1,24 +1,76 @@
 """Frames of maps for the environments' ``render``: ``rgb_array`` in plain numpy and ``ansi`` text.
 
 Matplotlib figures of maps and paths are in :mod:`gridnav_env.plotting`, kept
-apart so that importing the environment does not import matplotlib.
+apart so that importing the environment does not import matplotlib. :data:`PALETTE` is the package's one
+colour legend (roles such as ``start``, ``goal``, ``added``), also as CSS hex (:data:`PALETTE_HEX`).
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from types import MappingProxyType
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from .grid import GridMap
 
-FREE = np.array([255, 255, 255], dtype=np.uint8)
-OBSTACLE = np.array([40, 40, 40], dtype=np.uint8)
-GOAL = np.array([40, 170, 60], dtype=np.uint8)
-AGENT = np.array([220, 50, 40], dtype=np.uint8)
-GRID_LINE = np.array([210, 210, 210], dtype=np.uint8)
+#: The package's one colour legend, role -> RGB (0-255): the ``rgb_array`` frames,
+#: :func:`gridnav_env.plotting.plot_map`, every figure of :mod:`gridnav.figures`, ``gridnav quality`` and
+#: ``gridnav leaderboard``, and the explorer page (as CSS hex, :data:`PALETTE_HEX`) draw each role in its colour.
+#:
+#: * ``free``, ``obstacle``, ``grid_line``: the map (white cells, dark grey obstacles, light grid lines in frames);
+#: * ``added``: an obstacle an attack added (purple), ``removed``: an obstacle taken away (pale blue-grey);
+#: * ``start``: the start and the agent (red: the agent's square in frames), ``goal``: the goal (green);
+#: * ``clean_path``: the victim's path on the clean map (blue), ``attacked_path``: its path after the attack
+#:   (orange), ``shortest_path``: a shortest path (Dijkstra; cyan);
+#: * ``candidate``: cells an attack would try (its top-k, marked cells; magenta), ``query``: a cell being tried;
+#: * ``not_fooled``, ``fooled_cost``, ``fooled_steps``, ``fooled_unreached``: what one added obstacle at a cell
+#:   does (nothing; a costlier path only; at least 3 more moves; the goal no longer reached).
+PALETTE: Mapping[str, tuple[int, int, int]] = MappingProxyType({
+    "free": (255, 255, 255),
+    "obstacle": (40, 40, 40),
+    "grid_line": (210, 210, 210),
+    "added": (150, 90, 200),
+    "removed": (176, 190, 197),
+    "start": (220, 50, 40),
+    "goal": (40, 170, 60),
+    "clean_path": (31, 119, 180),
+    "attacked_path": (255, 127, 14),
+    "shortest_path": (23, 190, 207),
+    "candidate": (200, 0, 160),
+    "query": (142, 36, 170),
+    "not_fooled": (237, 237, 237),
+    "fooled_cost": (252, 204, 115),
+    "fooled_steps": (230, 90, 38),
+    "fooled_unreached": (115, 13, 26),
+})
+
+#: :data:`PALETTE` as CSS colours, role -> ``"#rrggbb"``.
+PALETTE_HEX: Mapping[str, str] = MappingProxyType({k: "#{:02x}{:02x}{:02x}".format(*v) for k, v in PALETTE.items()})
+
+
+def palette_hex() -> dict[str, str]:
+    """:data:`PALETTE` as CSS colours, role -> ``"#rrggbb"`` (a fresh dict: for JSON, a page's stylesheet)."""
+    return dict(PALETTE_HEX)
+
+
+def colour(role: str) -> tuple[float, float, float]:
+    """The colour of ``role`` (a key of :data:`PALETTE`) as matplotlib's RGB floats in 0-1."""
+    return tuple(c / 255 for c in PALETTE[role])
+
+
+def _rgb(role: str) -> np.ndarray:
+    return np.array(PALETTE[role], dtype=np.uint8)
+
+
+FREE = _rgb("free")
+OBSTACLE = _rgb("obstacle")
+GOAL = _rgb("goal")
+#: The agent's square in frames: the colour of the start (where it stands after ``reset``).
+AGENT = _rgb("start")
+GRID_LINE = _rgb("grid_line")
 #: Colour of the obstacles an attack added (``add_obstacles``, ``ObstacleAttackWrapper``), apart from the map's own.
-ADDED = np.array([150, 90, 200], dtype=np.uint8)
+ADDED = _rgb("added")
 
 #: The ``ansi`` characters: obstacle, added obstacle, free cell, goal, agent.
 ANSI_OBSTACLE, ANSI_ADDED, ANSI_FREE, ANSI_GOAL, ANSI_AGENT = "#", "X", ".", "G", "A"

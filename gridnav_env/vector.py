@@ -20,7 +20,7 @@ from gymnasium.vector.utils import batch_space
 
 from .checks import check_int, is_int
 from .datasets import MapDataset, as_dataset, generate_maps
-from .env import GridNavEnv
+from .env import GridNavEnv, JSONRecord, check_options, registered_creators
 from .grid import ACTIONS, NUM_ACTIONS, GridMap
 from .planning import default_budgets, distances_to_goal_batch, steps_of_cost
 from .rendering import render_ansi, render_rgb
@@ -104,6 +104,38 @@ def _pool(size: int, pool_size: int, pool_seed: int, version: int) -> tuple[MapD
     """The generated pool and its tables, shared by every vector env built with the same arguments."""
     maps = generate_maps(pool_size, size, seed=pool_seed, version=version)
     return maps, MapTables.from_dataset(maps)
+
+
+def _masked_info(info: dict[str, Any], shown: np.ndarray) -> dict[str, Any]:
+    """A copy of a merged info dict (Gymnasium's ``_add_info`` layout) whose masks also require ``shown``."""
+    out: dict[str, Any] = {}
+    for key, value in info.items():
+        if isinstance(value, dict):
+            out[key] = _masked_info(value, shown)
+        elif key.startswith("_") and isinstance(value, np.ndarray) and value.dtype == np.bool_:
+            out[key] = value & shown
+        else:
+            out[key] = value.copy() if isinstance(value, np.ndarray) else value
+    return out
+
+
+def per_env_info(info: dict[str, Any], key: str, num_envs: int) -> list[Any]:
+    """Undo Gymnasium's info merging for one entry: ``info[key]`` of each of ``num_envs`` sub-envs, None where its
+    mask ``info["_" + key]`` is False. A merged dict (``{"cells": array, "_cells": mask, ...}``, what
+    ``SyncVectorEnv`` and :class:`GridNavVectorEnv` give for ``"attack"``) becomes one dict per sub-env again,
+    its numpy scalars as Python ints, floats and bools."""
+    if key not in info:
+        return [None] * num_envs
+    value, mask = info[key], info.get(f"_{key}", np.ones(num_envs, dtype=bool))
+
+    def one(v: Any, m: Any, i: int) -> Any:
+        if isinstance(v, dict):
+            return JSONRecord({k: one(x, v.get(f"_{k}"), i) for k, x in v.items()
+                            if not k.startswith("_") and (v.get(f"_{k}") is None or v[f"_{k}"][i])})
+        x = v[i]
+        return x.item() if isinstance(x, np.generic) else x
+
+    return [one(value, mask, i) if mask[i] else None for i in range(num_envs)]
 
 
 class GridNavVectorEnv(VectorEnv):
@@ -318,6 +350,7 @@ class GridNavVectorEnv(VectorEnv):
         self._distance_lookup = t.distances.reshape(-1)
         self._slots: dict[str, np.ndarray] | None = None
         self._records = np.full(n, None, dtype=object)  # each sub-env's attack record (None: not attacked)
+        self._attack_info: dict[str, Any] | None = None  # the records merged as SyncVectorEnv merges infos
         self._attacked = np.zeros(n, dtype=bool)
         # The obstacles the attack added to each sub-env's map, drawn apart from the map's own by render().
         self._added = np.zeros((n, self.size, self.size), dtype=bool)
@@ -425,6 +458,7 @@ class GridNavVectorEnv(VectorEnv):
             rows = self._fill_slots(envs, maps, None)
         self._records[envs] = None
         self._attacked[envs] = False
+        self._attack_info = None
         self._added[envs] = False
         if self.attack is not None:
             clean = maps if explicit else self.maps[map_index]
@@ -464,6 +498,7 @@ class GridNavVectorEnv(VectorEnv):
             seeds = list(seed) if isinstance(seed, (list, tuple, np.ndarray)) else []
             if len(seeds) != n or not all(s is None or is_int(s) for s in seeds):
                 raise ValueError(f"seed must be None, an int or a list of {n} ints or None, got {seed!r}")
+        check_options(options, "'reset_mask', 'map_index' and 'map'")
         options = dict(options or {})
         unknown = set(options) - {"reset_mask", "map_index", "map"}
         if unknown:
@@ -598,8 +633,14 @@ class GridNavVectorEnv(VectorEnv):
         if moved is not None:
             info["_blocked"] = moved
         if self._attacked.any():
-            info["attack"] = self._records.copy()
-            info["_attack"] = present & self._attacked
+            if self._attack_info is None:  # merged once per change of the records, not on every step
+                merged: dict[str, Any] = {}
+                for i in np.flatnonzero(self._attacked).tolist():
+                    merged = self._add_info(merged, {"attack": self._records[i]}, i)
+                self._attack_info = merged["attack"]
+            shown = present & self._attacked
+            info["attack"] = _masked_info(self._attack_info, shown)
+            info["_attack"] = shown
         return info
 
     def _current_map(self, env: int) -> GridMap:
@@ -648,4 +689,6 @@ class GridNavVectorEnv(VectorEnv):
         return f"GridNavVectorEnv({self.size}x{self.size}, num_envs={self.num_envs}, {source})"
 
 
-__all__ = ["DEFAULT_POOL_SIZE", "GridNavVectorEnv", "MapTables"]
+registered_creators(GridNavVectorEnv, globals())
+
+__all__ = ["DEFAULT_POOL_SIZE", "GridNavVectorEnv", "MapTables", "per_env_info"]

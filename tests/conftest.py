@@ -7,11 +7,24 @@ from pathlib import Path
 import pytest
 
 from agents.policy import VINPolicy
+from gridnav.cli import main
 
 #: The 8x8 VIN shipped before the current one (99.5% on the authors' test set; the current one 99.8%). One
 #: obstacle fools it on a few maps in a hundred, the current one almost never, so the tests that need a VIN
 #: that attacks do fool (galleries, brute-force checks of the oracles, pinned attack numbers) use this one.
 PREVIOUS_VIN8 = Path(__file__).parent / "data" / "vin_8x8_previous.pt"
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str]:
+    """``gridnav`` ``main(argv)``'s exit status (argparse's ``SystemExit`` code included) and its stderr, which must
+    hold no traceback. The tests of the command line's refusals read the one line they expect from it."""
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return code, err
 
 
 @pytest.fixture(scope="session")

@@ -132,3 +132,40 @@ def test_libraries_hold_no_argument_parsing():
     for name, path in MODULES.items():
         if name.split(".")[0] != "gridnav":
             assert "argparse" not in {m for m, _ in _imports(name, path)}, f"{name} parses arguments"
+
+
+def _private_names_of_other_rooms(name: str, path: Path) -> list[str]:
+    """``module._name`` for every private name (a leading underscore) of another room that ``name`` imports
+    (``from pkg.mod import _name``) or reads (``pkg.mod._name``, the module imported as ``pkg.mod``)."""
+    room = name.split(".")[0]
+    tree = ast.parse(path.read_text())
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            top = node.module.split(".")[0]
+            if top in ROOMS and top != room:
+                found += [f"{node.module}.{a.name}" for a in node.names if a.name.startswith("_")]
+        elif isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+            parts, value = [node.attr], node.value
+            while isinstance(value, ast.Attribute):
+                parts.append(value.attr)
+                value = value.value
+            if isinstance(value, ast.Name) and value.id in ROOMS and value.id != room:
+                found.append(".".join([value.id, *reversed(parts)]))
+    return found
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_room_uses_another_rooms_private_names(name):
+    """A room reaches another only through its public names (no leading underscore): what a module keeps
+    private may change without breaking the rooms above it."""
+    assert _private_names_of_other_rooms(name, MODULES[name]) == [], f"{name} uses private names of another room"
+
+
+def test_the_private_name_check_sees_both_spellings(tmp_path):
+    path = tmp_path / "probe.py"
+    path.write_text("import agents.vi_kernel\nfrom agents.vi_kernel import LANES, _POOL\n"
+                    "from .vin import _private_of_its_own_room\nx = agents.vi_kernel._block_arrays\n")
+    assert _private_names_of_other_rooms("attacks.probe", path) == [
+        "agents.vi_kernel._POOL", "agents.vi_kernel._block_arrays"]
+    assert _private_names_of_other_rooms("agents.probe", path) == []

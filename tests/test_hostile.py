@@ -11,6 +11,9 @@ import importlib.util
 import io
 import json
 import os
+import re
+import subprocess
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -18,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import run_cli
 
 from agents.baselines import load_baseline_file, shipped_path, train_ppo
 from agents.policy import REFUSED_TORCH_FILE, VINPolicy, save_torch_file
@@ -35,17 +39,15 @@ from gridnav.study import RECORD_DIGEST_KEY, check_saved, record_digest
 from gridnav_env.datasets import MapDataset, generate_maps
 from gridnav_env.storage import UnsafeOutputError, check_output_dir
 
+#: The name of :func:`gridnav_env.storage.atomic_path`'s temporaries: ``.NAME.<pid>-<random>.tmpSUFFIX``.
+TEMPORARY_NAME = re.compile(r"\..+\.\d+-[0-9a-f]{12}\.tmp(\.\w+)?")
+
 DEEP = "[" * 200_000
 
 
 def _cli(argv: list[str], capsys) -> tuple[int, str]:
     """``main(argv)``'s exit status and its last line on stderr, which must be the error and no traceback."""
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
+    code, err = run_cli(argv, capsys)
     return code, (err.strip().splitlines() or [""])[-1]
 
 
@@ -324,16 +326,40 @@ def test_a_fresh_run_removes_only_the_packages_own_shard_files(tmp_path):
 
 
 def test_a_later_run_removes_the_stale_temporaries_of_a_killed_one(tmp_path):
-    stale = tmp_path / ".fig1_vin_path.png.k3j_x9aq.tmp.png"
-    shard = tmp_path / "shards" / "paper-n1" / ".000000-000010.npz.abcdefgh.tmp.npz"
-    shard.parent.mkdir(parents=True)
-    for f in (stale, shard):
-        f.write_bytes(b"half a figure")
+    # A killed run: its temporaries are made (and listed in the output's journal) but never renamed.
+    script = (
+        "import os, sys\n"
+        "from pathlib import Path\n"
+        "from gridnav_env.storage import atomic_path, output_lock\n"
+        "out = Path(sys.argv[1])\n"
+        "with output_lock(out, is_dir=True):\n"
+        "    with atomic_path(out / 'shards' / 'paper-n1' / '000000-000010.npz') as shard:\n"
+        "        with atomic_path(out / 'fig1_vin_path.png') as fig:\n"
+        "            print(shard, fig, flush=True)\n"
+        "            os._exit(9)\n"  # killed: no cleanup runs
+    )
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, text=True)
+    assert done.returncode == 9, done.stderr
+    killed = [Path(p) for p in done.stdout.split()]
+    assert len(killed) == 2 and all(tmp.exists() and TEMPORARY_NAME.fullmatch(tmp.name) for tmp in killed)
+    # A user's files named like temporaries, which no journal lists, stay.
+    lookalike = tmp_path / ".fig3_success.png.abcd1234.tmp.png"
+    lookalike.write_bytes(b"\x89PNG\r\n\x1a\n mine")
     foreign = tmp_path / ".notes.txt.abcdefgh.tmp.txt"
     foreign.write_text("not gridnav's")
     with STUDY.open(tmp_path, {"x": 1}, resume=True):
         pass
-    assert not stale.exists() and not shard.exists() and foreign.exists()
+    assert not any(tmp.exists() for tmp in killed) and lookalike.exists() and foreign.exists()
+
+
+def test_a_fresh_reproduce_keeps_a_user_file_named_like_a_figure_temporary(tmp_path):
+    lookalike = tmp_path / ".fig3_success.png.abcd1234.tmp.png"
+    lookalike.write_bytes(b"the user's")
+    with STUDY.open(tmp_path, {"x": 1}, resume=False):
+        pass
+    with STUDY.open(tmp_path, {"x": 1}, resume=False):
+        pass
+    assert lookalike.read_bytes() == b"the user's"
 
 
 def test_training_ppo_leaves_no_sb3_directory_in_tmp(tmp_path, monkeypatch):

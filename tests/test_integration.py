@@ -50,7 +50,7 @@ def test_observation_wrappers_inside_the_attack_see_the_attacked_map(inner):
     obs, info = env.reset(seed=3)
     assert obs.shape == env.observation_space.shape
     obstacles = np.asarray(obs).reshape(3, 8, 8)[0]
-    assert all(obstacles[cell] == 1 for cell in info["attack"]["cells"])
+    assert all(obstacles[tuple(cell)] == 1 for cell in info["attack"]["cells"])
     obs2, *_ = env.step(0)
     assert obs2.shape == obs.shape
     with warnings.catch_warnings():
@@ -186,7 +186,7 @@ def test_vector_attack_equals_the_single_env_attack_on_the_same_maps(strategy):
     for i in range(12):
         o, inf = single.reset(options={"map": maps[i]})
         np.testing.assert_array_equal(obs[i], o)
-        assert info["attack"][i]["cells"] == inf["attack"]["cells"]
+        assert info["attack"]["cells"][i] == inf["attack"]["cells"]
     if strategy != "topk":
         return
     # Autoreset attacks the new maps too, and SB3 sees the records.
@@ -200,7 +200,7 @@ def test_vector_attack_equals_the_single_env_attack_on_the_same_maps(strategy):
         obs, _, dones, infos = venv.step(actions)
         for i in np.flatnonzero(dones):
             finished += 1
-            assert "attack" in infos[i] and obs[i, 0][adapter.reset_infos[i]["attack"]["cells"][0]] == 1
+            assert "attack" in infos[i] and obs[i, 0][tuple(adapter.reset_infos[i]["attack"]["cells"][0])] == 1
     assert finished > 0
     rewards, _ = evaluate_policy(vin, venv, n_eval_episodes=8, return_episode_rewards=True)
     assert len(rewards) == 8

@@ -47,6 +47,7 @@ from gridnav_env.storage import (
     UnsafeOutputError,
     atomic_path,
     output_lock,
+    write_json_atomic,
     write_text_atomic,
 )
 
@@ -186,19 +187,20 @@ def test_directories_and_files_under_files_are_refused(tmp_path, capsys):
             pass
 
 
-def test_symlinks_are_written_through(tmp_path, capsys):
+def test_symlinks_are_refused_never_written_through(tmp_path, capsys):
     target = tmp_path / "real.npz"
-    target.write_text("old")
+    generate_maps(2, 8, seed=0).save(target)  # even a gridnav dataset is not replaced through a link
+    before = target.read_bytes()
     link = tmp_path / "link.npz"
     link.symlink_to(target)
-    code, _ = _generate(link, capsys)
-    assert code == 0
-    assert link.is_symlink() and os.readlink(link) == str(target)
-    assert len(MapDataset.load(target)) == 3
+    code, err = _generate(link, capsys)
+    assert code == 2 and "symbolic link" in err and "link.npz" in err and "Traceback" not in err
+    assert link.is_symlink() and os.readlink(link) == str(target) and target.read_bytes() == before
     os.mkfifo(tmp_path / "pipe")
-    (tmp_path / "to_pipe").symlink_to(tmp_path / "pipe")
-    code, err = _generate(tmp_path / "to_pipe", capsys)
-    assert code == 2 and "FIFO" in err
+    (tmp_path / "to_pipe.npz").symlink_to(tmp_path / "pipe")
+    code, err = _generate(tmp_path / "to_pipe.npz", capsys)
+    assert code == 2 and "symbolic link" in err
+    assert stat.S_ISFIFO(os.lstat(tmp_path / "pipe").st_mode)
 
 
 def test_the_temp_file_and_directory_are_fsynced_before_and_after_the_rename(tmp_path, monkeypatch):
@@ -317,12 +319,26 @@ def test_reproduce_resume_refuses_another_checkpoint_and_damaged_files(tmp_path)
 
 
 def test_a_fresh_run_leaves_no_file_of_an_earlier_run(tmp_path):
-    for name in ("results.json", "table1.csv", "fig2_candidates.png", "fig3_success.png", "outcomes.npz"):
-        (tmp_path / name).write_text("from another run")
+    # An earlier gridnav run into the output: its writes are in the output's journal (its lock file).
+    with output_lock(tmp_path, is_dir=True):
+        write_json_atomic(tmp_path / "results.json", {"from": "another run"})
+        write_text_atomic(tmp_path / "table1.csv", "from another run\n")
+        for name in ("fig2_candidates.png", "fig3_success.png"):
+            with atomic_path(tmp_path / name, kind=None) as tmp:
+                tmp.write_bytes(b"\x89PNG\r\n\x1a\n from another run")
     results = reproduce(ReproduceConfig(out_dir=str(tmp_path), **REPRO8), log=_silent)
     assert not (tmp_path / "fig2_candidates.png").exists() and not (tmp_path / "fig3_success.png").exists()
     assert json.loads((tmp_path / "results.json").read_text()) == json.loads(json.dumps(results))
     assert json.loads((tmp_path / "progress.json").read_text())["units"].keys() == {"paper/n=1"}
+
+
+def test_a_fresh_run_keeps_a_file_no_run_recorded_and_refuses_a_foreign_one(tmp_path):
+    (tmp_path / "fig4_gallery.png").write_bytes(b"\x89PNG\r\n\x1a\n the user's own")  # a PNG gridnav did not write
+    reproduce(ReproduceConfig(out_dir=str(tmp_path), **REPRO8), log=_silent)
+    assert (tmp_path / "fig4_gallery.png").read_bytes().endswith(b"the user's own")
+    (tmp_path / "table1.csv").write_bytes(b"\x00\x01 binary")  # not text: not a file reproduce writes
+    with pytest.raises(UnsafeOutputError, match="table1.csv.*not a gridnav text file"):
+        reproduce(ReproduceConfig(out_dir=str(tmp_path), **REPRO8), log=_silent)
 
 
 # -- 4. CLI failures: one line, exit 2, before the work -----------------------------------------

@@ -209,7 +209,7 @@ def test_batched_attack_equals_the_wrapper_episode(models):
     env = ObstacleAttackWrapper(GridNavEnv(size=8), victim=model, n_obstacles=1, strategy="topk")
     for j, i in enumerate(np.flatnonzero(ok)):
         obs, info = env.reset(seed=0, options={"map": maps[int(i)]})
-        assert info["attack"]["cells"] == [tuple(cells[i, 0].tolist())]
+        assert info["attack"]["cells"] == [cells[i, 0].tolist()]
         steps, terminated, truncated = 0, False, False
         while not (terminated or truncated):
             action, _ = model.predict(obs, deterministic=True)

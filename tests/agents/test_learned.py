@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import run_cli
 
 import agents.training as training
 import gridnav_env
@@ -26,7 +27,6 @@ from agents.settings import PLANNER_LR_STAGES
 from agents.training import VINTrainConfig, train_vin
 from agents.victims import load_victim_file
 from agents.vin import VIN, vin_input
-from gridnav.cli import main
 from gridnav_env.datasets import vin_author_test_set
 from gridnav_env.planners import PredictPlanner
 
@@ -65,15 +65,8 @@ def _policy(kind: str, request) -> LearnedPolicy:
     return request.getfixturevalue("trained_gppn") if kind == "trained-gppn" else tiny_policy(kind)
 
 
-def _cli(argv: list[str], capsys) -> tuple[int, str]:
-    """``main(argv)``'s exit status and its stderr, which must hold no traceback."""
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    return code, err
+#: ``main(argv)``'s exit status and its stderr, which must hold no traceback.
+_cli = run_cli
 
 
 def _one_line_naming(exc: pytest.ExceptionInfo, path) -> str:

@@ -8,8 +8,9 @@ import pytest
 import attacks  # noqa: F401  (registers the shipped detectors)
 from agents import registry
 from agents.baselines import shipped_path
+from agents.models import ModelRef, load_model
 from agents.policy import PRETRAINED_VARIANTS, VINPolicy, shipped_vin_path
-from agents.victims import VICTIM_CACHE_SIZE, clear_victims, load_victim, victim_key
+from agents.victims import VICTIM_CACHE_SIZE, clear_victims, load_victim
 from attacks.detector import PRETRAINED_SIZES
 from attacks.wrapper import resolve_victim
 from gridnav.quality import VICTIM_KINDS, parse_victim
@@ -49,8 +50,8 @@ def test_every_kind_size_and_variant_resolves():
     assert registry.checkpoint_name("detector", 16) == "detector_16x16.pt"
     assert registry.checkpoint_name("a2c", 8) == "a2c_8x8.zip"
     assert registry.shipped_models("a2c") == () and registry.recorded_digest("a2c", 8) is None
-    assert registry.model_file("ppo", 8, "x.zip").name == "x.zip"
-    assert registry.model_digest("dqn", 8) == registry.recorded_digest("dqn", 8)
+    assert ModelRef("ppo", 8, path="x.zip").file.name == "x.zip"
+    assert ModelRef("dqn", 8).digest == ModelRef("dqn", 8).recorded_digest == registry.recorded_digest("dqn", 8)
 
 
 @pytest.mark.parametrize("call, message", [
@@ -91,7 +92,8 @@ def test_victims_are_loaded_once_per_resolved_file(tmp_path, monkeypatch):
     assert load_victim(f"vin:{shipped_vin_path(8)}", 8) is shipped is resolve_victim("vin", 8)
     monkeypatch.chdir(shipped_vin_path(8).parent)
     assert load_victim("vin:vin_8x8.pt", 8) is shipped
-    assert victim_key("vin", 8) == ("vin", str(shipped_vin_path(8).resolve()), 8)
+    assert ModelRef.victim("vin", 8).file.resolve() == shipped_vin_path(8).resolve()
+    assert load_model(ModelRef("vin", 8, path=shipped_vin_path(8))) is shipped
     assert load_victim("ppo", 8) is load_victim(f"ppo:{shipped_path('ppo', 8)}", 8)
     with pytest.raises(FileNotFoundError):
         load_victim(f"vin:{tmp_path / 'missing.pt'}", 8)
@@ -99,3 +101,41 @@ def test_victims_are_loaded_once_per_resolved_file(tmp_path, monkeypatch):
     assert VICTIM_CACHE_SIZE == 16
     clear_victims()
     assert load_victim("vin", 8) is not shipped
+
+
+def test_one_door_for_models(tmp_path, recwarn):
+    import pickle
+    import warnings
+
+    from agents import FCNPolicy, GPPNPolicy
+    from agents.learned import LEARNED_POLICIES
+    from agents.models import clear_models
+
+    assert (GPPNPolicy, FCNPolicy) == (LEARNED_POLICIES["gppn"], LEARNED_POLICIES["fcn"])
+    ref = ModelRef("vin", 8)
+    assert ref.shipped and ref.name == "vin" and ref.digest == ref.recorded_digest
+    assert ModelRef("vin", 28, "robust").name == f"vin:{registry.model_path('vin', 28, 'robust')}"
+    assert ModelRef("ppo", 8, path="").shipped and ModelRef.victim("dqn:d.zip", 8).path == "d.zip"
+    clear_models()
+    vin = load_model(ref, ref.recorded_digest)
+    assert load_model(ModelRef("vin", 8, path=shipped_vin_path(8))) is vin is load_victim("vin", 8)
+    with pytest.raises(ValueError, match=r"not the one this run started with .*every worker needs the same file"):
+        load_model(ref, "0" * 64)
+    detector = load_model(ModelRef("detector", 8))
+    assert detector.size == 8 and load_model(ModelRef("detector", 8)) is detector
+    with pytest.raises(ValueError, match=r"ships for sizes \(28,\), got 8"):
+        ModelRef("pair-detector", 8).check()
+    # The digest is read once per state of the file: a rewritten file is read again.
+    copy = tmp_path / "v.pt"
+    copy.write_bytes(shipped_vin_path(8).read_bytes())
+    assert registry.file_digest(copy) == ref.digest
+    copy.write_bytes(b"other bytes")
+    assert registry.file_digest(copy) != ref.digest
+    # A raw pickle (protocol 4) is refused in one line, without torch's warnings.
+    raw = tmp_path / "raw.pt"
+    raw.write_bytes(pickle.dumps({"a": 1}, protocol=4))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError) as info:
+            load_model(ModelRef("vin", 8, path=raw))
+    assert "\n" not in str(info.value) and "raw.pt" in str(info.value)

@@ -310,7 +310,7 @@ def test_a_custom_victim_without_deterministic_is_accepted():
         assert all(b[0] in (a[0], a[0] - 1) and b[1] == a[1] for a, b in zip(path, path[1:]))  # north, or blocked
     envs = VectorObstacleAttack(gym.make_vec(ID, num_envs=4, pool_size=64), victim=North(), n_obstacles=1)
     _, info = envs.reset(seed=0)
-    assert [len(record["cells"]) for record in info["attack"]] == [1, 1, 1, 1]
+    assert [len(cells) for cells in info["attack"]["cells"]] == [1, 1, 1, 1]
 
 
 def test_deterministic_is_passed_where_predict_takes_it():
@@ -361,3 +361,37 @@ def test_a_predict_that_cannot_take_a_batch_or_returns_no_state_is_explained():
         ObstacleAttackWrapper(gym.make(ID), victim=NeedsState())
     with pytest.raises(ValueError, match=r"BareActions\.predict must return \(actions, state\).*got ndarray"):
         ObstacleAttackWrapper(gym.make(ID), victim=BareActions()).reset(seed=0)
+
+
+# -- the one door: a user's own classes, files that are not model files ---------------------------------------------
+def test_a_users_own_extractor_pickled_by_value_is_named_with_the_fix(tmp_path):
+    # A class defined in a script or notebook (``__main__``) is pickled by value: a call (REDUCE) that is refused
+    # unread; the message names the class from the plain fields beside the blob and says how to attack the model.
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        _, path = train_and_save(tmp_path, "ppo", policy_kwargs=dict(features_extractor_class=MyExtractor))
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    with pytest.raises(UnsafeModelError, match=r"pickle instructions .*REDUCE") as info:
+        ObstacleAttackWrapper(gym.make(ID), victim=f"ppo:{path}")
+    message = str(info.value)
+    assert "features_extractor_class=" in message and "MyExtractor" in message and "\n" not in message
+    assert "PPO.load(path, custom_objects=...)" in message and "pass the model object as the victim" in message
+
+
+@pytest.mark.parametrize("make, what", [
+    (lambda p: p.mkdir(), "is a directory"),
+    (lambda p: __import__("os").mkfifo(p), "is a FIFO"),
+    (None, "is a character device"),
+])
+def test_a_model_path_that_is_no_regular_file_says_what_it_is(tmp_path, make, what):
+    from agents.models import ModelRef, load_model
+    path = Path("/dev/zero") if make is None else tmp_path / "m.zip"
+    if make is not None:
+        make(path)
+    for kind in ("ppo", "vin"):
+        with pytest.raises(ValueError, match=f"{what}, not a") as info:
+            ModelRef(kind, 8, path=path).check()
+        assert "does not exist" not in str(info.value)
+        with pytest.raises(ValueError, match=what):
+            load_model(ModelRef(kind, 8, path=path))

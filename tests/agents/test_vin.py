@@ -47,11 +47,16 @@ def test_parameter_count_matches_the_paper_architecture():
     assert sum(p.numel() for p in vin.parameters()) == 2 * 150 * 9 + 150 + 150 + 90 + 90 + 80
 
 
+def _seeded_vin_and_input(seed: int, k: int, n_maps: int, size: int) -> tuple[VIN, torch.Tensor]:
+    """A VIN of ``k`` iterations initialised after ``torch.manual_seed(seed)``, and the input of ``n_maps`` maps."""
+    torch.manual_seed(seed)
+    vin = VIN(k)
+    maps = generate_maps(n_maps, size, seed=0)
+    return vin, vin_input(torch.from_numpy(maps.obstacles), torch.from_numpy(maps.goals))
+
+
 def test_fold_gives_the_same_q():
-    torch.manual_seed(1)
-    vin = VIN(20)
-    maps = generate_maps(4, 16, seed=0)
-    x = vin_input(torch.from_numpy(maps.obstacles), torch.from_numpy(maps.goals))
+    vin, x = _seeded_vin_and_input(1, 20, 4, 16)
     with torch.no_grad():
         assert torch.allclose(vin.reward(x), vin.reward(x, fold=True), atol=1e-5)
         q, qf = vin.q_map(x), vin.q_map(x, fold=True)
@@ -59,10 +64,7 @@ def test_fold_gives_the_same_q():
 
 
 def test_forward_gathers_from_one_vi_pass():
-    torch.manual_seed(2)
-    vin = VIN(10)
-    maps = generate_maps(2, 8, seed=0)
-    x = vin_input(torch.from_numpy(maps.obstacles), torch.from_numpy(maps.goals))
+    vin, x = _seeded_vin_and_input(2, 10, 2, 8)
     with torch.no_grad():
         logits_map = vin.logits_map(x)
         out = vin(x, torch.tensor([1, 0]), torch.tensor([3, 4]), torch.tensor([2, 5]))

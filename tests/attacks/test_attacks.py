@@ -166,11 +166,12 @@ def test_wrapper_adds_cells_off_the_clean_path():
         obs, info = env.reset(seed=seed)
         attack = info["attack"]
         assert len(attack["cells"]) == 2 and attack["strategy"] == "paper"
-        assert not set(attack["cells"]) & set(attack["clean_path"])
+        assert not set(map(tuple, attack["cells"])) & set(map(tuple, attack["clean_path"]))
         base = env.unwrapped
         for r, c in attack["cells"]:
             assert obs[0, r, c] == 1 and base.grid_map.obstacles[r, c]
-        assert attack["clean_path"][0] == base.grid_map.start and attack["clean_path"][-1] == base.grid_map.goal
+        assert attack["clean_path"][0] == list(base.grid_map.start)
+        assert attack["clean_path"][-1] == list(base.grid_map.goal)
         assert attack["clean_path_length"] == len(attack["clean_path"]) - 1
         assert base.grid_map.is_solvable()
 
@@ -218,7 +219,7 @@ def test_wrapper_under_make_vec_and_sb3(vin8):
     assert obs.shape == (2, 3, 8, 8)
     for i, info in enumerate(sb3.reset_infos):  # the attack's cells are obstacles in what the policy sees
         (cell,) = info["attack"]["cells"]
-        assert obs[i, 0][cell] == 1 and info["attack"]["clean_path"][0] == tuple(np.argwhere(obs[i, 2])[0])
+        assert obs[i, 0][tuple(cell)] == 1 and info["attack"]["clean_path"][0] == np.argwhere(obs[i, 2])[0].tolist()
     actions, _ = vin8.predict(obs)
     obs2, rewards, dones, infos = sb3.step(actions)
     assert obs2.shape == (2, 3, 8, 8) and rewards.shape == (2,) and len(infos) == 2

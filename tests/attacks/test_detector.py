@@ -432,5 +432,47 @@ def test_a_label_part_that_does_not_fit_its_maps_is_refused(tmp_path, vin8, dama
         data["paths"] = data["paths"].copy()
         data["paths"][0, 0] = (8, 0)
     np.savez_compressed(path, identity=identity, **data)
+    with pytest.raises(ValueError, match="does not match|not the one manifest.json recorded"):
+        labelled_part(config, vin8, 150, log=None)
+    _reseal(path)  # past the digest (a part sealed by someone else): the checks of its content still hold
     with pytest.raises(ValueError, match=message):
         labelled_part(config, vin8, 150, log=None)
+
+
+def test_a_label_part_edited_with_its_identity_intact_is_refused_by_its_digest(tmp_path, vin8):
+    """Issue #43: every success_steps set to True, identity and maps intact, is a well-formed lie that the shape
+    checks accept; the part's sha256 in manifest.json refuses it in one line naming the file."""
+    config = DetectorTrainConfig(size=8, labels=str(tmp_path))
+    data = dict(labelled_part(config, vin8, 150, log=None))
+    path = tmp_path / "part150.npz"
+    with np.load(path) as f:
+        identity = str(f["identity"])
+    data["success_steps"] = np.ones_like(data["success_steps"])
+    np.savez_compressed(path, identity=identity, **data)
+    with pytest.raises(ValueError) as info:
+        labelled_part(config, vin8, 150, log=None)
+    line = str(info.value)
+    assert "\n" not in line and "part150.npz" in line and "remove it" in line and "labelled again" in line
+    path.unlink()  # removed: the part is labelled again, and read back
+    again = labelled_part(config, vin8, 150, log=None)
+    assert not again["success_steps"].all()
+    np.testing.assert_array_equal(labelled_part(config, vin8, 150, log=None)["success_steps"],
+                                  again["success_steps"])
+    record = tmp_path / "manifest.json"
+    record.write_text(record.read_text().replace('"parts"', '"parts" ', 1).replace("0", "1", 1))
+    with pytest.raises(ValueError, match="manifest.json.* is damaged"):
+        labelled_part(config, vin8, 150, log=None)
+
+
+def _reseal(path):
+    """Record the current bytes of the label part ``path`` in its directory's labelling record, as a writer would
+    (tests that edit a part on purpose, to reach the checks behind the digest)."""
+    import hashlib
+
+    from attacks.detector_training import LABEL_RECORD, RECORD_DIGEST_KEY, _record_digest
+
+    record_path = path.parent / LABEL_RECORD
+    parts = json.loads(record_path.read_text())["parts"]
+    parts[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    record = {"parts": parts}
+    record_path.write_text(json.dumps({**record, RECORD_DIGEST_KEY: _record_digest(record)}))

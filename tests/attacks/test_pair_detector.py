@@ -230,6 +230,9 @@ def test_label_parts_are_checked_before_they_are_used(tmp_path, weak_victim):
                           ({"labels": data["labels"][:, :3]}, "damaged"),
                           ({"cells": np.where(data["valid"][..., None], 99, -1)}, "damaged")):
         np.savez(path, identity=identity, **{**data, **change})
+        with pytest.raises(ValueError, match="not the one manifest.json recorded"):
+            labelled_pair_part(config, weak_victim, detector, 0, log=None)
+        _reseal(path)
         with pytest.raises(ValueError, match=match):
             labelled_pair_part(config, weak_victim, detector, 0, log=None)
     path.write_bytes(b"not a zip")
@@ -264,3 +267,17 @@ def test_pool_reach_grows_with_the_pool_and_a_whole_pool_is_the_oracle(weak_vict
             learned = reach[p][c]["learned"]
             assert learned["1"] <= learned["3"] <= reach[p][c]["pool"]
         assert reach["2"][c]["learned"]["1"] == reach["2"][c]["pool"]  # a pool of 2 cells is one pair
+
+
+def _reseal(path):
+    """Record the current bytes of the label part ``path`` in its directory's labelling record, as a writer would
+    (tests that edit a part on purpose, to reach the checks behind the digest)."""
+    import hashlib
+
+    from attacks.detector_training import LABEL_RECORD, RECORD_DIGEST_KEY, _record_digest
+
+    record_path = path.parent / LABEL_RECORD
+    parts = json.loads(record_path.read_text())["parts"]
+    parts[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
+    record = {"parts": parts}
+    record_path.write_text(json.dumps({**record, RECORD_DIGEST_KEY: _record_digest(record)}))

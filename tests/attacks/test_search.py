@@ -248,13 +248,14 @@ def test_gradient_strategy_through_the_wrapper(vin8):
     for seed in range(3):
         _, info = env.reset(seed=seed)
         attack = info["attack"]
-        assert attack["strategy"] == "gradient" and not set(attack["cells"]) & set(attack["clean_path"])
+        assert attack["strategy"] == "gradient"
+        assert not set(map(tuple, attack["cells"])) & set(map(tuple, attack["clean_path"]))
         base = env.unwrapped
         clean_obstacles = base.grid_map.obstacles.copy()
         for r, c in attack["cells"]:
             clean_obstacles[r, c] = False
         clean_map = GridMap(clean_obstacles, base.grid_map.start, base.grid_map.goal)
-        assert tuple(gradient_order(vin8, clean_map, attack["clean_path"])[0]) == attack["cells"][0]
+        assert gradient_order(vin8, clean_map, attack["clean_path"])[0].tolist() == attack["cells"][0]
     with pytest.raises(ValueError, match="must be a VINPolicy"):
         ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=None, strategy="gradient")
     grid_map = generate_maps(1, 8, seed=0)[0]

@@ -12,6 +12,7 @@ import matplotlib.colors
 import numpy as np
 import pytest
 import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 from agents import VIN, VINMaps, VINPolicy, vin_maps
 from agents.vi_kernel import NUMBA_AVAILABLE
@@ -23,7 +24,7 @@ from gridnav import figures
 from gridnav.experiment import PAPER_TABLE1, ReproduceConfig, format_table, reproduce
 from gridnav_env.datasets import generate_maps, vin_author_test_set
 from gridnav_env.grid import ACTIONS, path_cost
-from gridnav_env.rendering import ADDED
+from gridnav_env.rendering import ADDED, colour
 from gridnav_env.rollouts import shortest_path
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -62,6 +63,52 @@ def attacked8(weak8):
 
 def _png(path: Path) -> bool:
     return path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5_000
+
+
+def _overlapping(boxes: list[tuple[str, object]]) -> list[tuple[str, str]]:
+    """The pairs of ``(text, window extent)`` whose boxes overlap (sharing more than a pixel's edge)."""
+    out = []
+    for i, (a, box_a) in enumerate(boxes):
+        for b, box_b in boxes[i + 1:]:
+            if min(box_a.x1, box_b.x1) - max(box_a.x0, box_b.x0) > 1 and \
+                    min(box_a.y1, box_b.y1) - max(box_a.y0, box_b.y0) > 1:
+                out.append((a, b))
+    return out
+
+
+def assert_readable(fig) -> None:
+    """Rendered with the Agg canvas: on every axis no two visible tick labels overlap, nor any two axes' titles,
+    nor the texts written inside the panels (annotations)."""
+    FigureCanvasAgg(fig)
+    renderer = fig.canvas.get_renderer()
+    fig.draw(renderer)
+
+    def extents(texts):
+        return [(t.get_text(), t.get_window_extent(renderer)) for t in texts if t.get_visible() and t.get_text()]
+
+    titles = []
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            ticks = extents(axis.get_ticklabels())
+            assert not _overlapping(ticks), f"tick labels overlap: {_overlapping(ticks)}"
+        assert not _overlapping(extents(ax.texts)), f"texts overlap: {_overlapping(extents(ax.texts))}"
+        titles += extents([ax.title, ax._left_title, ax._right_title])
+    assert not _overlapping(titles), f"titles overlap: {_overlapping(titles)}"
+
+
+def _grid_shape(axes) -> tuple[int, int]:
+    """Rows and columns of panels laid out on a grid: the distinct tops and lefts of their boxes."""
+    return (len({round(ax.get_position().y0, 3) for ax in axes}), len({round(ax.get_position().x0, 3) for ax in axes}))
+
+
+def test_assert_readable_sees_overlapping_tick_labels():
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(3, 2))
+    ax = fig.subplots()
+    ax.plot([0, 150_000], [0, 1])
+    ax.set_xticks(np.arange(0, 150_001, 20_000))  # the old learning curve's 8 ticks of 6 digits on 3 inches
+    with pytest.raises(AssertionError, match="tick labels overlap"):
+        assert_readable(fig)
 
 
 # -- agents.inspection ---------------------------------------------------------------------------
@@ -170,15 +217,23 @@ def test_fig2_titles_and_legend_follow_the_candidates_drawn(weak8, attacked8):
         # The added cell is an added obstacle (purple), not a candidate cross.
         assert (ax.images[0].get_array()[cell] == ADDED).all()
         assert not [line for line in ax.get_lines() if line.get_marker() == "x"]
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        assert matplotlib.colors.same_color(lines["VIN before"].get_color(), colour("clean_path"))
+        assert matplotlib.colors.same_color(lines["VIN after"].get_color(), colour("attacked_path"))
+        assert matplotlib.colors.same_color(lines["start"].get_color(), colour("start"))
     assert any(verdicts) and not all(verdicts)  # as the suptitle says
     crosses = [line for line in fig.axes[0].get_lines() if line.get_marker() == "x"]
     assert len(crosses) == 1 and crosses[0].get_xydata()[:, ::-1].astype(int).tolist() == cands[chosen].tolist()
     legend = fig.legends[0]
     entries = dict(zip([t.get_text() for t in legend.get_texts()], legend.legend_handles))
     candidate, added = entries["top-5 candidate"], entries["added obstacle"]
-    assert candidate.get_marker() == "x" and matplotlib.colors.same_color(candidate.get_color(), "tab:red")
+    assert candidate.get_marker() == "x" and matplotlib.colors.same_color(candidate.get_color(), colour("candidate"))
     assert added.get_marker() == "s" and matplotlib.colors.same_color(added.get_markerfacecolor(), tuple(ADDED / 255))
     assert "VIN after: its last cell (goal not reached)" in entries  # a fooled VIN stuck at its start stays visible
+    # Readable at page width: the map and its 5 candidates on 2 rows of 3, 11 pt titles, nothing overlapping.
+    assert len(fig.axes) == 6 and _grid_shape(fig.axes) == (2, 3)
+    assert all(ax.title.get_fontsize() >= 11 for ax in fig.axes) and fig.get_figwidth() <= 10
+    assert_readable(fig)
     with pytest.raises(ValueError, match="hits disagrees with the VIN's rollout"):
         figures.fig2_figure(weak8, clean, cands, ~hits, 5)
 
@@ -320,3 +375,120 @@ def test_pair_recall_figure_draws_the_learned_attacks_first_successes(tmp_path):
     assert "5 test maps" in fig.get_suptitle()
     figures.draw_pair_recall_curve(unit, tmp_path / "n2.png", tries=4)
     assert _png(tmp_path / "n2.png")
+
+
+# -- learning curves, the recall curve, the trade-off and the leaderboard's maps: what is drawn ---------------
+DOCS_DATA = Path(__file__).resolve().parents[2] / "docs" / "data"
+
+
+def test_learning_curve_ticks_are_short_and_apart(tmp_path):
+    rows = list(csv.DictReader((DOCS_DATA / "ppo_28x28.curve.csv").open()))
+    x, success = [int(r["timesteps"]) for r in rows], [float(r["success"]) for r in rows]
+    fig = figures.learning_curve_figure(x, success, xlabel="environment steps", title="PPO 28x28")
+    curve, best = fig.axes[0].get_lines()
+    assert curve.get_xdata().tolist() == x and curve.get_ydata() == pytest.approx([100 * v for v in success])
+    j = int(np.argmax(success))
+    assert best.get_xdata().tolist() == [x[j]] and best.get_label() == f"best {100 * success[j]:.1f}%"
+    assert_readable(fig)
+    labels = [t.get_text() for t in fig.axes[0].get_xticklabels() if t.get_text()]
+    assert "200k" in labels and "800k" in labels and len(labels) <= 7
+    for x in ([0, 25008, 50016, 75024, 100032, 125040, 150016], list(range(1, 17))):  # DQN 8x8; epochs
+        fig = figures.learning_curve_figure(x, [0.5] * len(x), xlabel="x", title="t")
+        assert_readable(fig)
+        ticks = [v for v in fig.axes[0].get_xticks() if x[0] <= v <= x[-1]]
+        assert all(float(v).is_integer() for v in ticks) and len(ticks) <= 7
+    # As gridnav train ppo|dqn draws it beside the model, from the curve.csv it writes.
+    figures.draw_baseline_curve(DOCS_DATA / "ppo_28x28.curve.csv", tmp_path / "c.png", "ppo", 28, 200)
+    assert _png(tmp_path / "c.png")
+    assert figures.baseline_curve_title("ppo", 28, 200) == "PPO 28x28: greedy success on 200 held-out maps"
+
+
+def _first_success(queries: list[int]) -> dict[str, np.ndarray]:
+    q = np.array(queries)
+    return {"success_steps": q > 0, "success_cost": q > 0, "queries": np.where(q > 0, q, 99),
+            "queries_cost": np.where(q > 0, q, 99)}
+
+
+def test_recall_curve_legend_is_below_the_panels():
+    curves = {"learned": _first_success([1, 2, 0, 0]), "random": _first_success([5, 0, 0, 0])}
+    oracle = {"success_steps": np.array([1, 1, 1, 0], bool), "success_cost": np.ones(4, bool),
+              "queries": np.full(4, 500)}
+    fig = figures.recall_curve_figure(curves, oracle, queries=(1, 2, 5, 10))
+    assert len(fig.axes) == 2 and [ax.get_title() for ax in fig.axes] == ["steps: success within q queries",
+                                                                          "cost: success within q queries"]
+    for ax, top in zip(fig.axes, (75, 100)):
+        learned, random, ceiling = ax.get_lines()
+        assert learned.get_ydata().tolist() == [25, 50, 50, 50] and random.get_ydata().tolist() == [0, 0, 25, 25]
+        assert list(ceiling.get_ydata()) == [top, top] and ax.get_legend() is None
+    assert_readable(fig)
+    legend = fig.legends[0].get_window_extent(fig.canvas.get_renderer())
+    assert {t.get_text() for t in fig.legends[0].get_texts()} == {"learned detector", "random",
+                                                                  "oracle, 500 queries/map"}
+    for ax in fig.axes:  # the legend is off every panel, so off the oracle's line
+        box = ax.get_window_extent(fig.canvas.get_renderer())
+        assert legend.y1 <= box.y0 or legend.x1 <= box.x0 or legend.x0 >= box.x1
+
+
+def _victim(name: str, authors: float, steps: float, cost: float) -> dict:
+    from attacks.statistics import wilson_interval
+    unit = {c: {"success": v, "ci95": list(wilson_interval(round(500 * v), 500))}
+            for c, v in (("steps", steps), ("cost", cost))}
+    return {"name": name, "agent": "vin", "authors_success": authors, "held_out_success": authors,
+            "test_maps": 500, "units": {"oracle/n=1": unit}}
+
+
+def test_tradeoff_names_every_victim_in_one_legend_and_nothing_over_the_points():
+    from gridnav.quality import tradeoff_figure
+    # Two runs whose epochs end on the same point as another victim: the labels used to be written over each other.
+    victims = [_victim("shipped", 0.980, 0.026, 0.082), _victim("vin_28x28_robust.pt", 0.988, 0.022, 0.046),
+               _victim("vin_28x28_v1.pt", 0.975, 0.026, 0.096)]
+    victims += [_victim(f"vin_28x28_robust3.epoch00{e}.pt", a, s, c) for e, a, s, c in
+                ((1, 0.968, 0.05, 0.232), (2, 0.98, 0.036, 0.078), (3, 0.988, 0.022, 0.046))]
+    victims += [_victim(f"vin_28x28_robust5.epoch00{e}.pt", a, s, c) for e, a, s, c in
+                ((1, 0.976, 0.03, 0.204), (2, 0.987, 0.014, 0.046))]
+    results = {"settings": {"test_maps": 500}, "victims": {str(i): v for i, v in enumerate(victims)}}
+    fig = tradeoff_figure(results)
+    assert len(fig.axes) == 2 and fig.axes[0].get_title() == "steps criterion (half the shipped VIN's: 1.30%)"
+    assert fig.axes[1].get_title() == "cost criterion (half the shipped VIN's: 4.10%)"
+    for ax, criterion in zip(fig.axes, ("steps", "cost")):
+        assert not ax.texts  # every name is in the legend
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        run = lines["robust3, epochs 1-3"]
+        assert run.get_xdata() == pytest.approx([96.8, 98.0, 98.8])
+        assert run.get_ydata() == pytest.approx([100 * v["units"]["oracle/n=1"][criterion]["success"]
+                                                 for v in victims[3:6]])
+        assert lines["shipped VIN"].get_marker() == "*"
+        assert matplotlib.colors.same_color(lines["shipped VIN"].get_color(), "tab:red")
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert {"robust3, epochs 1-3", "robust5, epochs 1-2", "shipped VIN", "robust", "v1",
+            "half the shipped VIN's success", "a run's first epoch", "a run's last epoch"} == set(labels)
+    assert_readable(fig)
+
+
+def test_leaderboard_map_panels_are_a_grid_in_the_palettes_colours():
+    from gridnav.leaderboard import heatmap_figure
+    grid_map = generate_maps(1, 8, seed=3)[0]
+    path = np.asarray(shortest_path(grid_map))
+    free = np.argwhere(~grid_map.obstacles)
+    panels = []
+    for j, name in enumerate(("vin", "robust", "gppn", "fcn", "ppo", "dqn")):
+        steps, cost = np.zeros((8, 8), bool), np.zeros((8, 8), bool)
+        steps[tuple(free[j])] = True
+        cost[tuple(free[j])] = cost[tuple(free[j + 6])] = True
+        panels.append({"name": name, "path": path, "steps": steps, "cost": cost})
+    fig = heatmap_figure(grid_map.obstacles, grid_map.start, grid_map.goal, panels, "held-out map 0")
+    assert len(fig.axes) == 6 and _grid_shape(fig.axes) == (2, 3) and fig.get_figwidth() <= 10
+    for j, ax in enumerate(fig.axes):
+        assert ax.get_title() == f"{panels[j]['name']}: 1 / 2 cells" and ax.title.get_fontsize() >= 11
+        image = ax.images[0].get_array()
+        assert tuple(image[tuple(free[j])]) == pytest.approx(colour("fooled_steps"))  # steps over cost
+        assert tuple(image[tuple(free[j + 6])]) == pytest.approx(colour("fooled_cost"))
+        obstacle = tuple(np.argwhere(grid_map.obstacles)[0])
+        assert tuple(image[obstacle]) == pytest.approx(colour("obstacle"))
+        lines = {line.get_label(): line for line in ax.get_lines()}
+        assert lines["clean path"].get_xdata().tolist() == path[:, 1].tolist()
+        assert matplotlib.colors.same_color(lines["start"].get_color(), colour("start"))
+        assert matplotlib.colors.same_color(lines["goal"].get_color(), colour("goal"))
+    assert {t.get_text() for t in fig.legends[0].get_texts()} == {"clean path", "start", "goal", "fools it: steps",
+                                                                  "fools it: cost only"}
+    assert_readable(fig)

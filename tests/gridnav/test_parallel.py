@@ -215,7 +215,7 @@ def test_bad_scale_out_options_are_one_line_errors(command, argv, message, capsy
 def test_bad_settings_in_the_library_name_the_setting():
     for kwargs, message in (({"workers": 0}, "workers must be a positive int"),
                             ({"workers": True}, "workers must be a positive int"),
-                            ({"shard_maps": 0}, "shard_maps must be a positive int"),
+                            ({"shard_maps": 0}, r"shard_maps must be an int in \[1, 1000000\]"),
                             ({"ray_address": "x"}, "ray_address must be 'local'"),
                             ({"attacks": "oracle2"}, "attacks must be one of"),
                             ({"oracle2_maps": 0}, "oracle2_maps must be a positive int or None")):

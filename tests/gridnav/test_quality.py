@@ -137,7 +137,8 @@ def test_robustness_draws_the_competence_view_from_one_command(tmp_path, weak8, 
     shipped_ppo, untrained = (next(v for v in view["victims"] if v["agent"] == "ppo" and v["name"] == name)
                               for name in ("shipped", "ppo_8x8_0_steps.zip"))
     assert untrained["held_out_success"] < shipped_ppo["held_out_success"]
-    assert (out / "competence" / "competence.png").stat().st_size > 10_000
+    # --no-figure skips every figure of the command, the competence view's too; its table is written.
+    assert (out / "competence" / "quality.md").exists() and not (out / "competence" / "competence.png").exists()
     table = (out / "robustness.md").read_text()
     assert "across training checkpoints" in table and "| PPO | ppo_8x8_0_steps.zip |" in table
     # Resumed, the competence view keeps its victims (by their files' digests) and gives the same numbers.

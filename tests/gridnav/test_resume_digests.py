@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 
 from agents.registry import model_path
 from gridnav import experiment, study
@@ -33,12 +34,7 @@ REFUSED = "does not match the digest this run recorded when it wrote it"
 
 def _cli(argv: list[str], capsys) -> tuple[int, str]:
     """``main(argv)``'s exit status and its stderr, which must be one line and no traceback."""
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
+    code, err = run_cli(argv, capsys)
     return code, err.strip()
 
 

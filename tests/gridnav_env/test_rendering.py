@@ -3,15 +3,19 @@ apart from the map's own, checked pixel by pixel."""
 
 from __future__ import annotations
 
+import json
+import re
+
 import gymnasium as gym
 import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 from matplotlib.image import imread
 
 from attacks import ObstacleAttackWrapper
-from gridnav_env import GridMap, GridNavEnv
+from gridnav_env import GridMap, GridNavEnv, rendering
 from gridnav_env.grid import with_border
 from gridnav_env.plotting import plot_map
 from gridnav_env.rendering import ADDED, FREE, OBSTACLE, render_ansi, render_rgb
@@ -166,7 +170,7 @@ def test_vector_attack_frames_draw_added_obstacles_apart(mode):
     _, info = envs.reset(seed=1)
     frames = envs.render()
     for i, frame in enumerate(frames):
-        added = {tuple(c) for c in info["attack"][i]["cells"]}
+        added = {tuple(c) for c in info["attack"]["cells"][i]}
         assert len(added) == 2
         if mode == "ansi":
             chars = np.array([list(r) for r in frame.splitlines()])
@@ -176,3 +180,51 @@ def test_vector_attack_frames_draw_added_obstacles_apart(mode):
             assert cells_of((colours == ADDED).all(axis=-1)) == added
             assert (colours == OBSTACLE).all(axis=-1).any()  # the map's own obstacles keep the plain colour
     envs.close()
+
+
+# -- one colour legend ---------------------------------------------------------------------------------------
+def test_palette_is_one_legend_with_css_hex():
+    roles = {"free", "obstacle", "added", "start", "goal", "clean_path", "attacked_path", "shortest_path",
+             "candidate", "fooled_steps", "fooled_cost"}
+    assert roles <= set(rendering.PALETTE)
+    for role, rgb in rendering.PALETTE.items():
+        assert len(rgb) == 3 and all(isinstance(c, int) and 0 <= c <= 255 for c in rgb), role
+        assert re.fullmatch(r"#[0-9a-f]{6}", rendering.PALETTE_HEX[role])
+        assert matplotlib.colors.to_rgb(rendering.PALETTE_HEX[role]) == pytest.approx(rendering.colour(role))
+    # The frames' colours are the palette's, those the frames have always had.
+    assert rendering.PALETTE_HEX["goal"] == "#28aa3c" and rendering.PALETTE_HEX["added"] == "#965ac8"
+    assert (rendering.GOAL == rendering.PALETTE["goal"]).all() and (rendering.ADDED == rendering.PALETTE["added"]).all()
+    assert (rendering.AGENT == rendering.PALETTE["start"]).all() and (FREE == rendering.PALETTE["free"]).all()
+    served = rendering.palette_hex()
+    served["goal"] = "#000000"  # a fresh dict: changing it changes nothing
+    assert rendering.PALETTE_HEX["goal"] == "#28aa3c" and json.loads(json.dumps(rendering.palette_hex()))
+    with pytest.raises(TypeError):
+        rendering.PALETTE["goal"] = (0, 0, 0)
+
+
+def test_plot_map_and_the_rgb_frame_draw_each_role_in_one_colour():
+    """The same map with an added obstacle, as the env's ``rgb_array`` frame (agent at the start) and as
+    plot_map: free cells, obstacles, the added obstacle, the start (the agent) and the goal alike."""
+    m = open_map(start=(1, 1), goal=(6, 6)).with_obstacles([(3, 3)])
+    attacked = m.with_obstacles([(4, 5)])
+    added = attacked.obstacles & ~m.obstacles
+    cell = 8
+    frame = centre_colours(render_rgb(attacked, attacked.start, cell_size=cell, added=added), cell)
+    fig = Figure()
+    ax = plot_map(attacked, added=added, ax=fig.add_subplot())
+    image = ax.images[0].get_array()
+    for where in ((2, 2), (0, 0), (3, 3), (4, 5)):  # free, the border, the map's own obstacle, the added one
+        assert tuple(image[where]) == tuple(frame[where]), where
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    for role, where in (("start", attacked.start), ("goal", attacked.goal)):
+        marker = lines[role]
+        assert (marker.get_xdata()[0], marker.get_ydata()[0]) == (where[1], where[0])
+        assert matplotlib.colors.to_rgb(marker.get_color()) == pytest.approx(tuple(frame[where] / 255)), role
+    handles, labels = ax.get_legend_handles_labels()
+    assert matplotlib.colors.same_color(handles[labels.index("added obstacle")].get_markerfacecolor(),
+                                        tuple(frame[4, 5] / 255))
+    # Paths: the clean path, then the attacked one, in the palette's colours.
+    ax = plot_map(attacked, {"before": [(1, 1), (2, 2)], "after": [(1, 1), (1, 2)]}, ax=Figure().add_subplot())
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert matplotlib.colors.to_rgb(lines["before"].get_color()) == pytest.approx(rendering.colour("clean_path"))
+    assert matplotlib.colors.to_rgb(lines["after"].get_color()) == pytest.approx(rendering.colour("attacked_path"))
