@@ -100,6 +100,20 @@ class Adversary:
         (:func:`agents.models.load_model`)."""
         return load_model(ModelRef(ADVERSARY_KIND, int(size)))
 
+    def observations(self, maps: MapDataset, paths) -> tuple[np.ndarray, np.ndarray]:
+        """The attack env's first observation of every map (float32 ``(N, 5, H, W)``, nothing placed) and its
+        allowed cells (bool ``(N, H * W)``: the attack's candidates)."""
+        paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
+        count, h, w = maps.obstacles.shape
+        base = np.zeros((count, len(CHANNELS), h, w), dtype=np.float32)
+        rows = np.arange(count)
+        base[:, 0] = maps.obstacles
+        base[rows, 2, maps.goals[:, 0], maps.goals[:, 1]] = 1
+        base[rows, 3, maps.starts[:, 0], maps.starts[:, 1]] = 1
+        for i, path in enumerate(paths):
+            base[i, 4, path[:, 0], path[:, 1]] = 1
+        return base, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths).reshape(count, -1)
+
     def place(self, clean: CleanRuns, n: int | None = None, tries: int = 1,
               rng: np.random.Generator | None = None) -> np.ndarray:
         """:meth:`place_arrays` on the maps and clean paths of ``clean``."""
@@ -127,14 +141,8 @@ class Adversary:
             raise ValueError(f"the adversary attacks {self.size}x{self.size} maps, got {maps.size}x{maps.size}")
         rng = np.random.default_rng(0) if rng is None else rng
         count, h, w = maps.obstacles.shape
-        base = np.zeros((count, len(CHANNELS), h, w), dtype=np.float32)
         rows = np.arange(count)
-        base[:, 0] = maps.obstacles
-        base[rows, 2, maps.goals[:, 0], maps.goals[:, 1]] = 1
-        base[rows, 3, maps.starts[:, 0], maps.starts[:, 1]] = 1
-        for i, path in enumerate(paths):
-            base[i, 4, path[:, 0], path[:, 1]] = 1
-        allowed0 = candidate_masks(maps.obstacles, maps.starts, maps.goals, paths).reshape(count, -1)
+        base, allowed0 = self.observations(maps, paths)
         short = np.flatnonzero(allowed0.sum(axis=1) < n)
         if len(short):
             raise ValueError(f"map {int(short[0])} has fewer than n={n} candidate cells (free, off the clean path)")
@@ -157,35 +165,51 @@ class Adversary:
                 allowed[rows, pick] = False
         return out
 
-    def attack(self, victim, clean: CleanRuns, n: int | None = None, tries: int = 1,
-               rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
-        """The per-map outcome of the best of ``tries`` placements (the first that fools, else the last try).
+    def attack(self, victim, clean: CleanRuns, n: int | None = None, tries: int | np.ndarray = 1,
+               rng: np.random.Generator | None = None, chunk: int = 4096) -> dict[str, np.ndarray]:
+        """The adversary against ``victim`` on every map of ``clean``, with ``tries`` victim queries a map.
 
-        Returns :func:`attacks.evaluation.rollout_outcomes`'s arrays for the chosen cells, with ``cells``
-        ``(N, n, 2)`` and ``queries`` ``(N,)`` (victim rollouts until the first success under ``steps``,
-        all ``tries`` when none does).
+        ``tries`` is one budget for every map or an int array ``(N,)`` of budgets (a comparison at equal queries
+        gives each map the queries another attack spent on it). The first try is the greedy placement, the
+        others are sampled (:meth:`place_arrays`); each is one rollout of the victim on the attacked map.
+
+        Returns per-map arrays, as :func:`attacks.search.first_success` counts them: ``success_steps`` and
+        ``success_cost`` (some try fools under that criterion), the outcome arrays of
+        :func:`attacks.evaluation.rollout_outcomes` for the chosen try (the first that fools under ``steps``,
+        else the first under ``cost``, else the greedy one), ``cells`` ``(N, n, 2)`` its cells, and ``queries`` /
+        ``queries_cost`` (tries until the first success under each criterion; the whole budget where none).
         """
-        cells = self.place(clean, n, tries, rng)
-        count = len(cells)
-        chosen = cells[:, -1].copy()
-        best = None
-        found = np.zeros(count, dtype=bool)
-        queries = np.full(count, tries, dtype=np.int64)
-        for t in range(tries):
-            res = rollout_outcomes(victim, clean, cells[:, t])
-            if best is None:
-                best = {k: v.copy() for k, v in res.items()}
-            new = res["success_steps"] & ~found
-            for k in best:
-                best[k][new] = res[k][new]
-            chosen[new] = cells[new, t]
-            queries[new] = t + 1
-            found |= new
-            if t == tries - 1:
-                rest = ~found
-                for k in best:
-                    best[k][rest] = res[k][rest]
-        return {**best, "cells": chosen, "queries": queries}
+        budget = np.broadcast_to(np.asarray(tries, dtype=np.int64), (len(clean.steps),)).copy()
+        if len(budget) and budget.min() < 1:
+            raise ValueError(f"tries must be at least 1 a map, got {int(budget.min())}")
+        most = int(budget.max()) if len(budget) else 1
+        cells = self.place(clean, n, most, rng)
+        count, _, n_cells, _ = cells.shape
+        maps, t = np.nonzero(np.arange(most)[None, :] < budget[:, None])
+        outcome: dict[str, np.ndarray] = {}
+        for lo in range(0, len(maps), chunk):
+            sl = slice(lo, lo + chunk)
+            part = rollout_outcomes(victim, clean.subset(maps[sl]), cells[maps[sl], t[sl]])
+            for k, v in part.items():
+                outcome.setdefault(k, []).append(v)
+        res = {k: np.concatenate(v) for k, v in outcome.items()}
+        out: dict[str, np.ndarray] = {}
+        first = {}
+        for crit in ("steps", "cost"):
+            hit = res[f"success_{crit}"]
+            when = np.full(count, most, dtype=np.int64)
+            np.minimum.at(when, maps[hit], t[hit])
+            first[crit] = when
+            out[f"success_{crit}"] = when < most
+        pick = np.where(first["steps"] < most, first["steps"], np.where(first["cost"] < most, first["cost"], 0))
+        row = np.concatenate(([0], np.cumsum(budget)[:-1])) + pick  # each map's tries are consecutive rows
+        for k, v in res.items():
+            if not k.startswith("success_"):
+                out[k] = v[row]
+        out["cells"] = cells[np.arange(count), pick]
+        out["queries"] = np.where(out["success_steps"], first["steps"] + 1, budget)
+        out["queries_cost"] = np.where(out["success_cost"], first["cost"] + 1, budget)
+        return out
 
 
 def load_adversary_ref(ref: ModelRef) -> Adversary:

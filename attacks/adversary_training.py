@@ -20,6 +20,7 @@ pooled features.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import platform
@@ -48,7 +49,9 @@ from gridnav_env.storage import write_text_atomic
 from .adversary import Adversary, AdversaryNet
 from .adversary_env import ObstacleAttackEnv
 from .evaluation import CRITERIA, CleanRuns, clean_runs
+from .search import beam_search
 from .settings import AdversaryConfig
+from .strategies import AttackParams
 from .wrapper import resolve_victim
 
 # -- the SB3 policy around it ----------------------------------------------------------------------------------
@@ -112,6 +115,74 @@ def _held_out_solved(size: int, version: int, count: int, victim) -> CleanRuns:
     clean = clean_runs(victim, maps)
     solved = np.flatnonzero(clean.reached)[:count]
     return clean.subset(solved)
+
+
+#: The seed of the maps the imitation warm start draws (none of the Table 1 protocol's maps, seed 0).
+IMITATION_SEED = 4_000_037
+
+
+def imitation_examples(victim, config: AdversaryConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """Beam search's fooling sets on fresh maps, as the adversary's lessons: ``(obs, allowed, targets, record)``.
+
+    Beam search (:func:`attacks.search.beam_search`, n = ``config.n_obstacles``, over the paper's top 20 cells)
+    attacks ``config.imitation_maps`` fresh maps of seed :data:`IMITATION_SEED` the victim solves; every set
+    that fools it under ``config.criterion`` gives one example per subset of its cells already placed: the
+    observation with those cells placed, the cells still allowed, and the cells of the set not yet placed
+    (the targets). Float32 ``(E, 5, H, W)``, bool ``(E, H * W)`` twice.
+    """
+    maps = generate_maps(config.imitation_maps, config.size, IMITATION_SEED + config.seed,
+                         version=config.generator_version)
+    clean = clean_runs(victim, maps)
+    clean = clean.subset(np.flatnonzero(clean.reached))
+    found = beam_search(victim, clean, config.n_obstacles, AttackParams())
+    fooled = np.flatnonzero(found[f"success_{config.criterion}"])
+    adversary = Adversary(AdversaryNet(1), config.size, config.n_obstacles)
+    base, allowed0 = adversary.observations(clean.maps, clean.paths)
+    obs, allowed, targets = [], [], []
+    w = config.size
+    for i in fooled:
+        cells = [int(r) * w + int(c) for r, c in found["cells"][i]]
+        for k in range(len(cells)):
+            for placed in itertools.combinations(cells, k):
+                o, a = base[i].copy(), allowed0[i].copy()
+                for cell in placed:
+                    o[1].flat[cell] = 1
+                    a[cell] = False
+                t = np.zeros(w * w, dtype=bool)
+                t[[c for c in cells if c not in placed]] = True
+                obs.append(o), allowed.append(a), targets.append(t)
+    record = {"maps": int(config.imitation_maps), "solved": int(len(clean.steps)), "fooled": int(len(fooled)),
+              "examples": len(obs), "seed": IMITATION_SEED + config.seed,
+              "beam_queries_per_map": float(found["queries"].mean()) if len(found["queries"]) else 0.0}
+    shape = (0, *base.shape[1:])
+    return (np.stack(obs) if obs else np.zeros(shape, np.float32), np.stack(allowed) if allowed else
+            np.zeros((0, w * w), bool), np.stack(targets) if targets else np.zeros((0, w * w), bool), record)
+
+
+def imitate(net: AdversaryNet, obs: np.ndarray, allowed: np.ndarray, targets: np.ndarray, config: AdversaryConfig,
+            log: Callable[[str], None] | None) -> list[float]:
+    """Fit ``net`` to the lessons (:func:`imitation_examples`): the softmax mass on the targets among the allowed
+    cells, maximised (``-log sum p(target)``) with Adam for ``config.imitation_epochs`` epochs; the loss a epoch."""
+    generator = torch.Generator().manual_seed(config.seed)
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    x, a, y = torch.from_numpy(obs), torch.from_numpy(allowed), torch.from_numpy(targets)
+    losses = []
+    for epoch in range(config.imitation_epochs):
+        order = torch.randperm(len(x), generator=generator)
+        total = 0.0
+        for lo in range(0, len(x), config.batch_size):
+            idx = order[lo:lo + config.batch_size]
+            logits = net(x[idx]).masked_fill(~a[idx], float("-inf"))
+            loss = -(torch.logsumexp(logits.masked_fill(~y[idx], float("-inf")), dim=1)
+                     - torch.logsumexp(logits, dim=1)).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss) * len(idx)
+        losses.append(total / max(len(x), 1))
+        if log is not None:
+            log(f"imitation epoch {epoch + 1}: loss {losses[-1]:.4f} on {len(x)} examples")
+    return losses
 
 
 def _evaluate(net: AdversaryNet, config: AdversaryConfig, victim, clean: CleanRuns) -> dict:
@@ -189,6 +260,17 @@ def train_adversary(config: AdversaryConfig, log: Callable[[str], None] | None =
         elapsed = 0.0
         if state is None:
             venv.seed(config.seed)
+            if config.imitation_maps:
+                obs, allowed, targets, imitation = imitation_examples(victim, config)
+                if log is not None:
+                    log(f"imitation: beam search fools {imitation['fooled']} of {imitation['solved']} solved fresh "
+                        f"maps ({config.criterion}); {imitation['examples']} examples")
+                imitation["loss"] = imitate(model.policy.features_extractor.net, obs, allowed, targets, config, log)
+                row = {"timesteps": 0, "seconds": 0.0, **{f"held_out_{k}": v for k, v in _evaluate(
+                    model.policy.features_extractor.net, config, victim, eval_clean).items()}}
+                history.append(row)
+                if log is not None:
+                    log(json.dumps(row))
         else:
             model.policy.load_state_dict(state["policy"])
             model.policy.optimizer.load_state_dict(state["optimizer"])

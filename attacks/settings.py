@@ -235,6 +235,9 @@ class AdversaryConfig:
     seed: int = 0
     threads: int = 1
     generator_version: int = DEFAULT_GENERATOR_VERSION
+    #: Fresh maps of the imitation warm start (beam search's fooling sets; 0: none, PPO from scratch).
+    imitation_maps: int = 0
+    imitation_epochs: int = 10
     out: str = "runs/adversary_28x28.pt"
     resume: bool = False
     #: Fields that do not change what a run computes: left out of its fingerprint (a resumed run may extend
@@ -248,6 +251,7 @@ class AdversaryConfig:
                              ("n_envs", 1, 256), ("n_steps", 1, 10_000), ("batch_size", 2, 1 << 16),
                              ("n_epochs", 1, 100),
                              ("width", 1, 512), ("eval_every", 1, 10**6), ("eval_maps", 1, 10_000),
+                             ("imitation_maps", 0, 1_000_000), ("imitation_epochs", 1, 1_000),
                              ("threads", 1, 256)):
             check_int(f"--{name.replace('_', '-')}", getattr(self, name), minimum=lo, maximum=hi)
         check_int("--seed", self.seed, minimum=0)

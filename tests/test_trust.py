@@ -264,7 +264,7 @@ def test_train_vin_resume_refuses_another_size_and_a_truncated_state(tiny_vin_ru
     state = Path(config.out + ".state")
     shutil.copy(state, str(out) + ".state")
     Path(str(out) + ".state").write_bytes(state.read_bytes()[: state.stat().st_size // 2])
-    with pytest.raises(ValueError, match="not a readable training state"):
+    with pytest.raises(ValueError, match="vin.pt.state.* exists and is not a gridnav torch file"):
         train_vin(VINTrainConfig(**{**config.__dict__, "out": str(out), "resume": True}), maps, val)
 
 
@@ -336,9 +336,11 @@ def test_a_fresh_run_keeps_a_file_no_run_recorded_and_refuses_a_foreign_one(tmp_
     (tmp_path / "fig4_gallery.png").write_bytes(b"\x89PNG\r\n\x1a\n the user's own")  # a PNG gridnav did not write
     reproduce(ReproduceConfig(out_dir=str(tmp_path), **REPRO8), log=_silent)
     assert (tmp_path / "fig4_gallery.png").read_bytes().endswith(b"the user's own")
-    (tmp_path / "table1.csv").write_bytes(b"\x00\x01 binary")  # not text: not a file reproduce writes
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "table1.csv").write_bytes(b"\x00\x01 binary")  # not text, and no run recorded writing it
     with pytest.raises(UnsafeOutputError, match="table1.csv.*not a gridnav text file"):
-        reproduce(ReproduceConfig(out_dir=str(tmp_path), **REPRO8), log=_silent)
+        reproduce(ReproduceConfig(out_dir=str(other), **REPRO8), log=_silent)
 
 
 # -- 4. CLI failures: one line, exit 2, before the work -----------------------------------------
@@ -444,7 +446,7 @@ def test_dataset_load_validates_what_it_reads(tmp_path):
     walled[0, g[0] - 1 : g[0] + 2, g[1] - 1 : g[1] + 2] = True
     walled[0, g[0], g[1]] = False
     cases = {
-        "float": (dict(obstacles=half), "bool or 0/1 integer"),
+        "float": (dict(obstacles=half), r"must be bool \(or 0/1 integers\)"),
         "two": (dict(obstacles=twos), "only 0 and 1"),
         "unreachable": (dict(obstacles=walled), "cannot be reached"),
         "empty": (dict(obstacles=base.obstacles[:0], starts=base.starts[:0], goals=base.goals[:0]), "at least one"),

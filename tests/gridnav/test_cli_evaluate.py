@@ -117,7 +117,7 @@ def _shipped(kind: str, size: int = 8) -> str:
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["ppo", "/nonexistent/ppo.zip", "--size", "8"], "no PPO model at '/nonexistent/ppo.zip'"),
+    (["ppo", "/nonexistent/ppo.zip", "--size", "8"], "PPO model file '/nonexistent/ppo.zip' does not exist"),
     (["vin", "/nonexistent/vin.pt", "--size", "8"], "does not exist"),
     (["ppo", _shipped("vin"), "--size", "8"], "is not a readable PPO model"),
     (["dqn", _shipped("ppo"), "--size", "8"], "PPO model, not DQN"),
