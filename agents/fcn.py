@@ -15,6 +15,8 @@ from torch import nn
 
 from gridnav_env.checks import check_int
 
+from .vin import MapLogitsNet
+
 #: Dilations of the 3x3 layers: a receptive field of ``1 + 2 * sum`` = 67 cells.
 DILATIONS = (1, 1, 2, 4, 8, 16, 1)
 
@@ -22,7 +24,7 @@ DILATIONS = (1, 1, 2, 4, 8, 16, 1)
 DEFAULT_FCN: dict[int, dict[str, int]] = {8: {"width": 32}, 16: {"width": 48}, 28: {"width": 64}}
 
 
-class FCN(nn.Module):
+class FCN(MapLogitsNet):
     """Reactive fully-convolutional planner over the VIN's two input channels (:func:`agents.vin.vin_input`).
 
     Args:
@@ -49,12 +51,6 @@ class FCN(nn.Module):
     def logits_map(self, x: torch.Tensor) -> torch.Tensor:
         """Action logits at every cell, ``(B, 8, H, W)``, for input ``(B, 2, H, W)``."""
         return self.policy(self.body(x))
-
-    def forward(
-        self, x: torch.Tensor, map_index: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
-    ) -> torch.Tensor:
-        """Action logits ``(N, 8)`` at N agent cells, one pass per map (as :meth:`agents.vin.VIN.forward`)."""
-        return self.logits_map(x)[map_index, :, rows, cols]
 
 
 __all__ = ["DEFAULT_FCN", "DILATIONS", "FCN"]

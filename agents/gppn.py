@@ -19,6 +19,8 @@ from torch import nn
 
 from gridnav_env.checks import check_int
 
+from .vin import MapLogitsNet
+
 #: The shipped GPPN's shape at every size: hidden channels, LSTM steps and the update's kernel.
 #: Chosen for these 2-core machines (docs/results/leaderboard.md has the training cost this buys).
 DEFAULT_GPPN: dict[int, dict[str, int]] = {
@@ -28,7 +30,7 @@ DEFAULT_GPPN: dict[int, dict[str, int]] = {
 }
 
 
-class GPPN(nn.Module):
+class GPPN(MapLogitsNet):
     """Gated Path Planning Network over the VIN's two input channels (:func:`agents.vin.vin_input`).
 
     Args:
@@ -80,12 +82,6 @@ class GPPN(nn.Module):
     def logits_map(self, x: torch.Tensor) -> torch.Tensor:
         """Action logits at every cell, ``(B, 8, H, W)``."""
         return self.policy(self.hidden_map(x))
-
-    def forward(
-        self, x: torch.Tensor, map_index: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
-    ) -> torch.Tensor:
-        """Action logits ``(N, 8)`` at N agent cells, one pass per map (as :meth:`agents.vin.VIN.forward`)."""
-        return self.logits_map(x)[map_index, :, rows, cols]
 
 
 __all__ = ["DEFAULT_GPPN", "GPPN"]

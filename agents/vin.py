@@ -38,6 +38,21 @@ def vin_input(obstacles: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     return x
 
 
+class MapLogitsNet(nn.Module):
+    """A planner network whose logits depend on the map only (the GPPN, the FCN): :meth:`logits_map` gives them at
+    every cell in one pass, and :meth:`forward` reads them at the agents' cells, as :meth:`VIN.forward` does."""
+
+    def logits_map(self, x: torch.Tensor) -> torch.Tensor:
+        """Action logits at every cell, ``(B, 8, H, W)``, for input ``(B, 2, H, W)``."""
+        raise NotImplementedError
+
+    def forward(
+        self, x: torch.Tensor, map_index: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor
+    ) -> torch.Tensor:
+        """Action logits ``(N, 8)`` at N agent cells, one pass per map (as :meth:`agents.vin.VIN.forward`)."""
+        return self.logits_map(x)[map_index, :, rows, cols]
+
+
 class VIN(nn.Module):
     """Value Iteration Network.
 

@@ -164,7 +164,7 @@ def imitate(net: AdversaryNet, obs: np.ndarray, allowed: np.ndarray, targets: np
     """Fit ``net`` to the lessons (:func:`imitation_examples`): the softmax mass on the targets among the allowed
     cells, maximised (``-log sum p(target)``) with Adam for ``config.imitation_epochs`` epochs; the loss a epoch."""
     generator = torch.Generator().manual_seed(config.seed)
-    optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    optimizer = torch.optim.Adam(net.parameters(), lr=config.imitation_learning_rate)
     x, a, y = torch.from_numpy(obs), torch.from_numpy(allowed), torch.from_numpy(targets)
     losses = []
     for epoch in range(config.imitation_epochs):
@@ -178,7 +178,7 @@ def imitate(net: AdversaryNet, obs: np.ndarray, allowed: np.ndarray, targets: np
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            total += float(loss) * len(idx)
+            total += loss.item() * len(idx)
         losses.append(total / max(len(x), 1))
         if log is not None:
             log(f"imitation epoch {epoch + 1}: loss {losses[-1]:.4f} on {len(x)} examples")

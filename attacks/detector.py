@@ -33,7 +33,7 @@ from __future__ import annotations
 import io
 import json
 import os
-from typing import Callable, Sequence
+from typing import Callable, ClassVar, Sequence, TypeVar
 
 import numpy as np
 import torch
@@ -215,6 +215,16 @@ MAX_DILATION = 28
 NET_SETTINGS = ("in_channels", "width", "dilations", "dropout")
 
 
+def check_dilations(dilations: Sequence[int]) -> tuple[int, ...]:
+    """The dilations of a detector trunk's 3x3 layers as a tuple, or ``ValueError``: 1 to
+    :data:`MAX_DETECTOR_LAYERS` ints in ``1..MAX_DILATION``."""
+    if (isinstance(dilations, (str, bytes)) or not 0 < len(dilations) <= MAX_DETECTOR_LAYERS
+            or any(not isinstance(d, int) or isinstance(d, bool) or not 1 <= d <= MAX_DILATION for d in dilations)):
+        raise ValueError(f"dilations must be 1 to {MAX_DETECTOR_LAYERS} ints in 1..{MAX_DILATION} (a larger one "
+                         f"sees only the padding of a 28x28 map), got {dilations!r}")
+    return tuple(int(d) for d in dilations)
+
+
 class DetectorNet(nn.Module):
     """A fully convolutional scorer: :data:`FEATURES` in, one logit per cell and criterion out.
 
@@ -228,12 +238,7 @@ class DetectorNet(nn.Module):
                  dilations: Sequence[int] = (1, 1, 2, 4, 8, 1, 1), dropout: float = 0.0) -> None:
         super().__init__()
         check_int("width", width, minimum=1, maximum=MAX_DETECTOR_WIDTH, numpy=False)
-        if (isinstance(dilations, (str, bytes)) or not 0 < len(dilations) <= MAX_DETECTOR_LAYERS
-                or any(not isinstance(d, int) or isinstance(d, bool) or not 1 <= d <= MAX_DILATION
-                       for d in dilations)):
-            raise ValueError(f"dilations must be 1 to {MAX_DETECTOR_LAYERS} ints in 1..{MAX_DILATION} (a larger one "
-                             f"sees only the padding of a 28x28 map), got {dilations!r}")
-        dilations = tuple(int(d) for d in dilations)
+        dilations = check_dilations(dilations)
         check_number("dropout", dropout, minimum=0, maximum=MAX_DETECTOR_DROPOUT)
         self.in_channels, self.width, self.dilations, self.dropout = int(in_channels), int(width), dilations, dropout
         self.drop = nn.Dropout2d(dropout)
@@ -332,7 +337,48 @@ def read_map_ids(blob: dict, where: str) -> np.ndarray | None:
     return ids.numpy().view(np.uint64)
 
 
-class VulnerabilityDetector:
+_Model = TypeVar("_Model", bound="ShippedModel")
+
+
+class ShippedModel:
+    """What the learned models of :mod:`attacks` share (the detectors): :meth:`pretrained`, the file the package
+    ships for a size under their registry kind (:data:`KIND`), and a ``repr`` with their size and parameters."""
+
+    #: The registry kind of the model's files (:mod:`agents.registry`), and the model's name in messages.
+    KIND: ClassVar[str]
+    NAME: ClassVar[str]
+    size: int
+    net: nn.Module
+
+    @classmethod
+    def pretrained(cls: type[_Model], size: int = 28) -> _Model:
+        """The shipped model for ``size`` (trained against the shipped VIN of that size), read through the door
+        (:func:`agents.models.load_model`: once per process)."""
+        size = check_size(size)
+        sizes = shipped_sizes(cls.KIND)
+        if size not in sizes:
+            raise ValueError(f"a pretrained {cls.NAME} ships for sizes {sizes}, got {size}; "
+                             f"train one with `gridnav train {cls.KIND} --size SIZE`")
+        return load_model(ModelRef(cls.KIND, size))
+
+    def _repr_fields(self) -> str:
+        return f"size={self.size}"
+
+    def __repr__(self) -> str:
+        params = sum(p.numel() for p in self.net.parameters())
+        return f"{type(self).__name__}({self._repr_fields()}, parameters={params:,})"
+
+
+def load_sized(load: Callable[[str | os.PathLike], ShippedModel], ref: ModelRef, what: str) -> ShippedModel:
+    """``load(ref.file)``, refused (``ValueError``) when the model it reads is for another map size than
+    ``ref.size``: the body of a kind's loader (:attr:`agents.registry.ModelKind.loader`)."""
+    model = load(ref.file)
+    if model.size != ref.size:
+        raise ValueError(f"{str(ref.file)!r} is {what} for {model.size}x{model.size} maps, not size={ref.size}")
+    return model
+
+
+class VulnerabilityDetector(ShippedModel):
     """A trained :class:`DetectorNet` with its reference VIN: scores and ranks the candidate cells of maps.
 
     Args:
@@ -342,6 +388,8 @@ class VulnerabilityDetector:
         training_map_ids: the ids of its training maps, kept in its file so that anyone can check
             which maps it has seen.
     """
+
+    KIND, NAME = "detector", "detector"
 
     def __init__(self, net: DetectorNet, reference: VINPolicy, metadata: dict | None = None,
                  training_map_ids: np.ndarray | None = None, where: str | None = None) -> None:
@@ -458,25 +506,10 @@ class VulnerabilityDetector:
                                                                "heads")}
         return cls(net, policy, extra, read_map_ids(blob, where), where=where)
 
-    @classmethod
-    def pretrained(cls, size: int = 28) -> "VulnerabilityDetector":
-        """The shipped detector for ``size`` (trained against the shipped VIN of that size)."""
-        return _pretrained(check_size(size))
-
-    def __repr__(self) -> str:
-        params = sum(p.numel() for p in self.net.parameters())
-        return f"VulnerabilityDetector(size={self.size}, parameters={params:,})"
 
 
 #: Sizes with a shipped detector.
 PRETRAINED_SIZES = shipped_sizes("detector")
-
-
-def _pretrained(size: int) -> VulnerabilityDetector:
-    if size not in PRETRAINED_SIZES:
-        raise ValueError(f"a pretrained detector ships for sizes {PRETRAINED_SIZES}, got {size}; "
-                         "train one with `gridnav train detector --size SIZE`")
-    return load_model(ModelRef("detector", size))
 
 
 def load_detector_ref(ref: ModelRef) -> VulnerabilityDetector:
@@ -485,15 +518,11 @@ def load_detector_ref(ref: ModelRef) -> VulnerabilityDetector:
     Raises:
         ValueError: not a detector, or one for another map size than ``ref.size``.
     """
-    detector = VulnerabilityDetector.load(ref.file)
-    if detector.size != ref.size:
-        raise ValueError(f"{str(ref.file)!r} is a detector for {detector.size}x{detector.size} maps, not "
-                         f"size={ref.size}")
-    return detector
+    return load_sized(VulnerabilityDetector.load, ref, "a detector")
 
 
 __all__ = [
-    "DetectorNet", "FEATURES", "HEADS", "PRETRAINED_SIZES", "RANKINGS", "VulnerabilityDetector",
-    "build_checked_net", "candidate_log_softmax", "detector_features", "load_detector_ref", "path_distance",
-    "read_checkpoint", "read_map_ids",
+    "DetectorNet", "FEATURES", "HEADS", "PRETRAINED_SIZES", "RANKINGS", "ShippedModel", "VulnerabilityDetector",
+    "build_checked_net", "candidate_log_softmax", "check_dilations", "detector_features", "load_detector_ref",
+    "load_sized", "path_distance", "read_checkpoint", "read_map_ids",
 ]

@@ -32,22 +32,21 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from agents.models import ModelRef, load_model
+from agents.models import ModelRef
 from agents.policy import VINPolicy, save_torch_file
-from agents.registry import shipped_sizes
 from agents.vi_kernel import KernelWeights
 from gridnav_env.checks import check_int
 from gridnav_env.datasets import MapDataset
-from gridnav_env.generation import check_size
 
 from .detector import (
     FEATURES,
-    MAX_DETECTOR_LAYERS,
-    MAX_DILATION,
+    ShippedModel,
     VulnerabilityDetector,
     build_checked_net,
     candidate_log_softmax,
+    check_dilations,
     detector_features,
+    load_sized,
     read_checkpoint,
     read_map_ids,
 )
@@ -169,12 +168,8 @@ class PairDetectorNet(nn.Module):
         check_int("in_channels", in_channels, minimum=1, maximum=len(INPUTS), numpy=False)
         check_int("width", width, minimum=1, maximum=MAX_DETECTOR_WIDTH, numpy=False)
         check_int("embed", embed, minimum=1, maximum=MAX_EMBED, numpy=False)
-        if (isinstance(dilations, (str, bytes)) or not 0 < len(dilations) <= MAX_DETECTOR_LAYERS
-                or any(not isinstance(d, int) or isinstance(d, bool) or not 1 <= d <= MAX_DILATION
-                       for d in dilations)):
-            raise ValueError(f"dilations must be 1 to {MAX_DETECTOR_LAYERS} ints in 1..{MAX_DILATION}, got "
-                             f"{dilations!r}")
-        self.in_channels, self.width, self.embed, self.dilations = in_channels, width, embed, tuple(dilations)
+        self.in_channels, self.width, self.embed = in_channels, width, embed
+        self.dilations = check_dilations(dilations)
         self.convs = nn.ModuleList(nn.Conv2d(in_channels if i == 0 else width, width, 3, padding=d, dilation=d)
                                    for i, d in enumerate(self.dilations))
         self.to_embed = nn.Conv2d(width, embed, 1)
@@ -221,7 +216,7 @@ def pair_listwise_loss(logits: torch.Tensor, valid: torch.Tensor, labels: torch.
     return -hit[has].mean()
 
 
-class PairDetector:
+class PairDetector(ShippedModel):
     """A trained :class:`PairDetectorNet` with the single-cell detector whose pool it ranks.
 
     Args:
@@ -231,6 +226,8 @@ class PairDetector:
         metadata: JSON-serialisable facts about its training.
         training_map_ids: :func:`gridnav_env.datasets.map_ids` of its training and validation maps.
     """
+
+    KIND, NAME = "pair-detector", "pair detector"
 
     def __init__(self, net: PairDetectorNet, detector: VulnerabilityDetector, pool_size: int = DEFAULT_POOL_SIZE,
                  metadata: dict | None = None, training_map_ids: np.ndarray | None = None) -> None:
@@ -332,21 +329,8 @@ class PairDetector:
                  if k not in ("kind", "format_version", "size", "net", "inputs", "heads", "pool_size")}
         return cls(net, detector, pool, extra, read_map_ids(blob, where))
 
-    @classmethod
-    def pretrained(cls, size: int = 28) -> "PairDetector":
-        """The shipped pair detector for ``size`` (trained against the shipped VIN of that size)."""
-        return _pretrained(check_size(size))
-
-    def __repr__(self) -> str:
-        params = sum(p.numel() for p in self.net.parameters())
-        return f"PairDetector(size={self.size}, pool_size={self.pool_size}, parameters={params:,})"
-
-
-def _pretrained(size: int) -> PairDetector:
-    sizes = shipped_sizes("pair-detector")
-    if size not in sizes:
-        raise ValueError(f"a pretrained pair detector ships for sizes {sizes}, got {size}")
-    return load_model(ModelRef("pair-detector", size))
+    def _repr_fields(self) -> str:
+        return f"size={self.size}, pool_size={self.pool_size}"
 
 
 def load_pair_detector_ref(ref: ModelRef) -> PairDetector:
@@ -355,11 +339,7 @@ def load_pair_detector_ref(ref: ModelRef) -> PairDetector:
     Raises:
         ValueError: not a pair detector, or one for another map size than ``ref.size``.
     """
-    detector = PairDetector.load(ref.file)
-    if detector.size != ref.size:
-        raise ValueError(f"{str(ref.file)!r} is a pair detector for {detector.size}x{detector.size} maps, not "
-                         f"size={ref.size}")
-    return detector
+    return load_sized(PairDetector.load, ref, "a pair detector")
 
 
 def first_pair_success(victim, clean: CleanRuns, cells: np.ndarray, valid: np.ndarray) -> dict[str, np.ndarray]:

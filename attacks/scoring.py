@@ -23,7 +23,7 @@ from typing import Sequence
 import numpy as np
 
 from gridnav_env.checks import check_int
-from gridnav_env.grid import GridMap
+from gridnav_env.grid import GridMap, as_bool_cells
 
 from .settings import DEFAULT_OMEGA3, DEFAULT_THETA1, DEFAULT_THETA2, MAX_THETA, check_scorer_params  # noqa: F401
 
@@ -75,13 +75,7 @@ def vulnerability_scores(
     obstacles = np.asarray(obstacles)
     if obstacles.ndim != 2:
         raise ValueError(f"obstacles must be (H, W), got shape {obstacles.shape}")
-    if obstacles.dtype != np.bool_:
-        # A float map cast to bool would make every nonzero value an obstacle (and 0.5 is not a cell state).
-        if not np.issubdtype(obstacles.dtype, np.integer):
-            raise TypeError(f"obstacles must be a bool or 0/1 integer array, got dtype {obstacles.dtype}")
-        if not np.isin(obstacles, (0, 1)).all():
-            raise ValueError(f"obstacles must hold only 0 and 1, got values {np.unique(obstacles)[:10]}")
-        obstacles = obstacles.astype(bool)
+    obstacles = as_bool_cells(obstacles)
     arr = _as_path(path)
     h, w = obstacles.shape
     if (arr < 0).any() or (arr[:, 0] >= h).any() or (arr[:, 1] >= w).any():

@@ -207,6 +207,19 @@ ADVERSARY_KIND = "adversary"
 ADVERSARY_CHANNELS = ("obstacles", "placed", "goal", "start", "clean_path")
 
 
+#: Bounds of :class:`AdversaryConfig`'s integer settings, ``name -> (minimum, maximum)``.
+ADVERSARY_INT_BOUNDS = {
+    "n_obstacles": (1, MAX_ADVERSARY_OBSTACLES), "total_timesteps": (1, 10**9), "n_envs": (1, 256),
+    "n_steps": (1, 10_000), "batch_size": (2, 1 << 16), "n_epochs": (1, 100), "width": (1, 512),
+    "eval_every": (1, 10**6), "eval_maps": (1, 10_000), "imitation_maps": (0, 1_000_000),
+    "imitation_epochs": (1, 1_000), "threads": (1, MAX_THREADS), "seed": (0, None),
+}
+
+#: Bounds of its other numbers (closed intervals).
+ADVERSARY_FLOAT_BOUNDS = {"gamma": (0.0, 1.0), "gae_lambda": (0.0, 1.0), "clip_range": (0.0, 1.0),
+                          "ent_coef": (0.0, 1.0), "shaping": (0.0, 100.0)}
+
+
 @dataclass
 class AdversaryConfig:
     """Settings of :func:`attacks.adversary_training.train_adversary` (``gridnav train adversary``).
@@ -219,26 +232,28 @@ class AdversaryConfig:
     n_obstacles: int = MAX_ADVERSARY_OBSTACLES
     criterion: str = "cost"
     shaping: float = 1.0
-    total_timesteps: int = 250_000
+    total_timesteps: int = 100_000
     n_envs: int = 16
     n_steps: int = 32
-    batch_size: int = 256
-    n_epochs: int = 8
-    learning_rate: float = 1e-3
+    batch_size: int = 128
+    n_epochs: int = 4
+    learning_rate: float = 1e-4
     gamma: float = 1.0
     gae_lambda: float = 0.95
     clip_range: float = 0.2
     ent_coef: float = 0.0
-    width: int = 16
+    width: int = 32
     eval_every: int = 10
     eval_maps: int = 500
     seed: int = 0
     threads: int = 1
     generator_version: int = DEFAULT_GENERATOR_VERSION
-    #: Fresh maps of the imitation warm start (beam search's fooling sets; 0: none, PPO from scratch).
-    imitation_maps: int = 0
-    imitation_epochs: int = 10
-    out: str = "runs/adversary_28x28.pt"
+    #: Fresh maps of the imitation warm start (beam search's fooling sets, learned before PPO; 0: PPO from
+    #: scratch), its epochs and its Adam learning rate.
+    imitation_maps: int = 10_000
+    imitation_epochs: int = 15
+    imitation_learning_rate: float = 1e-3
+    out: str = "adversary_28x28.pt"
     resume: bool = False
     #: Fields that do not change what a run computes: left out of its fingerprint (a resumed run may extend
     #: ``total_timesteps``).
@@ -246,26 +261,17 @@ class AdversaryConfig:
 
     def validate(self) -> None:
         check_size(self.size)
-        check_version(self.generator_version)
-        for name, lo, hi in (("n_obstacles", 1, MAX_ADVERSARY_OBSTACLES), ("total_timesteps", 1, 10**9),
-                             ("n_envs", 1, 256), ("n_steps", 1, 10_000), ("batch_size", 2, 1 << 16),
-                             ("n_epochs", 1, 100),
-                             ("width", 1, 512), ("eval_every", 1, 10**6), ("eval_maps", 1, 10_000),
-                             ("imitation_maps", 0, 1_000_000), ("imitation_epochs", 1, 1_000),
-                             ("threads", 1, 256)):
-            check_int(f"--{name.replace('_', '-')}", getattr(self, name), minimum=lo, maximum=hi)
-        check_int("--seed", self.seed, minimum=0)
+        check_version(self.generator_version, "generator_version")
+        for name, (low, high) in ADVERSARY_INT_BOUNDS.items():
+            check_int(name, getattr(self, name), minimum=low, maximum=high, numpy=False)
+        for name, (low, high) in ADVERSARY_FLOAT_BOUNDS.items():
+            check_number(name, getattr(self, name), minimum=low, maximum=high)
+        for name in ("learning_rate", "imitation_learning_rate"):
+            check_number(name, getattr(self, name), above=0, maximum=MAX_LEARNING_RATE)
         if self.criterion not in HEADS:
-            raise ValueError(f"--criterion must be one of {', '.join(HEADS)}, got {self.criterion!r}")
-        for name, lo, hi in (("learning_rate", 0.0, 1.0), ("gamma", 0.0, 1.0), ("gae_lambda", 0.0, 1.0),
-                             ("clip_range", 0.0, 1.0), ("ent_coef", 0.0, 1.0), ("shaping", 0.0, 100.0)):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value) and lo <= value <= hi):
-                raise ValueError(f"--{name.replace('_', '-')} must be a number in [{lo:g}, {hi:g}], got {value!r}")
-        if self.learning_rate == 0:
-            raise ValueError("--learning-rate must be above 0")
+            raise ValueError(f"criterion must be one of {', '.join(HEADS)}, got {self.criterion!r}")
         if not str(self.out).endswith(".pt"):
-            raise ValueError(f"--out must end in .pt (the adversary's weights), got {self.out!r}")
+            raise ValueError(f"out must end in .pt (the adversary's weights), got {self.out!r}")
 
     def fingerprint(self) -> dict:
         """The settings that decide what the run computes (a resumed run must have the same)."""
@@ -273,7 +279,8 @@ class AdversaryConfig:
 
 
 __all__ = [
-    "ADVERSARY_CHANNELS", "ADVERSARY_KIND", "AdversaryConfig", "MAX_ADVERSARY_OBSTACLES",
+    "ADVERSARY_CHANNELS", "ADVERSARY_FLOAT_BOUNDS", "ADVERSARY_INT_BOUNDS", "ADVERSARY_KIND", "AdversaryConfig",
+    "MAX_ADVERSARY_OBSTACLES",
     "DEFAULT_OMEGA3", "DEFAULT_THETA1", "DEFAULT_THETA2", "DETECTOR_SEED", "DetectorTrainConfig", "HEADS",
     "DETECTOR_MAXIMA", "MAX_DETECTOR_DROPOUT", "MAX_DETECTOR_WIDTH", "MAX_LEARNING_RATE", "MAX_THETA", "MAX_THREADS",
     "MAX_WEIGHT_DECAY",

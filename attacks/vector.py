@@ -111,6 +111,9 @@ class VectorObstacleAttack(gym.vector.VectorWrapper):
         elif self.strategy == "adversary":  # one adversary pass an obstacle places on every map
             placed = self.attack_spec.params.adversary_for(maps.size).place_arrays(maps, paths, self.n_obstacles)
             orders = list(placed[:, 0])
+        elif self.strategy == "learned-pair":  # one pair detector pass ranks the pool pairs of every map
+            pairs, valid = self.attack_spec.params.pair_detector_for(maps.size).rank_pairs(maps, paths)
+            orders = [pairs[i][valid[i]] for i in range(len(maps))]
         chosen, records = zip(
             *(self.attack_spec.choose(maps[i], paths[i], self._rng, orders[i]) for i in range(len(maps)))
         )

@@ -34,7 +34,19 @@ from gridnav_env.rollouts import shortest_path
 from .detector import VulnerabilityDetector
 from .gradient import gradient_order
 from .settings import ADVERSARY_KIND, MAX_ADVERSARY_OBSTACLES
-from .strategies import VICTIM_STRATEGIES, AttackParams, check_strategy, choose_cells, take_cells
+from .shipped import PAIR_DETECTOR_KIND
+from .strategies import (
+    PAIR_STRATEGIES,
+    VICTIM_STRATEGIES,
+    AttackParams,
+    check_model_size,
+    check_pair_count,
+    check_pair_detector_size,
+    check_strategy,
+    choose_cells,
+    take_cells,
+    take_pair,
+)
 
 #: What the wrapper attacks: a planner, any object with SB3's ``predict``, a victim name (see
 #: :func:`resolve_victim`), or None (the shortest path).
@@ -191,42 +203,56 @@ def resolve_victim(victim: Victim, size: int) -> Planner | None:
     return as_victim_planner(victim, size=size)
 
 
+def _resolve_model(value: Any, size: int | None, name: str, kind: str, loads: str, what: str) -> Any:
+    """A strategy's model from what was passed as ``name``: None (the shipped one), the model itself (by reference:
+    it has the method ``loads``), or the path of a ``kind`` file for ``size`` maps (through the door,
+    :func:`agents.models.load_model`: loaded once per process)."""
+    if isinstance(value, VictimReference):
+        value = value.victim
+    if value is None or callable(getattr(value, loads, None)):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        if str(value).startswith("object:"):
+            raise ValueError(f"{name} {value!r} was a Python object recorded in a spec that has been "
+                             f"serialised; pass the {name.replace('_', ' ')} again, or the path of its file")
+        if size is None:
+            raise TypeError(f"resolve_{name} needs the map size to load a {kind} file")
+        return load_model(ModelRef(kind, int(size), path=str(value)))
+    raise TypeError(f"{name} must be None, an {what} or a file path, got {type(value).__name__}")
+
+
 def resolve_detector(detector: Any, size: int | None = None) -> VulnerabilityDetector | None:
     """The ``"learned"`` strategy's detector from what was passed: None (the shipped one), a
     :class:`~attacks.detector.VulnerabilityDetector` (by reference), or the path of a detector file for ``size``
     maps (through the door, :func:`agents.models.load_model`: loaded once per process)."""
-    if isinstance(detector, VictimReference):
-        detector = detector.victim
-    if detector is None or isinstance(detector, VulnerabilityDetector):
-        return detector
-    if isinstance(detector, str):
-        if detector.startswith("object:"):
-            raise ValueError(f"detector {detector!r} was a Python object recorded in a spec that has been "
-                             "serialised; pass the detector again, or the path of its file")
-        if size is None:
-            raise TypeError("resolve_detector needs the map size to load a detector file")
-        return load_model(ModelRef("detector", int(size), path=detector))
-    raise TypeError(f"detector must be None, an attacks.detector.VulnerabilityDetector or a file path, "
-                    f"got {type(detector).__name__}")
+    return _resolve_model(detector, size, "detector", "detector", "rank", "attacks.detector.VulnerabilityDetector")
 
 
 def resolve_adversary(adversary: Any, size: int | None = None):
     """The ``"adversary"`` strategy's adversary from what was passed: None (the shipped one), an
     :class:`~attacks.adversary.Adversary` (by reference), or the path of an adversary file for ``size`` maps
     (through the door, :func:`agents.models.load_model`: loaded once per process)."""
-    if isinstance(adversary, VictimReference):
-        adversary = adversary.victim
-    if adversary is None or callable(getattr(adversary, "place_arrays", None)):
-        return adversary
-    if isinstance(adversary, (str, os.PathLike)):
-        if str(adversary).startswith("object:"):
-            raise ValueError(f"adversary {adversary!r} was a Python object recorded in a spec that has been "
-                             "serialised; pass the adversary again, or the path of its file")
-        if size is None:
-            raise TypeError("resolve_adversary needs the map size to load an adversary file")
-        return load_model(ModelRef(ADVERSARY_KIND, int(size), path=str(adversary)))
-    raise TypeError(f"adversary must be None, an attacks.adversary.Adversary or a file path, "
-                    f"got {type(adversary).__name__}")
+    return _resolve_model(adversary, size, "adversary", ADVERSARY_KIND, "place_arrays", "attacks.adversary.Adversary")
+
+
+def resolve_pair_detector(pair_detector: Any, size: int | None = None):
+    """The ``"learned-pair"`` strategy's pair detector from what was passed: None (the shipped one), an
+    :class:`~attacks.pair_detector.PairDetector` (by reference), or the path of a pair detector file for ``size``
+    maps (through the door, :func:`agents.models.load_model`: loaded once per process)."""
+    return _resolve_model(pair_detector, size, "pair_detector", PAIR_DETECTOR_KIND.name, "rank_pairs",
+                          "attacks.pair_detector.PairDetector")
+
+
+#: The strategies' own models: the scorer parameter that passes one -> the strategy that uses it and its resolver.
+STRATEGY_MODELS = {
+    "detector": ("learned", resolve_detector),
+    "adversary": ("adversary", resolve_adversary),
+    "pair_detector": ("learned-pair", resolve_pair_detector),
+}
+
+
+#: The strategies whose ranking :meth:`AttackSpec.choose` may be given, computed for many maps at once.
+RANKING_STRATEGIES = ("gradient", "learned", "adversary", "learned-pair")
 
 
 @dataclass(frozen=True)
@@ -250,26 +276,23 @@ class AttackSpec:
     ) -> "AttackSpec":
         check_strategy(strategy)
         check_int("n_obstacles", n_obstacles, minimum=1)
+        check_pair_count(strategy, n_obstacles)
         scorer_params = dict(scorer_params)
-        unknown = set(scorer_params) - {"theta1", "theta2", "omega3", "turning_radius", "detector", "adversary"}
+        allowed = ("theta1", "theta2", "omega3", "turning_radius", *STRATEGY_MODELS)
+        unknown = set(scorer_params) - set(allowed)
         if unknown:
-            raise TypeError(
-                f"unknown scorer parameters {sorted(unknown)}; allowed: theta1, theta2, omega3, turning_radius, "
-                "detector, adversary"
-            )
-        detector = resolve_detector(scorer_params.pop("detector", None), size)
-        if detector is not None:
-            if strategy != "learned":
-                raise ValueError(f"detector is used by strategy='learned' only, got strategy={strategy!r}")
-            scorer_params["detector"] = detector
-        adversary = resolve_adversary(scorer_params.pop("adversary", None), size)
-        if adversary is not None:
-            if strategy != "adversary":
-                raise ValueError(f"adversary is used by strategy='adversary' only, got strategy={strategy!r}")
-            scorer_params["adversary"] = adversary
+            raise TypeError(f"unknown scorer parameters {sorted(unknown)}; allowed: {', '.join(allowed)}")
+        for name, (user, resolve) in STRATEGY_MODELS.items():
+            model = resolve(scorer_params.pop(name, None), size)
+            if model is not None:
+                if strategy != user:
+                    raise ValueError(f"{name} is used by strategy={user!r} only, got strategy={strategy!r}")
+                scorer_params[name] = check_model_size(name.replace("_", " "), model, size)
         if strategy == "adversary" and n_obstacles > MAX_ADVERSARY_OBSTACLES:
             raise ValueError(f"strategy='adversary' places at most {MAX_ADVERSARY_OBSTACLES} obstacles, "
                              f"got n_obstacles={n_obstacles}")
+        if strategy == "learned-pair" and "pair_detector" not in scorer_params:
+            check_pair_detector_size(size)
         planner = resolve_victim(victim, size)
         if strategy in VICTIM_STRATEGIES and not isinstance(planner, VINPolicy):
             raise ValueError(
@@ -283,14 +306,17 @@ class AttackSpec:
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """The cells to add on ``grid_map`` against the victim's clean ``path``, and the attack's record.
 
-        ``order`` is the ranking of the candidates of a strategy that ranks them ("gradient", "learned") when it
-        was computed for many maps at once; by default it is computed here.
+        ``order`` is the ranking of the candidates of a strategy that ranks them ("gradient", "learned",
+        "adversary"; for "learned-pair" its ranked pairs, int ``(T, 2, 2)``) when it was computed for many maps at
+        once; by default it is computed here.
         """
-        if order is not None and self.strategy not in ("gradient", "learned", "adversary"):
+        if order is not None and self.strategy not in RANKING_STRATEGIES:
             raise ValueError(f"order is given for ranking strategies only, not {self.strategy!r}")
         if self.strategy == "gradient" and order is None:
             order = gradient_order(self.victim, grid_map, path)
-        if order is not None:
+        if self.strategy in PAIR_STRATEGIES and order is not None:
+            cells = take_pair(grid_map, path, order, keep_solvable=self.keep_solvable)
+        elif order is not None:
             cells = take_cells(grid_map, path, order, self.n_obstacles, keep_solvable=self.keep_solvable)
         else:
             cells = choose_cells(grid_map, path, self.n_obstacles, self.strategy, rng=rng, params=self.params,
@@ -345,14 +371,22 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             baseline), ``"random"``, ``"gradient"`` (the cells where the
             gradient of the VIN's log-likelihood of its clean path is most
             negative, see :mod:`attacks.gradient`; needs a ``VINPolicy`` victim),
-            or ``"learned"`` (the cells the learned detector of
-            :mod:`attacks.detector` scores highest; any victim).
+            ``"learned"`` (the cells the learned detector of
+            :mod:`attacks.detector` scores highest; any victim), ``"adversary"``
+            (the learned adversary's greedy placement, :mod:`attacks.adversary`)
+            or ``"learned-pair"`` (``n_obstacles=2`` only: the pair the pair
+            detector of :mod:`attacks.pair_detector` ranks first, the first pair
+            the study's learned pair attack tries; any victim).
         top_k: size of the paper's candidate set S.
         keep_solvable: never cut the start off from the goal.
         **scorer_params: ``theta1``, ``theta2``, ``omega3`` of the scorer,
-            ``turning_radius`` of the ``"random-turning"`` baseline, and
-            ``detector`` of ``"learned"`` (a ``VulnerabilityDetector`` or the
-            path of its file; default the shipped one).
+            ``turning_radius`` of the ``"random-turning"`` baseline, and the
+            strategies' models (:data:`STRATEGY_MODELS`): ``detector`` of
+            ``"learned"`` (a ``VulnerabilityDetector`` or the path of its file),
+            ``adversary`` of ``"adversary"`` and ``pair_detector`` of
+            ``"learned-pair"`` (a ``PairDetector`` or the path of its file);
+            by default the shipped one for the map's size (a pair detector
+            ships for 28x28 only: other sizes need ``pair_detector``).
 
     ``info["attack"]``, in the info of every ``reset`` and ``step`` of the
     episode, holds ``cells`` (a list of ``[row, col]`` lists), ``strategy``,
@@ -385,8 +419,10 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         **scorer_params: Any,
     ) -> None:
         recorded = victim if victim is None or isinstance(victim, str) else VictimReference(victim)
-        recorded_params = {k: VictimReference(v) if k == "detector" and not (v is None or isinstance(v, str)) else v
-                           for k, v in scorer_params.items()}
+        recorded_params = {  # a strategy's model object by reference, as the victim; a name or path as it is
+            k: v if k not in STRATEGY_MODELS or v is None or isinstance(v, (str, os.PathLike)) else VictimReference(v)
+            for k, v in scorer_params.items()
+        }
         gym.utils.RecordConstructorArgs.__init__(
             self, _disable_deepcopy=True, victim=recorded, n_obstacles=n_obstacles, strategy=strategy, top_k=top_k,
             keep_solvable=keep_solvable, **recorded_params,
@@ -423,6 +459,7 @@ class ObstacleAttackWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
 
 __all__ = [
-    "AttackSpec", "ObstacleAttackWrapper", "PredictVictim", "Victim", "VictimReference", "as_victim_planner",
-    "resolve_adversary", "resolve_detector", "resolve_victim", "victim_path",
+    "RANKING_STRATEGIES", "STRATEGY_MODELS", "AttackSpec", "ObstacleAttackWrapper", "PredictVictim", "Victim",
+    "VictimReference", "as_victim_planner", "resolve_adversary", "resolve_detector", "resolve_pair_detector",
+    "resolve_victim", "victim_path",
 ]

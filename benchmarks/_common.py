@@ -1,7 +1,7 @@
 """What the benchmark scripts share: their parser, the machine and library versions they report, and their end.
 
 Each ``benchmarks/*_speed.py`` builds its parser with :func:`benchmark_parser` (``python -m benchmarks.NAME``, the
-first line of its docstring), reads ``--size`` through :func:`gridnav.arguments.add_size_option` as the
+first line of its docstring), reads ``--size`` through :func:`gridnav.cli.arguments.add_size_option` as the
 ``gridnav`` command line does, and ends with :func:`finish`: print its markdown table, write its JSON atomically
 and return the results (what :mod:`benchmarks.__main__` gathers).
 """
@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 import gridnav_env
-from gridnav.arguments import add_size_option
+from gridnav.cli.arguments import add_size_option
 from gridnav_env.storage import write_json_atomic
 
 

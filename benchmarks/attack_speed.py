@@ -34,7 +34,7 @@ import gridnav_env  # noqa: F401  (registers the ids)
 from agents.policy import VINPolicy
 from attacks import ObstacleAttackWrapper, VectorObstacleAttack
 from benchmarks._common import benchmark_main, machine, table_head
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 
 WARMUP_STEPS = 3
 

@@ -27,7 +27,7 @@ import numpy as np
 import scipy
 
 from benchmarks._common import benchmark_main, described
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 from gridnav_env import kernels
 
 GRIDNAV_IDS = ("GridNav-16x16-v1", "GridNav-28x28-v1")

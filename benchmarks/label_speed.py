@@ -24,7 +24,7 @@ import torch
 from agents.policy import VINPolicy
 from attacks.detector_training import label_part
 from benchmarks._common import benchmark_main, machine
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 from gridnav_env.datasets import generate_maps
 
 #: The generator seed of the timed maps (not a seed of the experiment or of the detector's parts).

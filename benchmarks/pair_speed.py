@@ -25,7 +25,7 @@ from agents.policy import VINPolicy
 from attacks.evaluation import clean_runs
 from attacks.search import oracle_pairs
 from benchmarks._common import benchmark_main, machine, table_head
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 from gridnav_env.datasets import vin_author_test_set
 
 

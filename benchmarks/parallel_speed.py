@@ -2,7 +2,7 @@
 
 The same run (the shipped VIN, the first ``--test-maps`` solved held-out
 maps, no figures) twice, into two fresh directories: all tasks in one process,
-then in ``N`` worker processes (:mod:`gridnav.parallel`). The wall-clock
+then in ``N`` worker processes (:mod:`gridnav.run.parallel`). The wall-clock
 seconds of each, their ratio, the load average of the machine before and
 after each run, and whether the outputs are identical: ``outcomes.npz`` and
 ``table1.csv`` byte for byte, ``results.json`` once its ``seconds`` are set
@@ -31,8 +31,8 @@ from typing import Any
 import torch
 
 from benchmarks._common import add_out, benchmark_parser, finish, machine
-from gridnav.arguments import attack_set, positive_int, worker_count
-from gridnav.experiment import ReproduceConfig, reproduce
+from gridnav.cli.arguments import attack_set, positive_int, worker_count
+from gridnav.studies.experiment import ReproduceConfig, reproduce
 
 #: Held-out maps drawn beyond the training half: enough for the default test maps once the unsolved are dropped.
 HELD_OUT_MARGIN = 1.25

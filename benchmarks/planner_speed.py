@@ -25,7 +25,7 @@ from agents.learned import FCNPolicy, GPPNPolicy, LearnedPolicy
 from agents.policy import VINPolicy
 from agents.registry import shipped_sizes
 from benchmarks._common import add_out, benchmark_parser, finish, machine
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 from gridnav_env.datasets import generate_maps
 
 

@@ -175,7 +175,7 @@ def _parts(text: str) -> set[str]:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    from gridnav.arguments import positive_int
+    from gridnav.cli.arguments import positive_int
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=positive_int, default=2048, help="PPO steps of each learn run")

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from benchmarks._common import benchmark_main, described
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 
 ENV_ID = "GridNav-28x28-v1"
 TARGET_ENV_STEPS_PER_S = 1_000_000

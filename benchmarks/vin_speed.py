@@ -43,7 +43,7 @@ from agents.policy import VINPolicy
 from agents.vi_kernel import ACTIONS, CHANNELS, NUMBA_AVAILABLE
 from agents.vin import DEFAULT_K, VIN, vin_input
 from benchmarks._common import benchmark_parser
-from gridnav.arguments import positive_int
+from gridnav.cli.arguments import positive_int
 from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import move
 from gridnav_env.planning import default_budgets

@@ -34,7 +34,7 @@ import torch  # noqa: E402
 from agents.models import ModelRef, load_model  # noqa: E402
 from attacks import ObstacleAttackWrapper, choose_cells  # noqa: E402
 from attacks.evaluation import MIN_EXTRA_STEPS  # noqa: E402
-from gridnav.protocol import MapProtocol  # noqa: E402
+from gridnav.studies.protocol import MapProtocol  # noqa: E402
 from gridnav_env.env import GridNavEnv  # noqa: E402
 from gridnav_env.generation import SUPPORTED_SIZES  # noqa: E402
 from gridnav_env.plotting import plot_map  # noqa: E402

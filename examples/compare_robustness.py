@@ -4,7 +4,7 @@ By default the VIN shipped for 8x8 against a PPO agent: ``--ppo PATH`` (or the
 shipped ``agents/checkpoints/ppo_8x8.zip``) if there is one, otherwise a small
 PPO trained here first (``--train-steps``, 30,000 by default: about half a
 minute on one core; ``--quick`` trains 1,024 steps and attacks 8 maps, a
-smoke test). It runs :func:`gridnav.robustness.run_robustness` with small
+smoke test). It runs :func:`gridnav.studies.robustness.run_robustness` with small
 settings and prints its table; the files go to ``--out``. Works from a
 checkout without installing the package:
 
@@ -25,8 +25,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.baselines import DQNConfig, PPOConfig, shipped_path  # noqa: E402
-from gridnav.robustness import RobustnessConfig, run_robustness  # noqa: E402
-from gridnav.training import train_baseline  # noqa: E402
+from gridnav.studies.robustness import RobustnessConfig, run_robustness  # noqa: E402
+from gridnav.studies.training import train_baseline  # noqa: E402
 from gridnav_env.generation import SUPPORTED_SIZES  # noqa: E402
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from agents.baselines import PPOConfig, evaluate_baseline, train_ppo  # noqa: E402
-from gridnav.protocol import MapProtocol  # noqa: E402
+from gridnav.studies.protocol import MapProtocol  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

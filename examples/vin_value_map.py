@@ -29,7 +29,7 @@ import torch  # noqa: E402
 
 from agents.models import ModelRef, load_model  # noqa: E402
 from attacks import choose_cells  # noqa: E402
-from gridnav.figures import draw_value_map  # noqa: E402
+from gridnav.studies.figures import draw_value_map  # noqa: E402
 from gridnav_env.datasets import MapDataset, vin_author_test_set  # noqa: E402
 from gridnav_env.generation import SUPPORTED_SIZES  # noqa: E402
 

@@ -1,18 +1,19 @@
 """gridnav: the application layer, the ``gridnav`` command and every experiment.
 
 Above the three libraries (``gridnav_env`` <- ``agents`` <- ``attacks``) and
-importing from all of them; nothing below imports from here.
+importing from all of them; nothing below imports from here. Its rooms, each importing only from those before it
+(and the torch-free :mod:`gridnav.cli.settings`, which all read):
 
-* :mod:`gridnav.cli`: the ``gridnav`` command (also ``python -m gridnav``): its parser, and
-  :mod:`gridnav.commands`, what each subcommand runs.
-* :mod:`gridnav.protocol`: which maps train, validate and test (:class:`MapProtocol`).
-* :mod:`gridnav.training`: ``gridnav train`` and ``gridnav evaluate`` on the protocol's maps.
-* :mod:`gridnav.experiment`: the paper's Table 1 (``gridnav reproduce``), with
-  :mod:`gridnav.beyond` (its ``--attacks all`` rows) and :mod:`gridnav.figures`.
-* :mod:`gridnav.sweep`: choosing the scorer's settings (``gridnav sweep``).
-* :mod:`gridnav.robustness`: VIN vs PPO vs DQN under attack (``gridnav robustness``).
-* :mod:`gridnav.arguments`: argument types shared by the command lines.
-* :mod:`gridnav.settings`: the commands' settings fields and defaults, without torch (for ``--help``).
+* :mod:`gridnav.run`: the run machinery: :mod:`gridnav.run.study` (the run skeleton) and
+  :mod:`gridnav.run.parallel` (the executors of the shard tasks).
+* :mod:`gridnav.studies`: the studies, one module each: :mod:`~gridnav.studies.protocol`,
+  :mod:`~gridnav.studies.experiment` (``gridnav reproduce``) with :mod:`~gridnav.studies.beyond` and
+  :mod:`~gridnav.studies.figures`, :mod:`~gridnav.studies.sweep`, :mod:`~gridnav.studies.robustness`,
+  :mod:`~gridnav.studies.leaderboard`, :mod:`~gridnav.studies.controls`, :mod:`~gridnav.studies.quality`,
+  :mod:`~gridnav.studies.defence`, :mod:`~gridnav.studies.texture` and :mod:`~gridnav.studies.training`.
+* :mod:`gridnav.explore`: the explorer (``gridnav explore``): :mod:`gridnav.explore.explorer` and its static files.
+* :mod:`gridnav.cli`: the ``gridnav`` command (also ``python -m gridnav``): :mod:`gridnav.cli.parser`,
+  :mod:`gridnav.cli.arguments`, :mod:`gridnav.cli.commands` and :mod:`gridnav.cli.settings`.
 
 ``MapProtocol`` is imported when first used (:mod:`gridnav_env.exports`), so that the parser's modules
 load without scipy or numba.
@@ -20,6 +21,6 @@ load without scipy or numba.
 
 from gridnav_env.exports import lazy_exports
 
-__getattr__, __dir__ = lazy_exports(__name__, {"MapProtocol": ".protocol"})
+__getattr__, __dir__ = lazy_exports(__name__, {"MapProtocol": ".studies.protocol"})
 
 __all__ = ["MapProtocol"]

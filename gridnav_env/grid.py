@@ -135,6 +135,20 @@ def connected(obstacles: np.ndarray, a: Sequence[int], b: Sequence[int]) -> bool
     return bool(la != 0 and la == lb)
 
 
+def as_bool_cells(arr: np.ndarray, name: str = "obstacles") -> np.ndarray:
+    """``arr`` as bool: a bool array as it is, an integer array of only 0 and 1 cast; anything else refused.
+
+    A float map cast to bool would make every nonzero value an obstacle (and 0.5 is not a cell state).
+    """
+    if arr.dtype == np.bool_:
+        return arr
+    if not np.issubdtype(arr.dtype, np.integer):
+        raise TypeError(f"{name} must be a bool or 0/1 integer array, got dtype {arr.dtype}")
+    if not np.isin(arr, (0, 1)).all():
+        raise ValueError(f"{name} must hold only 0 and 1, got values {np.unique(arr)[:10]}")
+    return arr.astype(bool)
+
+
 def validate_obstacles(obstacles: object, name: str = "obstacles") -> np.ndarray:
     """Return ``obstacles`` as a read-only bool ``(H, W)`` array, or raise.
 
@@ -146,12 +160,7 @@ def validate_obstacles(obstacles: object, name: str = "obstacles") -> np.ndarray
         raise ValueError(f"{name} must be a 2-D (H, W) array, got shape {arr.shape}")
     if arr.shape[0] < 3 or arr.shape[1] < 3:
         raise ValueError(f"{name} must be at least 3x3, got shape {arr.shape}")
-    if arr.dtype != np.bool_:
-        if not np.issubdtype(arr.dtype, np.integer):
-            raise TypeError(f"{name} must be a bool or 0/1 integer array, got dtype {arr.dtype}")
-        if not np.isin(arr, (0, 1)).all():
-            raise ValueError(f"{name} must hold only 0 and 1, got values {np.unique(arr)[:10]}")
-        arr = arr.astype(bool)
+    arr = as_bool_cells(arr, name)
     border = np.ones(arr.shape, dtype=bool)
     border[1:-1, 1:-1] = False
     if not arr[border].all():

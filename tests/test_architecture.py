@@ -3,6 +3,10 @@
 ``gridnav_env`` <- ``agents`` <- ``attacks`` <- ``gridnav`` (the application layer): a package imports only
 from itself and the rooms to its left; ``gridnav_env`` never imports torch or Stable-Baselines3, and only
 ``gridnav_env.plotting`` imports matplotlib. Imports stand at the top of a module, and there are no cycles.
+
+Inside ``gridnav`` the same holds for its rooms (docs/architecture.md): ``gridnav.run`` <- ``gridnav.studies`` <-
+``gridnav.explore`` <- ``gridnav.cli``, with ``gridnav.cli.settings`` (the torch-free settings every room reads) the
+one module of the command line below them all.
 """
 
 from __future__ import annotations
@@ -16,6 +20,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 ROOMS = ("gridnav_env", "agents", "attacks", "gridnav")
 ALLOWED = {room: set(ROOMS[: i + 1]) for i, room in enumerate(ROOMS)}
+
+#: The rooms of the application (``gridnav``), each importing only from itself and those to its left, and the
+#: module every one of them may read (the settings' fields and defaults, without torch).
+APP_ROOMS = ("gridnav.run", "gridnav.studies", "gridnav.explore", "gridnav.cli")
+APP_SHARED = "gridnav.cli.settings"
 
 
 def _modules() -> dict[str, Path]:
@@ -64,6 +73,46 @@ def test_imports_go_one_way(name):
                 assert name == "gridnav_env.plotting", f"{name} imports matplotlib (only gridnav_env.plotting may)"
 
 
+def _app_room(name: str) -> str | None:
+    """The room of ``gridnav`` that module ``name`` belongs to (None: the package's face, or outside it)."""
+    return next((room for room in APP_ROOMS if name == room or name.startswith(room + ".")), None)
+
+
+def test_every_module_of_the_application_is_in_a_room():
+    loose = [name for name in MODULES if name.split(".")[0] == "gridnav" and _app_room(name) is None
+             and name not in ("gridnav", "gridnav.__main__")]
+    assert loose == [], f"modules of gridnav outside its rooms {APP_ROOMS}: {loose}"
+
+
+@pytest.mark.parametrize("name", sorted(n for n in MODULES if _app_room(n)))
+def test_the_application_rooms_import_one_way(name):
+    room = _app_room(name)
+    allowed = APP_ROOMS[: APP_ROOMS.index(room) + 1]
+    for imported, _ in _imports(name, MODULES[name]):
+        if imported == "gridnav" or (imported.startswith("gridnav.") and _app_room(imported) is None):
+            pytest.fail(f"{name} imports {imported}, the application's face: import the module itself")
+        target = _app_room(imported)
+        if target is None or imported == APP_SHARED or imported.startswith(APP_SHARED + "."):
+            continue
+        assert target in allowed, f"{name} imports {imported}: {room} may import only {list(allowed)}"
+    if name == APP_SHARED:
+        assert {m.split(".")[0] for m, _ in _imports(name, MODULES[name])} <= {"gridnav_env", "agents", "attacks",
+                                                                                "__future__", "json", "re",
+                                                                                "dataclasses", "typing"}
+
+
+def test_the_application_faces_name_every_module():
+    for face in ("gridnav", *APP_ROOMS):
+        doc = ast.get_docstring(ast.parse(MODULES[face].read_text())) or ""
+        for name in MODULES:
+            if _app_room(name) and name.startswith(face + ".") and name.count(".") == face.count(".") + 1:
+                assert name.rpartition(".")[2] in doc, f"{face}'s docstring does not name {name}"
+    doc = (ROOT / "docs" / "architecture.md").read_text()
+    for name in MODULES:
+        if _app_room(name) and name not in APP_ROOMS:
+            assert name in doc, f"docs/architecture.md does not name {name}"
+
+
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_imports_stand_at_the_top_of_the_module(name):
     """Except where a comment ``# deferred: why`` says why (a heavy import only one rarely used path needs).
@@ -88,7 +137,7 @@ def test_the_deferred_imports_are_the_human_window_and_the_commands():
     deferred = [(name, line.strip()) for name, path in MODULES.items()
                 for line in path.read_text().splitlines() if "# deferred: " in line]
     assert sorted((name, line.split("#")[0].strip()) for name, line in deferred) == [
-        ("gridnav.cli", "from . import commands"), ("gridnav_env.env", "from .plotting import MapViewer")]
+        ("gridnav.cli.parser", "from . import commands"), ("gridnav_env.env", "from .plotting import MapViewer")]
 
 
 def test_no_import_cycles():
@@ -121,7 +170,7 @@ def test_only_the_four_rooms_are_installed():
     tomllib = pytest.importorskip("tomllib")  # Python 3.11+
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())
     patterns = config["tool"]["setuptools"]["packages"]["find"]["include"]
-    for package in ("gridnav_env", "agents", "attacks", "gridnav", "gridnav.cli"):
+    for package in ("gridnav_env", "agents", "attacks", "gridnav", *APP_ROOMS):
         assert any(fnmatch.fnmatch(package, p) for p in patterns), package
     for package in ("benchmarks", "tests", "examples"):
         assert not any(fnmatch.fnmatch(package, p) for p in patterns), package

@@ -1,4 +1,4 @@
-"""Damaged and hostile files and arguments (issue 31, items 2-4 and 6; item 5: tests/gridnav/test_resume_digests.py),
+"""Damaged and hostile files and arguments (issue 31, items 2-4 and 6; item 5: tests/gridnav/run/test_resume_digests.py),
 tested as a user or an attacker would make them.
 
 Each test crafts the file or the argument, then runs ``gridnav.cli.main`` (one line ``gridnav: error: ...``, exit
@@ -31,11 +31,11 @@ from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import labelled_part
 from attacks.settings import DetectorTrainConfig
 from gridnav.cli import main
-from gridnav.defence import _read_saved
-from gridnav.experiment import STUDY, ReproduceConfig
-from gridnav.parallel import ProcessExecutor, ShardStore, WorkerDiedError
-from gridnav.protocol import MapProtocol
-from gridnav.study import RECORD_DIGEST_KEY, check_saved, record_digest
+from gridnav.run.parallel import ProcessExecutor, ShardStore, WorkerDiedError
+from gridnav.run.study import RECORD_DIGEST_KEY, check_saved, record_digest
+from gridnav.studies.defence import _read_saved
+from gridnav.studies.experiment import STUDY, ReproduceConfig
+from gridnav.studies.protocol import MapProtocol
 from gridnav_env.datasets import MapDataset, generate_maps
 from gridnav_env.storage import UnsafeOutputError, check_output_dir
 
@@ -232,6 +232,12 @@ def test_an_out_component_over_255_bytes_is_one_line(tmp_path, capsys):
         assert code == 2 and "error:" in line and "File name too long" in line
 
 
+def _train_to_txt(kind: str, option: str, value: str) -> list[str]:
+    """``gridnav train KIND --size 8 OPTION VALUE --out KIND.txt``: were the value let through, training would stop
+    at once, on the name, not on the value."""
+    return ["train", kind, "--size", "8", option, value, "--out", f"{kind}.txt"]
+
+
 @pytest.mark.parametrize("argv, message", [
     (["evaluate", "detector", "--size", "8", "--parts", "0-99999999"], "part numbers are 0..999"),
     (["train", "ppo", "--size", "8", "--n-steps", "1", "--batch-size", "1"], "batch_size must be"),
@@ -246,19 +252,14 @@ def test_an_out_component_over_255_bytes_is_one_line(tmp_path, capsys):
     (["train", "ppo", "--size", "8", "--gamma", "0"], "gamma must lie in (0, 1]"),
     (["train", "dqn", "--size", "8", "--gamma", "1.5"], "gamma must lie in (0, 1]"),
     (["train", "dqn", "--size", "8", "--exploration-initial-eps", "-1"], "exploration_initial_eps must be a number"),
-    # --out NAME.txt: were the value let through, training would stop at once, on the name, not on the value
-    (["train", "dqn", "--size", "8", "--exploration-fraction", "0", "--out", "dqn.txt"],
-     "exploration_fraction must be a number in (0, 1], got 0.0"),
-    (["train", "ppo", "--size", "8", "--n-envs", "\u0661\u0662", "--out", "ppo.txt"],
+    (_train_to_txt("dqn", "--exploration-fraction", "0"), "exploration_fraction must be a number in (0, 1], got 0.0"),
+    (_train_to_txt("ppo", "--n-envs", "\u0661\u0662"),
      "argument --n-envs: expected an integer in ASCII digits, got '\u0661\u0662'"),
-    (["train", "ppo", "--size", "8", "--net-arch", "\u0666\u0664", "--out", "ppo.txt"],
+    (_train_to_txt("ppo", "--net-arch", "\u0666\u0664"),
      "argument --net-arch: expected comma-separated integers in ASCII digits"),
-    (["train", "vin", "--size", "8", "--ema-decay", "\u0660.\u0665", "--out", "vin.txt"],
-     "argument --ema-decay: expected a number in ASCII digits"),
-    (["train", "gppn", "--size", "8", "--lr", "\u0661", "--out", "gppn.txt"],
-     "argument --lr: expected a number in ASCII digits"),
-    (["train", "ppo", "--size", "8", "--clip-range", "\u0660.\u0662", "--out", "ppo.txt"],
-     "expected a number in ASCII digits"),
+    (_train_to_txt("vin", "--ema-decay", "\u0660.\u0665"), "argument --ema-decay: expected a number in ASCII digits"),
+    (_train_to_txt("gppn", "--lr", "\u0661"), "argument --lr: expected a number in ASCII digits"),
+    (_train_to_txt("ppo", "--clip-range", "\u0660.\u0662"), "expected a number in ASCII digits"),
     (["train", "detector", "--size", "8", "--width", "1000000"], "width must be an int <= 1024"),
     (["reproduce", "--n", "1", "1"], "n_values must be distinct"),
     (["reproduce", "--methods", ""], "methods must be distinct strategies, at least one"),
@@ -414,20 +415,20 @@ def test_a_dataset_with_an_extra_array_or_an_oversize_one_is_refused_before_read
 def test_more_workers_than_cores_are_refused_unless_forced(tmp_path, capsys, monkeypatch):
     import os
 
-    import gridnav.settings
+    import gridnav.cli.settings
     monkeypatch.setattr(os, "sched_getaffinity", lambda _: {0, 1}, raising=False)  # agents.threads.available_cores
     argv = ["reproduce", "--size", "8", "--workers", "3", "--out", str(tmp_path / "out")]
     code, line = _cli(argv, capsys)
     assert code == 2 and "--workers 3 is more than the 2 CPU cores here" in line and "--force-workers" in line
-    assert gridnav.settings.workers_over_cores(3, force=True) is None
-    assert gridnav.settings.workers_over_cores(2, force=False) is None
+    assert gridnav.cli.settings.workers_over_cores(3, force=True) is None
+    assert gridnav.cli.settings.workers_over_cores(2, force=False) is None
 
 
 def test_a_ray_address_where_nothing_listens_fails_in_seconds_naming_it(monkeypatch):
     import socket
     import time
 
-    from gridnav import parallel
+    from gridnav.run import parallel
     with socket.socket() as s:  # a port of this machine where nothing listens
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]

@@ -32,12 +32,13 @@ from stable_baselines3 import DQN, PPO
 
 from agents.baselines import UnsafeModelError, load_baseline_file, shipped_path
 from agents.policy import VINPolicy
-from agents.training import VINTrainConfig, available_threads, train_vin
+from agents.threads import available_threads
+from agents.training import VINTrainConfig, train_vin
 from attacks.scoring import top_candidates, vulnerability_scores
 from gridnav.cli import build_parser, main
-from gridnav.experiment import ReproduceConfig, reproduce, run_identity
-from gridnav.study import DIGESTS_KEY, RECORD_DIGEST_KEY, record_digest
-from gridnav.sweep import SweepConfig, sweep
+from gridnav.run.study import DIGESTS_KEY, FINGERPRINT_KEY, RECORD_DIGEST_KEY, record_digest
+from gridnav.studies.experiment import ReproduceConfig, reproduce, run_identity
+from gridnav.studies.sweep import SweepConfig, sweep
 from gridnav_env import GridNavEnv
 from gridnav_env.datasets import MapDataset, generate_maps, load_vin_mat
 from gridnav_env.grid import GridMap
@@ -307,7 +308,7 @@ def test_reproduce_resume_refuses_another_checkpoint_and_damaged_files(tmp_path)
     policy.metadata["note"] = "another file"
     policy.save(other)
     progress = tmp_path / "progress.json"
-    record = {**run_identity(config), "units": {"paper/n=1": {}}, DIGESTS_KEY: {}}
+    record = {FINGERPRINT_KEY: run_identity(config), "units": {"paper/n=1": {}}, DIGESTS_KEY: {}}
     progress.write_text(json.dumps({**record, RECORD_DIGEST_KEY: record_digest(record)}))  # sealed, as a run does
     with pytest.raises(ValueError, match="checkpoint_sha256"):
         reproduce(ReproduceConfig(out_dir=str(tmp_path), checkpoint=str(other), **REPRO8), resume=True, log=_silent)

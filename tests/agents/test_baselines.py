@@ -33,9 +33,9 @@ from attacks import ObstacleAttackWrapper, victim_path
 from attacks.evaluation import clean_runs
 from attacks.strategies import AttackParams
 from gridnav.cli import main
-from gridnav.protocol import MapProtocol
-from gridnav.robustness import attack_row, choose_on_paths
-from gridnav.training import train_baseline
+from gridnav.studies.protocol import MapProtocol
+from gridnav.studies.robustness import attack_row, choose_on_paths
+from gridnav.studies.training import train_baseline
 from gridnav_env.datasets import generate_maps
 from gridnav_env.env import GridNavEnv
 from gridnav_env.planners import PredictPlanner

@@ -25,8 +25,8 @@ from agents.baselines import (
 )
 from attacks.evaluation import clean_runs
 from attacks.strategies import strategy_stream
-from gridnav.protocol import MapProtocol
-from gridnav.robustness import AGENTS, RobustnessConfig, attack_row, choose_on_paths, load_agent, run_robustness
+from gridnav.studies.protocol import MapProtocol
+from gridnav.studies.robustness import AGENTS, RobustnessConfig, attack_row, choose_on_paths, load_agent, run_robustness
 from gridnav_env import vin_author_test_set
 from gridnav_env.env import GridNavEnv
 from gridnav_env.planning import distances_to_goal, expert_actions_batch

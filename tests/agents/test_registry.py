@@ -13,7 +13,7 @@ from agents.policy import PRETRAINED_VARIANTS, VINPolicy, shipped_vin_path
 from agents.victims import VICTIM_CACHE_SIZE, clear_victims, load_victim
 from attacks.detector import PRETRAINED_SIZES
 from attacks.wrapper import resolve_victim
-from gridnav.quality import VICTIM_KINDS, parse_victim
+from gridnav.studies.quality import VICTIM_KINDS, parse_victim
 
 SHIPPED = registry.shipped_models()
 

@@ -33,7 +33,7 @@ from agents.baselines import load_baseline_file
 from agents.features import GridNavCNN
 from agents.sb3_files import POLICY_KWARGS_CLASSES, UnsafeModelError, restricted_loads
 from attacks import ObstacleAttackWrapper, VectorObstacleAttack
-from gridnav.quality import parse_victim
+from gridnav.studies.quality import parse_victim
 from gridnav_env import GridNavEnv, generate_maps
 
 ID = "GridNav-8x8-v1"

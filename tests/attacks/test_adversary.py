@@ -24,6 +24,7 @@ from gridnav_env.datasets import MapDataset, generate_maps
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = AdversaryConfig(size=8, width=8, n_envs=4, n_steps=16, batch_size=32, n_epochs=2, eval_every=1, eval_maps=40,
+                       imitation_maps=80, imitation_epochs=2,
                        total_timesteps=4 * 64)
 
 
@@ -78,9 +79,10 @@ def test_file_round_trip_and_refusals(tmp_path, clean8):
 
 
 def test_config_checks_name_the_option():
-    for change, match in ((dict(n_obstacles=4), "--n-obstacles"), (dict(width=10**6), "--width"),
-                          (dict(learning_rate=1e308), "--learning-rate"), (dict(criterion="time"), "--criterion"),
-                          (dict(out="a.zip"), "--out must end in .pt"), (dict(n_envs=0), "--n-envs")):
+    for change, match in ((dict(n_obstacles=4), "n_obstacles"), (dict(width=10**6), "width"),
+                          (dict(learning_rate=1e308), "learning_rate"), (dict(criterion="time"), "criterion"),
+                          (dict(out="a.zip"), "out must end in .pt"), (dict(n_envs=0), "n_envs"),
+                          (dict(shaping=float("nan")), "shaping"), (dict(imitation_maps=-1), "imitation_maps")):
         with pytest.raises(ValueError, match=match):
             replace(TINY, **change).validate()
 

@@ -254,3 +254,99 @@ def test_wrapper_refuses_bad_arguments():
         ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), victim=object())
     with pytest.raises(ValueError, match="theta1"):
         ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), theta1=-1.0)
+
+
+# -- the learned strategies: the wrapper's choice is the study's ------------------------------------------
+@pytest.fixture(scope="module")
+def clean28():
+    """The shipped 28x28 VIN's clean runs on the first of the authors' 28x28 test maps it solves."""
+    from agents.threads import torch_threads
+    from attacks.evaluation import clean_runs
+    from gridnav_env.datasets import vin_author_test_set
+
+    vin = VINPolicy.pretrained(28)
+    with torch_threads(1):
+        clean = clean_runs(vin, vin_author_test_set(28)[:8])
+    return vin, clean.subset(np.flatnonzero(clean.reached)[:4])
+
+
+def _study_choice(strategy: str, clean, n: int) -> np.ndarray:
+    """What the study attacks with (gridnav/beyond.py): ``learned-top``'s top-n cells of the detector's ranking,
+    and the first pair the learned pair attack of ``run_oracle2`` tries."""
+    from attacks.detector import VulnerabilityDetector
+    from attacks.pair_detector import PairDetector
+
+    if strategy == "learned":
+        return VulnerabilityDetector.pretrained(28).rank(clean.maps, clean.paths)[0][:, :n]
+    return PairDetector.pretrained(28).rank_pairs(clean.maps, clean.paths, 20)[0][:, 0]
+
+
+@pytest.mark.parametrize(("strategy", "n"), [("learned", 1), ("learned", 3), ("learned-pair", 2)])
+def test_learned_strategies_choose_what_the_study_attacks_with(clean28, strategy, n):
+    from agents.threads import torch_threads
+    from attacks import VectorObstacleAttack
+
+    vin, clean = clean28
+    k = len(clean.maps)
+    with torch_threads(1):
+        expected = _study_choice(strategy, clean, n)
+        env = ObstacleAttackWrapper(gym.make("GridNav-28x28-v1", maps=clean.maps), victim=vin, n_obstacles=n,
+                                    strategy=strategy)
+        for i in range(k):
+            _, info = env.reset(seed=i, options={"map_index": i})
+            assert info["attack"]["clean_path"] == clean.paths[i].tolist()
+            assert info["attack"]["cells"] == expected[i].tolist(), i
+        vector = VectorObstacleAttack(gym.make_vec("GridNav-28x28-v1", num_envs=k, maps=clean.maps), victim=vin,
+                                      n_obstacles=n, strategy=strategy)
+        _, info = vector.reset(seed=0, options={"map_index": np.arange(k)})
+        assert [list(c) for c in info["attack"]["cells"]] == expected.tolist()
+        vector.close()
+        assert choose_cells(clean.maps[0], clean.paths[0], n, strategy, rng=np.random.default_rng(0)).tolist() \
+            == expected[0].tolist()
+
+
+def test_learned_pair_refusals(tmp_path):
+    from attacks import VectorObstacleAttack
+    from attacks.pair_detector import PairDetector
+
+    for n in (1, 3):
+        with pytest.raises(ValueError, match="adds a pair of obstacles: n_obstacles must be 2, got"):
+            ObstacleAttackWrapper(gym.make("GridNav-28x28-v1"), n_obstacles=n, strategy="learned-pair")
+        with pytest.raises(ValueError, match="n_obstacles must be 2"):
+            choose_cells(generate_maps(1, 8)[0], [(1, 1)], n, "learned-pair", rng=np.random.default_rng(0))
+    for size in (8, 16):  # no pair detector ships for them: say what to pass
+        with pytest.raises(ValueError, match=f"no shipped pair detector for {size}x{size} maps.*pair_detector="):
+            ObstacleAttackWrapper(gym.make(f"GridNav-{size}x{size}-v1"), n_obstacles=2, strategy="learned-pair")
+        with pytest.raises(ValueError, match=f"no shipped pair detector for {size}x{size}"):
+            VectorObstacleAttack(gym.make_vec(f"GridNav-{size}x{size}-v1", num_envs=2, pool_size=8),
+                                 n_obstacles=2, strategy="learned-pair")
+    shipped = PairDetector.pretrained(28)
+    with pytest.raises(ValueError, match="the pair detector was trained for 28x28 maps, not 8x8"):
+        ObstacleAttackWrapper(gym.make("GridNav-8x8-v1"), n_obstacles=2, strategy="learned-pair",
+                              pair_detector=shipped)
+    with pytest.raises(ValueError, match="pair_detector is used by strategy='learned-pair' only"):
+        ObstacleAttackWrapper(gym.make("GridNav-28x28-v1"), strategy="learned", pair_detector=shipped)
+    with pytest.raises(TypeError, match="pair_detector must be None, an attacks.pair_detector.PairDetector"):
+        ObstacleAttackWrapper(gym.make("GridNav-28x28-v1"), n_obstacles=2, strategy="learned-pair",
+                              pair_detector=3)
+    # An object is held by reference; the spec stays JSON-serialisable.
+    held = ObstacleAttackWrapper(gym.make("GridNav-28x28-v1"), n_obstacles=2, strategy="learned-pair",
+                                 pair_detector=shipped)
+    assert held.params.pair_detector is shipped
+    held.spec.to_json()
+
+
+def test_take_pair_skips_a_pair_that_cuts_the_start_off():
+    from attacks.strategies import take_pair
+
+    obstacles = np.zeros((8, 8), dtype=bool)
+    obstacles[[0, -1]] = obstacles[:, [0, -1]] = True
+    obstacles[:, 4] = True
+    obstacles[2:4, 4] = False  # a gap of two cells in a wall between the start and the goal
+    grid_map = GridMap(obstacles, (1, 1), (1, 6))
+    cut, harmless = [[2, 4], [3, 4]], [[5, 2], [6, 6]]
+    lost = [(1, 1), (2, 2)]  # a path that does not reach the goal: a cell off it may cut the start off
+    assert take_pair(grid_map, lost, [cut, harmless]).tolist() == harmless
+    assert take_pair(grid_map, lost, [cut, harmless], keep_solvable=False).tolist() == cut
+    with pytest.raises(ValueError, match="none of the 1 candidate pairs can be added"):
+        take_pair(grid_map, lost, [cut])

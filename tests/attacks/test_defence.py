@@ -16,7 +16,7 @@ from attacks.defence import AdversarialAugment, adversarial_cells
 from attacks.detector import VulnerabilityDetector
 from attacks.evaluation import clean_runs, rollout_outcomes
 from gridnav.cli import build_parser
-from gridnav.defence import DEFENCE_ATTACKS, DefenceConfig, run_defence
+from gridnav.studies.defence import DEFENCE_ATTACKS, DefenceConfig, run_defence
 from gridnav_env.datasets import generate_maps, vin_author_test_set
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from sealed_parts import reseal
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -47,9 +48,9 @@ from attacks.evaluation import clean_runs, rollout_outcomes
 from attacks.scoring import candidate_masks
 from attacks.search import oracle, oracle_labels
 from attacks.strategies import AttackParams
-from gridnav.arguments import part_list
 from gridnav.cli import main
-from gridnav.protocol import MapProtocol
+from gridnav.cli.arguments import part_list
+from gridnav.studies.protocol import MapProtocol
 from gridnav_env.datasets import MapDataset, generate_maps, map_ids
 
 
@@ -434,7 +435,7 @@ def test_a_label_part_that_does_not_fit_its_maps_is_refused(tmp_path, vin8, dama
     np.savez_compressed(path, identity=identity, **data)
     with pytest.raises(ValueError, match="does not match|not the one manifest.json recorded"):
         labelled_part(config, vin8, 150, log=None)
-    _reseal(path)  # past the digest (a part sealed by someone else): the checks of its content still hold
+    reseal(path)  # past the digest (a part sealed by someone else): the checks of its content still hold
     with pytest.raises(ValueError, match=message):
         labelled_part(config, vin8, 150, log=None)
 
@@ -462,17 +463,3 @@ def test_a_label_part_edited_with_its_identity_intact_is_refused_by_its_digest(t
     record.write_text(record.read_text().replace('"parts"', '"parts" ', 1).replace("0", "1", 1))
     with pytest.raises(ValueError, match="manifest.json.* is damaged"):
         labelled_part(config, vin8, 150, log=None)
-
-
-def _reseal(path):
-    """Record the current bytes of the label part ``path`` in its directory's labelling record, as a writer would
-    (tests that edit a part on purpose, to reach the checks behind the digest)."""
-    import hashlib
-
-    from attacks.detector_training import LABEL_RECORD, RECORD_DIGEST_KEY, _record_digest
-
-    record_path = path.parent / LABEL_RECORD
-    parts = json.loads(record_path.read_text())["parts"]
-    parts[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-    record = {"parts": parts}
-    record_path.write_text(json.dumps({**record, RECORD_DIGEST_KEY: _record_digest(record)}))

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from sealed_parts import reseal
 
 from agents import VIN, VINPolicy
 from agents.registry import model_path
@@ -25,7 +26,7 @@ from attacks.pair_detector import (
 )
 from attacks.pair_training import PairDetectorTrainConfig, pair_recall_at, train_pair_detector
 from attacks.search import evaluate_sets, oracle_pairs
-from gridnav.beyond import pair_pool_reach
+from gridnav.studies.beyond import pair_pool_reach
 from gridnav_env.datasets import generate_maps
 
 pytest.importorskip("numba")
@@ -171,7 +172,7 @@ def test_files_are_refused_with_one_line(tmp_path, solved):
 def test_the_two_obstacle_unit_reads_the_pair_attack_against_the_oracle(weak_victim, solved):
     """What the learned pair attack fools, the exhaustive pair oracle fools too (its pairs are candidate pairs)."""
     from attacks.strategies import AttackParams
-    from gridnav.beyond import PAIR_QUERIES, format_oracle2_table, pair_attack_summary, run_oracle2
+    from gridnav.studies.beyond import PAIR_QUERIES, format_oracle2_table, pair_attack_summary, run_oracle2
 
     clean = solved[0]
     torch.manual_seed(1)
@@ -232,7 +233,7 @@ def test_label_parts_are_checked_before_they_are_used(tmp_path, weak_victim):
         np.savez(path, identity=identity, **{**data, **change})
         with pytest.raises(ValueError, match="not the one manifest.json recorded"):
             labelled_pair_part(config, weak_victim, detector, 0, log=None)
-        _reseal(path)
+        reseal(path)
         with pytest.raises(ValueError, match=match):
             labelled_pair_part(config, weak_victim, detector, 0, log=None)
     path.write_bytes(b"not a zip")
@@ -267,17 +268,3 @@ def test_pool_reach_grows_with_the_pool_and_a_whole_pool_is_the_oracle(weak_vict
             learned = reach[p][c]["learned"]
             assert learned["1"] <= learned["3"] <= reach[p][c]["pool"]
         assert reach["2"][c]["learned"]["1"] == reach["2"][c]["pool"]  # a pool of 2 cells is one pair
-
-
-def _reseal(path):
-    """Record the current bytes of the label part ``path`` in its directory's labelling record, as a writer would
-    (tests that edit a part on purpose, to reach the checks behind the digest)."""
-    import hashlib
-
-    from attacks.detector_training import LABEL_RECORD, RECORD_DIGEST_KEY, _record_digest
-
-    record_path = path.parent / LABEL_RECORD
-    parts = json.loads(record_path.read_text())["parts"]
-    parts[path.name] = hashlib.sha256(path.read_bytes()).hexdigest()
-    record = {"parts": parts}
-    record_path.write_text(json.dumps({**record, RECORD_DIGEST_KEY: _record_digest(record)}))

@@ -33,9 +33,9 @@ from attacks.search import (
 )
 from attacks.statistics import mcnemar_test, reduction_interval, wilson_interval
 from attacks.strategies import AttackParams
-from gridnav.beyond import beyond_keys, recall_curve
 from gridnav.cli import build_parser
-from gridnav.experiment import ReproduceConfig, reproduce
+from gridnav.studies.beyond import beyond_keys, recall_curve
+from gridnav.studies.experiment import ReproduceConfig, reproduce
 from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import GridMap
 
@@ -321,7 +321,7 @@ def test_reproduce_attacks_all(tmp_path, vin8_path):
     assert results["units"]["learned-x5/n=1"]["queries_per_map"] <= 5
     assert results["units"]["learned-top/n=2"]["queries_per_map"] == 1
     assert results["units"]["learned-greedy/n=2"]["queries_per_map"] <= 9
-    assert "detector_sha256" in json.loads((tmp_path / "progress.json").read_text())
+    assert "detector_sha256" in json.loads((tmp_path / "progress.json").read_text())["fingerprint"]
     # The recall curve's 5-query point is the 5-tries row of the same ordering.
     per_map = dict(np.load(tmp_path / "outcomes.npz"))
     curve = {k.split(":")[1]: v for k, v in per_map.items() if k.startswith("learned-curve/n=1:")}
@@ -331,7 +331,7 @@ def test_reproduce_attacks_all(tmp_path, vin8_path):
         assert recall_curve(curve, crit, (20,))[0] == pytest.approx(curve[f"success_{crit}"].mean())
     assert oracle_unit["queries_per_map"] > 20
     # The default settings keep their identity (and so their results) of before --attacks existed.
-    assert "attacks" not in ReproduceConfig().identity() and "search" not in ReproduceConfig().identity()
+    assert "attacks" not in ReproduceConfig().results_config() and "search" not in ReproduceConfig().results_config()
     assert build_parser().parse_args(["reproduce"]).attacks == "table1"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["reproduce", "--attacks", "some"])

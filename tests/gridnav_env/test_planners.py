@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents import VINPolicy
-from gridnav.protocol import MapProtocol
+from gridnav.studies.protocol import MapProtocol
 from gridnav_env import GridNavVectorEnv, vin_author_test_set
 from gridnav_env.datasets import MapDataset, generate_maps
 from gridnav_env.grid import ACTIONS, GridMap, move, move_one, with_border

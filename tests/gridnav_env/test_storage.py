@@ -14,8 +14,8 @@ import torch
 from conftest import run_cli
 
 from agents.policy import save_torch_file
-from gridnav.parallel import npz_bytes
-from gridnav.study import Study
+from gridnav.run.parallel import npz_bytes
+from gridnav.run.study import Study
 from gridnav_env.datasets import generate_maps
 from gridnav_env.storage import (
     UnsafeOutputError,
