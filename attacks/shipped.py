@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from agents.registry import STANDARD, ModelKind, register_kind
 
+from .settings import ADVERSARY_KIND
+
 #: The registry's kind of the vulnerability detector's files.
 DETECTOR_KIND = ModelKind("detector", "attacks", ".pt", {
     (8, STANDARD): "cc13432b3a9583f16bbf3a032ba5d3273cf9cf8890dd098155a69249dd240159",
@@ -22,7 +24,11 @@ PAIR_DETECTOR_KIND = ModelKind("pair-detector", "attacks", ".pt", {
     (28, STANDARD): "09e5c40c9053b8c1ebaecb033ec90f88693601d5efcb61bde3843ac05130b442",
 }, "attacks.pair_detector:load_pair_detector_ref")
 
+#: The registry's kind of the learned adversary's files (:mod:`attacks.adversary`).
+ADVERSARY_MODEL_KIND = ModelKind(ADVERSARY_KIND, "attacks", ".pt", {}, "attacks.adversary:load_adversary_ref")
+
 register_kind(DETECTOR_KIND)
 register_kind(PAIR_DETECTOR_KIND)
+register_kind(ADVERSARY_MODEL_KIND)
 
-__all__ = ["DETECTOR_KIND", "PAIR_DETECTOR_KIND"]
+__all__ = ["ADVERSARY_MODEL_KIND", "DETECTOR_KIND", "PAIR_DETECTOR_KIND"]

@@ -1,4 +1,5 @@
-"""Damaged and hostile files and arguments (issue 31, items 2-4 and 6; item 5: tests/gridnav/run/test_resume_digests.py),
+"""Damaged and hostile files and arguments (issue 31, items 2-4 and 6; item 5:
+tests/gridnav/run/test_resume_digests.py),
 tested as a user or an attacker would make them.
 
 Each test crafts the file or the argument, then runs ``gridnav.cli.main`` (one line ``gridnav: error: ...``, exit

@@ -124,7 +124,7 @@ def ray_address(text: str) -> str:
 
 
 #: The attack sets of ``gridnav reproduce --attacks`` as typed (any order), and what each adds.
-ATTACK_PARTS = ("table1", "all", "oracle2")
+ATTACK_PARTS = ("table1", "all", "oracle2", "adversary")
 
 
 def attack_set(text: str) -> str:
@@ -138,7 +138,7 @@ def attack_set(text: str) -> str:
         raise argparse.ArgumentTypeError(f"expected comma-separated attack sets among {', '.join(ATTACK_PARTS)}, "
                                          f"got {text!r}")
     base = "all" if "all" in parts else "table1"
-    return f"{base},oracle2" if "oracle2" in parts else base
+    return ",".join([base, *(p for p in ("oracle2", "adversary") if p in parts)])
 
 
 def count_or_all(text: str) -> int | None:

@@ -198,6 +198,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         generator_version=args.generator_version, checkpoint=args.checkpoint, out_dir=args.out,
         figures=not args.no_figures, progress=not args.quiet,
         methods=_names(args.methods), attacks=args.attacks, detector=args.detector, oracle2_maps=args.oracle2_maps,
+        adversary=args.adversary, adversary_maps=args.adversary_maps,
         workers=args.workers, ray_address=args.ray_address, shard_maps=args.shard_maps,
         **{name: getattr(args, name) for name in ("theta1", "theta2", "omega3") if getattr(args, name) is not None},
     )

@@ -357,14 +357,20 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--n", type=positive_int, nargs="+", default=list(d.n_values), help="numbers of obstacles")
     p.add_argument("--methods", default=",".join(d.methods), help="comma-separated strategies")
     p.add_argument("--attacks", type=attack_set, default=d.attacks,
-                   help="comma-separated among table1, all, oracle2: 'all' adds the exhaustive oracle, gradient, "
-                        "greedy/beam search, query-matched baselines, the learned detector and the recall curves; "
-                        "'oracle2' the exhaustive two-obstacle oracle (every pair of cells) on --oracle2-maps maps")
+                   help="comma-separated among table1, all, oracle2, adversary: 'all' adds the exhaustive oracle, "
+                        "gradient, greedy/beam search, query-matched baselines, the learned detector and the recall "
+                        "curves; 'oracle2' the exhaustive two-obstacle oracle (every pair of cells) on --oracle2-maps "
+                        "maps; 'adversary' the learned adversary beside beam search at equal queries on "
+                        "--adversary-maps maps")
     p.add_argument("--oracle2-maps", type=count_or_all, default=d.oracle2_maps,
                    help="test maps of the two-obstacle oracle, the first N, or 'all' (about 20 s a map at 28x28 on "
                         "2 busy cores: 'all' is for a cluster)")
     p.add_argument("--detector", default=None,
                    help="the learned rows' detector file (default: the shipped one; see `gridnav train detector`)")
+    p.add_argument("--adversary", default=None,
+                   help="the adversary rows' adversary file (default: the shipped one; see `gridnav train adversary`)")
+    p.add_argument("--adversary-maps", type=count_or_all, default=d.adversary_maps,
+                   help="test maps of the adversary rows, the first N, or 'all'")
     _add_scorer_options(p, None)
     _add_seed(p, d.seed)
     _add_generator_version(p, "the maps", d.generator_version)

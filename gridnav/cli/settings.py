@@ -121,6 +121,11 @@ DEFAULT_ORACLE2_MAPS = 100
 REPRODUCE_SHARD_MAPS = 250
 
 
+#: Test maps of ``gridnav reproduce``'s adversary rows unless ``--adversary-maps`` says otherwise: the first
+#: 1,000 (the best of beam search's queries costs the adversary about a second a map at 28x28).
+DEFAULT_ADVERSARY_MAPS = 1_000
+
+
 @dataclass
 class ReproduceSettings(StudySettings):
     """The fields and defaults of :class:`gridnav.studies.experiment.ReproduceConfig` (defaults: the paper's
@@ -154,6 +159,10 @@ class ReproduceSettings(StudySettings):
     attacks: str = "table1"
     #: Test maps of the two-obstacle oracle: the first this many (None: every test map).
     oracle2_maps: int | None = DEFAULT_ORACLE2_MAPS
+    #: The adversary file of ``--attacks ...,adversary`` (None: the shipped adversary).
+    adversary: str | None = None
+    #: Test maps of the adversary's rows: the first this many (None: every test map).
+    adversary_maps: int | None = DEFAULT_ADVERSARY_MAPS
     out_dir: str = "results"
     figures: bool = True
     progress: bool = True
@@ -327,7 +336,8 @@ class TextureSettings:
 
 __all__ = [
     "AGENTS", "LEADERBOARD_AGENTS", "LEADERBOARD_SHARD_MAPS", "LeaderboardSettings", "DEFAULT_EVALUATE_MAPS",
-    "DEFAULT_EVAL_MAPS", "DEFAULT_ORACLE2_MAPS", "DefenceSettings", "MAX_TEXTURE_MAPS", "MAX_WORKERS",
+    "DEFAULT_ADVERSARY_MAPS", "DEFAULT_EVAL_MAPS", "DEFAULT_ORACLE2_MAPS", "DefenceSettings", "MAX_TEXTURE_MAPS",
+    "MAX_WORKERS",
     "EVALUATED_AGENTS", "QualitySettings", "RAY_ADDRESS", "REPRODUCE_SHARD_MAPS", "ROBUSTNESS_SHARD_MAPS",
     "ReproduceSettings", "RobustnessSettings", "StudySettings", "SweepSettings", "TextureSettings", "check_ray_address",
     "check_workers",

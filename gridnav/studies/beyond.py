@@ -21,9 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from agents.policy import VINPolicy
+from attacks.adversary import Adversary
 from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import RECALL_QUERIES
-from attacks.evaluation import CleanRuns, rollout_outcomes
+from attacks.evaluation import CleanRuns, rollout_outcomes, summarize
 from attacks.gradient import path_gradients, rank_by_gradient
 from attacks.pair_detector import PairDetector, detector_pools, first_pair_success, pool_labels, pool_pairs
 from attacks.search import (
@@ -172,6 +173,72 @@ def run_oracle2(policy: VINPolicy, clean: CleanRuns, params: AttackParams,
         cells, valid = pair_detector.rank_pairs(clean.maps, clean.paths, PAIR_TRIES)
         out.update({f"learned2_{k}": v for k, v in first_pair_success(policy, clean, cells, valid).items()})
     return out
+
+
+#: The method of the adversary's units (``adversary/n=<n>``, ``--attacks ...,adversary``), and its rows' labels.
+ADVERSARY_METHOD = "adversary"
+ADVERSARY_ROWS = {
+    "greedy": "learned adversary, greedy (one query)",
+    "matched": "learned adversary, best of beam's queries",
+    "beam": BEYOND_LABELS["beam"],
+}
+
+
+def adversary_key(n: int) -> str:
+    """The unit key of the adversary's rows with ``n`` obstacles."""
+    return f"{ADVERSARY_METHOD}/n={n}"
+
+
+def run_adversary(policy: VINPolicy, clean: CleanRuns, adversary: Adversary, n: int, *, seed: int,
+                  params: AttackParams) -> dict[str, np.ndarray]:
+    """Per-map arrays of the adversary against ``policy`` with ``n`` obstacles, and beam search on the same maps.
+
+    Prefixed ``beam_``: beam search (:func:`attacks.search.beam_search`, the row ``beam/n=<n>`` of ``--attacks
+    all``; for ``n = 1`` greedy over the top 20, every cell alone); ``greedy_``: the adversary's greedy placement,
+    one query a map; ``matched_``: the best of as many of its placements as beam search queried the victim on
+    that map (:meth:`attacks.adversary.Adversary.attack` with per-map budgets), the greedy one first.
+    """
+    beam = beam_search(policy, clean, n, params, DEFAULT_TOP_M, DEFAULT_BEAM_WIDTH)
+    greedy = adversary.attack(policy, clean, n, 1)
+    matched = adversary.attack(policy, clean, n, beam["queries"], rng=np.random.default_rng([seed, 0xADE, n]))
+    return {f"{name}_{k}": v for name, res in (("beam", beam), ("greedy", greedy), ("matched", matched))
+            for k, v in res.items()}
+
+
+def adversary_summary(per_map: dict[str, np.ndarray], clean: CleanRuns) -> dict:
+    """An adversary unit's rows (:data:`ADVERSARY_ROWS`) with Wilson intervals, and McNemar's exact test of each
+    adversary row against beam search on the same maps, per criterion."""
+    rows = {name: {k[len(name) + 1:]: v for k, v in per_map.items() if k.startswith(name + "_")}
+            for name in ADVERSARY_ROWS}
+    sample = clean.subset(np.arange(len(rows["beam"]["queries"])))
+    out = {name: summarize(sample, row, queries=float(row["queries"].mean())) for name, row in rows.items()}
+    for name in ("greedy", "matched"):
+        out[name]["vs_beam"] = {c: paired_test(rows["beam"][f"success_{c}"], rows[name][f"success_{c}"])
+                                for c in HEADS}
+    out["maps"] = int(len(sample.steps))
+    return out
+
+
+def format_adversary_table(results: dict) -> list[str]:
+    """Markdown lines of the adversary's units beside beam search on the same maps (none when not run)."""
+    keys = [k for k in results["units"] if k.split("/n=")[0] == ADVERSARY_METHOD]
+    if not keys:
+        return []
+    lines = [f"The learned adversary on the first {results['units'][keys[0]]['maps']} test maps, beside beam search "
+             "at the same victim queries (McNemar's exact test against beam on the same maps):", "",
+             "| attack | n | success (steps) | 95% CI | success (cost) | 95% CI (cost) | queries/map | "
+             "vs beam, p (steps / cost) |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for key in keys:
+        u, n = results["units"][key], key.split("/n=")[1]
+        for name, label in ADVERSARY_ROWS.items():
+            row = u[name]
+            (slo, shi), (clo, chi) = row["steps"]["ci95"], row["cost"]["ci95"]
+            vs = row.get("vs_beam")
+            p = "" if vs is None else f"{vs['steps']['p']:.3g} / {vs['cost']['p']:.3g}"
+            lines.append(f"| {label} | {n} | {100 * row['steps']['success']:.2f}% | {100 * slo:.2f}-{100 * shi:.2f}% | "
+                         f"{100 * row['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | "
+                         f"{row['queries_per_map']:.1f} | {p} |")
+    return lines
 
 
 def found_within(first: np.ndarray, queries) -> np.ndarray:
@@ -337,6 +404,8 @@ def format_beyond_table(results: dict) -> list[str]:
 
 
 __all__ = [
+    "ADVERSARY_METHOD", "ADVERSARY_ROWS", "adversary_key", "adversary_summary", "format_adversary_table",
+    "run_adversary",
     "BEYOND_LABELS", "BEYOND_SETTINGS", "CURVE_KEYS", "CURVE_METHODS", "CURVE_QUERIES", "DEFAULT_ORACLE2_MAPS",
     "ORACLE2_KEY", "ORACLE2_LABEL", "STREAM_UNITS", "beyond_keys", "format_beyond_table", "format_oracle2_table",
     "PAIR_QUERIES", "PAIR_TRIES", "found_within", "oracle2_rate_line", "pair_attack_summary", "pair_pool_reach",

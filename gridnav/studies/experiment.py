@@ -50,15 +50,20 @@ from ..cli.settings import REPRODUCE_SHARD_MAPS, ReproduceSettings, check_ray_ad
 from ..run.parallel import check_shard_maps, npz_bytes, read_npz, shard_bounds
 from ..run.study import PROGRESS_FILE, ShardRunner, Stage, Study, StudyRun, check_saved, write_outputs
 from .beyond import (
+    ADVERSARY_METHOD,
     BEYOND_SETTINGS,
     CURVE_TRIES,
     ORACLE2_KEY,
     STREAM_UNITS,
+    adversary_key,
+    adversary_summary,
     beyond_keys,
+    format_adversary_table,
     format_beyond_table,
     format_oracle2_table,
     oracle2_rate_line,
     pair_attack_summary,
+    run_adversary,
     run_beyond_attack,
     run_oracle2,
 )
@@ -90,7 +95,8 @@ ORACLE2_SHARD_MAPS = 4
 
 #: ``--attacks``: the Table 1 rows alone, with the added rows of :mod:`gridnav.studies.beyond`, and either with the
 #: two-obstacle oracle.
-ATTACK_SETS = ("table1", "all", "table1,oracle2", "all,oracle2")
+ATTACK_SETS = ("table1", "all", "table1,oracle2", "all,oracle2", "table1,adversary", "all,adversary",
+               "table1,oracle2,adversary", "all,oracle2,adversary")
 
 @dataclass
 class ReproduceConfig(ReproduceSettings):
@@ -120,18 +126,23 @@ class ReproduceConfig(ReproduceSettings):
             if m not in STRATEGIES:
                 raise ValueError(f"methods must be among {sorted(STRATEGIES)}, got {m!r}")
         AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
-        for name, shipped in (("checkpoint", "VIN"), ("detector", "detector")):  # "" names no file, not the shipped one
-            value = getattr(self, name)
+        for kind, setting in RUN_MODELS.items():  # "" names no file, not the shipped one
+            value = None if setting is None else getattr(self, setting)
             if value is not None and (not isinstance(value, (str, Path)) or not str(value)):
-                raise ValueError(f"{name} must be a non-empty file path, or None for the shipped {shipped}; "
+                raise ValueError(f"{setting} must be a non-empty file path, or None for the shipped {kind}; "
                                  f"got {value!r}")
             if value is not None:  # a file given is refused now if it cannot be one, even where no attack reads it
-                model_ref(self, "vin" if name == "checkpoint" else "detector").check()
+                model_ref(self, kind).check()
         if self.attacks not in ATTACK_SETS:
             raise ValueError(f"attacks must be one of {list(ATTACK_SETS)}, got {self.attacks!r}")
-        o2 = self.oracle2_maps
-        if o2 is not None and (isinstance(o2, bool) or not isinstance(o2, int) or o2 < 1):
-            raise ValueError(f"oracle2_maps must be a positive int or None (every test map), got {o2!r}")
+        for name in ("oracle2_maps", "adversary_maps"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ValueError(f"{name} must be a positive int or None (every test map), got {value!r}")
+        if self.adversary_rows and self.size not in registry.shipped_sizes("adversary") and self.adversary is None:
+            raise ValueError(f"no adversary ships for {self.size}x{self.size} maps (sizes "
+                             f"{registry.shipped_sizes('adversary')}); train one (gridnav train adversary) and "
+                             "pass --adversary PATH")
         check_workers(self.workers)
         check_shard_maps(self.shard_maps)
         check_ray_address(self.ray_address)
@@ -144,11 +155,20 @@ class ReproduceConfig(ReproduceSettings):
     @property
     def oracle2(self) -> bool:
         """Whether the two-obstacle oracle is run."""
-        return self.attacks.endswith(",oracle2")
+        return "oracle2" in self.attacks.split(",")
+
+    @property
+    def adversary_rows(self) -> bool:
+        """Whether the learned adversary's rows are run (``--attacks ...,adversary``)."""
+        return "adversary" in self.attacks.split(",")
 
     def oracle2_sample(self) -> int:
         """The test maps of the two-obstacle oracle: the first this many."""
         return self.test_maps if self.oracle2_maps is None else min(self.oracle2_maps, self.test_maps)
+
+    def adversary_sample(self) -> int:
+        """The test maps of the adversary's rows: the first this many."""
+        return self.test_maps if self.adversary_maps is None else min(self.adversary_maps, self.test_maps)
 
     def params(self) -> AttackParams:
         return AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
@@ -168,6 +188,9 @@ class ReproduceConfig(ReproduceSettings):
         d.pop("shard_maps")
         if not self.oracle2:
             d.pop("oracle2_maps")
+        if not self.adversary_rows:
+            d.pop("adversary")
+            d.pop("adversary_maps")
         if self.attacks == "table1":
             d.pop("attacks")
         if not self.added_rows:
@@ -178,7 +201,7 @@ class ReproduceConfig(ReproduceSettings):
 
 
 #: The model files of a run by kind, and the setting that names each (None: always the shipped one).
-RUN_MODELS = {"vin": "checkpoint", "detector": "detector", "pair-detector": None}
+RUN_MODELS = {"vin": "checkpoint", "detector": "detector", "pair-detector": None, "adversary": "adversary"}
 
 
 def model_ref(config: ReproduceConfig, kind: str) -> ModelRef:
@@ -196,6 +219,8 @@ def run_models(config: ReproduceConfig) -> dict[str, ModelRef]:
         models["detector"] = model_ref(config, "detector")
     if config.oracle2 and config.size in registry.shipped_sizes("pair-detector"):
         models["pair_detector"] = model_ref(config, "pair-detector")
+    if config.adversary_rows:
+        models["adversary"] = model_ref(config, "adversary")
     return models
 
 
@@ -298,6 +323,8 @@ def unit_keys(config: ReproduceConfig) -> list[str]:
         keys += beyond_keys(config.n_values)
     if config.oracle2:
         keys.append(ORACLE2_KEY)
+    if config.adversary_rows:
+        keys += [adversary_key(n) for n in config.n_values]
     return keys
 
 
@@ -318,6 +345,9 @@ def unit_plans(config: ReproduceConfig) -> list[Plan]:
             plans.append(Plan(_stage_name(key), (key,), test, test if method in STREAM_UNITS else config.shard_maps))
     if config.oracle2:
         plans.append(Plan(_stage_name(ORACLE2_KEY), (ORACLE2_KEY,), config.oracle2_sample(), ORACLE2_SHARD_MAPS))
+    if config.adversary_rows:  # its sampled placements are one random stream in map order: one task a unit
+        sample = config.adversary_sample()
+        plans += [Plan(_stage_name(adversary_key(n)), (adversary_key(n),), sample, sample) for n in config.n_values]
     return plans
 
 
@@ -347,6 +377,9 @@ def run_shard(config: ReproduceConfig, identity: dict, plan: Plan, clean: CleanR
             digest = identity.get("pair_detector_sha256")
             pair_detector = None if digest is None else _loaded("pair-detector", config, digest)
             per_map = run_oracle2(policy, clean, config.params(), pair_detector)
+        elif method == ADVERSARY_METHOD:
+            adversary = _loaded("adversary", config, identity["adversary_sha256"])
+            per_map = run_adversary(policy, clean, adversary, int(n), seed=config.seed, params=config.params())
         elif method in config.methods and key in {unit_key(method, m) for m in config.n_values}:
             _, per_map = run_unit(policy, clean, method, int(n), config)
         else:
@@ -391,7 +424,8 @@ def _check_resumed_unit(config: ReproduceConfig, clean: CleanRuns, key: str, don
     """A resumed unit's saved summary holds every entry a fresh one has, and its outcomes make one (``KeyError``,
     ``TypeError``, ``ValueError`` otherwise: :func:`gridnav.run.study.check_saved` names the file)."""
     per_map = outcomes[key]
-    if key != ORACLE2_KEY and any(v.ndim == 0 or len(v) != len(clean.steps) for v in per_map.values()):
+    sampled = key == ORACLE2_KEY or key.startswith(ADVERSARY_METHOD + "/")
+    if not sampled and any(v.ndim == 0 or len(v) != len(clean.steps) for v in per_map.values()):
         raise ValueError(f"unit {key}'s arrays do not have {len(clean.steps)} maps")
     fresh = unit_summary(config, clean, key, per_map, 0.0)
     if not isinstance(done[key], dict):
@@ -409,6 +443,8 @@ def unit_summary(
     The added rows' ``vs_paper`` is not part of it: :func:`assemble_units` adds it once every unit is done.
     """
     method, _ = key.split("/n=")
+    if method == ADVERSARY_METHOD:
+        return {**adversary_summary(per_map, clean), "seconds": seconds}
     if key == ORACLE2_KEY:
         sample = clean.subset(np.arange(len(per_map["queries"])))
         summary = summarize(sample, per_map, queries=float(per_map["queries"].mean()))
@@ -436,7 +472,7 @@ def assemble_units(config: ReproduceConfig, done: dict[str, dict], outcomes: dic
     table1 = {unit_key(m, n) for m in config.methods for n in config.n_values}
     for key in unit_keys(config):
         summary = done[key]
-        if key not in table1 and key != ORACLE2_KEY:
+        if key not in table1 and key != ORACLE2_KEY and not key.startswith(ADVERSARY_METHOD + "/"):
             n = int(key.split("/n=")[1])
             paper = outcomes.get(unit_key("paper", n))
             summary = {**summary, "vs_paper": None if paper is None else {
@@ -590,4 +626,6 @@ def format_table(results: dict) -> str:
                   f"and this run is {size}x{size}."]
     extra = format_beyond_table(results)
     pairs = format_oracle2_table(results)
-    return "\n".join(lines + ([""] + extra if extra else []) + ([""] + pairs if pairs else []))
+    adversary = format_adversary_table(results)
+    return "\n".join(lines + ([""] + extra if extra else []) + ([""] + pairs if pairs else [])
+                     + ([""] + adversary if adversary else []))
