@@ -17,6 +17,7 @@ from stable_baselines3.common.env_util import make_vec_env
 import gridnav_env  # noqa: F401
 from agents import VINPolicy
 from attacks import ObstacleAttackWrapper, choose_cells, top_candidates, turning_points, vulnerability_scores
+from attacks.adversary import Adversary, AdversaryNet
 from attacks.strategies import STRATEGIES, AttackParams
 from gridnav_env.datasets import generate_maps
 from gridnav_env.grid import GridMap, move
@@ -92,12 +93,17 @@ def test_bad_scorer_parameters(bad):
         vulnerability_scores(grid_map.obstacles, shortest_path(grid_map), **bad)
 
 
+UNTRAINED_ADVERSARY_16 = Adversary(AdversaryNet(4), size=16, n_obstacles=3)
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(1, 3), strategy=st.sampled_from(sorted(STRATEGIES)))
 def test_strategies_keep_start_goal_path_free_and_map_solvable(seed, n, strategy):
     grid_map = generate_maps(1, 16, seed=seed)[0]
     path = shortest_path(grid_map)
-    cells = choose_cells(grid_map, path, n, strategy, rng=np.random.default_rng(seed))
+    # No adversary ships for 16x16 maps: an untrained network places the cells (the rules are the same).
+    params = AttackParams(adversary=UNTRAINED_ADVERSARY_16) if strategy == "adversary" else AttackParams()
+    cells = choose_cells(grid_map, path, n, strategy, rng=np.random.default_rng(seed), params=params)
     assert cells.shape == (n, 2)
     chosen = {tuple(c) for c in cells.tolist()}
     assert len(chosen) == n
