@@ -32,7 +32,7 @@ environment that any RL library can train an adversary on:
   budget's surplus when it misses the goal), so a near miss earns something.
   With ``shaping=0`` (the default) the return is exactly the fooled rate.
 
-``info`` at the end holds the placed ``cells``, ``fooled_steps``,
+``info`` at the end holds the placed ``cells`` (``[row, col]`` lists, as the wrapper's records), ``fooled_steps``,
 ``fooled_cost``, ``steps_before``, ``steps_after``, ``reached_after`` and
 ``is_success`` (fooled under ``criterion``); every info holds ``map_index``
 (dataset maps) and ``placed``.
@@ -223,7 +223,7 @@ class ObstacleAttackEnv(gym.Env):
         self._mask[cell] = False
         self._placed.append((int(cell[0]), int(cell[1])))
         self._obs[1][cell] = 1
-        info: dict[str, Any] = {"placed": list(self._placed)}
+        info: dict[str, Any] = {"placed": [list(c) for c in self._placed]}
         if len(self._placed) < self.n_obstacles:
             return self._obs.copy(), 0.0, False, False, info
         self._done = True
@@ -236,7 +236,7 @@ class ObstacleAttackEnv(gym.Env):
             budget = int(default_budgets(outcome["optimal_steps_after"])[0])
             extra = (after if reached else budget) - before
             reward += self.shaping * max(extra, 0) / max(before, 1)
-        info.update(cells=list(self._placed), fooled_steps=fooled["steps"], fooled_cost=fooled["cost"],
+        info.update(cells=[list(c) for c in self._placed], fooled_steps=fooled["steps"], fooled_cost=fooled["cost"],
                     steps_before=before, steps_after=after, reached_after=reached, is_success=fooled[self.criterion])
         return self._obs.copy(), reward, True, False, info
 

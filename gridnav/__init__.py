@@ -11,7 +11,8 @@ importing from all of them; nothing below imports from here. Its rooms, each imp
   :mod:`~gridnav.studies.figures`, :mod:`~gridnav.studies.sweep`, :mod:`~gridnav.studies.robustness`,
   :mod:`~gridnav.studies.leaderboard`, :mod:`~gridnav.studies.controls`, :mod:`~gridnav.studies.quality`,
   :mod:`~gridnav.studies.defence`, :mod:`~gridnav.studies.texture` and :mod:`~gridnav.studies.training`.
-* :mod:`gridnav.explore`: the explorer (``gridnav explore``): :mod:`gridnav.explore.explorer` and its static files.
+* :mod:`gridnav.explore`: the explorer (``gridnav explore``): :mod:`gridnav.explore.model`,
+  :mod:`gridnav.explore.server` and its static files.
 * :mod:`gridnav.cli`: the ``gridnav`` command (also ``python -m gridnav``): :mod:`gridnav.cli.parser`,
   :mod:`gridnav.cli.arguments`, :mod:`gridnav.cli.commands` and :mod:`gridnav.cli.settings`.
 

@@ -56,7 +56,7 @@ def test_observation_channels_and_masks_follow_the_placements():
     placed = []
     for _ in range(3):
         a = int(np.flatnonzero(env.action_masks())[0])
-        placed.append(divmod(a, 8))
+        placed.append(list(divmod(a, 8)))
         obs, reward, terminated, _, info = env.step(a)
         assert obs[1].sum() == len(placed) and not env.action_masks()[a]
     assert terminated and info["cells"] == placed

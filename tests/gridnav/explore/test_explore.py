@@ -26,7 +26,8 @@ from attacks.evaluation import clean_runs, rollout_outcomes
 from attacks.search import greedy_search, oracle_labels
 from gridnav.cli import main
 from gridnav.explore import Explorer, make_server
-from gridnav.explore import explorer as explore
+from gridnav.explore import model as explore
+from gridnav.explore import server as explore_server
 from gridnav_env.datasets import MapDataset, generate_maps, vin_author_test_set
 from gridnav_env.grid import GridMap
 from gridnav_env.rendering import PALETTE
@@ -731,7 +732,7 @@ def test_a_deeply_nested_body_is_a_400_in_one_line(serve, capfd):
 def test_a_body_too_large_is_refused_before_it_is_read(serve):
     srv = serve(request_timeout=5)
     t0 = time.perf_counter()
-    status, _, body = exchange(srv, head(srv, "POST", "/api/plan", explore.MAX_BODY + 1))  # the body never comes
+    status, _, body = exchange(srv, head(srv, "POST", "/api/plan", explore_server.MAX_BODY + 1))  # the body never comes
     assert status == 413 and "at most 1,048,576 bytes" in json.loads(body)["error"]
     assert time.perf_counter() - t0 < 2
     status, _, body = exchange(srv, head(srv, "POST", "/api/plan"))
@@ -765,7 +766,7 @@ def test_stalled_clients_hold_no_thread_and_a_normal_request_is_answered(serve, 
     srv = serve(request_timeout=3)
     body = json.dumps({"map": m}).encode()
     assert exchange(srv, head(srv, "POST", "/api/plan", len(body)) + body)[0] == 200  # the threads are started
-    assert len(srv.threads) == 1 + explore.WORKERS and all(t.is_alive() for t in srv.threads)
+    assert len(srv.threads) == 1 + explore_server.WORKERS and all(t.is_alive() for t in srv.threads)
     serving = set(threading.enumerate())
     stalled = []
     for i in range(60):  # half announce a body and never send it, half stop inside the headers
@@ -782,7 +783,7 @@ def test_stalled_clients_hold_no_thread_and_a_normal_request_is_answered(serve, 
     assert elapsed < 1.0 and srv.receiving == 60
     assert set(threading.enumerate()) <= serving  # not one thread more for 60 stalled clients
     print(f"\n60 stalled clients: the server holds {len(srv.threads) + 1} threads (serve_forever's, the I/O one, "
-          f"{explore.WORKERS} workers; {threading.active_count()} in the process), a GET and a POST answered "
+          f"{explore_server.WORKERS} workers; {threading.active_count()} in the process), a GET and a POST answered "
           f"in {1e3 * elapsed:.0f} ms meanwhile")
     t1 = time.perf_counter()
     for sock in stalled:  # each is answered 408 once its time is up, and closed

@@ -15,7 +15,8 @@ import time
 
 import pytest
 
-from gridnav.explore.explorer import ATTACKS, OVERLAYS, Explorer, make_server
+from gridnav.explore.model import ATTACKS, OVERLAYS, Explorer
+from gridnav.explore.server import make_server
 
 #: Requests sent: kept to a few seconds on two cores.
 CASES = 400
