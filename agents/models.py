@@ -155,6 +155,8 @@ class ModelRef:
             check_model_file(self.file, what, missing=f"{what} file {self.path!r} does not exist")
         if self.kind in _ZIP_KINDS:
             check_sb3_zip(self.file, self.kind)
+        elif model_kind(self.kind).suffix == ".pt":
+            check_torch_zip(self.file, what)
         return self
 
 
@@ -169,6 +171,19 @@ def check_sb3_zip(path: str | os.PathLike, kind: str) -> None:
         raise ValueError(f"{where} is not a readable {what} (an SB3 zip): {exc}") from None
     if "data" not in members:
         raise ValueError(f"{where} is not a readable {what}: no JSON 'data' record")
+
+
+def check_torch_zip(path: str | os.PathLike, what: str) -> None:
+    """``path`` is a zip archive as ``torch.save`` writes it (a ``data.pkl`` record; the directory is read, nothing
+    inflated or unpickled); else a ValueError naming the file. Every gridnav ``.pt`` file is one."""
+    where = repr(str(path))
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = archive.namelist()
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, NotImplementedError, RuntimeError) as exc:
+        raise ValueError(f"{where} is not a readable {what} file (not a torch zip archive: {exc})") from None
+    if not any(name == "data.pkl" or name.endswith("/data.pkl") for name in names):
+        raise ValueError(f"{where} is not a readable {what} file (a zip, but no torch data.pkl record)")
 
 
 def check_model(kind: str, size: int, path: str | os.PathLike | None = None) -> ModelRef:
@@ -230,4 +245,6 @@ def clear_models() -> None:
         _MODELS.clear()
 
 
-__all__ = ["MODEL_CACHE_SIZE", "ModelRef", "check_model", "check_sb3_zip", "clear_models", "load_model"]
+__all__ = [
+    "MODEL_CACHE_SIZE", "ModelRef", "check_model", "check_sb3_zip", "check_torch_zip", "clear_models", "load_model",
+]

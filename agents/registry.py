@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import hashlib
 import os
-import stat
 import threading
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
 from typing import Mapping
+
+from gridnav_env.checks import check_model_file
 
 #: The variant of a model file without a variant suffix.
 STANDARD = "standard"
@@ -188,40 +189,6 @@ def shipped_models(kind: str | None = None) -> tuple[ShippedModel, ...]:
 def shipped_sizes(kind: str, variant: str = STANDARD) -> tuple[int, ...]:
     """The map sizes the ``kind`` model ships for in ``variant`` (empty where none)."""
     return model_kind(kind).variants().get(variant, ())
-
-
-#: What a path that is not a regular file is, by its ``stat`` mode.
-_NOT_REGULAR = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
-                (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
-
-
-def check_model_file(path: str | os.PathLike, what: str = "model", missing: str = "") -> Path:
-    """``path``, if it is a regular file this process can read; else one line naming it and saying what it is.
-
-    ``what`` names the file in the messages (``"PPO model"``, ``"VINPolicy checkpoint"``); ``missing``, if given,
-    is the whole message for a path that does not exist.
-
-    Raises:
-        FileNotFoundError: nothing is there.
-        ValueError: a directory, a FIFO, a device or a socket (``/dev/zero`` would be read forever).
-        PermissionError: a regular file that cannot be read.
-    """
-    p = Path(path)
-    where = repr(str(p))
-    try:
-        mode = p.stat().st_mode
-    except FileNotFoundError:
-        raise FileNotFoundError(missing or f"{what} file {where} does not exist") from None
-    except OSError as exc:  # a path through a file, a name too long, a loop of links
-        raise FileNotFoundError(missing or f"{what} file {where} cannot be reached ({exc.strerror})") from None
-    for test, name in _NOT_REGULAR:
-        if test(mode):
-            raise ValueError(f"{where} is {name}, not a {what} file")
-    if not stat.S_ISREG(mode):
-        raise ValueError(f"{where} is not a regular file, so not a {what} file")
-    if not os.access(p, os.R_OK):
-        raise PermissionError(f"{what} file {where} is not readable (permission denied)")
-    return p
 
 
 _DIGESTS: dict[str, tuple[tuple[int, int, int, int], str]] = {}

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
-from gridnav_env.checks import check_int, check_number, is_number
+from gridnav_env.checks import check_int, check_model_file, check_number, is_number
 from gridnav_env.datasets import MapDataset
 from gridnav_env.generation import check_size, check_version, settings_for
 from gridnav_env.storage import check_output_file
@@ -78,8 +78,8 @@ class VINTrainConfig(VINTrainSettings):
         if self.adversarial_attack not in ADVERSARIAL_ATTACKS:
             raise ValueError(f"adversarial_attack must be one of {ADVERSARIAL_ATTACKS}, "
                              f"got {self.adversarial_attack!r}")
-        if self.init is not None and not Path(self.init).is_file():
-            raise FileNotFoundError(f"init {self.init!r} does not exist or is not a file")
+        if self.init is not None:
+            check_model_file(self.init, "model checkpoint", missing=f"init {self.init!r} does not exist")
         if self.device not in ("cpu", "cuda"):
             raise ValueError(f"device must be 'cpu' or 'cuda', got {self.device!r}")
         if self.device == "cuda" and not torch.cuda.is_available():

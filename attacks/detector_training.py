@@ -55,6 +55,7 @@ from gridnav_env.storage import atomic_path, check_output_dir, check_output_file
 from .detector import FEATURES, HEADS, DetectorNet, VulnerabilityDetector, candidate_log_softmax
 from .detector import detector_features as features_of
 from .evaluation import clean_runs
+from .scoring import candidate_masks
 from .search import oracle_labels
 from .settings import DETECTOR_SEED, PART_MAPS, DetectorTrainConfig
 from .statistics import wilson_interval
@@ -101,6 +102,43 @@ def label_part(victim: VINPolicy, maps: MapDataset) -> dict[str, np.ndarray]:
     return {"obstacles": maps.obstacles, "starts": maps.starts, "goals": maps.goals, "paths": paths,
             "success_steps": labels["success_steps"], "success_cost": labels["success_cost"],
             "step_increase": labels["step_increase"]}
+
+
+#: Maps of every label part read back that are labelled again and compared (a part that lies about some of its maps
+#: is caught with the chance that one of them is drawn), and the random stream that draws them.
+SPOT_CHECK_MAPS = 8
+SPOT_CHECK_STREAM = 0x5EA1
+
+
+def check_labels(path: Path, data: dict[str, np.ndarray], victim: VINPolicy, maps: MapDataset,
+                 rng: np.random.Generator) -> None:
+    """A read label part's content is what its labelling would write, as far as can be checked cheaply.
+
+    Its paths are the victim's clean paths on its maps (one VI pass a map, recomputed); its labels mark only the
+    attack's candidate cells (never an obstacle, the start, the goal or the clean path); and
+    :data:`SPOT_CHECK_MAPS` maps drawn by ``rng`` are labelled again by the oracle and compared. The sha256 of the
+    labelling record catches a part changed by accident; this catches one made up, then sealed again.
+
+    Raises:
+        ValueError: one line naming the part and what does not hold; remove it to label it again.
+    """
+    def refuse(why: str) -> ValueError:
+        return ValueError(f"labels: {str(path)!r} is damaged: {why}; remove it to label the part again")
+
+    paths = unpad_paths(data["paths"])
+    clean = clean_runs(victim, maps)
+    if any(len(a) != len(b) or not np.array_equal(a, b) for a, b in zip(paths, clean.paths)):
+        raise refuse("its paths are not the victim's clean paths on its maps")
+    candidates = candidate_masks(maps.obstacles, maps.starts, maps.goals, paths)
+    for key in ("success_steps", "success_cost"):
+        if (data[key] & ~candidates).any():
+            raise refuse(f"its {key} marks cells no attack may take (an obstacle, the start, the goal or the "
+                         "clean path)")
+    sample = np.sort(rng.choice(len(maps), size=min(SPOT_CHECK_MAPS, len(maps)), replace=False))
+    again = oracle_labels(victim, clean.subset(sample))
+    for key in ("success_steps", "success_cost"):
+        if not np.array_equal(again[key], data[key][sample]):
+            raise refuse(f"its {key} differs from the oracle's labels on maps it was checked on")
 
 
 def unpad_paths(paths: np.ndarray) -> list[np.ndarray]:
@@ -275,6 +313,7 @@ def labelled_part(
                 or not ((paths == -1).all(axis=2) | ((paths >= 0) & (paths < grid[1])).all(axis=2)).all()):
             raise ValueError(f"labels: {str(path)!r} is damaged: its labels or paths do not fit its maps "
                              f"(bool labels {grid}, int paths ({grid[0]}, L, 2) of cells or -1 padding)")
+        check_labels(path, data, victim, maps, np.random.default_rng([config.seed, part, SPOT_CHECK_STREAM]))
         return data
     t0 = time.perf_counter()
     data = label_part(victim, maps)

@@ -70,6 +70,10 @@ class AttackParams:
 
     def adversary_for(self, size: int):
         """The ``"adversary"`` strategy's :class:`~attacks.adversary.Adversary` for ``size`` x ``size`` maps."""
+        if self.adversary is None and size not in shipped_sizes(ADVERSARY_KIND):
+            raise ValueError(f"strategy='adversary' has no shipped adversary for {size}x{size} maps (shipped for "
+                             f"{list(shipped_sizes(ADVERSARY_KIND))}); pass adversary= an attacks.adversary.Adversary "
+                             "or the path of its file (gridnav train adversary)")
         return _model_for("adversary", self.adversary, size, lambda: load_model(ModelRef(ADVERSARY_KIND, size)))
 
     def pair_detector_for(self, size: int):

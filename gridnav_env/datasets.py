@@ -17,7 +17,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.io import loadmat
 
-from .checks import check_int
+from .checks import check_int, check_model_file
 from .generation import DEFAULT_GENERATOR_VERSION, check_size, generate_arrays, settings_for
 from .grid import EIGHT_CONNECTED, GridMap, validate_obstacles
 from .storage import atomic_path
@@ -390,10 +390,7 @@ class MapDataset(Sequence[GridMap]):
                 not valid problems (the message names the first one).
         """
         path = Path(path)
-        if path.is_dir():
-            raise ValueError(f"{str(path)!r} is a directory, not a map dataset (.npz) file")
-        if not path.is_file():
-            raise FileNotFoundError(f"path {str(path)!r} does not exist")
+        check_model_file(path, "map dataset (.npz)", missing=f"path {str(path)!r} does not exist")
         if not zipfile.is_zipfile(path):
             # Checked first: numpy would read other bytes as a pickle, and its refusal suggests allow_pickle.
             raise ValueError(f"{str(path)!r} is not a GridNav map dataset: not an .npz (zip) archive")
@@ -455,10 +452,7 @@ def load_vin_mat(path: str | os.PathLike) -> MapDataset:
         ValueError: the file cannot be read or lacks the authors' arrays.
     """
     path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{str(path)!r} is a directory, not a VIN test set (.mat) file")
-    if not path.is_file():
-        raise FileNotFoundError(f"path {str(path)!r} does not exist")
+    check_model_file(path, "VIN test set (.mat)", missing=f"path {str(path)!r} does not exist")
     try:
         data = loadmat(path)
     except Exception as exc:

@@ -127,9 +127,10 @@ class ReproduceConfig(ReproduceSettings):
                 raise ValueError(f"methods must be among {sorted(STRATEGIES)}, got {m!r}")
         AttackParams(top_k=self.top_k, theta1=self.theta1, theta2=self.theta2, omega3=self.omega3)
         for kind, setting in RUN_MODELS.items():  # "" names no file, not the shipped one
+            shown = RUN_MODEL_NAMES[kind]
             value = None if setting is None else getattr(self, setting)
             if value is not None and (not isinstance(value, (str, Path)) or not str(value)):
-                raise ValueError(f"{setting} must be a non-empty file path, or None for the shipped {kind}; "
+                raise ValueError(f"{setting} must be a non-empty file path, or None for the shipped {shown}; "
                                  f"got {value!r}")
             if value is not None:  # a file given is refused now if it cannot be one, even where no attack reads it
                 model_ref(self, kind).check()
@@ -202,6 +203,9 @@ class ReproduceConfig(ReproduceSettings):
 
 #: The model files of a run by kind, and the setting that names each (None: always the shipped one).
 RUN_MODELS = {"vin": "checkpoint", "detector": "detector", "pair-detector": None, "adversary": "adversary"}
+
+#: How a message names each of them.
+RUN_MODEL_NAMES = {"vin": "VIN", "detector": "detector", "pair-detector": "pair detector", "adversary": "adversary"}
 
 
 def model_ref(config: ReproduceConfig, kind: str) -> ModelRef:

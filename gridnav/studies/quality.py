@@ -93,9 +93,9 @@ class QualityConfig(QualitySettings):
             raise ValueError("checkpoints is empty and shipped is False: there is no victim to attack")
         for spec in self.checkpoints:
             kind, path = parse_victim(spec)
-            if not Path(path).exists():
-                raise FileNotFoundError(f"checkpoint {path!r} ({kind.upper()}) does not exist or is not a file; "
-                                        f"victims are PATH (a VIN) or KIND:PATH with KIND one of {list(VICTIM_KINDS)}")
+            if not Path(path).exists() and not Path(path).is_symlink():
+                raise FileNotFoundError(f"checkpoint {path!r} ({kind.upper()}) does not exist; victims are PATH (a "
+                                        f"VIN) or KIND:PATH with KIND one of {list(VICTIM_KINDS)}")
             ModelRef(kind, self.size, path=path).check()  # a directory, a FIFO, a device, not an SB3 zip: said so
         if self.detector:
             ModelRef("detector", self.size, path=self.detector).check()

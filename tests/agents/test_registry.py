@@ -33,7 +33,7 @@ def test_every_shipped_file_is_listed_and_every_listed_file_exists_with_its_dige
 
 
 def test_every_kind_size_and_variant_resolves():
-    assert registry.kinds() == ("a2c", "detector", "dqn", "fcn", "gppn", "pair-detector", "ppo", "vin")
+    assert registry.kinds() == ("a2c", "adversary", "detector", "dqn", "fcn", "gppn", "pair-detector", "ppo", "vin")
     assert PRETRAINED_VARIANTS == registry.VIN_VARIANTS == {
         "standard": (8, 16, 28), "robust": (28,), "v1": (28,), "robust_v1": (28,)}
     assert PRETRAINED_SIZES == registry.shipped_sizes("detector") == (8, 16, 28)
@@ -55,8 +55,8 @@ def test_every_kind_size_and_variant_resolves():
 
 
 @pytest.mark.parametrize("call, message", [
-    (lambda: registry.model_kind("sac"), r"model kind must be one of \['a2c', 'detector', 'dqn', 'fcn', 'gppn', "
-                                         r"'pair-detector', 'ppo', 'vin'\], got 'sac'"),
+    (lambda: registry.model_kind("sac"), r"model kind must be one of \['a2c', 'adversary', 'detector', 'dqn', 'fcn', "
+                                         r"'gppn', 'pair-detector', 'ppo', 'vin'\], got 'sac'"),
     (lambda: registry.shipped_model("vin", 28, "hardened"), r"vin variant must be one of \['standard', 'robust', "
                                                            r"'v1', 'robust_v1'\], got 'hardened'"),
     (lambda: registry.shipped_model("vin", 8, "robust"), r"vin variant 'robust' ships for sizes \(28,\), got 8"),
