@@ -25,7 +25,9 @@ PAIR_DETECTOR_KIND = ModelKind("pair-detector", "attacks", ".pt", {
 }, "attacks.pair_detector:load_pair_detector_ref")
 
 #: The registry's kind of the learned adversary's files (:mod:`attacks.adversary`).
-ADVERSARY_MODEL_KIND = ModelKind(ADVERSARY_KIND, "attacks", ".pt", {}, "attacks.adversary:load_adversary_ref")
+ADVERSARY_MODEL_KIND = ModelKind(ADVERSARY_KIND, "attacks", ".pt", {
+    (28, STANDARD): "077aff8f1245aac2352d007bb5d15d3077e40c5ebf4aed68561b79223c9a12c6",
+}, "attacks.adversary:load_adversary_ref")
 
 register_kind(DETECTOR_KIND)
 register_kind(PAIR_DETECTOR_KIND)
