@@ -8,6 +8,7 @@ import pytest
 
 from agents.policy import VINPolicy
 from gridnav.cli import main
+from gridnav_env.datasets import generate_maps
 
 #: The 8x8 VIN shipped before the current one (99.5% on the authors' test set; the current one 99.8%). One
 #: obstacle fools it on a few maps in a hundred, the current one almost never, so the tests that need a VIN
@@ -55,3 +56,15 @@ def interrupt_on(monkeypatch):
         return real
 
     return patch
+
+
+@pytest.fixture(scope="session")
+def vin8() -> VINPolicy:
+    """The shipped 8x8 VIN (a file's own ``vin8`` fixture takes precedence)."""
+    return VINPolicy.pretrained(8)
+
+
+@pytest.fixture(scope="session")
+def defence_maps8():
+    """1,500 fresh 8x8 maps of their own seed: the adversarial-training and defence tests' maps."""
+    return generate_maps(1500, 8, seed=4242)

@@ -11,11 +11,10 @@ import argparse
 import json
 
 from agents.baselines import DQNConfig, PPOConfig
-from agents.policy import VINPolicy
+from agents.models import ModelRef, load_model
 from agents.registry import checkpoint_name
 from agents.settings import PLANNER_LR_STAGES
 from agents.training import VINTrainConfig
-from attacks.detector import VulnerabilityDetector
 from attacks.detector_training import DetectorTrainConfig, recall_on_parts
 from attacks.pair_training import train_pair_detector
 from attacks.settings import AdversaryConfig, PairDetectorTrainConfig
@@ -140,9 +139,8 @@ def cmd_train_pair_detector(args: argparse.Namespace) -> int:
     config = dataclass_from_options(PairDetectorTrainConfig, args, size=args.size,
                                     out=args.out or checkpoint_name("pair-detector", args.size))
     config.validate()
-    victim = VINPolicy.load(args.victim) if args.victim else VINPolicy.pretrained(config.size)
-    detector = (VulnerabilityDetector.load(args.detector) if args.detector
-                else VulnerabilityDetector.pretrained(config.size))
+    victim = load_model(ModelRef("vin", config.size, path=args.victim))
+    detector = load_model(ModelRef("detector", config.size, path=args.detector))
     excluded = (MapProtocol(config.size).held_out_maps(),)  # never a map of the experiment's test set
     pair_detector = train_pair_detector(config, victim, detector, excluded, log=None if args.quiet else print)
     _print_recall(pair_detector, "10 pairs", config.out)
@@ -177,12 +175,7 @@ def cmd_evaluate_agent(args: argparse.Namespace) -> int:
 
 # -- gridnav evaluate detector -----------------------------------------------------
 def cmd_evaluate_detector(args: argparse.Namespace) -> int:
-    if args.detector:
-        detector = VulnerabilityDetector.load(args.detector)
-    else:
-        detector = VulnerabilityDetector.pretrained(args.size)
-    if detector.size != args.size:
-        raise ValueError(f"--detector is for {detector.size}x{detector.size} maps, not --size {args.size}")
+    detector = load_model(ModelRef("detector", args.size, path=args.detector))  # refuses another size, naming it
     result = recall_on_parts(detector, args.labels, args.parts, seed=args.seed, log=None if args.quiet else print,
                              generator_version=args.generator_version)
     print(format_detector_recall(result))

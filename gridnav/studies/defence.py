@@ -84,8 +84,8 @@ class DefenceConfig(DefenceSettings):
     def validate(self) -> None:
         for name in ("robust", "standard", "detector_standard", "detector_robust"):
             value = getattr(self, name)
-            if name == "robust" and not value:
-                raise FileNotFoundError(f"robust {value!r} does not exist")
+            if (value or name == "robust") and not (Path(value).exists() or Path(value).is_symlink()):
+                raise FileNotFoundError(f"{name} {value!r} does not exist")
             if value:
                 self.model_ref(name).check()  # a directory, a FIFO, a device: said so
         check_int("test_maps", self.test_maps, minimum=1, numpy=False)

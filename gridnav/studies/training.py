@@ -20,6 +20,7 @@ from tqdm.auto import tqdm
 from agents.baselines import DQNConfig, PPOConfig, sidecar_paths, train_dqn, train_ppo, validate_config
 from agents.evaluation import evaluate_agent
 from agents.learned import LearnedPolicy
+from agents.models import ModelRef, load_model
 from agents.policy import VINPolicy
 from agents.registry import checkpoint_name
 from agents.training import VINTrainConfig, vin_output_paths
@@ -85,7 +86,7 @@ def train_detector(config: DetectorTrainConfig, victim: str | None = None,
     config.validate()
     check_output_file(config.out, "--out", suffixes=(".pt",), kind="torch")
     check_output_dir(config.labels, "--labels")
-    policy = VINPolicy.load(victim, size=config.size) if victim else VINPolicy.pretrained(config.size)
+    policy = load_model(ModelRef("vin", config.size, path=victim))
     protocol = MapProtocol(size=config.size)
     excluded = [protocol.train_maps(), protocol.held_out_maps(), protocol.vin_validation_maps()]
     with output_lock(config.out, is_dir=False):

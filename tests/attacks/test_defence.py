@@ -16,78 +16,68 @@ from attacks.evaluation import clean_runs, rollout_outcomes
 from gridnav_env.datasets import generate_maps, vin_author_test_set
 
 
-@pytest.fixture(scope="module")
-def vin8():
-    return VINPolicy.pretrained(8)
-
-
-@pytest.fixture(scope="module")
-def maps8():
-    return generate_maps(1500, 8, seed=4242)
-
-
-def test_adversarial_cells_fool_the_victim(vin8, maps8):
-    which, cells = adversarial_cells(vin8, maps8, cells_per_map=2)
+def test_adversarial_cells_fool_the_victim(vin8, defence_maps8):
+    which, cells = adversarial_cells(vin8, defence_maps8, cells_per_map=2)
     assert len(which) > 0 and (np.diff(which) >= 0).all() and cells.shape == (len(which), 1, 2)
     assert np.bincount(which).max() <= 2
-    clean = clean_runs(vin8, maps8).subset(which)
+    clean = clean_runs(vin8, defence_maps8).subset(which)
     out = rollout_outcomes(vin8, clean, cells)
     assert (out["success_steps"] | out["success_cost"]).all()
     for i, ((r, c),) in zip(which, cells):
-        grid_map = maps8[int(i)]
+        grid_map = defence_maps8[int(i)]
         assert not grid_map.obstacles[r, c] and (r, c) not in (grid_map.start, grid_map.goal)
 
 
-def test_greedy_attack_finds_fooling_sets_of_several_obstacles(vin8, maps8):
-    which, cells = adversarial_cells(vin8, maps8, cells_per_map=1, attack="greedy", obstacles=2)
+def test_greedy_attack_finds_fooling_sets_of_several_obstacles(vin8, defence_maps8):
+    which, cells = adversarial_cells(vin8, defence_maps8, cells_per_map=1, attack="greedy", obstacles=2)
     assert len(which) > 0 and (np.diff(which) > 0).all() and cells.shape == (len(which), 2, 2)
-    clean = clean_runs(vin8, maps8).subset(which)
+    clean = clean_runs(vin8, defence_maps8).subset(which)
     out = rollout_outcomes(vin8, clean, cells)
     assert (out["success_steps"] | out["success_cost"]).all()
     assert (cells[:, 0] != cells[:, 1]).any(axis=1).all()  # two distinct cells per set
-    augment = AdversarialAugment(maps8, sample=800, attack="greedy", obstacles=2, seed=3)
+    augment = AdversarialAugment(defence_maps8, sample=800, attack="greedy", obstacles=2, seed=3)
     added = augment(vin8, 0)
-    source = maps8[np.array(added.metadata["from_maps"])]
+    source = defence_maps8[np.array(added.metadata["from_maps"])]
     diff = added.obstacles & ~source.obstacles
     assert (diff.reshape(len(added), -1).sum(axis=1) == 2).all() and augment.identity()["obstacles"] == 2
     with pytest.raises(ValueError, match="obstacles"):
-        AdversarialAugment(maps8, attack="greedy", obstacles=0)
+        AdversarialAugment(defence_maps8, attack="greedy", obstacles=0)
     with pytest.raises(ValueError, match="adversarial_obstacles"):
         VINTrainConfig(adversarial=True, adversarial_obstacles=0).validate()
 
 
-def test_learned_attack_finds_a_subset_of_the_oracle(vin8, maps8):
-    oracle_maps, oracle_cells = adversarial_cells(vin8, maps8, cells_per_map=1000)
-    learned_maps, learned_cells = adversarial_cells(vin8, maps8, cells_per_map=1000, attack="learned",
+def test_learned_attack_finds_a_subset_of_the_oracle(vin8, defence_maps8):
+    oracle_maps, oracle_cells = adversarial_cells(vin8, defence_maps8, cells_per_map=1000)
+    learned_maps, learned_cells = adversarial_cells(vin8, defence_maps8, cells_per_map=1000, attack="learned",
                                                     detector=VulnerabilityDetector.pretrained(8))
     found = {(int(m), int(r), int(c)) for m, ((r, c),) in zip(oracle_maps, oracle_cells)}
     assert {(int(m), int(r), int(c)) for m, ((r, c),) in zip(learned_maps, learned_cells)} <= found
 
 
-def test_augment_is_deterministic_and_adds_one_obstacle(vin8, maps8):
-    augment = AdversarialAugment(maps8, sample=800, cells_per_map=2, seed=3)
-    a, b = augment(vin8, 0), AdversarialAugment(maps8, sample=800, cells_per_map=2, seed=3)(vin8, 0)
+def test_augment_is_deterministic_and_adds_one_obstacle(vin8, defence_maps8):
+    augment = AdversarialAugment(defence_maps8, sample=800, cells_per_map=2, seed=3)
+    a, b = augment(vin8, 0), AdversarialAugment(defence_maps8, sample=800, cells_per_map=2, seed=3)(vin8, 0)
     np.testing.assert_array_equal(a.obstacles, b.obstacles)
     assert augment(vin8, 1) is not None and augment.rounds[0]["epoch"] == 0
-    assert AdversarialAugment(maps8, every=2)(vin8, 1) is None
+    assert AdversarialAugment(defence_maps8, every=2)(vin8, 1) is None
     # Each added map is a training map with exactly one more obstacle.
     assert len(a) == augment.rounds[0]["added"] > 0
-    source = maps8[np.array(a.metadata["from_maps"])]
+    source = defence_maps8[np.array(a.metadata["from_maps"])]
     np.testing.assert_array_equal(a.starts, source.starts)
     np.testing.assert_array_equal(a.goals, source.goals)
     diff = a.obstacles & ~source.obstacles
     assert (diff.reshape(len(a), -1).sum(axis=1) == 1).all() and not (source.obstacles & ~a.obstacles).any()
     with pytest.raises(ValueError, match="attack"):
-        AdversarialAugment(maps8, attack="beam")
+        AdversarialAugment(defence_maps8, attack="beam")
     with pytest.raises(ValueError, match="sample"):
-        AdversarialAugment(maps8, sample=0)
+        AdversarialAugment(defence_maps8, sample=0)
 
 
-def test_include_start_labels_the_problem_itself(maps8):
-    data = expert_trajectory_states(maps8[:50], 3, np.random.default_rng(0), include_start=True)
+def test_include_start_labels_the_problem_itself(defence_maps8):
+    data = expert_trajectory_states(defence_maps8[:50], 3, np.random.default_rng(0), include_start=True)
     for i in range(50):
         first = data.cells[data.offsets[i]]
-        assert tuple(first) == maps8[i].start
+        assert tuple(first) == defence_maps8[i].start
 
 
 class _Interrupt(AdversarialAugment):
@@ -101,8 +91,8 @@ class _Interrupt(AdversarialAugment):
         return super().__call__(policy, epoch)
 
 
-def test_adversarial_run_resumes_to_the_same_weights(tmp_path, vin8, maps8):
-    train, val = maps8[:300], generate_maps(100, 8, seed=99)
+def test_adversarial_run_resumes_to_the_same_weights(tmp_path, vin8, defence_maps8):
+    train, val = defence_maps8[:300], generate_maps(100, 8, seed=99)
     init = tmp_path / "init.pt"
     vin8.save(init)
 

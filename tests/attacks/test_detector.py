@@ -392,7 +392,7 @@ def test_gridnav_evaluate_detector_prints_the_recall_table(tmp_path, capsys):
     assert main(["evaluate", "detector", "--size", "28", "--detector",
                  str(resources.files("attacks") / "checkpoints" / "detector_16x16.pt"), "--labels", labels,
                  "--parts", "300"]) == 2
-    assert "--detector is for 16x16 maps" in capsys.readouterr().err
+    assert "is a detector for 16x16 maps, not size=28" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["evaluate", "detector", "--parts", "9-3"])
     assert "expected a last part >= 9" in capsys.readouterr().err

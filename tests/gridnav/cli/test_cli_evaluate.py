@@ -121,7 +121,7 @@ def _shipped(kind: str, size: int = 8) -> str:
     (["vin", "/nonexistent/vin.pt", "--size", "8"], "does not exist"),
     (["ppo", _shipped("vin"), "--size", "8"], "is not a readable PPO model"),
     (["dqn", _shipped("ppo"), "--size", "8"], "PPO model, not DQN"),
-    (["vin", _shipped("ppo"), "--size", "8"], "is not a readable VINPolicy checkpoint"),
+    (["vin", _shipped("ppo"), "--size", "8"], "is not a readable VIN checkpoint file"),
     (["ppo", _shipped("ppo"), "--size", "16"], "is a PPO model for 8x8 maps, not size=16"),
     (["vin", _shipped("vin"), "--size", "16"], "for 8x8 maps, not size=16"),
     (["vin", "a.pt", "--checkpoint", "b.pt"], "as PATH or as --checkpoint, not both"),

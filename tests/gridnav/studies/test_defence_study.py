@@ -8,21 +8,9 @@ import copy
 import pytest
 import torch
 
-from agents.policy import VINPolicy
 from agents.training import VINTrainConfig
 from gridnav.cli import build_parser
 from gridnav.studies.defence import DEFENCE_ATTACKS, DefenceConfig, run_defence
-from gridnav_env.datasets import generate_maps
-
-
-@pytest.fixture(scope="module")
-def vin8():
-    return VINPolicy.pretrained(8)
-
-
-@pytest.fixture(scope="module")
-def maps8():
-    return generate_maps(1500, 8, seed=4242)
 
 
 def test_cli_options_reach_the_config():
@@ -39,7 +27,7 @@ def test_cli_options_reach_the_config():
         VINTrainConfig(init="/no/such/file.pt").validate()
 
 
-def test_defence_run_side_by_side_and_resume(tmp_path, vin8, maps8):
+def test_defence_run_side_by_side_and_resume(tmp_path, vin8, defence_maps8):
     robust = tmp_path / "robust.pt"
     policy = copy.deepcopy(vin8)
     with torch.no_grad():

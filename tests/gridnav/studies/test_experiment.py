@@ -254,3 +254,33 @@ def test_every_help_says_its_defaults_and_what_it_writes(command, capsys):
     text = capsys.readouterr().out
     assert "Writes" in text and "(default" in text
     assert "--size SIZE" not in text or "map side: 8, 16 or 28 (default: " in text
+
+
+def test_the_adversary_rows_beside_beam_search_at_equal_queries(tmp_path):
+    """``--attacks table1,adversary``: per n, beam search, the adversary greedy (one query) and at beam's queries on
+    the same maps, with McNemar's test against beam; the default run's results are untouched by the option."""
+    import numpy as np
+    import torch
+
+    from attacks.adversary import Adversary, AdversaryNet
+
+    torch.manual_seed(0)
+    path = tmp_path / "adversary_8x8.pt"
+    Adversary(AdversaryNet(4), size=8, n_obstacles=3).save(path)
+    config = ReproduceConfig(size=8, test_maps=30, n_values=(1, 2), attacks="table1,adversary", adversary=str(path),
+                             adversary_maps=12, out_dir=str(tmp_path / "r"), figures=False, progress=False)
+    results = reproduce(config, log=_silent)
+    for n in (1, 2):
+        u = results["units"][f"adversary/n={n}"]
+        assert u["maps"] == 12 and u["greedy"]["queries_per_map"] == 1.0
+        assert u["matched"]["queries_per_map"] <= u["beam"]["queries_per_map"]
+        assert set(u["matched"]["vs_beam"]) == {"steps", "cost"}
+    outcomes = np.load(tmp_path / "r" / "outcomes.npz")
+    assert any(name.startswith("adversary/n=2") for name in outcomes.files)
+    assert "learned adversary, best of beam's queries" in format_table(results)
+    assert results["config"]["adversary_maps"] == 12
+    plain = reproduce(ReproduceConfig(size=8, test_maps=30, n_values=(1, 2), out_dir=str(tmp_path / "p"),
+                                      figures=False, progress=False), log=_silent)
+    assert "adversary" not in plain["config"] and not any(k.startswith("adversary") for k in plain["units"])
+    with pytest.raises(ValueError, match="no adversary ships for 16x16"):
+        ReproduceConfig(size=16, attacks="table1,adversary").validate()
