@@ -60,11 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     for ax in axes[len(chosen):]:
         ax.remove()
     for k, (ax, i) in enumerate(zip(axes, chosen)):
-        before = int(clean.steps[i])
-        outcome = "goal missed" if not reached[k] else f"{int(steps[k])} moves, cost {res['cost_after'][i]:.1f}"
+        before = f"{int(clean.steps[i])} moves, cost {clean.cost[i]:.1f}"
+        outcome = "goal missed" if not reached[k] else f"{int(steps[k])}, cost {res['cost_after'][i]:.1f}"
         plot_map(sub.maps[k], {f"{args.victim} clean": clean.paths[i], f"{args.victim} attacked":
                                traj[k, : steps[k] + 1]}, added=res["cells"][i], ax=ax,
-                 title=f"map {i}: {before} moves clean; {outcome}")
+                 title=f"map {i}: {before} clean; {outcome}")
         if k:
             ax.get_legend() and ax.get_legend().remove()
     fig.suptitle(f"the learned adversary's three cells (purple) against the {args.victim.upper()}", fontsize=11)

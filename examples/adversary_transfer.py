@@ -25,10 +25,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from agents import set_threads  # noqa: E402
+from agents.registry import shipped_sizes  # noqa: E402
 from agents.victims import load_victim  # noqa: E402
 from attacks.adversary import Adversary  # noqa: E402
 from attacks.detector import VulnerabilityDetector  # noqa: E402
 from attacks.evaluation import clean_runs  # noqa: E402
+from attacks.pair_detector import PairDetector, first_pair_success  # noqa: E402
 from attacks.search import first_success, oracle  # noqa: E402
 from attacks.statistics import paired_test, wilson_interval  # noqa: E402
 from attacks.strategies import AttackParams  # noqa: E402
@@ -93,6 +95,19 @@ def main(argv: list[str] | None = None) -> int:
             extra["adversary-x5"] = adversary.attack(victim, clean, 1, 5, rng=np.random.default_rng(args.seed))
             per_map.update({f"{name}_{k}": v for name, res in extra.items() for k, v in res.items()})
             attacks += list(extra)
+        if args.n == 2 and args.size in shipped_sizes("pair-detector"):  # the learned pair attack, 1 and 20 pairs
+            cells, valid = PairDetector.pretrained(args.size).rank_pairs(clean.maps, clean.paths, 20)
+            tried = first_pair_success(victim, clean, cells, valid)
+            for q in (1, 20):
+                name = f"pair-detector-x{q}"
+                for c in ("steps", "cost"):
+                    first = tried[f"queries_{c}"]
+                    per_map[f"{name}_success_{c}"] = (first > 0) & (first <= q)
+                per_map[f"{name}_queries"] = np.full(len(clean.steps), q)
+                attacks.append(name)
+            res = adversary.attack(victim, clean, 2, 20, rng=np.random.default_rng(args.seed))
+            per_map.update({f"adversary-x20_{k}": v for k, v in res.items()})
+            attacks.append("adversary-x20")
         row = {"maps": int(len(clean.steps)), "seconds": round(time.perf_counter() - started, 1)}
         for attack in attacks:
             entry = {c: rate(per_map[f"{attack}_success_{c}"]) for c in ("steps", "cost")}

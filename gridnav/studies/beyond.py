@@ -238,6 +238,13 @@ def format_adversary_table(results: dict) -> list[str]:
             lines.append(f"| {label} | {n} | {100 * row['steps']['success']:.2f}% | {100 * slo:.2f}-{100 * shi:.2f}% | "
                          f"{100 * row['cost']['success']:.2f}% | {100 * clo:.2f}-{100 * chi:.2f}% | "
                          f"{row['queries_per_map']:.1f} | {p} |")
+    against = [(key.split("/n=")[1], results["units"][key]["greedy"].get("vs_paper")) for key in keys]
+    if any(vs for _, vs in against):
+        lines += ["", "The greedy adversary against the paper's method (n of the top 5), one query each, on the same "
+                      "maps (maps only the paper's / only the adversary fools, McNemar p): " + "; ".join(
+                          f"n = {n}: steps {vs['steps']['reference_only']} / {vs['steps']['attack_only']}, "
+                          f"p = {vs['steps']['p']:.3g}; cost {vs['cost']['reference_only']} / "
+                          f"{vs['cost']['attack_only']}, p = {vs['cost']['p']:.3g}" for n, vs in against if vs)]
     return lines
 
 

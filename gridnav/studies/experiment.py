@@ -476,7 +476,16 @@ def assemble_units(config: ReproduceConfig, done: dict[str, dict], outcomes: dic
     table1 = {unit_key(m, n) for m in config.methods for n in config.n_values}
     for key in unit_keys(config):
         summary = done[key]
-        if key not in table1 and key != ORACLE2_KEY and not key.startswith(ADVERSARY_METHOD + "/"):
+        if key.startswith(ADVERSARY_METHOD + "/"):
+            n = int(key.split("/n=")[1])
+            paper = outcomes.get(unit_key("paper", n))
+            if paper is not None:  # the greedy adversary against the paper's method, one query each, same maps
+                m = summary["maps"]
+                summary = {**summary, "greedy": {**summary["greedy"], "vs_paper": {
+                    "unit": unit_key("paper", n),
+                    **{c: paired_test(paper[f"success_{c}"][:m], outcomes[key][f"greedy_success_{c}"])
+                       for c in ("steps", "cost")}}}}
+        elif key not in table1 and key != ORACLE2_KEY:
             n = int(key.split("/n=")[1])
             paper = outcomes.get(unit_key("paper", n))
             summary = {**summary, "vs_paper": None if paper is None else {

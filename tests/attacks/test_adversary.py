@@ -154,3 +154,29 @@ def test_the_wrapper_and_the_vector_attack_place_what_the_adversary_places():
     with pytest.raises(ValueError, match="strategy='adversary' only"):
         ObstacleAttackWrapper(GridNavEnv(size=8), victim=vin, strategy="paper", adversary=adversary)
     assert infos["attack"]["cells"].shape[0] == 3 if hasattr(infos["attack"]["cells"], "shape") else True
+
+
+def test_the_adversary_examples_run(tmp_path, capsys):
+    """``examples/adversary_transfer.py`` and ``examples/adversary_placements.py`` on 8x8 maps with a small network."""
+    import importlib.util
+    import json
+
+    def example(name):
+        spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    torch.manual_seed(0)
+    path = tmp_path / "adversary_8x8.pt"
+    Adversary(AdversaryNet(4), size=8, n_obstacles=3).save(path)
+    out = tmp_path / "transfer.json"
+    assert example("adversary_transfer").main(["--size", "8", "--adversary", str(path), "--victims", "vin", "--n", "1",
+                                               "--maps", "6", "--out", str(out)]) == 0
+    row = json.loads(out.read_text())["victims"]["vin"]
+    assert row["maps"] == 6 and {"beam", "greedy", "matched", "oracle", "detector-x5"} <= set(row)
+    assert row["greedy"]["share_of_oracle"]["steps"] <= 1.0
+    png = tmp_path / "placements.png"
+    assert example("adversary_placements").main(["--size", "8", "--adversary", str(path), "--search", "30",
+                                                 "--out", str(png)]) == 0
+    assert png.read_bytes().startswith(b"\x89PNG")
