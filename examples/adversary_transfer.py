@@ -99,12 +99,12 @@ def main(argv: list[str] | None = None) -> int:
             cells, valid = PairDetector.pretrained(args.size).rank_pairs(clean.maps, clean.paths, 20)
             tried = first_pair_success(victim, clean, cells, valid)
             for q in (1, 20):
-                name = f"pair-detector-x{q}"
+                label = f"pair-detector-x{q}"
                 for c in ("steps", "cost"):
                     first = tried[f"queries_{c}"]
-                    per_map[f"{name}_success_{c}"] = (first > 0) & (first <= q)
-                per_map[f"{name}_queries"] = np.full(len(clean.steps), q)
-                attacks.append(name)
+                    per_map[f"{label}_success_{c}"] = (first > 0) & (first <= q)
+                per_map[f"{label}_queries"] = np.full(len(clean.steps), q)
+                attacks.append(label)
             res = adversary.attack(victim, clean, 2, 20, rng=np.random.default_rng(args.seed))
             per_map.update({f"adversary-x20_{k}": v for k, v in res.items()})
             attacks.append("adversary-x20")
