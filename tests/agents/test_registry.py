@@ -39,7 +39,8 @@ def test_every_kind_size_and_variant_resolves():
     assert PRETRAINED_SIZES == registry.shipped_sizes("detector") == (8, 16, 28)
     assert {kind: registry.shipped_sizes(kind) for kind in LEARNED_SIZES} == LEARNED_SIZES
     assert registry.shipped_sizes("pair-detector") == (28,)
-    assert len(SHIPPED) == 6 + 3 + 3 + 3 + len(LEARNED_SIZES["fcn"]) + len(LEARNED_SIZES["gppn"]) + 1
+    assert registry.shipped_sizes("adversary") == (28,)
+    assert len(SHIPPED) == 6 + 3 + 3 + 3 + len(LEARNED_SIZES["fcn"]) + len(LEARNED_SIZES["gppn"]) + 1 + 1
     for variant, sizes in PRETRAINED_VARIANTS.items():
         for size in sizes:
             assert shipped_vin_path(size, variant) == registry.shipped_model("vin", size, variant).path

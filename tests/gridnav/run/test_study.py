@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import pytest
+import torch
 
 from agents.models import ModelRef
 from gridnav.cli.settings import StudySettings
@@ -65,7 +66,7 @@ def test_where_and_how_a_run_goes_is_not_part_of_its_identity():
 
 def test_the_fingerprint_is_the_identity_the_model_digests_and_the_extra(tmp_path):
     model = tmp_path / "vin.pt"
-    model.write_bytes(b"weights")
+    torch.save({"weights": torch.zeros(2)}, model)  # a torch file: the door reads no more than its zip directory
     ref = ModelRef("vin", 8, path=str(model))
     fingerprint = TOY.fingerprint(ToySettings(seed=3, out_dir="a", workers=4), {"checkpoint": ref}, {"grain": 5})
     assert fingerprint == {"seed": 3, "sizes": [8, 16], "checkpoint_sha256": ref.digest, "grain": 5}
@@ -112,12 +113,12 @@ def test_resume_refuses_a_changed_identity_field_naming_it_and_takes_changed_run
 
 def test_resume_refuses_another_model_file_naming_its_setting(tmp_path):
     model = tmp_path / "vin.pt"
-    model.write_bytes(b"weights")
+    torch.save({"weights": torch.zeros(2)}, model)  # a torch file: the door reads no more than its zip directory
     out = tmp_path / "out"
     models = {"checkpoint": ModelRef("vin", 8, path=str(model))}
     with TOY.start(ToySettings(out_dir=str(out)), models=models, fresh={}):
         pass
-    model.write_bytes(b"other weights")
+    torch.save({"weights": torch.ones(2)}, model)  # another file at the same path
     with pytest.raises(ValueError, match="checkpoint_sha256"):
         with TOY.start(ToySettings(out_dir=str(out)), models=models, resume=True):
             pass
