@@ -65,6 +65,21 @@ class AdversaryNet(nn.Module):
         return self.features(obs)[0]
 
 
+def attack_observations(maps: MapDataset, paths) -> tuple[np.ndarray, np.ndarray]:
+    """The attack env's first observation of every map (float32 ``(N, 5, H, W)``, nothing placed) and its allowed
+    cells (bool ``(N, H * W)``: the attack's candidates), against the victim's clean ``paths``."""
+    paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
+    count, h, w = maps.obstacles.shape
+    base = np.zeros((count, len(CHANNELS), h, w), dtype=np.float32)
+    rows = np.arange(count)
+    base[:, 0] = maps.obstacles
+    base[rows, 2, maps.goals[:, 0], maps.goals[:, 1]] = 1
+    base[rows, 3, maps.starts[:, 0], maps.starts[:, 1]] = 1
+    for i, path in enumerate(paths):
+        base[i, 4, path[:, 0], path[:, 1]] = 1
+    return base, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths).reshape(count, -1)
+
+
 class Adversary:
     """A trained :class:`AdversaryNet` that attacks any victim on a batch of maps."""
 
@@ -75,7 +90,7 @@ class Adversary:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Adversary":
-        """Read an adversary file written by :func:`train_adversary` (``weights_only=True``: no code runs)."""
+        """Read an adversary file written by :meth:`save` (``weights_only=True``: no code runs)."""
         blob = load_torch_file(path, repr(str(path)), "adversary file")
         if not isinstance(blob, dict) or blob.get("kind") != ADVERSARY_KIND or "state_dict" not in blob:
             raise ValueError(f"{str(path)!r} is not a gridnav adversary file (no kind {ADVERSARY_KIND!r})")
@@ -100,20 +115,6 @@ class Adversary:
         (:func:`agents.models.load_model`)."""
         return load_model(ModelRef(ADVERSARY_KIND, int(size)))
 
-    def observations(self, maps: MapDataset, paths) -> tuple[np.ndarray, np.ndarray]:
-        """The attack env's first observation of every map (float32 ``(N, 5, H, W)``, nothing placed) and its
-        allowed cells (bool ``(N, H * W)``: the attack's candidates)."""
-        paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
-        count, h, w = maps.obstacles.shape
-        base = np.zeros((count, len(CHANNELS), h, w), dtype=np.float32)
-        rows = np.arange(count)
-        base[:, 0] = maps.obstacles
-        base[rows, 2, maps.goals[:, 0], maps.goals[:, 1]] = 1
-        base[rows, 3, maps.starts[:, 0], maps.starts[:, 1]] = 1
-        for i, path in enumerate(paths):
-            base[i, 4, path[:, 0], path[:, 1]] = 1
-        return base, candidate_masks(maps.obstacles, maps.starts, maps.goals, paths).reshape(count, -1)
-
     def place(self, clean: CleanRuns, n: int | None = None, tries: int = 1,
               rng: np.random.Generator | None = None) -> np.ndarray:
         """:meth:`place_arrays` on the maps and clean paths of ``clean``."""
@@ -136,13 +137,12 @@ class Adversary:
         n = self.n_obstacles if n is None else int(n)
         check_int("n", n, minimum=1, maximum=MAX_OBSTACLES)
         check_int("tries", tries, minimum=1)
-        paths = [np.asarray(p, dtype=np.int64).reshape(-1, 2) for p in paths]
         if maps.size != self.size:
             raise ValueError(f"the adversary attacks {self.size}x{self.size} maps, got {maps.size}x{maps.size}")
         rng = np.random.default_rng(0) if rng is None else rng
         count, h, w = maps.obstacles.shape
         rows = np.arange(count)
-        base, allowed0 = self.observations(maps, paths)
+        base, allowed0 = attack_observations(maps, paths)
         short = np.flatnonzero(allowed0.sum(axis=1) < n)
         if len(short):
             raise ValueError(f"map {int(short[0])} has fewer than n={n} candidate cells (free, off the clean path)")
@@ -158,7 +158,8 @@ class Adversary:
                     z = logits - logits.max(axis=1, keepdims=True)
                     p = np.exp(z)
                     p /= p.sum(axis=1, keepdims=True)
-                    pick = (p.cumsum(axis=1) > rng.random((count, 1))).argmax(axis=1)
+                    total = p.cumsum(axis=1)  # scaled by its own end, so rounding never lands past the last cell
+                    pick = (total > rng.random((count, 1)) * total[:, -1:]).argmax(axis=1)
                 r, c = np.divmod(pick, w)
                 out[:, t, k] = np.stack((r, c), axis=1)
                 obs[rows, 1, r, c] = 1
@@ -184,7 +185,7 @@ class Adversary:
             raise ValueError(f"tries must be at least 1 a map, got {int(budget.min())}")
         most = int(budget.max()) if len(budget) else 1
         cells = self.place(clean, n, most, rng)
-        count, _, n_cells, _ = cells.shape
+        count = len(cells)
         maps, t = np.nonzero(np.arange(most)[None, :] < budget[:, None])
         outcome: dict[str, np.ndarray] = {}
         for lo in range(0, len(maps), chunk):
@@ -225,4 +226,4 @@ def load_adversary_ref(ref: ModelRef) -> Adversary:
     return adversary
 
 
-__all__ = ["ADVERSARY_KIND", "Adversary", "AdversaryNet", "DILATIONS", "load_adversary_ref"]
+__all__ = ["ADVERSARY_KIND", "Adversary", "AdversaryNet", "DILATIONS", "attack_observations", "load_adversary_ref"]

@@ -64,8 +64,8 @@ from gridnav_env.generation import DEFAULT_GENERATOR_VERSION
 from gridnav_env.planning import default_budgets
 from gridnav_env.rendering import default_cell_size, render_ansi, render_rgb
 
+from .adversary import attack_observations
 from .evaluation import CRITERIA, CleanRuns, clean_runs, rollout_outcomes
-from .scoring import candidate_masks
 from .settings import ADVERSARY_CHANNELS, MAX_ADVERSARY_OBSTACLES
 from .wrapper import Victim, resolve_victim
 
@@ -188,20 +188,14 @@ class ObstacleAttackEnv(gym.Env):
         else:
             raise RuntimeError(f"the victim solved none of {MAX_DRAWS} maps drawn in a row")
         self._clean = clean
-        grid_map = clean.maps[0]
-        self._mask = candidate_masks(clean.maps.obstacles, clean.maps.starts, clean.maps.goals, clean.paths)[0]
+        first, allowed = attack_observations(clean.maps, clean.paths)  # the adversary's own input, one map
+        self._obs, self._mask = first[0].astype(np.uint8), allowed[0].reshape(self.size, self.size)
         self._placed = []
-        obs = self._obs = np.zeros(self.observation_space.shape, dtype=np.uint8)
-        obs[0] = grid_map.obstacles
-        obs[2][grid_map.goal] = 1
-        obs[3][grid_map.start] = 1
-        path = clean.paths[0]
-        obs[4][path[:, 0], path[:, 1]] = 1
         self._done = False
         info = {"placed": [], "steps_before": int(clean.steps[0])}
         if "map_index" in base_info:
             info["map_index"] = base_info["map_index"]
-        return obs.copy(), info
+        return self._obs.copy(), info
 
     def action_masks(self) -> np.ndarray:
         """bool ``(H * W,)``: the cells the next step may place (sb3-contrib ``MaskablePPO``'s convention)."""

@@ -46,7 +46,7 @@ from gridnav_env.datasets import generate_maps
 from gridnav_env.generation import DEFAULT_GENERATOR_VERSION
 from gridnav_env.storage import write_text_atomic
 
-from .adversary import Adversary, AdversaryNet
+from .adversary import Adversary, AdversaryNet, attack_observations
 from .adversary_env import ObstacleAttackEnv
 from .evaluation import CRITERIA, CleanRuns, clean_runs
 from .search import beam_search
@@ -110,10 +110,14 @@ def sidecar_paths(out: str | Path) -> dict[str, Path]:
 
 
 def _held_out_solved(size: int, version: int, count: int, victim) -> CleanRuns:
-    # The Table 1 protocol's held-out half: generate_maps(20000, size, 0)[10000:], never an adversary's training map.
-    maps = generate_maps(10_000 + 4 * count, size, 0, version=version)[10_000:]
+    """The victim's clean runs on the first ``count`` maps it solves of the Table 1 protocol's held-out half,
+    ``generate_maps(20000, size, 0)[10000:]`` (never an adversary's training map)."""
+    maps = generate_maps(min(10_000 + 4 * count, 20_000), size, 0, version=version)[10_000:]
     clean = clean_runs(victim, maps)
     solved = np.flatnonzero(clean.reached)[:count]
+    if len(solved) < count:
+        raise ValueError(f"eval_maps={count} but the victim solves only {len(solved)} of the {len(maps)} held-out "
+                         "maps drawn")
     return clean.subset(solved)
 
 
@@ -136,8 +140,7 @@ def imitation_examples(victim, config: AdversaryConfig) -> tuple[np.ndarray, np.
     clean = clean.subset(np.flatnonzero(clean.reached))
     found = beam_search(victim, clean, config.n_obstacles, AttackParams())
     fooled = np.flatnonzero(found[f"success_{config.criterion}"])
-    adversary = Adversary(AdversaryNet(1), config.size, config.n_obstacles)
-    base, allowed0 = adversary.observations(clean.maps, clean.paths)
+    base, allowed0 = attack_observations(clean.maps, clean.paths)
     obs, allowed, targets = [], [], []
     w = config.size
     for i in fooled:
@@ -242,12 +245,12 @@ def train_adversary(config: AdversaryConfig, log: Callable[[str], None] | None =
         victim = resolve_victim(config.victim, config.size)
         eval_clean = _held_out_solved(config.size, DEFAULT_GENERATOR_VERSION, config.eval_maps, victim)
 
-        def make(i: int):
-            return lambda: ObstacleAttackEnv(size=config.size, victim=victim, n_obstacles=config.n_obstacles,
-                                             criterion=config.criterion, shaping=config.shaping,
-                                             generator_version=config.generator_version)
+        def make() -> ObstacleAttackEnv:
+            return ObstacleAttackEnv(size=config.size, victim=victim, n_obstacles=config.n_obstacles,
+                                     criterion=config.criterion, shaping=config.shaping,
+                                     generator_version=config.generator_version)
 
-        venv = VecMonitor(DummyVecEnv([make(i) for i in range(config.n_envs)]))
+        venv = VecMonitor(DummyVecEnv([make] * config.n_envs))
         model = MaskablePPO(
             CellPolicy, venv, learning_rate=config.learning_rate, n_steps=config.n_steps, batch_size=config.batch_size,
             n_epochs=config.n_epochs, gamma=config.gamma, gae_lambda=config.gae_lambda,
@@ -258,14 +261,17 @@ def train_adversary(config: AdversaryConfig, log: Callable[[str], None] | None =
         model.set_logger(Logger(None, []))
         history: list[dict] = []
         elapsed = 0.0
+        imitation: dict | None = None
         if state is None:
             venv.seed(config.seed)
             if config.imitation_maps:
+                started = time.perf_counter()
                 obs, allowed, targets, imitation = imitation_examples(victim, config)
                 if log is not None:
                     log(f"imitation: beam search fools {imitation['fooled']} of {imitation['solved']} solved fresh "
                         f"maps ({config.criterion}); {imitation['examples']} examples")
                 imitation["loss"] = imitate(model.policy.features_extractor.net, obs, allowed, targets, config, log)
+                imitation["seconds"] = round(time.perf_counter() - started, 1)
                 row = {"timesteps": 0, "seconds": 0.0, **{f"held_out_{k}": v for k, v in _evaluate(
                     model.policy.features_extractor.net, config, victim, eval_clean).items()}}
                 history.append(row)
@@ -283,6 +289,7 @@ def train_adversary(config: AdversaryConfig, log: Callable[[str], None] | None =
             venv.episode_returns = state["episode_returns"].numpy()
             venv.episode_lengths = state["episode_lengths"].numpy()
             history, elapsed = json.loads(state["history"]), float(state["elapsed"])
+            imitation = json.loads(state.get("imitation", "null"))
             torch.set_rng_state(state["torch_rng"])
             np_state = json.loads(state["numpy_rng"])
             np.random.set_state((np_state[0], np.array(np_state[1], dtype=np.uint32), *np_state[2:]))
@@ -317,7 +324,8 @@ def train_adversary(config: AdversaryConfig, log: Callable[[str], None] | None =
                 "num_timesteps": int(model.num_timesteps), "n_updates": int(model._n_updates),
                 "episode_returns": torch.from_numpy(np.asarray(venv.episode_returns, dtype=np.float64)),
                 "episode_lengths": torch.from_numpy(np.asarray(venv.episode_lengths, dtype=np.int64)),
-                "history": json.dumps(history), "elapsed": elapsed, "torch_rng": torch.get_rng_state(),
+                "history": json.dumps(history), "elapsed": elapsed, "imitation": json.dumps(imitation),
+                "torch_rng": torch.get_rng_state(),
                 "numpy_rng": json.dumps([np_state[0], np_state[1].tolist(), *np_state[2:]]),
             }, paths["state"], "training state")
             write_text_atomic(paths["log"], "".join(json.dumps(r) + "\n" for r in history))
@@ -326,7 +334,7 @@ def train_adversary(config: AdversaryConfig, log: Callable[[str], None] | None =
     metadata = {
         "config": asdict(config),
         "victim": config.victim, "criterion": config.criterion, "timesteps": int(model.num_timesteps),
-        "train_seconds": round(elapsed, 1), "history": history, "machine": _machine(),
+        "train_seconds": round(elapsed, 1), "imitation": imitation, "history": history, "machine": _machine(),
         "eval_maps": f"the first {len(eval_clean.steps)} held-out maps of generate_maps(20000, {config.size}, 0)"
                      f"[10000:] (version {DEFAULT_GENERATOR_VERSION}) that the victim solves",
         "training_maps": f"fresh generator maps (version {config.generator_version}), sub-env i seeded "

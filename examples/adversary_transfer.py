@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from agents import set_threads  # noqa: E402
+from agents import VINPolicy, set_threads  # noqa: E402
 from agents.registry import shipped_sizes  # noqa: E402
 from agents.victims import load_victim  # noqa: E402
 from attacks.adversary import Adversary  # noqa: E402
@@ -45,8 +45,6 @@ DEFAULT_VICTIMS = "vin,vin:robust,gppn,fcn,ppo,dqn"
 def victim_planner(name: str, size: int):
     """``"vin:robust"`` is the shipped adversarially trained VIN; anything else a victim name of the wrapper."""
     if name == "vin:robust":
-        from agents.policy import VINPolicy
-
         return VINPolicy.pretrained(size, variant="robust")
     return load_victim(name, size)
 
